@@ -1,0 +1,112 @@
+//! The `cmws` command line: global options, logging, thread pool, and one module per
+//! subcommand. Exit codes: 0 success, 2 bad input (design file, arguments), 1 anything else.
+
+mod design;
+mod progress;
+mod response_curve;
+
+use clap::{ArgAction, Parser, Subcommand};
+
+/// Simulator and data-reduction pipeline for the coronagraphic Modal Wavefront Sensor.
+#[derive(Debug, Parser)]
+#[command(name = "cmws", version, about, propagate_version = true)]
+pub struct Cli {
+    /// More log output (-v info, -vv debug, -vvv trace).
+    #[arg(short, long, action = ArgAction::Count, global = true)]
+    verbose: u8,
+    /// Only errors.
+    #[arg(short, long, global = true, conflicts_with = "verbose")]
+    quiet: bool,
+    /// Hide progress bars.
+    #[arg(long, global = true)]
+    no_progress: bool,
+    /// Worker threads (default: all cores).
+    #[arg(long, global = true, value_name = "N")]
+    threads: Option<usize>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Build and inspect sensor designs.
+    Design(design::DesignArgs),
+    /// Calibrated response of every sensed mode while one mode is aberrated (paper Fig. 2).
+    ResponseCurve(response_curve::ResponseCurveArgs),
+}
+
+/// Bad input from the command line (as opposed to a failure while running).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct UsageError(pub String);
+
+/// Shared options handed to every subcommand.
+pub struct Context {
+    pub progress: bool,
+}
+
+/// Parses the command line, runs it and returns the process exit code.
+pub fn main() -> i32 {
+    let cli = Cli::parse();
+    setup_logging(cli.verbose, cli.quiet);
+    if let Some(n) = cli.threads {
+        if n == 0 {
+            eprintln!("Error: --threads must be at least 1");
+            return 2;
+        }
+        if let Err(e) = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+        {
+            eprintln!("Error: cannot start {n} threads: {e}");
+            return 1;
+        }
+    }
+    let ctx = Context {
+        progress: !cli.no_progress && !cli.quiet,
+    };
+    let started = std::time::Instant::now();
+    let result = match cli.command {
+        Command::Design(a) => design::run(a, &ctx),
+        Command::ResponseCurve(a) => response_curve::run(a, &ctx),
+    };
+    match result {
+        Ok(()) => {
+            log::info!("done in {:.2} s", started.elapsed().as_secs_f64());
+            0
+        }
+        Err(e) => {
+            eprintln!("Error: {e:#}");
+            exit_code(&e)
+        }
+    }
+}
+
+fn exit_code(e: &anyhow::Error) -> i32 {
+    use crate::products::design_build::BuildError;
+    let bad_input = e.chain().any(|c| {
+        c.is::<UsageError>()
+            || c.is::<crate::design::ConfigError>()
+            || matches!(c.downcast_ref::<BuildError>(), Some(BuildError::Design(_)))
+    });
+    if bad_input {
+        2
+    } else {
+        1
+    }
+}
+
+fn setup_logging(verbose: u8, quiet: bool) {
+    let level = match (quiet, verbose) {
+        (true, _) => log::LevelFilter::Error,
+        (false, 0) => log::LevelFilter::Warn,
+        (false, 1) => log::LevelFilter::Info,
+        (false, 2) => log::LevelFilter::Debug,
+        _ => log::LevelFilter::Trace,
+    };
+    env_logger::Builder::new()
+        .filter_level(level)
+        .parse_env("CMWS_LOG")
+        .format_timestamp(None)
+        .init();
+}

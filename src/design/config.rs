@@ -1,0 +1,620 @@
+//! Design files (TOML): the raw, serde-checked layer and its validation into a typed
+//! [`Design`]. Unknown keys are errors (`deny_unknown_fields`); every unit is in the key's
+//! name; every error names the file, the key and the offending value.
+
+use crate::optics::aperture::{Stop, Telescope};
+use crate::optics::modes::ModeId;
+use crate::optics::zernike;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// A design file that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read design file {file}: {source}")]
+    Read {
+        file: String,
+        source: std::io::Error,
+    },
+    #[error("design file {file}: {message}")]
+    Parse { file: String, message: String },
+    #[error("design file {file}: key `{key}` = {value}: {reason}")]
+    Invalid {
+        file: String,
+        key: String,
+        value: String,
+        reason: String,
+    },
+    #[error("design file {file}: copy layout rejected (min_separation_lod = {min_lod}):\n  {}", pairs.join("\n  "))]
+    Layout {
+        file: String,
+        min_lod: f64,
+        pairs: Vec<String>,
+    },
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+struct RawDesign {
+    name: String,
+    #[serde(default)]
+    description: String,
+    wavelength_nm: f64,
+    pupil: RawPupil,
+    modes: RawModes,
+    hologram: RawHologram,
+    #[serde(default)]
+    photometry: RawPhotometry,
+    #[serde(default)]
+    calibration: RawCalibration,
+    #[serde(default)]
+    picture: RawPicture,
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+struct RawPupil {
+    grid_px: usize,
+    #[serde(default = "default_aperture")]
+    aperture: String,
+    telescope_diameter_m: Option<f64>,
+    #[serde(default)]
+    obscuration_m: f64,
+    #[serde(default)]
+    spider_count: usize,
+    #[serde(default)]
+    spider_width_m: f64,
+    #[serde(default)]
+    spider_angle_deg: f64,
+    stop_diameter_m: Option<f64>,
+    #[serde(default)]
+    stop_offset_m: [f64; 2],
+}
+
+fn default_aperture() -> String {
+    "circular".into()
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+struct RawModes {
+    sensed: Vec<String>,
+    bias_rad: OneOrMany,
+    #[serde(default)]
+    fourier_points_lod: Vec<[f64; 2]>,
+    #[serde(default = "yes")]
+    orthonormalise: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(untagged)]
+enum OneOrMany {
+    One(f64),
+    Many(Vec<f64>),
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+struct RawHologram {
+    grating_amplitude_pi: f64,
+    layout: String,
+    radius_lod: Option<f64>,
+    start_angle_deg: Option<f64>,
+    spacing_lod: Option<f64>,
+    row_lod: Option<f64>,
+    tooth_lod: Option<f64>,
+    positions_lod: Option<Vec<[f64; 2]>>,
+    #[serde(default = "default_min_sep")]
+    min_separation_lod: f64,
+}
+
+fn default_min_sep() -> f64 {
+    5.0
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+struct RawPhotometry {
+    #[serde(default = "default_radius")]
+    aperture_radius_lod: f64,
+    #[serde(default = "default_q")]
+    sampling_px_per_lod: f64,
+    #[serde(default = "default_metric")]
+    metric: String,
+    #[serde(default = "one")]
+    type_c_gamma: f64,
+}
+
+impl Default for RawPhotometry {
+    fn default() -> Self {
+        Self {
+            aperture_radius_lod: default_radius(),
+            sampling_px_per_lod: default_q(),
+            metric: default_metric(),
+            type_c_gamma: 1.0,
+        }
+    }
+}
+
+fn default_radius() -> f64 {
+    1.22
+}
+fn default_q() -> f64 {
+    4.0
+}
+fn default_metric() -> String {
+    "type-b".into()
+}
+fn one() -> f64 {
+    1.0
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+struct RawCalibration {
+    #[serde(default = "default_amplitudes")]
+    amplitudes_rad: Vec<f64>,
+    #[serde(default = "default_reference")]
+    reference: String,
+    #[serde(default = "default_condition_limit")]
+    condition_limit: f64,
+}
+
+impl Default for RawCalibration {
+    fn default() -> Self {
+        Self {
+            amplitudes_rad: default_amplitudes(),
+            reference: default_reference(),
+            condition_limit: default_condition_limit(),
+        }
+    }
+}
+
+fn default_amplitudes() -> Vec<f64> {
+    vec![-0.1, 0.1]
+}
+fn default_reference() -> String {
+    "offset".into()
+}
+fn default_condition_limit() -> f64 {
+    1e6
+}
+
+#[derive(Debug, Clone, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+struct RawPicture {
+    sampling_px_per_lod: Option<f64>,
+    half_width_lod: Option<f64>,
+}
+
+/// The pupil's aperture function.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ApertureSpec {
+    Circular,
+    Telescope(Telescope),
+    SubAperture(Telescope, Stop),
+}
+
+/// Where the `+` copies sit (the `-` copies mirror them through the origin).
+#[derive(Debug, Clone, PartialEq)]
+pub enum LayoutSpec {
+    /// `2N` copies equally spaced on a circle; `+` copies at `start + k pi / N`.
+    Circular {
+        radius_lod: f64,
+        start_angle_deg: f64,
+    },
+    /// `+` copies along a zig-zag: `x_k = (k - (N-1)/2) spacing`, `y_k = row + tooth (k odd)`.
+    Sawtooth {
+        spacing_lod: f64,
+        row_lod: f64,
+        tooth_lod: f64,
+    },
+    /// Explicit `+` copy positions, one per mode.
+    Explicit(Vec<(f64, f64)>),
+}
+
+/// Normalised intensity-difference metric.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum MetricKind {
+    /// `(I+ - I-)/(I+ + I-)`.
+    TypeB,
+    /// `(I+ - I-)/(I+ + gamma I0 + I-)`, `I0` an unbiased reference flux.
+    TypeC { gamma: f64 },
+}
+
+/// How the static (e.g. coronagraph) part of the measured signal is removed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum ReferenceKind {
+    /// `a = G+ (I - I_ref)`, `I_ref` the simulated unaberrated sensor.
+    #[serde(rename = "offset")]
+    Offset,
+    /// `a = G+ I - a_c`, `a_c` the projection of the coronagraph phase on the sensed modes.
+    #[serde(rename = "projection")]
+    Projection,
+}
+
+/// A validated sensor design.
+#[derive(Debug, Clone)]
+pub struct Design {
+    pub name: String,
+    pub description: String,
+    pub source: String,
+    pub wavelength_nm: f64,
+    pub grid_px: usize,
+    pub aperture: ApertureSpec,
+    pub modes: Vec<ModeId>,
+    pub biases_rad: Vec<f64>,
+    pub orthonormalise: bool,
+    pub grating_amplitude_rad: f64,
+    pub layout: LayoutSpec,
+    pub min_separation_lod: f64,
+    pub aperture_radius_lod: f64,
+    pub sampling_px_per_lod: f64,
+    pub metric: MetricKind,
+    pub calibration_amplitudes_rad: Vec<f64>,
+    pub reference: ReferenceKind,
+    pub condition_limit: f64,
+    pub picture_sampling_px_per_lod: f64,
+    pub picture_half_width_lod: Option<f64>,
+    raw: RawDesign,
+}
+
+struct Checker<'a> {
+    file: &'a str,
+}
+
+impl Checker<'_> {
+    fn invalid(&self, key: &str, value: impl std::fmt::Display, reason: &str) -> ConfigError {
+        ConfigError::Invalid {
+            file: self.file.to_string(),
+            key: key.to_string(),
+            value: value.to_string(),
+            reason: reason.to_string(),
+        }
+    }
+
+    fn positive(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
+        if v.is_finite() && v > 0.0 {
+            Ok(v)
+        } else {
+            Err(self.invalid(key, v, "must be a positive number"))
+        }
+    }
+
+    fn non_negative(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
+        if v.is_finite() && v >= 0.0 {
+            Ok(v)
+        } else {
+            Err(self.invalid(key, v, "must be zero or positive"))
+        }
+    }
+
+    fn required(&self, key: &str, v: Option<f64>, why: &str) -> Result<f64, ConfigError> {
+        v.ok_or_else(|| self.invalid(key, "(missing)", why))
+    }
+}
+
+impl Design {
+    /// Reads and validates a design file.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            file: file.clone(),
+            source,
+        })?;
+        Self::from_toml(&text, &file)
+    }
+
+    /// Parses and validates design TOML; `file` names the source in errors.
+    pub fn from_toml(text: &str, file: &str) -> Result<Self, ConfigError> {
+        let raw: RawDesign = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            file: file.to_string(),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+        Self::validate(raw, file)
+    }
+
+    /// The design as TOML, with every default filled in (written next to products).
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(&self.raw).expect("a parsed design serialises")
+    }
+
+    fn validate(raw: RawDesign, file: &str) -> Result<Self, ConfigError> {
+        let c = Checker { file };
+        if raw.name.trim().is_empty() {
+            return Err(c.invalid("name", "\"\"", "must not be empty"));
+        }
+        let wavelength_nm = c.positive("wavelength_nm", raw.wavelength_nm)?;
+        let p = &raw.pupil;
+        if !(16..=2048).contains(&p.grid_px) {
+            return Err(c.invalid("pupil.grid_px", p.grid_px, "must be between 16 and 2048"));
+        }
+        let aperture = Self::aperture(&c, p)?;
+        let m = &raw.modes;
+        if m.sensed.is_empty() {
+            return Err(c.invalid("modes.sensed", "[]", "at least one mode must be sensed"));
+        }
+        for (k, pt) in m.fourier_points_lod.iter().enumerate() {
+            if !(pt[0].is_finite() && pt[1].is_finite()) {
+                return Err(c.invalid(
+                    &format!("modes.fourier_points_lod[{k}]"),
+                    format!("{pt:?}"),
+                    "must be finite",
+                ));
+            }
+        }
+        let modes = m
+            .sensed
+            .iter()
+            .enumerate()
+            .map(|(k, s)| {
+                parse_mode(s, &m.fourier_points_lod).map_err(|why| {
+                    c.invalid(&format!("modes.sensed[{k}]"), format!("\"{s}\""), &why)
+                })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        for (k, id) in modes.iter().enumerate() {
+            if modes[..k].contains(id) {
+                return Err(c.invalid(
+                    &format!("modes.sensed[{k}]"),
+                    format!("\"{}\"", m.sensed[k]),
+                    "is listed twice",
+                ));
+            }
+        }
+        let biases_rad = match &m.bias_rad {
+            OneOrMany::One(b) => vec![*b; modes.len()],
+            OneOrMany::Many(v) if v.len() == modes.len() => v.clone(),
+            OneOrMany::Many(v) => {
+                return Err(c.invalid(
+                    "modes.bias_rad",
+                    format!("{} values", v.len()),
+                    &format!("needs one value or one per sensed mode ({})", modes.len()),
+                ))
+            }
+        };
+        for (k, b) in biases_rad.iter().enumerate() {
+            c.positive(&format!("modes.bias_rad[{k}]"), *b)?;
+        }
+        let h = &raw.hologram;
+        let s = h.grating_amplitude_pi;
+        if !(s.is_finite() && s > 0.0 && s <= 1.0) {
+            return Err(c.invalid(
+                "hologram.grating_amplitude_pi",
+                s,
+                "must be in (0, 1] (units of pi)",
+            ));
+        }
+        let layout = Self::layout(&c, h, modes.len())?;
+        let min_separation_lod =
+            c.non_negative("hologram.min_separation_lod", h.min_separation_lod)?;
+        let ph = &raw.photometry;
+        let aperture_radius_lod =
+            c.positive("photometry.aperture_radius_lod", ph.aperture_radius_lod)?;
+        let sampling = c.positive("photometry.sampling_px_per_lod", ph.sampling_px_per_lod)?;
+        if sampling > 32.0 {
+            return Err(c.invalid(
+                "photometry.sampling_px_per_lod",
+                sampling,
+                "must be at most 32",
+            ));
+        }
+        let metric = match ph.metric.as_str() {
+            "type-b" => MetricKind::TypeB,
+            "type-c" => MetricKind::TypeC {
+                gamma: c.non_negative("photometry.type_c_gamma", ph.type_c_gamma)?,
+            },
+            other => {
+                return Err(c.invalid(
+                    "photometry.metric",
+                    format!("\"{other}\""),
+                    "must be \"type-b\" or \"type-c\"",
+                ))
+            }
+        };
+        let cal = &raw.calibration;
+        let mut distinct = cal.amplitudes_rad.clone();
+        distinct.sort_by(f64::total_cmp);
+        distinct.dedup();
+        if distinct.len() < 2 || distinct.iter().any(|a| !a.is_finite() || *a == 0.0) {
+            return Err(c.invalid(
+                "calibration.amplitudes_rad",
+                format!("{:?}", cal.amplitudes_rad),
+                "needs at least two distinct, finite, non-zero amplitudes",
+            ));
+        }
+        let reference = match cal.reference.as_str() {
+            "offset" => ReferenceKind::Offset,
+            "projection" => ReferenceKind::Projection,
+            other => {
+                return Err(c.invalid(
+                    "calibration.reference",
+                    format!("\"{other}\""),
+                    "must be \"offset\" or \"projection\"",
+                ))
+            }
+        };
+        let condition_limit = c.positive("calibration.condition_limit", cal.condition_limit)?;
+        let pic = &raw.picture;
+        let picture_sampling = match pic.sampling_px_per_lod {
+            Some(q) => c.positive("picture.sampling_px_per_lod", q)?,
+            None => sampling,
+        };
+        let picture_half_width_lod = pic
+            .half_width_lod
+            .map(|w| c.positive("picture.half_width_lod", w))
+            .transpose()?;
+        Ok(Self {
+            name: raw.name.clone(),
+            description: raw.description.clone(),
+            source: file.to_string(),
+            wavelength_nm,
+            grid_px: p.grid_px,
+            aperture,
+            modes,
+            biases_rad,
+            orthonormalise: m.orthonormalise,
+            grating_amplitude_rad: s * std::f64::consts::PI,
+            layout,
+            min_separation_lod,
+            aperture_radius_lod,
+            sampling_px_per_lod: sampling,
+            metric,
+            calibration_amplitudes_rad: cal.amplitudes_rad.clone(),
+            reference,
+            condition_limit,
+            picture_sampling_px_per_lod: picture_sampling,
+            picture_half_width_lod,
+            raw,
+        })
+    }
+
+    fn aperture(c: &Checker<'_>, p: &RawPupil) -> Result<ApertureSpec, ConfigError> {
+        let telescope = |c: &Checker<'_>| -> Result<Telescope, ConfigError> {
+            let d = c.positive(
+                "pupil.telescope_diameter_m",
+                c.required(
+                    "pupil.telescope_diameter_m",
+                    p.telescope_diameter_m,
+                    "is required for this aperture",
+                )?,
+            )?;
+            let obs = c.non_negative("pupil.obscuration_m", p.obscuration_m)?;
+            if obs >= d {
+                return Err(c.invalid(
+                    "pupil.obscuration_m",
+                    obs,
+                    "must be smaller than the telescope diameter",
+                ));
+            }
+            Ok(Telescope {
+                diameter_m: d,
+                obscuration_m: obs,
+                spider_count: p.spider_count,
+                spider_width_m: c.non_negative("pupil.spider_width_m", p.spider_width_m)?,
+                spider_angle_deg: p.spider_angle_deg,
+            })
+        };
+        match p.aperture.as_str() {
+            "circular" => Ok(ApertureSpec::Circular),
+            "telescope" => Ok(ApertureSpec::Telescope(telescope(c)?)),
+            "sub-aperture" => {
+                let tel = telescope(c)?;
+                let d = c.positive(
+                    "pupil.stop_diameter_m",
+                    c.required(
+                        "pupil.stop_diameter_m",
+                        p.stop_diameter_m,
+                        "is required for a sub-aperture",
+                    )?,
+                )?;
+                let stop = Stop {
+                    diameter_m: d,
+                    offset_m: (p.stop_offset_m[0], p.stop_offset_m[1]),
+                };
+                Ok(ApertureSpec::SubAperture(tel, stop))
+            }
+            other => Err(c.invalid(
+                "pupil.aperture",
+                format!("\"{other}\""),
+                "must be \"circular\", \"telescope\" or \"sub-aperture\"",
+            )),
+        }
+    }
+
+    fn layout(c: &Checker<'_>, h: &RawHologram, n_modes: usize) -> Result<LayoutSpec, ConfigError> {
+        let need = |key: &str, v: Option<f64>| {
+            c.required(
+                &format!("hologram.{key}"),
+                v,
+                &format!("is required for layout \"{}\"", h.layout),
+            )
+        };
+        match h.layout.as_str() {
+            "circular" => Ok(LayoutSpec::Circular {
+                radius_lod: c.positive("hologram.radius_lod", need("radius_lod", h.radius_lod)?)?,
+                start_angle_deg: h.start_angle_deg.unwrap_or(90.0 / n_modes as f64),
+            }),
+            "sawtooth" => Ok(LayoutSpec::Sawtooth {
+                spacing_lod: c
+                    .positive("hologram.spacing_lod", need("spacing_lod", h.spacing_lod)?)?,
+                row_lod: need("row_lod", h.row_lod)?,
+                tooth_lod: need("tooth_lod", h.tooth_lod)?,
+            }),
+            "explicit" => {
+                let pos = h.positions_lod.clone().ok_or_else(|| {
+                    c.invalid(
+                        "hologram.positions_lod",
+                        "(missing)",
+                        "is required for layout \"explicit\"",
+                    )
+                })?;
+                if pos.len() != n_modes {
+                    return Err(c.invalid(
+                        "hologram.positions_lod",
+                        format!("{} positions", pos.len()),
+                        &format!("needs one position per sensed mode ({n_modes})"),
+                    ));
+                }
+                Ok(LayoutSpec::Explicit(
+                    pos.iter().map(|p| (p[0], p[1])).collect(),
+                ))
+            }
+            other => Err(c.invalid(
+                "hologram.layout",
+                format!("\"{other}\""),
+                "must be \"circular\", \"sawtooth\" or \"explicit\"",
+            )),
+        }
+    }
+}
+
+/// Parses one sensed-mode name: `Z<j>` (Noll, j >= 2), a Zernike name such as `defocus`,
+/// or `F<p>S` / `F<p>C` (sine/cosine Fourier mode probing `fourier_points_lod[p-1]`).
+fn parse_mode(s: &str, points: &[[f64; 2]]) -> Result<ModeId, String> {
+    let t = s.trim();
+    if let Some(j) = t
+        .strip_prefix(['Z', 'z'])
+        .and_then(|d| d.parse::<usize>().ok())
+    {
+        return match j {
+            0 => Err("Noll indices start at 1".into()),
+            1 => Err("piston (Z1) cannot be sensed".into()),
+            j if j > 231 => Err("Noll index above 231 (radial order 20) is not supported".into()),
+            j => Ok(ModeId::Zernike(j)),
+        };
+    }
+    if let Some(rest) = t.strip_prefix(['F', 'f']) {
+        let (num, kind) = rest.split_at(rest.len().saturating_sub(1));
+        let sine = match kind {
+            "S" | "s" => Some(true),
+            "C" | "c" => Some(false),
+            _ => None,
+        };
+        if let (Ok(p), Some(sine)) = (num.parse::<usize>(), sine) {
+            let [nx, ny] = *points.get(p.wrapping_sub(1)).ok_or_else(|| {
+                format!(
+                    "Fourier point {p} is not defined in modes.fourier_points_lod ({} points)",
+                    points.len()
+                )
+            })?;
+            return Ok(ModeId::Fourier {
+                point: p,
+                nx,
+                ny,
+                sine,
+            });
+        }
+    }
+    (2..=11)
+        .find(|&j| zernike::name(j).replace(' ', "-") == t.to_lowercase())
+        .map(ModeId::Zernike)
+        .ok_or_else(|| "unknown mode name (use Z<j> for Noll j, a Zernike name such as \"defocus\", or F<p>S / F<p>C)".into())
+}
+
+#[cfg(test)]
+mod tests;

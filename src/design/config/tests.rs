@@ -1,0 +1,76 @@
+use super::*;
+
+const MINIMAL: &str = r#"
+name = "t"
+wavelength_nm = 633.0
+[pupil]
+grid_px = 64
+[modes]
+sensed = ["Z4", "defocus"]
+bias_rad = 0.7
+[hologram]
+grating_amplitude_pi = 0.5
+layout = "circular"
+radius_lod = 12.0
+"#;
+
+fn err(text: &str) -> String {
+    Design::from_toml(text, "x.toml").unwrap_err().to_string()
+}
+
+#[test]
+fn duplicate_modes_are_named() {
+    let e = err(MINIMAL);
+    assert!(
+        e.contains("modes.sensed[1]") && e.contains("defocus") && e.contains("twice"),
+        "{e}"
+    );
+}
+
+#[test]
+fn typos_negative_radii_and_unknown_modes_name_key_and_value() {
+    let ok = MINIMAL.replace("\"defocus\"", "\"Z5\"");
+    assert!(Design::from_toml(&ok, "x.toml").is_ok());
+    let e = err(&ok.replace("radius_lod", "radus_lod"));
+    assert!(e.contains("x.toml") && e.contains("radus_lod"), "{e}");
+    let e = err(&ok.replace("radius_lod = 12.0", "radius_lod = -3.0"));
+    assert!(e.contains("hologram.radius_lod") && e.contains("-3"), "{e}");
+    let e = err(&ok.replace("\"Z5\"", "\"astigmatizm\""));
+    assert!(
+        e.contains("modes.sensed[1]") && e.contains("astigmatizm"),
+        "{e}"
+    );
+    let e = err(&ok.replace("grating_amplitude_pi = 0.5", "grating_amplitude_pi = 1.5"));
+    assert!(
+        e.contains("hologram.grating_amplitude_pi") && e.contains("1.5"),
+        "{e}"
+    );
+}
+
+#[test]
+fn fourier_modes_need_their_points() {
+    let f = MINIMAL
+        .replace("[\"Z4\", \"defocus\"]", "[\"F1S\", \"F1C\", \"F2S\"]")
+        .replace(
+            "bias_rad = 0.7",
+            "bias_rad = 0.7\nfourier_points_lod = [[3.5, 0.0]]",
+        );
+    let e = err(&f);
+    assert!(
+        e.contains("modes.sensed[2]") && e.contains("F2S") && e.contains("1 points"),
+        "{e}"
+    );
+}
+
+#[test]
+fn the_used_configuration_round_trips_with_defaults_filled() {
+    let ok = MINIMAL.replace("\"defocus\"", "\"Z5\"");
+    let d = Design::from_toml(&ok, "x.toml").unwrap();
+    let again = Design::from_toml(&d.to_toml(), "y.toml").unwrap();
+    assert_eq!(again.aperture_radius_lod, 1.22);
+    assert_eq!(
+        again.calibration_amplitudes_rad,
+        d.calibration_amplitudes_rad
+    );
+    assert_eq!(again.modes, d.modes);
+}

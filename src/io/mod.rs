@@ -1,0 +1,29 @@
+//! File formats and safe writing: FITS images (cfitsio through `fitsio`), tables (polars:
+//! Parquet and CSV), and atomic products (temporary file or directory, then rename).
+
+pub mod atomic;
+pub mod fits;
+pub mod table;
+
+/// A product that could not be read or written.
+#[derive(Debug, thiserror::Error)]
+pub enum IoError {
+    #[error("{path}: {source}")]
+    File {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("FITS file {path}: {message}")]
+    Fits { path: String, message: String },
+    #[error("table {path}: {message}")]
+    Table { path: String, message: String },
+}
+
+impl IoError {
+    pub fn file(path: &std::path::Path, source: std::io::Error) -> Self {
+        Self::File {
+            path: path.display().to_string(),
+            source,
+        }
+    }
+}

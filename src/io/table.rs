@@ -1,0 +1,93 @@
+//! Tables as polars data frames, written to Parquet and CSV atomically.
+
+use super::IoError;
+use polars::prelude::*;
+use std::path::Path;
+
+/// Column-wise table builder.
+#[derive(Default)]
+pub struct Table {
+    columns: Vec<Column>,
+}
+
+impl Table {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    pub fn f64(mut self, name: &str, values: Vec<f64>) -> Self {
+        self.columns.push(Column::new(name.into(), values));
+        self
+    }
+
+    pub fn i64(mut self, name: &str, values: Vec<i64>) -> Self {
+        self.columns.push(Column::new(name.into(), values));
+        self
+    }
+
+    pub fn str(mut self, name: &str, values: Vec<String>) -> Self {
+        self.columns.push(Column::new(name.into(), values));
+        self
+    }
+
+    pub fn frame(self) -> DataFrame {
+        let height = self.columns.first().map_or(0, |c| c.len());
+        DataFrame::new(height, self.columns).expect("columns of one length")
+    }
+}
+
+fn table_err(path: &Path, e: impl std::fmt::Display) -> IoError {
+    IoError::Table {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
+}
+
+/// Writes `df` as CSV (header row, full float precision).
+pub fn write_csv(df: &mut DataFrame, path: &Path) -> Result<(), IoError> {
+    let mut buf = Vec::new();
+    CsvWriter::new(&mut buf)
+        .finish(df)
+        .map_err(|e| table_err(path, e))?;
+    super::atomic::write_file(path, &buf)
+}
+
+/// Writes `df` as Parquet.
+pub fn write_parquet(df: &mut DataFrame, path: &Path) -> Result<(), IoError> {
+    let mut buf = Vec::new();
+    ParquetWriter::new(&mut buf)
+        .finish(df)
+        .map_err(|e| table_err(path, e))?;
+    super::atomic::write_file(path, &buf)
+}
+
+/// Reads a Parquet table.
+pub fn read_parquet(path: &Path) -> Result<DataFrame, IoError> {
+    let f = std::fs::File::open(path).map_err(|e| IoError::file(path, e))?;
+    ParquetReader::new(f)
+        .finish()
+        .map_err(|e| table_err(path, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parquet_and_csv_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut df = Table::new()
+            .i64("mode", vec![4, 4])
+            .f64("x_lod", vec![1.5, -1.5])
+            .str("name", vec!["Z4+".into(), "Z4-".into()])
+            .frame();
+        let p = dir.path().join("t.parquet");
+        write_parquet(&mut df, &p).unwrap();
+        let back = read_parquet(&p).unwrap();
+        assert!(back.equals(&df));
+        let c = dir.path().join("t.csv");
+        write_csv(&mut df, &c).unwrap();
+        let text = std::fs::read_to_string(c).unwrap();
+        assert!(text.starts_with("mode,x_lod,name\n4,1.5,Z4+\n"), "{text}");
+    }
+}

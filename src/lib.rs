@@ -1,0 +1,24 @@
+//! # cmws
+//!
+//! Simulator and data-reduction pipeline for the coronagraphic Modal Wavefront Sensor
+//! (Wilby et al. 2017): a pupil-plane optic multiplexing an Apodizing Phase Plate with a
+//! binary computer-generated hologram, whose pairs of biased PSF copies measure the
+//! wavefront mode by mode in the science focal plane.
+//!
+//! - [`optics`]: grids, apertures, mode bases, Fourier transforms, propagation, metrics.
+//! - [`design`]: design files, copy layouts, the hologram and the assembled [`design::Sensor`].
+//! - [`sensing`]: photometry, metrics, response-matrix calibration and reconstruction.
+//! - [`io`]: FITS, Parquet/CSV, atomic products.
+//! - [`report`]: plots.
+//! - [`cli`]: the `cmws` command line.
+
+pub mod cli;
+pub mod design;
+pub mod io;
+pub mod optics;
+pub mod products;
+pub mod report;
+pub mod sensing;
+
+/// The cmws version recorded in every product.
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");

@@ -1,0 +1,137 @@
+//! Focal-plane sampling: lattice-aligned rectangular grids in units of `lambda0/D`.
+//!
+//! Every grid at sampling `q` (pixels per lambda0/D) puts its samples on the lattice
+//! `u = k/q` for integer `k`, so patches around different PSF copies share columns and a
+//! full field of view is just a large patch. Arrays are indexed `[row, col] = [v, u]`.
+
+use ndarray::Array2;
+
+/// `nx x ny` samples at `u = (x0 + i)/q`, `v = (y0 + j)/q` (lambda0/D).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FocalGrid {
+    pub q: f64,
+    pub x0: i64,
+    pub y0: i64,
+    pub nx: usize,
+    pub ny: usize,
+}
+
+impl FocalGrid {
+    /// A square grid centred on the optical axis covering `[-half_width, half_width]`.
+    pub fn centred(q: f64, half_width_lod: f64) -> Self {
+        let h = (half_width_lod * q).ceil() as i64;
+        Self {
+            q,
+            x0: -h,
+            y0: -h,
+            nx: (2 * h + 1) as usize,
+            ny: (2 * h + 1) as usize,
+        }
+    }
+
+    /// The grid an FFT of an `m`-point padded array produces (`u = (i - m/2)/q`).
+    pub fn fft_layout(q: f64, m: usize) -> Self {
+        let h = (m / 2) as i64;
+        Self {
+            q,
+            x0: -h,
+            y0: -h,
+            nx: m,
+            ny: m,
+        }
+    }
+
+    /// The smallest lattice patch holding a disc of `radius_lod` around `centre` plus one
+    /// sample of margin.
+    pub fn patch(q: f64, centre: (f64, f64), radius_lod: f64) -> Self {
+        let h = (radius_lod * q).ceil() as i64 + 1;
+        let cx = (centre.0 * q).round() as i64;
+        let cy = (centre.1 * q).round() as i64;
+        Self {
+            q,
+            x0: cx - h,
+            y0: cy - h,
+            nx: (2 * h + 1) as usize,
+            ny: (2 * h + 1) as usize,
+        }
+    }
+
+    pub fn u(&self, i: usize) -> f64 {
+        (self.x0 + i as i64) as f64 / self.q
+    }
+
+    pub fn v(&self, j: usize) -> f64 {
+        (self.y0 + j as i64) as f64 / self.q
+    }
+
+    /// Lattice column indices `k` of this grid.
+    pub fn columns(&self) -> std::ops::Range<i64> {
+        self.x0..self.x0 + self.nx as i64
+    }
+
+    /// Area of one sample in (lambda0/D)^2.
+    pub fn pixel_area(&self) -> f64 {
+        1.0 / (self.q * self.q)
+    }
+
+    /// Index `(row, col)` of the sample nearest to `(u, v)`, if inside.
+    pub fn index_of(&self, u: f64, v: f64) -> Option<(usize, usize)> {
+        let i = (u * self.q).round() as i64 - self.x0;
+        let j = (v * self.q).round() as i64 - self.y0;
+        (i >= 0 && j >= 0 && (i as usize) < self.nx && (j as usize) < self.ny)
+            .then_some((j as usize, i as usize))
+    }
+
+    /// Fractional overlap of every sample's square pixel with a disc of `radius_lod` at
+    /// `centre`, estimated on a `sub x sub` sub-grid per pixel (area error ~ 1/sub per edge
+    /// pixel).
+    pub fn disc_weights(&self, centre: (f64, f64), radius_lod: f64, sub: usize) -> Array2<f64> {
+        let r2 = radius_lod * radius_lod;
+        let step = 1.0 / (self.q * sub as f64);
+        let half_diag = std::f64::consts::FRAC_1_SQRT_2 / self.q;
+        Array2::from_shape_fn((self.ny, self.nx), |(j, i)| {
+            let (u, v) = (self.u(i) - centre.0, self.v(j) - centre.1);
+            let d = u.hypot(v);
+            if d > radius_lod + half_diag {
+                return 0.0;
+            }
+            if d < radius_lod - half_diag {
+                return 1.0;
+            }
+            let mut inside = 0usize;
+            for a in 0..sub {
+                for b in 0..sub {
+                    let du = u - 0.5 / self.q + (a as f64 + 0.5) * step;
+                    let dv = v - 0.5 / self.q + (b as f64 + 0.5) * step;
+                    if du * du + dv * dv <= r2 {
+                        inside += 1;
+                    }
+                }
+            }
+            inside as f64 / (sub * sub) as f64
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn centred_grid_has_a_sample_on_axis() {
+        let g = FocalGrid::centred(4.0, 3.0);
+        assert_eq!(g.nx, 25);
+        assert_eq!(g.index_of(0.0, 0.0), Some((12, 12)));
+        assert_eq!(g.u(0), -3.0);
+    }
+
+    #[test]
+    fn disc_weights_sum_to_the_disc_area() {
+        let g = FocalGrid::patch(4.0, (5.13, -2.71), 1.22);
+        let w = g.disc_weights((5.13, -2.71), 1.22, 16);
+        let area = w.sum() * g.pixel_area();
+        let exact = std::f64::consts::PI * 1.22 * 1.22;
+        // sub-pixel estimate of the boundary: error well under 1 % at 16 x 16 sub-samples
+        assert!((area / exact - 1.0).abs() < 0.01, "{area} vs {exact}");
+    }
+}

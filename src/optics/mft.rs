@@ -1,0 +1,105 @@
+//! The matrix Fourier transform (Soummer et al. 2007) from a pupil grid to any set of
+//! lattice-aligned focal patches at any sampling and field of view.
+//!
+//! `E(u, v) = sum_{x,y} P(x, y) exp(-2 pi i s (u x + v y))`, with `x, y` in D, `u, v` in
+//! lambda0/D and `s = lambda0/lambda`. The transform is separable: one product of the pupil
+//! with the union of all patches' columns, then one small product per patch. A plan holds
+//! the twiddle matrices for one (pupil grid, focal patches, wavelength) and is reused.
+
+use super::focal::FocalGrid;
+use super::grid::PupilGrid;
+use ndarray::{s, Array2};
+use num_complex::Complex64;
+use std::f64::consts::TAU;
+
+struct PatchPlan {
+    col_offset: usize,
+    /// `ny x N`: rows of the patch against pupil rows.
+    wy: Array2<Complex64>,
+}
+
+/// A cached matrix-Fourier-transform plan.
+pub struct Mft {
+    grids: Vec<FocalGrid>,
+    /// `N x Nu`: pupil columns against the union of patch columns.
+    wx_t: Array2<Complex64>,
+    patches: Vec<PatchPlan>,
+}
+
+fn twiddle(freq: f64, x: f64, scale: f64) -> Complex64 {
+    Complex64::from_polar(1.0, -TAU * scale * freq * x)
+}
+
+impl Mft {
+    /// Plans the transform from `pupil` to `grids` (all at one sampling q) at
+    /// `scale = lambda0 / lambda`.
+    pub fn new(pupil: &PupilGrid, grids: &[FocalGrid], scale: f64) -> Self {
+        assert!(!grids.is_empty(), "an MFT needs at least one focal patch");
+        let q = grids[0].q;
+        assert!(
+            grids.iter().all(|g| g.q == q),
+            "all patches share one sampling"
+        );
+        let mut cols: Vec<i64> = grids.iter().flat_map(|g| g.columns()).collect();
+        cols.sort_unstable();
+        cols.dedup();
+        let xs = pupil.coords();
+        let n = pupil.n();
+        let wx_t = Array2::from_shape_fn((n, cols.len()), |(ix, c)| {
+            twiddle(cols[c] as f64 / q, xs[ix], scale)
+        });
+        let patches = grids
+            .iter()
+            .map(|g| PatchPlan {
+                col_offset: cols.binary_search(&g.x0).expect("patch column in union"),
+                wy: Array2::from_shape_fn((g.ny, n), |(j, iy)| twiddle(g.v(j), xs[iy], scale)),
+            })
+            .collect();
+        Self {
+            grids: grids.to_vec(),
+            wx_t,
+            patches,
+        }
+    }
+
+    pub fn grids(&self) -> &[FocalGrid] {
+        &self.grids
+    }
+
+    /// The (unnormalised) focal field on every patch.
+    pub fn forward(&self, pupil_field: &Array2<Complex64>) -> Vec<Array2<Complex64>> {
+        let t = pupil_field.dot(&self.wx_t);
+        self.patches
+            .iter()
+            .zip(&self.grids)
+            .map(|(p, g)| {
+                let block = t.slice(s![.., p.col_offset..p.col_offset + g.nx]);
+                p.wy.dot(&block)
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn patches_equal_the_matching_part_of_a_full_grid() {
+        let pupil = PupilGrid::new(32);
+        let field = Array2::from_shape_fn((32, 32), |(y, x)| {
+            Complex64::from_polar(1.0, 0.1 * x as f64 - 0.05 * (y * y) as f64)
+        });
+        let full = FocalGrid::centred(3.0, 8.0);
+        let patch = FocalGrid::patch(3.0, (2.4, -1.7), 1.22);
+        let whole = &Mft::new(&pupil, &[full.clone()], 1.0).forward(&field)[0];
+        let part = &Mft::new(&pupil, &[FocalGrid::centred(3.0, 1.0), patch.clone()], 1.0)
+            .forward(&field)[1];
+        for j in 0..patch.ny {
+            for i in 0..patch.nx {
+                let (r, c) = full.index_of(patch.u(i), patch.v(j)).unwrap();
+                assert!((whole[[r, c]] - part[[j, i]]).norm() < 1e-9);
+            }
+        }
+    }
+}

@@ -1,0 +1,285 @@
+//! `cmws design build`: builds a sensor from its design file, calibrates it, and writes its
+//! FITS images, tables, pictures and `summary.json` into a staged output directory.
+
+use super::pictures::{psf_picture, pupil_picture};
+use crate::design::config::ReferenceKind;
+use crate::design::hologram;
+use crate::design::layout;
+use crate::design::sensor::NearbyTerm;
+use crate::design::{ConfigError, Design, Sensor};
+use crate::io::fits::{self, Key};
+use crate::io::table::{write_csv, write_parquet, Table};
+use crate::io::{atomic, IoError};
+use crate::optics::focal::FocalGrid;
+use crate::optics::metrics::strehl_at;
+use crate::sensing::ResponseMatrix;
+use ndarray::Array2;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// Why a build failed.
+#[derive(Debug, thiserror::Error)]
+pub enum BuildError {
+    #[error(transparent)]
+    Design(#[from] ConfigError),
+    #[error(transparent)]
+    Io(#[from] IoError),
+}
+
+/// What `summary.json` holds.
+#[derive(Debug, Serialize)]
+pub struct Summary {
+    pub cmws_version: &'static str,
+    pub design: String,
+    pub design_file: String,
+    pub wavelength_nm: f64,
+    pub grid_px: usize,
+    pub modes: Vec<String>,
+    /// Science-PSF peak relative to the hologram-free pupil's.
+    pub zeroth_order_transmission: f64,
+    /// `|<exp(i phi_h)>|^2` over the aperture: the same from the pupil alone.
+    pub zeroth_order_transmission_pupil: f64,
+    pub min_copy_separation_lod: f64,
+    pub mean_copy_peak: f64,
+    pub response_condition_number: f64,
+    pub response_inversion: &'static str,
+    pub response_singular_values: Vec<f64>,
+    pub reconstruction_reference: ReferenceKind,
+    pub calibration_amplitudes_rad: Vec<f64>,
+    pub calibration_propagations: usize,
+    pub a_c: Vec<f64>,
+    pub psf_sampling_px_per_lod: f64,
+    /// Higher-order / cross-term locations within `min_separation_lod` of a copy.
+    pub nearby_terms: Vec<NearbyTerm>,
+}
+
+/// Builds `design` into `out`; returns the summary and the committed directory.
+pub fn build(design: &Design, out: &Path) -> Result<(Summary, PathBuf), BuildError> {
+    let sensor = Sensor::build(design)?;
+    let stage = atomic::StagedDir::new(out)?;
+    log::info!(
+        "calibrating {} modes ({} propagations)",
+        sensor.basis.len(),
+        calibration_propagations(design)
+    );
+    let rm = sensor.calibrate();
+    let grid = sensor.picture_grid();
+    log::info!(
+        "focal plane {} x {} px at {} px per lambda/D",
+        grid.nx,
+        grid.ny,
+        grid.q
+    );
+    let psf = sensor.psf(None, &grid, true);
+    let nearby = sensor.nearby_terms();
+    warn_nearby(&nearby, design.min_separation_lod);
+    let summary = summarise(&sensor, &rm, &psf, &grid, nearby);
+
+    write_images(&sensor, &rm, &psf, &grid, &stage)?;
+    write_spots(&sensor, &stage)?;
+    write_response(&sensor, &rm, &stage)?;
+    pupil_picture(&sensor, &stage.path("pupil.png"))?;
+    psf_picture(
+        &sensor,
+        &psf,
+        &grid,
+        &format!("{}: PSF (log10, Strehl units)", design.name),
+        &stage.path("psf.png"),
+    )?;
+    let json = serde_json::to_string_pretty(&summary).expect("summary serialises");
+    atomic::write_file(&stage.path("summary.json"), json.as_bytes())?;
+    atomic::write_file(&stage.path("design.toml"), design.to_toml().as_bytes())?;
+    let dir = stage.commit()?;
+    Ok((summary, dir))
+}
+
+fn calibration_propagations(design: &Design) -> usize {
+    design.modes.len() * design.calibration_amplitudes_rad.len() + 1
+}
+
+fn warn_nearby(nearby: &[NearbyTerm], min_lod: f64) {
+    if let Some(worst) = nearby.first() {
+        log::warn!(
+            "{} higher-order/cross-term locations lie within {min_lod} lambda/D of a first-order copy; \
+             brightest: {} at ({:.1}, {:.1}) near {}, {:.2e} of a copy peak (all listed in summary.json)",
+            nearby.len(),
+            worst.term,
+            worst.x_lod,
+            worst.y_lod,
+            worst.nearest_copy,
+            worst.relative_to_copy_peak
+        );
+    }
+}
+
+fn summarise(
+    sensor: &Sensor,
+    rm: &ResponseMatrix,
+    psf: &Array2<f64>,
+    grid: &FocalGrid,
+    nearby: Vec<NearbyTerm>,
+) -> Summary {
+    let d = &sensor.design;
+    let mean_copy_peak = sensor
+        .copies
+        .iter()
+        .filter_map(|c| strehl_at(psf, grid, c.position_lod))
+        .sum::<f64>()
+        / sensor.copies.len() as f64;
+    Summary {
+        cmws_version: crate::VERSION,
+        design: d.name.clone(),
+        design_file: d.source.clone(),
+        wavelength_nm: d.wavelength_nm,
+        grid_px: d.grid_px,
+        modes: d.modes.iter().map(|m| m.to_string()).collect(),
+        zeroth_order_transmission: strehl_at(psf, grid, (0.0, 0.0)).expect("centred grid"),
+        zeroth_order_transmission_pupil: hologram::zeroth_order_transmission(
+            sensor.pupil_phase(),
+            &sensor.aperture,
+        ),
+        min_copy_separation_lod: layout::min_separation(&sensor.copies),
+        mean_copy_peak,
+        response_condition_number: rm.condition_number,
+        response_inversion: if rm.pseudo_inverse {
+            "pseudo-inverse"
+        } else {
+            "inverse"
+        },
+        response_singular_values: rm.singular_values.clone(),
+        reconstruction_reference: rm.reference,
+        calibration_amplitudes_rad: d.calibration_amplitudes_rad.clone(),
+        calibration_propagations: calibration_propagations(d),
+        a_c: rm.a_c.clone(),
+        psf_sampling_px_per_lod: grid.q,
+        nearby_terms: nearby,
+    }
+}
+
+fn design_keys(sensor: &Sensor) -> Vec<Key> {
+    vec![
+        Key::Str("DESIGN", sensor.design.name.clone(), "cmws design name"),
+        Key::Float(
+            "LAMBDA0",
+            sensor.design.wavelength_nm,
+            "design wavelength (nm)",
+        ),
+        Key::Int(
+            "NPUPIL",
+            sensor.design.grid_px as i64,
+            "pupil pixels across D",
+        ),
+        Key::Str("CMWSVER", crate::VERSION.to_string(), "cmws version"),
+    ]
+}
+
+fn write_images(
+    sensor: &Sensor,
+    rm: &ResponseMatrix,
+    psf: &Array2<f64>,
+    grid: &FocalGrid,
+    stage: &atomic::StagedDir,
+) -> Result<(), IoError> {
+    let mut keys = design_keys(sensor);
+    keys.push(Key::Str(
+        "BUNIT",
+        "rad".into(),
+        "phase in radians at LAMBDA0",
+    ));
+    fits::write_image(&stage.path("pupil_phase.fits"), sensor.pupil_phase(), &keys)?;
+    fits::write_image(
+        &stage.path("aperture.fits"),
+        &sensor.aperture,
+        &design_keys(sensor),
+    )?;
+    let mut mode_keys = design_keys(sensor);
+    mode_keys.push(Key::Str(
+        "MODES",
+        sensor
+            .design
+            .modes
+            .iter()
+            .map(|m| m.to_string())
+            .collect::<Vec<_>>()
+            .join(","),
+        "one plane per sensed mode",
+    ));
+    fits::write_cube(&stage.path("modes.fits"), sensor.basis.maps(), &mode_keys)?;
+    let n = rm.g.len();
+    let g = Array2::from_shape_fn((n, n), |(i, j)| rm.g[i][j]);
+    let mut g_keys = design_keys(sensor);
+    g_keys.push(Key::Str(
+        "AXES",
+        "row i: sensor mode, col j: input mode".into(),
+        "G_ij = dI_i/da_j per rad",
+    ));
+    g_keys.push(Key::Float(
+        "CONDNUM",
+        rm.condition_number,
+        "condition number of G",
+    ));
+    fits::write_image(&stage.path("response_matrix.fits"), &g, &g_keys)?;
+    let mut psf_keys = design_keys(sensor);
+    let centre = -grid.x0 as f64 + 1.0;
+    psf_keys.extend([
+        Key::Str("BUNIT", "Strehl".into(), "peak of hologram-free PSF = 1"),
+        Key::Float("SAMPLING", grid.q, "pixels per lambda0/D"),
+        Key::Str("CTYPE1", "U_LOD".into(), "focal x in lambda0/D"),
+        Key::Str("CTYPE2", "V_LOD".into(), "focal y in lambda0/D"),
+        Key::Float("CRPIX1", centre, "optical axis (1-based pixel)"),
+        Key::Float(
+            "CRPIX2",
+            -grid.y0 as f64 + 1.0,
+            "optical axis (1-based pixel)",
+        ),
+        Key::Float("CRVAL1", 0.0, ""),
+        Key::Float("CRVAL2", 0.0, ""),
+        Key::Float("CDELT1", 1.0 / grid.q, "lambda0/D per pixel"),
+        Key::Float("CDELT2", 1.0 / grid.q, "lambda0/D per pixel"),
+    ]);
+    fits::write_image(&stage.path("psf.fits"), psf, &psf_keys)
+}
+
+fn write_spots(sensor: &Sensor, stage: &atomic::StagedDir) -> Result<(), IoError> {
+    let d = &sensor.design;
+    let c = &sensor.copies;
+    let mut df = Table::new()
+        .i64(
+            "mode",
+            c.iter()
+                .map(|c| d.modes[c.mode].number(c.mode + 1) as i64)
+                .collect(),
+        )
+        .str(
+            "mode_name",
+            c.iter().map(|c| d.modes[c.mode].to_string()).collect(),
+        )
+        .i64("sign", c.iter().map(|c| c.sign as i64).collect())
+        .f64("x_lod", c.iter().map(|c| c.position_lod.0).collect())
+        .f64("y_lod", c.iter().map(|c| c.position_lod.1).collect())
+        .f64(
+            "bias_rad",
+            c.iter()
+                .map(|c| c.sign as f64 * d.biases_rad[c.mode])
+                .collect(),
+        )
+        .frame();
+    write_csv(&mut df, &stage.path("spots.csv"))?;
+    write_parquet(&mut df, &stage.path("spots.parquet"))
+}
+
+fn write_response(
+    sensor: &Sensor,
+    rm: &ResponseMatrix,
+    stage: &atomic::StagedDir,
+) -> Result<(), IoError> {
+    let ids = sensor.basis.ids();
+    let mut t = Table::new().str("mode", ids.iter().map(|m| m.label()).collect());
+    for (j, id) in ids.iter().enumerate() {
+        t = t.f64(
+            &format!("a_{}", id.label()),
+            rm.g.iter().map(|row| row[j]).collect(),
+        );
+    }
+    write_csv(&mut t.frame(), &stage.path("response_matrix.csv"))
+}

@@ -1,0 +1,117 @@
+//! Response curves (paper Fig. 2): the calibrated estimate of every sensed mode while one
+//! mode alone is aberrated over a range of amplitudes.
+
+use crate::design::Sensor;
+use crate::io::table::{write_csv, Table};
+use crate::io::IoError;
+use crate::report::plots::{line_plot, LinePlot, Series};
+use crate::sensing::ResponseMatrix;
+use plotters::style::RGBColor;
+use rayon::prelude::*;
+use std::path::Path;
+
+/// `estimates[p][k]`: estimate of mode `k` at amplitude `amplitudes[p]` of mode `mode`.
+pub struct ResponseCurve {
+    pub mode: usize,
+    pub amplitudes: Vec<f64>,
+    pub estimates: Vec<Vec<f64>>,
+}
+
+/// Computes the curve in parallel; `tick` is called once per amplitude.
+pub fn compute(
+    sensor: &Sensor,
+    rm: &ResponseMatrix,
+    mode: usize,
+    amplitudes: &[f64],
+    tick: &(dyn Fn() + Sync),
+) -> ResponseCurve {
+    let n = sensor.basis.len();
+    let estimates = amplitudes
+        .par_iter()
+        .map(|&a| {
+            let mut c = vec![0.0; n];
+            c[mode] = a;
+            let est = rm.reconstruct(&sensor.metric_for_modes(&c));
+            tick();
+            est
+        })
+        .collect();
+    ResponseCurve {
+        mode,
+        amplitudes: amplitudes.to_vec(),
+        estimates,
+    }
+}
+
+/// Writes the CSV: `amplitude`, then `a_<j>` per sensed mode (radians RMS).
+pub fn write_table(sensor: &Sensor, curve: &ResponseCurve, path: &Path) -> Result<(), IoError> {
+    let mut t = Table::new().f64("amplitude", curve.amplitudes.clone());
+    for (k, id) in sensor.basis.ids().iter().enumerate() {
+        t = t.f64(
+            &format!("a_{}", id.label()),
+            curve.estimates.iter().map(|e| e[k]).collect(),
+        );
+    }
+    write_csv(&mut t.frame(), path)
+}
+
+/// The Fig. 2 picture: the 1:1 line, the aberrated mode in colour, the others in grey.
+pub fn write_plot(sensor: &Sensor, curve: &ResponseCurve, path: &Path) -> Result<(), IoError> {
+    let (a0, a1) = (
+        curve.amplitudes[0],
+        *curve.amplitudes.last().expect("non-empty"),
+    );
+    let (lo, hi) = (a0.min(a1), a0.max(a1));
+    let est_range = curve
+        .estimates
+        .iter()
+        .flatten()
+        .fold((lo, hi), |(l, h), &v| (l.min(v), h.max(v)));
+    let pad = 0.05 * (est_range.1 - est_range.0).max(1e-3);
+    let ids = sensor.basis.ids();
+    let mut series = vec![Series {
+        name: Some("1:1".into()),
+        points: vec![(lo, lo), (hi, hi)],
+        color: RGBColor(200, 30, 30),
+        width: 2,
+        dashed: true,
+    }];
+    for (k, id) in ids.iter().enumerate().filter(|(k, _)| *k != curve.mode) {
+        series.push(Series {
+            name: (k == usize::from(curve.mode == 0)).then(|| "other modes".into()),
+            points: curve
+                .amplitudes
+                .iter()
+                .zip(&curve.estimates)
+                .map(|(a, e)| (*a, e[k]))
+                .collect(),
+            color: RGBColor(150, 150, 150),
+            width: 1,
+            dashed: false,
+        });
+        let _ = id;
+    }
+    series.push(Series {
+        name: Some(format!("{} (aberrated)", ids[curve.mode])),
+        points: curve
+            .amplitudes
+            .iter()
+            .zip(&curve.estimates)
+            .map(|(a, e)| (*a, e[curve.mode]))
+            .collect(),
+        color: RGBColor(30, 90, 200),
+        width: 3,
+        dashed: false,
+    });
+    line_plot(
+        path,
+        &LinePlot {
+            title: format!("{}: response to {}", sensor.design.name, ids[curve.mode]),
+            x_label: format!("input a[{}] (rad RMS)", ids[curve.mode]),
+            y_label: "calibrated estimate (rad RMS)".into(),
+            x_range: (lo, hi),
+            y_range: (est_range.0 - pad, est_range.1 + pad),
+            series,
+        },
+    )
+}
