@@ -19,6 +19,7 @@ pub mod optics;
 pub mod products;
 pub mod report;
 pub mod sensing;
+pub mod sim;
 
 /// The cmws version recorded in every product.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");

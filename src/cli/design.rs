@@ -1,6 +1,6 @@
 //! `cmws design build DESIGN.toml --out DIR`.
 
-use super::Context;
+use super::{progress, Context};
 use crate::design::Design;
 use crate::products::design_build;
 use clap::{Args, Subcommand};
@@ -24,11 +24,31 @@ enum DesignCommand {
     },
 }
 
-pub fn run(args: DesignArgs, _ctx: &Context) -> anyhow::Result<()> {
+pub fn run(args: DesignArgs, ctx: &Context) -> anyhow::Result<()> {
     match args.command {
         DesignCommand::Build { design, out } => {
             let d = Design::from_file(&design)?;
-            let (summary, dir) = design_build::build(&d, &out)?;
+            let total = d.app.as_ref().map_or(0, |a| a.iterations) as u64;
+            let pb = progress::bar(total, "APP design", ctx.progress && total > 0);
+            let (summary, dir) = design_build::build(&d, &out, &mut |it| {
+                pb.set_position(it.iteration as u64 + 1);
+                pb.set_message(format!("APP {:.1e}", it.mean_contrast));
+                log::debug!(
+                    "APP iteration {}: mean contrast {:.3e}",
+                    it.iteration,
+                    it.mean_contrast
+                );
+            })?;
+            pb.finish_and_clear();
+            if let (Some(a), Some(c)) = (
+                summary.dark_hole_mean_contrast_app,
+                summary.dark_hole_mean_contrast_cmws,
+            ) {
+                println!(
+                    "{}: mean dark-hole contrast {a:.2e} (APP alone), {c:.2e} (with hologram)",
+                    summary.design
+                );
+            }
             println!(
                 "{}: zeroth-order transmission {:.3}, min copy separation {:.2} lambda/D, response condition number {:.2} -> {}",
                 summary.design,

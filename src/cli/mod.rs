@@ -1,6 +1,9 @@
 //! The `cmws` command line: global options, logging, thread pool, and one module per
 //! subcommand. Exit codes: 0 success, 2 bad input (design file, arguments), 1 anything else.
 
+mod args;
+mod closed_loop;
+mod convergence_map;
 mod design;
 mod progress;
 mod response_curve;
@@ -33,6 +36,10 @@ enum Command {
     Design(design::DesignArgs),
     /// Calibrated response of every sensed mode while one mode is aberrated (paper Fig. 2).
     ResponseCurve(response_curve::ResponseCurveArgs),
+    /// Idealised closed loop with a perfect deformable mirror (paper Fig. 5).
+    ClosedLoop(closed_loop::ClosedLoopArgs),
+    /// Closed loops over a grid of initial amplitudes and gains (paper Fig. 6).
+    ConvergenceMap(convergence_map::ConvergenceMapArgs),
 }
 
 /// Bad input from the command line (as opposed to a failure while running).
@@ -69,6 +76,8 @@ pub fn main() -> i32 {
     let result = match cli.command {
         Command::Design(a) => design::run(a, &ctx),
         Command::ResponseCurve(a) => response_curve::run(a, &ctx),
+        Command::ClosedLoop(a) => closed_loop::run(a, &ctx),
+        Command::ConvergenceMap(a) => convergence_map::run(a, &ctx),
     };
     match result {
         Ok(()) => {

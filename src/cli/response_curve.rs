@@ -1,5 +1,6 @@
 //! `cmws response-curve DESIGN.toml --mode J --amplitudes A0:A1:N --out curve.csv [--plot curve.png]`.
 
+use super::args::{parse_range, Range};
 use super::{progress, Context, UsageError};
 use crate::design::{Design, Sensor};
 use crate::products::response_curve;
@@ -14,7 +15,7 @@ pub struct ResponseCurveArgs {
     #[arg(long)]
     mode: String,
     /// Amplitude range in radians RMS, `A0:A1:N` (N >= 2 evenly spaced values).
-    #[arg(long, value_parser = parse_range)]
+    #[arg(long, value_parser = parse_range, allow_hyphen_values = true)]
     amplitudes: Range,
     /// Output CSV: `amplitude`, then `a_<j>` for every sensed mode.
     #[arg(long)]
@@ -22,42 +23,6 @@ pub struct ResponseCurveArgs {
     /// Optional picture (PNG, or SVG by extension).
     #[arg(long)]
     plot: Option<PathBuf>,
-}
-
-/// `A0:A1:N`.
-#[derive(Debug, Clone)]
-pub struct Range {
-    pub start: f64,
-    pub end: f64,
-    pub count: usize,
-}
-
-impl Range {
-    pub fn values(&self) -> Vec<f64> {
-        (0..self.count)
-            .map(|i| self.start + (self.end - self.start) * i as f64 / (self.count - 1) as f64)
-            .collect()
-    }
-}
-
-/// Parses `A0:A1:N`.
-pub fn parse_range(s: &str) -> Result<Range, String> {
-    let parts: Vec<&str> = s.split(':').collect();
-    let [a, b, n] = parts.as_slice() else {
-        return Err(format!("`{s}` is not A0:A1:N"));
-    };
-    let num = |t: &str| t.trim().parse::<f64>().ok().filter(|v| v.is_finite());
-    let (Some(start), Some(end)) = (num(a), num(b)) else {
-        return Err(format!("`{s}`: A0 and A1 must be finite numbers"));
-    };
-    let count = n
-        .trim()
-        .parse::<usize>()
-        .map_err(|_| format!("`{s}`: N must be a whole number"))?;
-    if count < 2 || start == end {
-        return Err(format!("`{s}`: needs N >= 2 and A0 != A1"));
-    }
-    Ok(Range { start, end, count })
 }
 
 pub fn run(args: ResponseCurveArgs, ctx: &Context) -> anyhow::Result<()> {
@@ -92,20 +57,4 @@ pub fn run(args: ResponseCurveArgs, ctx: &Context) -> anyhow::Result<()> {
         args.out.display()
     );
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn ranges_parse_and_reject_nonsense() {
-        assert_eq!(
-            parse_range("-1:1:5").unwrap().values(),
-            vec![-1.0, -0.5, 0.0, 0.5, 1.0]
-        );
-        for bad in ["1:2", "a:1:3", "0:1:1", "0:0:4", "0:1:x", "0:inf:3"] {
-            assert!(parse_range(bad).is_err(), "{bad}");
-        }
-    }
 }

@@ -2,6 +2,7 @@
 //! [`Design`]. Unknown keys are errors (`deny_unknown_fields`); every unit is in the key's
 //! name; every error names the file, the key and the offending value.
 
+use super::app::AppSpec;
 use crate::optics::aperture::{Stop, Telescope};
 use crate::optics::modes::ModeId;
 use crate::optics::zernike;
@@ -49,6 +50,42 @@ struct RawDesign {
     calibration: RawCalibration,
     #[serde(default)]
     picture: RawPicture,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    app: Option<RawApp>,
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+struct RawApp {
+    inner_lod: f64,
+    outer_lod: f64,
+    opening_deg: f64,
+    #[serde(default = "default_orientation")]
+    orientation_deg: f64,
+    #[serde(default = "default_target")]
+    target_contrast: f64,
+    #[serde(default = "default_app_iterations")]
+    iterations: usize,
+    #[serde(default = "default_relaxation")]
+    relaxation: f64,
+    #[serde(default = "default_app_q")]
+    sampling_px_per_lod: f64,
+}
+
+fn default_orientation() -> f64 {
+    90.0
+}
+fn default_target() -> f64 {
+    1e-6
+}
+fn default_app_iterations() -> usize {
+    500
+}
+fn default_relaxation() -> f64 {
+    0.5
+}
+fn default_app_q() -> f64 {
+    3.0
 }
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
@@ -260,6 +297,8 @@ pub struct Design {
     pub condition_limit: f64,
     pub picture_sampling_px_per_lod: f64,
     pub picture_half_width_lod: Option<f64>,
+    /// The APP coronagraph multiplexed with the hologram, if any.
+    pub app: Option<AppSpec>,
     raw: RawDesign,
 }
 
@@ -444,6 +483,7 @@ impl Design {
             Some(q) => c.positive("picture.sampling_px_per_lod", q)?,
             None => sampling,
         };
+        let app = raw.app.as_ref().map(|a| Self::app(&c, a)).transpose()?;
         let picture_half_width_lod = pic
             .half_width_lod
             .map(|w| c.positive("picture.half_width_lod", w))
@@ -469,7 +509,47 @@ impl Design {
             condition_limit,
             picture_sampling_px_per_lod: picture_sampling,
             picture_half_width_lod,
+            app,
             raw,
+        })
+    }
+
+    fn app(c: &Checker<'_>, a: &RawApp) -> Result<AppSpec, ConfigError> {
+        let inner_lod = c.positive("app.inner_lod", a.inner_lod)?;
+        let outer_lod = c.positive("app.outer_lod", a.outer_lod)?;
+        if outer_lod <= inner_lod {
+            return Err(c.invalid("app.outer_lod", outer_lod, "must exceed app.inner_lod"));
+        }
+        let opening_deg = c.positive("app.opening_deg", a.opening_deg)?;
+        if opening_deg > 360.0 {
+            return Err(c.invalid("app.opening_deg", opening_deg, "must be at most 360"));
+        }
+        if !(1..=100_000).contains(&a.iterations) {
+            return Err(c.invalid(
+                "app.iterations",
+                a.iterations,
+                "must be between 1 and 100000",
+            ));
+        }
+        if !(a.relaxation.is_finite() && (0.0..2.0).contains(&a.relaxation)) {
+            return Err(c.invalid("app.relaxation", a.relaxation, "must be in [0, 2)"));
+        }
+        let q = c.positive("app.sampling_px_per_lod", a.sampling_px_per_lod)?;
+        if q > 32.0 {
+            return Err(c.invalid("app.sampling_px_per_lod", q, "must be at most 32"));
+        }
+        if !a.orientation_deg.is_finite() {
+            return Err(c.invalid("app.orientation_deg", a.orientation_deg, "must be finite"));
+        }
+        Ok(AppSpec {
+            inner_lod,
+            outer_lod,
+            opening_deg,
+            orientation_deg: a.orientation_deg,
+            target_contrast: c.positive("app.target_contrast", a.target_contrast)?,
+            iterations: a.iterations,
+            relaxation: a.relaxation,
+            sampling_px_per_lod: q,
         })
     }
 

@@ -1,6 +1,7 @@
 //! The assembled sensor model: aperture, orthonormal sensing basis, copy layout (checked),
 //! binary hologram, optional coronagraph phase (the APP hook), photometry and calibration.
 
+use super::app::{self, App, AppIteration};
 use super::config::{ApertureSpec, ConfigError, Design, ReferenceKind};
 use super::hologram;
 use super::layout::{self, Copy};
@@ -34,6 +35,17 @@ pub struct NearbyTerm {
     pub psf_intensity_at_location: f64,
 }
 
+/// Which pupil optics a PSF is computed through.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Optics {
+    /// The bare aperture (the Strehl reference).
+    None,
+    /// The coronagraph alone (no hologram).
+    Coronagraph,
+    /// Hologram and coronagraph: the sensor.
+    Full,
+}
+
 /// A built sensor.
 pub struct Sensor {
     pub design: Design,
@@ -48,12 +60,21 @@ pub struct Sensor {
     photometry: Photometry,
     band: Band,
     unbiased_scale: f64,
+    app: Option<App>,
 }
 
 impl Sensor {
     /// Builds the optics of a design and checks its layout; a copy closer than
     /// `min_separation_lod` to another copy or the zeroth order is an error naming the pairs.
     pub fn build(design: &Design) -> Result<Self, ConfigError> {
+        Self::build_reporting(design, &mut |_| {})
+    }
+
+    /// As [`Sensor::build`], reporting every APP-optimisation iteration to `report`.
+    pub fn build_reporting(
+        design: &Design,
+        report: &mut dyn FnMut(&AppIteration),
+    ) -> Result<Self, ConfigError> {
         let grid = PupilGrid::new(design.grid_px);
         let ap = match &design.aperture {
             ApertureSpec::Circular => aperture::circular(&grid),
@@ -118,8 +139,14 @@ impl Sensor {
             photometry,
             band,
             unbiased_scale: 1.0,
+            app: None,
         };
         sensor.update_unbiased_scale();
+        if let Some(spec) = &design.app {
+            let app = app::design(&grid, &sensor.aperture, spec, report);
+            sensor = sensor.with_coronagraph(app.phase.clone());
+            sensor.app = Some(app);
+        }
         Ok(sensor)
     }
 
@@ -130,6 +157,11 @@ impl Sensor {
         self.coronagraph = Some(phi_c);
         self.update_unbiased_scale();
         self
+    }
+
+    /// The optimised APP (phase and per-iteration contrast), for designs with one.
+    pub fn app(&self) -> Option<&App> {
+        self.app.as_ref()
     }
 
     pub fn coronagraph(&self) -> Option<&Array2<f64>> {
@@ -176,8 +208,12 @@ impl Sensor {
 
     /// The metric vector `I_k` for an aberration.
     pub fn metric(&self, opd_rad: Option<&Array2<f64>>) -> Vec<f64> {
-        let f = self.fluxes(opd_rad);
-        normalised_difference(&f, self.design.metric, f.zeroth * self.unbiased_scale)
+        self.metric_from_fluxes(&self.fluxes(opd_rad))
+    }
+
+    /// The metric vector from measured fluxes.
+    pub fn metric_from_fluxes(&self, f: &Fluxes) -> Vec<f64> {
+        normalised_difference(f, self.design.metric, f.zeroth * self.unbiased_scale)
     }
 
     /// The metric for an aberration made of sensed modes.
@@ -204,13 +240,12 @@ impl Sensor {
         .run(|c| self.metric_for_modes(c))
     }
 
-    /// The focal-plane intensity (Strehl units) on `focal`, with or without the hologram
-    /// (and coronagraph).
+    /// The focal-plane intensity (Strehl units) on `focal` through the chosen pupil optics.
     pub fn psf(
         &self,
         opd_rad: Option<&Array2<f64>>,
         focal: &FocalGrid,
-        with_optics: bool,
+        optics: Optics,
     ) -> Array2<f64> {
         let p = Propagator::new(
             self.grid,
@@ -218,7 +253,11 @@ impl Sensor {
             std::slice::from_ref(focal),
             self.band.clone(),
         );
-        let geometric = with_optics.then_some(&self.geometric);
+        let geometric = match optics {
+            Optics::Full => Some(&self.geometric),
+            Optics::Coronagraph => self.coronagraph.as_ref(),
+            Optics::None => None,
+        };
         p.intensity(PupilPhase { geometric, opd_rad }).remove(0)
     }
 

@@ -78,11 +78,54 @@ impl Mft {
             })
             .collect()
     }
+
+    /// The adjoint (conjugate transpose) of [`Mft::forward`]: `sum_p Wy_p^H E_p Wx_p^H`,
+    /// the unnormalised inverse transform restricted to the patches.
+    pub fn adjoint(&self, fields: &[Array2<Complex64>]) -> Array2<Complex64> {
+        let n = self.wx_t.nrows();
+        let mut t = Array2::<Complex64>::zeros((n, self.wx_t.ncols()));
+        for ((p, g), e) in self.patches.iter().zip(&self.grids).zip(fields) {
+            let block = p.wy.t().mapv(|c| c.conj()).dot(e);
+            let mut dst = t.slice_mut(s![.., p.col_offset..p.col_offset + g.nx]);
+            dst += &block;
+        }
+        t.dot(&self.wx_t.t().mapv(|c| c.conj()))
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn adjoint_satisfies_the_inner_product_identity() {
+        let pupil = PupilGrid::new(24);
+        let grids = [
+            FocalGrid::centred(2.0, 3.0),
+            FocalGrid::patch(2.0, (5.0, 1.0), 1.0),
+        ];
+        let mft = Mft::new(&pupil, &grids, 0.9);
+        let x = Array2::from_shape_fn((24, 24), |(y, x)| {
+            Complex64::new((x * y) as f64 % 7.0, x as f64 - 3.0)
+        });
+        let ys: Vec<Array2<Complex64>> = grids
+            .iter()
+            .map(|g| {
+                Array2::from_shape_fn((g.ny, g.nx), |(j, i)| {
+                    Complex64::new(i as f64 - 1.0, (j * i) as f64 % 3.0)
+                })
+            })
+            .collect();
+        let fx = mft.forward(&x);
+        let lhs: Complex64 = fx
+            .iter()
+            .zip(&ys)
+            .map(|(a, b)| (a * &b.mapv(|c| c.conj())).sum())
+            .sum();
+        let rhs: Complex64 = (&x * &mft.adjoint(&ys).mapv(|c| c.conj())).sum();
+        // <F x, y> = <x, F^H y>: equal to rounding
+        assert!((lhs - rhs).norm() < 1e-9 * lhs.norm());
+    }
 
     #[test]
     fn patches_equal_the_matching_part_of_a_full_grid() {

@@ -1,12 +1,14 @@
 //! `cmws design build`: builds a sensor from its design file, calibrates it, and writes its
 //! FITS images, tables, pictures and `summary.json` into a staged output directory.
 
+use super::contrast;
 use super::pictures::{psf_picture, pupil_picture};
+use crate::design::app::{App, AppIteration};
 use crate::design::config::ReferenceKind;
 use crate::design::hologram;
 use crate::design::layout;
 use crate::design::sensor::NearbyTerm;
-use crate::design::{ConfigError, Design, Sensor};
+use crate::design::{ConfigError, Design, Optics, Sensor};
 use crate::io::fits::{self, Key};
 use crate::io::table::{write_csv, write_parquet, Table};
 use crate::io::{atomic, IoError};
@@ -49,13 +51,26 @@ pub struct Summary {
     pub calibration_propagations: usize,
     pub a_c: Vec<f64>,
     pub psf_sampling_px_per_lod: f64,
+    /// Mean dark-hole contrast of the APP alone (designs with an APP).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dark_hole_mean_contrast_app: Option<f64>,
+    /// The same with the hologram multiplexed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dark_hole_mean_contrast_cmws: Option<f64>,
+    /// APP optimisation: iterations run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub app_iterations: Option<usize>,
     /// Higher-order / cross-term locations within `min_separation_lod` of a copy.
     pub nearby_terms: Vec<NearbyTerm>,
 }
 
 /// Builds `design` into `out`; returns the summary and the committed directory.
-pub fn build(design: &Design, out: &Path) -> Result<(Summary, PathBuf), BuildError> {
-    let sensor = Sensor::build(design)?;
+pub fn build(
+    design: &Design,
+    out: &Path,
+    app_progress: &mut dyn FnMut(&AppIteration),
+) -> Result<(Summary, PathBuf), BuildError> {
+    let sensor = Sensor::build_reporting(design, app_progress)?;
     let stage = atomic::StagedDir::new(out)?;
     log::info!(
         "calibrating {} modes ({} propagations)",
@@ -70,10 +85,28 @@ pub fn build(design: &Design, out: &Path) -> Result<(Summary, PathBuf), BuildErr
         grid.ny,
         grid.q
     );
-    let psf = sensor.psf(None, &grid, true);
+    let psf = sensor.psf(None, &grid, Optics::Full);
     let nearby = sensor.nearby_terms();
     warn_nearby(&nearby, design.min_separation_lod);
-    let summary = summarise(&sensor, &rm, &psf, &grid, nearby);
+    let mut summary = summarise(&sensor, &rm, &psf, &grid, nearby);
+    if let (Some(spec), Some(app)) = (&design.app, sensor.app()) {
+        let c = contrast::measure(&sensor, spec, None);
+        summary.dark_hole_mean_contrast_app = Some(c.mean_app);
+        summary.dark_hole_mean_contrast_cmws = Some(c.mean_cmws);
+        summary.app_iterations = Some(app.history.len());
+        fits::write_image(
+            &stage.path("app_phase.fits"),
+            &app.phase,
+            &design_keys(&sensor),
+        )?;
+        contrast::write_table(&c, &stage.path("contrast.csv"))?;
+        contrast::write_plot(
+            &c,
+            &format!("{}: dark-hole contrast", design.name),
+            &stage.path("contrast.png"),
+        )?;
+        write_app_history(app, &stage.path("app_iterations.csv"))?;
+    }
 
     write_images(&sensor, &rm, &psf, &grid, &stage)?;
     write_spots(&sensor, &stage)?;
@@ -152,6 +185,9 @@ fn summarise(
         calibration_propagations: calibration_propagations(d),
         a_c: rm.a_c.clone(),
         psf_sampling_px_per_lod: grid.q,
+        dark_hole_mean_contrast_app: None,
+        dark_hole_mean_contrast_cmws: None,
+        app_iterations: None,
         nearby_terms: nearby,
     }
 }
@@ -238,6 +274,17 @@ fn write_images(
         Key::Float("CDELT2", 1.0 / grid.q, "lambda0/D per pixel"),
     ]);
     fits::write_image(&stage.path("psf.fits"), psf, &psf_keys)
+}
+
+fn write_app_history(app: &App, path: &Path) -> Result<(), IoError> {
+    let h = &app.history;
+    let mut df = Table::new()
+        .i64("iteration", h.iter().map(|s| s.iteration as i64).collect())
+        .f64("mean_contrast", h.iter().map(|s| s.mean_contrast).collect())
+        .f64("std_contrast", h.iter().map(|s| s.std_contrast).collect())
+        .f64("peak", h.iter().map(|s| s.peak).collect())
+        .frame();
+    write_csv(&mut df, path)
 }
 
 fn write_spots(sensor: &Sensor, stage: &atomic::StagedDir) -> Result<(), IoError> {

@@ -27,6 +27,7 @@ mod tests {
             plus: vec![3.0, 1.0],
             minus: vec![1.0, 1.0],
             zeroth: 10.0,
+            zeroth_peak: 1.0,
         };
         assert_eq!(
             normalised_difference(&f, MetricKind::TypeB, 0.0),

@@ -17,6 +17,9 @@ pub struct Fluxes {
     pub minus: Vec<f64>,
     /// The zeroth-order (science) PSF core.
     pub zeroth: f64,
+    /// The zeroth-order intensity on axis (Strehl units): the science PSF's Strehl ratio
+    /// times the zeroth-order transmission.
+    pub zeroth_peak: f64,
 }
 
 /// Photometric apertures at fixed focal positions, with a propagator that evaluates only
@@ -25,6 +28,7 @@ pub struct Photometry {
     propagator: Propagator,
     weights: Vec<Array2<f64>>,
     n_modes: usize,
+    axis: (usize, usize),
 }
 
 impl Photometry {
@@ -48,7 +52,11 @@ impl Photometry {
             .zip(&all)
             .map(|(g, &c)| g.disc_weights(c, radius_lod, DISC_SUBSAMPLING) * g.pixel_area())
             .collect();
+        let axis = patches[centres.len()]
+            .index_of(0.0, 0.0)
+            .expect("zeroth-order patch holds the axis");
         Self {
+            axis,
             propagator: make(&patches),
             weights,
             n_modes: centres.len() / 2,
@@ -79,6 +87,7 @@ impl Photometry {
             plus: (0..self.n_modes).map(|k| flux[2 * k]).collect(),
             minus: (0..self.n_modes).map(|k| flux[2 * k + 1]).collect(),
             zeroth: flux[2 * self.n_modes],
+            zeroth_peak: patches[2 * self.n_modes][self.axis],
         }
     }
 }

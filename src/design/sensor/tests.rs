@@ -18,7 +18,7 @@ fn zernike6() -> Sensor {
 #[test]
 fn zeroth_order_transmission_is_one_half_at_s_pi_over_2() {
     let s = zernike6();
-    let psf = s.psf(None, &FocalGrid::centred(4.0, 0.5), true);
+    let psf = s.psf(None, &FocalGrid::centred(4.0, 0.5), Optics::Full);
     let t = psf[[2, 2]];
     // the bound; cos^2(s/2) = 0.5 for an exactly half-filled grating
     assert!((t - 0.50).abs() < 0.02, "zeroth-order transmission {t}");
@@ -76,7 +76,7 @@ fn defocus_response_is_linear_then_saturates_and_turns_over_near_2b() {
 /// aberrated PSF.
 fn compactness(s: &Sensor, opd: Option<&Array2<f64>>, centre: (f64, f64), optics: bool) -> f64 {
     let g = FocalGrid::patch(8.0, centre, 2.0);
-    let psf = s.psf(opd, &g, optics);
+    let psf = s.psf(opd, &g, if optics { Optics::Full } else { Optics::None });
     let peak = psf.iter().copied().fold(0.0, f64::max);
     peak / disc_flux(&psf, &g, centre, 1.22)
 }

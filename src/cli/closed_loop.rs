@@ -1,0 +1,103 @@
+//! `cmws closed-loop DESIGN.toml --amplitude A --gain G [--iterations 20] [--seed S | --signs ..] --out DIR`.
+
+use super::args::{build_sensor, parse_signs, resolve_signs};
+use super::{Context, UsageError};
+use crate::io::atomic::{self, StagedDir};
+use crate::products::closed_loop;
+use crate::sim::closed_loop as sim;
+use clap::Args;
+use std::path::PathBuf;
+
+#[derive(Debug, Args)]
+pub struct ClosedLoopArgs {
+    /// The design file (TOML).
+    design: PathBuf,
+    /// Initial aberration per mode (radians RMS).
+    #[arg(long)]
+    amplitude: f64,
+    /// Loop gain.
+    #[arg(long)]
+    gain: f64,
+    /// Iterations to run.
+    #[arg(long, default_value_t = 20)]
+    iterations: usize,
+    /// Draw the per-mode signs from this seed (default: all positive).
+    #[arg(long, conflicts_with = "signs")]
+    seed: Option<u64>,
+    /// Explicit per-mode signs, e.g. `+,-,+,+,-,-`.
+    #[arg(long, value_parser = parse_signs, allow_hyphen_values = true)]
+    signs: Option<Vec<f64>>,
+    /// Output directory.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+/// Rejects non-finite or out-of-range loop settings.
+pub fn check_loop(amplitude: f64, gain: f64, iterations: usize) -> Result<(), UsageError> {
+    if !amplitude.is_finite() || amplitude < 0.0 {
+        return Err(UsageError(format!(
+            "--amplitude {amplitude}: must be a finite, non-negative number of radians"
+        )));
+    }
+    if !gain.is_finite() || gain <= 0.0 || gain > 2.0 {
+        return Err(UsageError(format!("--gain {gain}: must be in (0, 2]")));
+    }
+    if iterations == 0 || iterations > 10_000 {
+        return Err(UsageError(format!(
+            "--iterations {iterations}: must be between 1 and 10000"
+        )));
+    }
+    Ok(())
+}
+
+pub fn run(args: ClosedLoopArgs, ctx: &Context) -> anyhow::Result<()> {
+    check_loop(args.amplitude, args.gain, args.iterations)?;
+    let sensor = build_sensor(&args.design, ctx.progress)?;
+    let signs = resolve_signs(args.signs, args.seed, sensor.basis.len())?;
+    let rm = sensor.calibrate();
+    let run = sim::run(
+        &sensor,
+        &rm,
+        &sim::equal_amplitudes(args.amplitude, &signs),
+        args.gain,
+        args.iterations,
+    );
+    let stage = StagedDir::new(&args.out)?;
+    closed_loop::write_loop_table(&sensor, &run, &stage)?;
+    closed_loop::write_loop_pictures(&sensor, &run, &stage)?;
+    let summary = serde_json::json!({
+        "cmws_version": crate::VERSION,
+        "design": sensor.design.name,
+        "amplitude_per_mode_rad": args.amplitude,
+        "gain": args.gain,
+        "iterations": args.iterations,
+        "signs": signs,
+        "seed": args.seed,
+        "initial_residual_rms": run.steps[0].residual_rms,
+        "converged_at": run.converged_at,
+        "final_residual_rms": run.final_residual(),
+        "final_strehl": run.steps.last().map(|s| s.strehl),
+        "reconstruction_reference": rm.reference,
+    });
+    atomic::write_file(
+        &stage.path("loop.json"),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
+    let dir = stage.commit()?;
+    match run.converged_at {
+        Some(i) => println!(
+            "{}: converged at iteration {i}; final residual {:.2e} rad -> {}",
+            sensor.design.name,
+            run.final_residual(),
+            dir.display()
+        ),
+        None => println!(
+            "{}: not converged in {} iterations; final residual {:.2e} rad -> {}",
+            sensor.design.name,
+            args.iterations,
+            run.final_residual(),
+            dir.display()
+        ),
+    }
+    Ok(())
+}

@@ -1,0 +1,5 @@
+//! Simulations built on the sensor model: the idealised closed loop of paper Sec. 3 and its
+//! convergence map.
+
+pub mod closed_loop;
+pub mod convergence;

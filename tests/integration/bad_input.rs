@@ -1,0 +1,86 @@
+//! Broken design files: a clear message naming the key or pair and the value, exit code 2,
+//! and no output directory (not even a partial one).
+
+use super::{cmws, shipped};
+use predicates::prelude::*;
+
+fn broken(from: &str, to: &str, expect: &[&str]) {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(shipped("hmws-zernike6.toml")).unwrap();
+    assert!(
+        text.contains(from),
+        "fixture text `{from}` not in the shipped design"
+    );
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, text.replace(from, to)).unwrap();
+    let out = dir.path().join("out");
+    let mut pred = predicate::str::contains("bad.toml").boxed();
+    for e in expect {
+        pred = pred.and(predicate::str::contains(*e)).boxed();
+    }
+    cmws()
+        .args(["design", "build"])
+        .arg(&bad)
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .code(2)
+        .stderr(pred);
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(
+        left,
+        vec![std::ffi::OsString::from("bad.toml")],
+        "partial output left behind"
+    );
+}
+
+#[test]
+fn a_typo_in_a_key_is_named() {
+    broken("radius_lod = 12.0", "radus_lod = 12.0", &["radus_lod"]);
+}
+
+#[test]
+fn a_negative_radius_is_named_with_its_value() {
+    broken(
+        "aperture_radius_lod = 1.22",
+        "aperture_radius_lod = -1.22",
+        &["photometry.aperture_radius_lod", "-1.22"],
+    );
+}
+
+#[test]
+fn an_unknown_mode_name_is_named() {
+    broken(
+        "\"Z9\"]",
+        "\"Z9\", \"coma-diagonal\"]",
+        &["modes.sensed[6]", "coma-diagonal"],
+    );
+}
+
+#[test]
+fn an_overlapping_layout_names_the_pairs() {
+    broken(
+        "radius_lod = 12.0",
+        "radius_lod = 8.0",
+        &[
+            "Z4+",
+            "Z5+",
+            "4.14 lambda/D apart",
+            "min_separation_lod = 5",
+        ],
+    );
+}
+
+#[test]
+fn a_missing_file_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    cmws()
+        .args(["design", "build", "nowhere.toml", "--out"])
+        .arg(dir.path().join("o"))
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("nowhere.toml"));
+}

@@ -1,0 +1,111 @@
+use super::{cmws, shipped};
+use cmws::io::{fits, table};
+
+#[test]
+fn design_build_writes_every_product() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("z6");
+    cmws()
+        .args(["design", "build"])
+        .arg(shipped("hmws-zernike6.toml"))
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .success();
+    for f in [
+        "pupil_phase.fits",
+        "aperture.fits",
+        "modes.fits",
+        "spots.csv",
+        "spots.parquet",
+        "response_matrix.fits",
+        "response_matrix.csv",
+        "psf.fits",
+        "pupil.png",
+        "psf.png",
+        "summary.json",
+        "design.toml",
+    ] {
+        let meta = std::fs::metadata(out.join(f)).unwrap_or_else(|_| panic!("{f} missing"));
+        assert!(meta.len() > 100, "{f} is nearly empty");
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let t = summary["zeroth_order_transmission"].as_f64().unwrap();
+    assert!((t - 0.5).abs() < 0.02, "{t}");
+    assert!(summary["min_copy_separation_lod"].as_f64().unwrap() >= 5.0);
+    assert!(summary["response_condition_number"].as_f64().unwrap() >= 1.0);
+    assert!(summary["nearby_terms"].is_array());
+
+    let (shape, phase) = fits::read_primary(&out.join("pupil_phase.fits")).unwrap();
+    assert_eq!(shape, vec![128, 128]);
+    let s = std::f64::consts::FRAC_PI_2;
+    assert!(phase.iter().all(|&p| p == 0.0 || (p - s).abs() < 1e-12));
+    let (shape, _) = fits::read_primary(&out.join("modes.fits")).unwrap();
+    assert_eq!(shape, vec![6, 128, 128]);
+    assert_eq!(
+        fits::read_key_f64(&out.join("psf.fits"), "SAMPLING").unwrap(),
+        4.0
+    );
+
+    let spots = table::read_parquet(&out.join("spots.parquet")).unwrap();
+    assert_eq!(spots.height(), 12);
+    let names: Vec<String> = spots
+        .get_column_names()
+        .iter()
+        .map(|c| c.to_string())
+        .collect();
+    for c in ["mode", "sign", "x_lod", "y_lod", "bias_rad"] {
+        assert!(
+            names.iter().any(|n| n == c),
+            "spots.parquet lacks {c}: {names:?}"
+        );
+    }
+    let csv = std::fs::read_to_string(out.join("spots.csv")).unwrap();
+    assert!(csv.lines().nth(1).unwrap().starts_with("4,Z4,1,"), "{csv}");
+}
+
+#[test]
+fn same_design_gives_the_same_bytes_whatever_the_thread_count() {
+    let dir = tempfile::tempdir().unwrap();
+    for threads in ["1", "2"] {
+        cmws()
+            .args(["--threads", threads, "design", "build"])
+            .arg(shipped("hmws-zernike6.toml"))
+            .arg("--out")
+            .arg(dir.path().join(threads))
+            .assert()
+            .success();
+    }
+    for f in [
+        "summary.json",
+        "response_matrix.csv",
+        "psf.fits",
+        "spots.parquet",
+        "psf.png",
+    ] {
+        let a = std::fs::read(dir.path().join("1").join(f)).unwrap();
+        let b = std::fs::read(dir.path().join("2").join(f)).unwrap();
+        assert!(a == b, "{f} differs between 1 and 2 threads");
+    }
+}
+
+#[test]
+fn obscured_and_sub_aperture_designs_build() {
+    let dir = tempfile::tempdir().unwrap();
+    cmws()
+        .args(["design", "build"])
+        .arg(shipped("wht-hmws-zernike6.toml"))
+        .arg("--out")
+        .arg(dir.path().join("wht"))
+        .assert()
+        .success();
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("wht/summary.json")).unwrap(),
+    )
+    .unwrap();
+    // s = 3 pi / 4: cos^2(3 pi / 8) = 0.146 for a half-filled binary grating (pixelation
+    // moves the fill factor by ~1/N)
+    let t = summary["zeroth_order_transmission"].as_f64().unwrap();
+    assert!((t - 0.146).abs() < 0.02, "{t}");
+}
