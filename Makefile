@@ -3,10 +3,12 @@
 
 CARGO   ?= cargo
 DEMO    ?= reports/demo
-DESIGNS := hmws-zernike6 hmws-zernike14 wht-hmws-zernike6
+DESIGNS := hmws-zernike6 hmws-zernike14 wht-hmws-zernike6 \
+           cmws-zernike6-app180 cmws-fourier6-app90 cmws-zernike14-app180
+PAPER   ?= reports/paper
 CMWS    := target/release/cmws
 
-.PHONY: demo test bench lint build clean
+.PHONY: demo paper test bench lint build clean
 
 build:
 	$(CARGO) build --release
@@ -17,10 +19,16 @@ demo: build
 	@mkdir -p $(DEMO)
 	@for d in $(DESIGNS); do \
 	  $(CMWS) design build data/designs/$$d.toml --out $(DEMO)/$$d || exit $$?; \
-	  $(CMWS) response-curve data/designs/$$d.toml --mode 4 --amplitudes -2:2:81 \
-	    --out $(DEMO)/$$d/response_defocus.csv --plot $(DEMO)/$$d/response_defocus.png || exit $$?; \
+	  mode=$$(case $$d in *fourier*) echo f1s;; *) echo 4;; esac); \
+	  $(CMWS) response-curve data/designs/$$d.toml --mode $$mode --amplitudes -2:2:81 \
+	    --out $(DEMO)/$$d/response_$$mode.csv --plot $(DEMO)/$$d/response_$$mode.png || exit $$?; \
 	done
-	@echo "demo products: $(DEMO)/ (open $(DEMO)/hmws-zernike6/psf.png and response_defocus.png)"
+	@echo "demo products: $(DEMO)/ (start with $(DEMO)/hmws-zernike6/psf.png and response_4.png)"
+
+## The paper's simulated figures 2-6 and an index of paper vs cmws numbers.
+paper: build
+	$(CMWS) paper --designs data/designs --out $(PAPER)
+	@echo "index: $(PAPER)/index.md"
 
 ## The whole test suite (unit, physics and CLI integration tests).
 test:

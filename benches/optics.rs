@@ -1,6 +1,7 @@
 //! Criterion benches of the optics core: one propagation of a 128 px pupil to the focal
 //! region holding all copies (the full picture grid, and the photometric patches only), and
-//! full simulated calibrations of the shipped 6- and 14-mode designs.
+//! full simulated calibrations of the shipped 6- and 14-mode designs, and the sensor-A
+//! convergence map of paper Fig. 6 (150 closed loops of 20 iterations).
 
 use cmws::design::{Design, Optics, Sensor};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
@@ -42,5 +43,28 @@ fn calibration(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, propagation, calibration);
+fn convergence_map(c: &mut Criterion) {
+    let s = sensor("cmws-zernike6-app180.toml");
+    let rm = s.calibrate();
+    let amplitudes: Vec<f64> = (1..=15).map(|i| 0.1 * i as f64).collect();
+    let gains: Vec<f64> = (1..=10).map(|i| 0.1 * i as f64).collect();
+    let mut g = c.benchmark_group("convergence_map");
+    g.sample_size(10);
+    g.bench_function("sensor_a_15x10x20", |b| {
+        b.iter(|| {
+            black_box(cmws::sim::convergence::map(
+                &s,
+                &rm,
+                &amplitudes,
+                &gains,
+                &[1.0; 6],
+                20,
+                &|| {},
+            ))
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, propagation, calibration, convergence_map);
 criterion_main!(benches);

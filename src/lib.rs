@@ -9,7 +9,7 @@
 //! - [`design`]: design files, copy layouts, the hologram and the assembled [`design::Sensor`].
 //! - [`sensing`]: photometry, metrics, response-matrix calibration and reconstruction.
 //! - [`io`]: FITS, Parquet/CSV, atomic products.
-//! - [`report`]: plots.
+//! - [`report`]: colour maps and plots.
 //! - [`cli`]: the `cmws` command line.
 
 pub mod cli;

@@ -52,15 +52,20 @@ mod tests {
     }
 }
 
+/// Per-mode signs (+1/-1) given on the command line.
+#[derive(Debug, Clone)]
+pub struct Signs(pub Vec<f64>);
+
 /// Parses `--signs` such as `+,-,+,+,-,-` (or `1,-1,...`).
-pub fn parse_signs(s: &str) -> Result<Vec<f64>, String> {
+pub fn parse_signs(s: &str) -> Result<Signs, String> {
     s.split(',')
         .map(|t| match t.trim() {
             "+" | "+1" | "1" => Ok(1.0),
             "-" | "-1" => Ok(-1.0),
             other => Err(format!("`{other}` in `{s}` is not + or -")),
         })
-        .collect()
+        .collect::<Result<Vec<_>, _>>()
+        .map(Signs)
 }
 
 /// Loads a design and builds its sensor with an APP progress bar.

@@ -1,10 +1,8 @@
 //! `cmws closed-loop DESIGN.toml --amplitude A --gain G [--iterations 20] [--seed S | --signs ..] --out DIR`.
 
-use super::args::{build_sensor, parse_signs, resolve_signs};
+use super::args::{build_sensor, parse_signs, resolve_signs, Signs};
 use super::{Context, UsageError};
-use crate::io::atomic::{self, StagedDir};
-use crate::products::closed_loop;
-use crate::sim::closed_loop as sim;
+use crate::products::closed_loop::{self, LoopSetup};
 use clap::Args;
 use std::path::PathBuf;
 
@@ -26,7 +24,7 @@ pub struct ClosedLoopArgs {
     seed: Option<u64>,
     /// Explicit per-mode signs, e.g. `+,-,+,+,-,-`.
     #[arg(long, value_parser = parse_signs, allow_hyphen_values = true)]
-    signs: Option<Vec<f64>>,
+    signs: Option<Signs>,
     /// Output directory.
     #[arg(long)]
     out: PathBuf,
@@ -53,47 +51,25 @@ pub fn check_loop(amplitude: f64, gain: f64, iterations: usize) -> Result<(), Us
 pub fn run(args: ClosedLoopArgs, ctx: &Context) -> anyhow::Result<()> {
     check_loop(args.amplitude, args.gain, args.iterations)?;
     let sensor = build_sensor(&args.design, ctx.progress)?;
-    let signs = resolve_signs(args.signs, args.seed, sensor.basis.len())?;
+    let signs = resolve_signs(args.signs.map(|s| s.0), args.seed, sensor.basis.len())?;
     let rm = sensor.calibrate();
-    let run = sim::run(
-        &sensor,
-        &rm,
-        &sim::equal_amplitudes(args.amplitude, &signs),
-        args.gain,
-        args.iterations,
-    );
-    let stage = StagedDir::new(&args.out)?;
-    closed_loop::write_loop_table(&sensor, &run, &stage)?;
-    closed_loop::write_loop_pictures(&sensor, &run, &stage)?;
-    let summary = serde_json::json!({
-        "cmws_version": crate::VERSION,
-        "design": sensor.design.name,
-        "amplitude_per_mode_rad": args.amplitude,
-        "gain": args.gain,
-        "iterations": args.iterations,
-        "signs": signs,
-        "seed": args.seed,
-        "initial_residual_rms": run.steps[0].residual_rms,
-        "converged_at": run.converged_at,
-        "final_residual_rms": run.final_residual(),
-        "final_strehl": run.steps.last().map(|s| s.strehl),
-        "reconstruction_reference": rm.reference,
-    });
-    atomic::write_file(
-        &stage.path("loop.json"),
-        serde_json::to_string_pretty(&summary)?.as_bytes(),
-    )?;
-    let dir = stage.commit()?;
+    let setup = LoopSetup {
+        amplitude: args.amplitude,
+        gain: args.gain,
+        iterations: args.iterations,
+        signs,
+        seed: args.seed,
+    };
+    let (run, dir) = closed_loop::loop_product(&sensor, &rm, &setup, &args.out)?;
+    let name = &sensor.design.name;
     match run.converged_at {
         Some(i) => println!(
-            "{}: converged at iteration {i}; final residual {:.2e} rad -> {}",
-            sensor.design.name,
+            "{name}: converged at iteration {i}; final residual {:.2e} rad -> {}",
             run.final_residual(),
             dir.display()
         ),
         None => println!(
-            "{}: not converged in {} iterations; final residual {:.2e} rad -> {}",
-            sensor.design.name,
+            "{name}: not converged in {} iterations; final residual {:.2e} rad -> {}",
             args.iterations,
             run.final_residual(),
             dir.display()

@@ -1,11 +1,9 @@
 //! `cmws convergence-map DESIGN.toml --amplitudes A0:A1:N --gains G0:G1:M [--iterations 20] --out DIR`.
 
-use super::args::{build_sensor, parse_range, parse_signs, resolve_signs, Range};
+use super::args::{build_sensor, parse_range, parse_signs, resolve_signs, Range, Signs};
 use super::closed_loop::check_loop;
 use super::{progress, Context};
-use crate::io::atomic::{self, StagedDir};
-use crate::products::closed_loop;
-use crate::sim::convergence;
+use crate::products::closed_loop::{self, MapSetup};
 use clap::Args;
 use std::path::PathBuf;
 
@@ -27,7 +25,7 @@ pub struct ConvergenceMapArgs {
     seed: Option<u64>,
     /// Explicit per-mode signs, e.g. `+,-,+,+,-,-`.
     #[arg(long, value_parser = parse_signs, allow_hyphen_values = true)]
-    signs: Option<Vec<f64>>,
+    signs: Option<Signs>,
     /// Output directory.
     #[arg(long)]
     out: PathBuf,
@@ -42,60 +40,29 @@ pub fn run(args: ConvergenceMapArgs, ctx: &Context) -> anyhow::Result<()> {
         }
     }
     let sensor = build_sensor(&args.design, ctx.progress)?;
-    let signs = resolve_signs(args.signs, args.seed, sensor.basis.len())?;
+    let signs = resolve_signs(args.signs.map(|s| s.0), args.seed, sensor.basis.len())?;
     let rm = sensor.calibrate();
     let pb = progress::bar(
         (amps.len() * gains.len()) as u64,
         "convergence map",
         ctx.progress,
     );
-    let cells = convergence::map(
-        &sensor,
-        &rm,
-        &amps,
-        &gains,
-        &signs,
-        args.iterations,
-        &|| pb.inc(1),
-    );
+    let setup = MapSetup {
+        amplitudes: amps,
+        gains,
+        iterations: args.iterations,
+        signs,
+        seed: args.seed,
+    };
+    let (cells, dir) = closed_loop::map_product(&sensor, &rm, &setup, &args.out, &|| pb.inc(1))?;
     pb.finish_and_clear();
-    let stage = StagedDir::new(&args.out)?;
-    closed_loop::write_map_table(&cells, &stage)?;
-    closed_loop::write_map_pictures(
-        &sensor.design.name,
-        &amps,
-        &gains,
-        &cells,
-        args.iterations,
-        &stage,
-    )?;
-    let failure = amps.iter().find(|&&a| {
-        cells
-            .iter()
-            .filter(|c| c.amplitude == a)
-            .all(|c| !c.converged)
-    });
-    let summary = serde_json::json!({
-        "cmws_version": crate::VERSION,
-        "design": sensor.design.name,
-        "iterations": args.iterations,
-        "signs": signs,
-        "seed": args.seed,
-        "cells": cells.len(),
-        "converged_cells": cells.iter().filter(|c| c.converged).count(),
-        "smallest_amplitude_failing_at_every_gain": failure,
-    });
-    atomic::write_file(
-        &stage.path("map.json"),
-        serde_json::to_string_pretty(&summary)?.as_bytes(),
-    )?;
-    let dir = stage.commit()?;
     println!(
         "{}: {} of {} loops converged; smallest amplitude failing at every gain: {} -> {}",
         sensor.design.name,
         cells.iter().filter(|c| c.converged).count(),
         cells.len(),
-        failure.map_or("none".into(), |a| format!("{a:.2} rad")),
+        closed_loop::failure_amplitude(&setup.amplitudes, &cells)
+            .map_or("none".into(), |a| format!("{a:.2} rad")),
         dir.display()
     );
     Ok(())

@@ -5,6 +5,7 @@ mod args;
 mod closed_loop;
 mod convergence_map;
 mod design;
+mod paper;
 mod progress;
 mod response_curve;
 
@@ -40,6 +41,8 @@ enum Command {
     ClosedLoop(closed_loop::ClosedLoopArgs),
     /// Closed loops over a grid of initial amplitudes and gains (paper Fig. 6).
     ConvergenceMap(convergence_map::ConvergenceMapArgs),
+    /// Regenerate the paper's simulated figures (2-6) with an index of paper vs cmws.
+    Paper(paper::PaperArgs),
 }
 
 /// Bad input from the command line (as opposed to a failure while running).
@@ -78,6 +81,7 @@ pub fn main() -> i32 {
         Command::ResponseCurve(a) => response_curve::run(a, &ctx),
         Command::ClosedLoop(a) => closed_loop::run(a, &ctx),
         Command::ConvergenceMap(a) => convergence_map::run(a, &ctx),
+        Command::Paper(a) => paper::run(a, &ctx),
     };
     match result {
         Ok(()) => {

@@ -135,7 +135,7 @@ mod tests {
         });
         let full = FocalGrid::centred(3.0, 8.0);
         let patch = FocalGrid::patch(3.0, (2.4, -1.7), 1.22);
-        let whole = &Mft::new(&pupil, &[full.clone()], 1.0).forward(&field)[0];
+        let whole = &Mft::new(&pupil, std::slice::from_ref(&full), 1.0).forward(&field)[0];
         let part = &Mft::new(&pupil, &[FocalGrid::centred(3.0, 1.0), patch.clone()], 1.0)
             .forward(&field)[1];
         for j in 0..patch.ny {

@@ -13,7 +13,7 @@ pub fn noll_to_nm(j: usize) -> (usize, i64) {
     }
     let p = j - n * (n + 1) / 2 - 1; // position within the radial order, 0-based
     let m_abs = if n % 2 == 0 {
-        2 * ((p + 1) / 2)
+        2 * p.div_ceil(2)
     } else {
         2 * (p / 2) + 1
     } as i64;
@@ -112,7 +112,8 @@ mod tests {
     #[test]
     fn low_orders_match_the_analytic_noll_forms() {
         // Noll (1976) Table I, written out by hand.
-        let forms: [(usize, fn(f64, f64) -> f64); 8] = [
+        type Form = fn(f64, f64) -> f64;
+        let forms: [(usize, Form); 8] = [
             (2, |r, t| 2.0 * r * t.cos()),
             (4, |r, _| 3f64.sqrt() * (2.0 * r * r - 1.0)),
             (5, |r, t| 6f64.sqrt() * r * r * (2.0 * t).sin()),

@@ -2,6 +2,7 @@
 
 use super::pictures::psf_picture;
 use crate::design::{Optics, Sensor};
+use crate::io::atomic;
 use crate::io::atomic::StagedDir;
 use crate::io::table::{write_csv, Table};
 use crate::io::IoError;
@@ -9,10 +10,122 @@ use crate::optics::focal::FocalGrid;
 use crate::optics::metrics::radial_profile;
 use crate::report::colormap::Colormap;
 use crate::report::plots::{image_map, line_plot, ImageMap, LinePlot, Series};
-use crate::sim::closed_loop::{LoopRun, CONVERGED_RAD};
-use crate::sim::convergence::Cell;
+use crate::sensing::ResponseMatrix;
+use crate::sim::closed_loop::{self as sim, LoopRun, CONVERGED_RAD};
+use crate::sim::convergence::{self, Cell};
 use ndarray::Array2;
 use plotters::style::RGBColor;
+use std::path::{Path, PathBuf};
+
+/// Runs a closed loop and writes `loop.csv`, `loop.json` and its pictures into `out`.
+pub fn loop_product(
+    sensor: &Sensor,
+    rm: &ResponseMatrix,
+    setup: &LoopSetup,
+    out: &Path,
+) -> Result<(LoopRun, PathBuf), IoError> {
+    let run = sim::run(
+        sensor,
+        rm,
+        &sim::equal_amplitudes(setup.amplitude, &setup.signs),
+        setup.gain,
+        setup.iterations,
+    );
+    let stage = StagedDir::new(out)?;
+    write_loop_table(sensor, &run, &stage)?;
+    write_loop_pictures(sensor, &run, &stage)?;
+    let summary = serde_json::json!({
+        "cmws_version": crate::VERSION,
+        "design": sensor.design.name,
+        "amplitude_per_mode_rad": setup.amplitude,
+        "gain": setup.gain,
+        "iterations": setup.iterations,
+        "signs": setup.signs,
+        "seed": setup.seed,
+        "initial_residual_rms": run.steps[0].residual_rms,
+        "converged_at": run.converged_at,
+        "final_residual_rms": run.final_residual(),
+        "final_strehl": run.steps.last().map(|s| s.strehl),
+        "reconstruction_reference": rm.reference,
+    });
+    atomic::write_file(&stage.path("loop.json"), pretty(&summary).as_bytes())?;
+    Ok((run, stage.commit()?))
+}
+
+/// What a closed loop starts from and how it is driven.
+#[derive(Debug, Clone)]
+pub struct LoopSetup {
+    pub amplitude: f64,
+    pub gain: f64,
+    pub iterations: usize,
+    pub signs: Vec<f64>,
+    pub seed: Option<u64>,
+}
+
+/// The amplitude x gain grid of a convergence map.
+#[derive(Debug, Clone)]
+pub struct MapSetup {
+    pub amplitudes: Vec<f64>,
+    pub gains: Vec<f64>,
+    pub iterations: usize,
+    pub signs: Vec<f64>,
+    pub seed: Option<u64>,
+}
+
+/// The smallest amplitude at which no gain converges.
+pub fn failure_amplitude(amplitudes: &[f64], cells: &[Cell]) -> Option<f64> {
+    amplitudes.iter().copied().find(|&a| {
+        cells
+            .iter()
+            .filter(|c| c.amplitude == a)
+            .all(|c| !c.converged)
+    })
+}
+
+/// Runs a convergence map and writes `map.csv`, `map.json` and the two heat maps into `out`.
+pub fn map_product(
+    sensor: &Sensor,
+    rm: &ResponseMatrix,
+    setup: &MapSetup,
+    out: &Path,
+    tick: &(dyn Fn() + Sync),
+) -> Result<(Vec<Cell>, PathBuf), IoError> {
+    let cells = convergence::map(
+        sensor,
+        rm,
+        &setup.amplitudes,
+        &setup.gains,
+        &setup.signs,
+        setup.iterations,
+        tick,
+    );
+    let stage = StagedDir::new(out)?;
+    write_map_table(&cells, &stage)?;
+    write_map_pictures(
+        &sensor.design.name,
+        &setup.amplitudes,
+        &setup.gains,
+        &cells,
+        setup.iterations,
+        &stage,
+    )?;
+    let summary = serde_json::json!({
+        "cmws_version": crate::VERSION,
+        "design": sensor.design.name,
+        "iterations": setup.iterations,
+        "signs": setup.signs,
+        "seed": setup.seed,
+        "cells": cells.len(),
+        "converged_cells": cells.iter().filter(|c| c.converged).count(),
+        "smallest_amplitude_failing_at_every_gain": failure_amplitude(&setup.amplitudes, &cells),
+    });
+    atomic::write_file(&stage.path("map.json"), pretty(&summary).as_bytes())?;
+    Ok((cells, stage.commit()?))
+}
+
+fn pretty(v: &serde_json::Value) -> String {
+    serde_json::to_string_pretty(v).expect("JSON values serialise")
+}
 
 /// `loop.csv`: `iteration`, `residual_rms`, `strehl`, then the estimates `a_<j>`.
 pub fn write_loop_table(sensor: &Sensor, run: &LoopRun, stage: &StagedDir) -> Result<(), IoError> {

@@ -128,3 +128,35 @@ pub fn write_plot(c: &Contrast, title: &str, path: &Path) -> Result<(), IoError>
         },
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::design::Design;
+    use std::path::PathBuf;
+
+    #[test]
+    fn sensor_a_app_digs_its_dark_hole_and_the_hologram_fills_it() {
+        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("data/designs/cmws-zernike6-app180.toml");
+        let d = Design::from_file(&p).unwrap();
+        let s = Sensor::build(&d).unwrap();
+        let c = measure(&s, d.app.as_ref().unwrap(), None);
+        // the bound for the APP alone (goal 1e-6), evaluated at 4 px per lambda/D,
+        // finer than the 3 px per lambda/D the optimiser used
+        assert!(c.mean_app <= 1e-5, "APP alone: {:.2e}", c.mean_app);
+        // the binary hologram's intermodulation halo raises the floor well above the APP's
+        assert!(
+            c.mean_cmws > 10.0 * c.mean_app,
+            "{:.2e} vs {:.2e}",
+            c.mean_cmws,
+            c.mean_app
+        );
+        assert!(
+            c.app
+                .iter()
+                .all(|b| b.radius_lod >= 2.7 && b.radius_lod <= 6.0)
+                && c.app.len() >= 10
+        );
+    }
+}

@@ -4,5 +4,6 @@
 pub mod closed_loop;
 pub mod contrast;
 pub mod design_build;
+pub mod paper;
 pub mod pictures;
 pub mod response_curve;

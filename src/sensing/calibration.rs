@@ -148,9 +148,9 @@ mod tests {
                 .map(|i| m[i][0] * a[0] + m[i][1] * a[1] + c[i])
                 .collect()
         });
-        for i in 0..2 {
-            for j in 0..2 {
-                assert!((rm.g[i][j] - m[i][j]).abs() < 1e-12);
+        for (row, want) in rm.g.iter().zip(&m) {
+            for (g, w) in row.iter().zip(want) {
+                assert!((g - w).abs() < 1e-12);
             }
         }
         assert!(!rm.pseudo_inverse);

@@ -3,3 +3,6 @@
 
 pub mod closed_loop;
 pub mod convergence;
+
+#[cfg(test)]
+mod tests;

@@ -42,3 +42,70 @@ fn an_unsensed_mode_is_refused_with_the_list_of_sensed_ones() {
         .stderr(predicates::str::contains("--mode 11").and(predicates::str::contains("4, 5, 6")));
     assert!(!dir.path().join("c.csv").exists());
 }
+
+#[test]
+fn closed_loop_and_convergence_map_write_their_products() {
+    let dir = tempfile::tempdir().unwrap();
+    let design = shipped("hmws-zernike6.toml");
+    cmws()
+        .arg("closed-loop")
+        .arg(&design)
+        .args([
+            "--amplitude",
+            "0.3",
+            "--gain",
+            "1",
+            "--iterations",
+            "6",
+            "--signs=+,-,+,-,+,-",
+            "--out",
+        ])
+        .arg(dir.path().join("loop"))
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("converged at iteration"));
+    let text = std::fs::read_to_string(dir.path().join("loop/loop.csv")).unwrap();
+    assert!(
+        text.starts_with("iteration,residual_rms,strehl,a_4,"),
+        "{text}"
+    );
+    assert_eq!(text.lines().count(), 8);
+    for f in [
+        "psf_aberrated.png",
+        "psf_corrected.png",
+        "radial_profiles.png",
+        "strehl.png",
+        "residual.png",
+        "loop.json",
+    ] {
+        assert!(dir.path().join("loop").join(f).exists(), "{f}");
+    }
+    cmws()
+        .arg("convergence-map")
+        .arg(&design)
+        .args([
+            "--amplitudes",
+            "0.2:0.4:2",
+            "--gains",
+            "0.5:1:2",
+            "--iterations",
+            "5",
+            "--out",
+        ])
+        .arg(dir.path().join("map"))
+        .assert()
+        .success();
+    let map = std::fs::read_to_string(dir.path().join("map/map.csv")).unwrap();
+    assert!(map.starts_with("amplitude,gain,iterations,converged,final_residual\n"));
+    assert_eq!(map.lines().count(), 5);
+    // wrong sign count: bad input, exit 2, nothing written
+    cmws()
+        .arg("closed-loop")
+        .arg(&design)
+        .args(["--amplitude", "0.3", "--gain", "1", "--signs=+,-", "--out"])
+        .arg(dir.path().join("bad"))
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("--signs has 2 entries"));
+    assert!(!dir.path().join("bad").exists());
+}

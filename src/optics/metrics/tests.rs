@@ -9,7 +9,12 @@ use crate::optics::propagate::{Band, Propagator, PupilPhase, Wavelength};
 fn airy_propagator(n: usize, q: f64, half: f64, band: Band) -> (FocalGrid, Propagator) {
     let grid = PupilGrid::new(n);
     let focal = FocalGrid::centred(q, half);
-    let p = Propagator::new(grid, aperture::circular(&grid), &[focal.clone()], band);
+    let p = Propagator::new(
+        grid,
+        aperture::circular(&grid),
+        std::slice::from_ref(&focal),
+        band,
+    );
     (focal, p)
 }
 
@@ -33,7 +38,12 @@ fn fft_and_mft_agree_on_the_same_grid() {
     let basis = ModeBasis::zernike(&grid, &[4, 7, 11]);
     let phase = basis.phase(&[0.4, -0.3, 0.2]);
     let focal = FocalGrid::fft_layout(2.0, 128);
-    let p = Propagator::new(grid, amp, &[focal.clone()], Band::monochromatic());
+    let p = Propagator::new(
+        grid,
+        amp,
+        std::slice::from_ref(&focal),
+        Band::monochromatic(),
+    );
     let field = p.pupil_field(
         PupilPhase {
             geometric: None,
@@ -83,7 +93,7 @@ fn opd_phase_scales_with_inverse_wavelength_and_geometric_phase_does_not() {
         let band = Band {
             wavelengths: vec![Wavelength { ratio, weight: 1.0 }],
         };
-        let p = Propagator::new(grid, amp.clone(), &[focal.clone()], band);
+        let p = Propagator::new(grid, amp.clone(), std::slice::from_ref(&focal), band);
         strehl_at(&p.intensity(phase)[0], &focal, (0.0, 0.0)).unwrap()
     };
     let opd = |m| PupilPhase {
