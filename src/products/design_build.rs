@@ -37,9 +37,14 @@ pub struct Summary {
     pub wavelength_nm: f64,
     pub grid_px: usize,
     pub modes: Vec<String>,
-    /// Science-PSF peak relative to the hologram-free pupil's.
+    /// Science-PSF peak relative to the hologram-free pupil's (with the APP where there is
+    /// one: the paper's "transmission with respect to the APP alone").
     pub zeroth_order_transmission: f64,
-    /// `|<exp(i phi_h)>|^2` over the aperture: the same from the pupil alone.
+    /// Peak of the hologram-free pupil relative to the bare aperture's: the APP's own
+    /// Strehl (1 without an APP).
+    pub hologram_free_peak: f64,
+    /// `|<exp(i phi_h + i phi_c)>|^2` over the aperture: the on-axis peak from the pupil
+    /// alone, relative to the bare aperture.
     pub zeroth_order_transmission_pupil: f64,
     pub min_copy_separation_lod: f64,
     pub mean_copy_peak: f64,
@@ -153,6 +158,8 @@ fn summarise(
     nearby: Vec<NearbyTerm>,
 ) -> Summary {
     let d = &sensor.design;
+    let axis = FocalGrid::centred(grid.q, 0.0);
+    let hologram_free_peak = sensor.psf(None, &axis, Optics::Coronagraph)[[0, 0]];
     let mean_copy_peak = sensor
         .copies
         .iter()
@@ -166,7 +173,9 @@ fn summarise(
         wavelength_nm: d.wavelength_nm,
         grid_px: d.grid_px,
         modes: d.modes.iter().map(|m| m.to_string()).collect(),
-        zeroth_order_transmission: strehl_at(psf, grid, (0.0, 0.0)).expect("centred grid"),
+        zeroth_order_transmission: strehl_at(psf, grid, (0.0, 0.0)).expect("centred grid")
+            / hologram_free_peak,
+        hologram_free_peak,
         zeroth_order_transmission_pupil: hologram::zeroth_order_transmission(
             sensor.pupil_phase(),
             &sensor.aperture,

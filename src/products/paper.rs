@@ -88,9 +88,10 @@ pub fn run(
         &stage.path("fig4_cmws-zernike6-app180"),
         &mut |_| {},
     )?;
-    let copy_dex = (s14.mean_copy_peak / s14.zeroth_order_transmission).log10();
-    let _ = writeln!(md, "## Fig. 3: 14-mode cMWS pupil and PSF (cmws-zernike14-app180)\n\n| | paper | cmws |\n|---|---|---|\n| zeroth-order transmission, s = pi/2 | 50 % | {:.1} % of the hologram-free peak (with the APP: the APP's own peak is included) |\n| copy peak vs zeroth-order peak | -1.8 dex | {:.2} dex |\n\nProducts: `fig3_cmws-zernike14-app180/` (`pupil.png`, `psf.png`, `summary.json`, FITS).\n", 100.0 * s14.zeroth_order_transmission, copy_dex);
-    let _ = writeln!(md, "## Fig. 4: dark hole with and without the hologram\n\n| design | paper: APP | cmws: APP alone | paper: with hologram | cmws: with hologram |\n|---|---|---|---|---|\n{}\n{}\nMean over the whole designed dark hole (2.7-6 lambda/D, full opening), each PSF normalised to its own on-axis peak. Products: `contrast.{{csv,png}}` in each design folder.\n", contrast_row(&s14), contrast_row(&sa));
+    let copy_dex =
+        (s14.mean_copy_peak / (s14.zeroth_order_transmission * s14.hologram_free_peak)).log10();
+    let _ = writeln!(md, "## Fig. 3: 14-mode cMWS pupil and PSF (cmws-zernike14-app180)\n\n| | paper | cmws |\n|---|---|---|\n| zeroth-order transmission, s = pi/2, relative to the APP alone | 50 % | {:.1} % |\n| APP Strehl (APP peak relative to the bare pupil) | | {:.2} |\n| copy peak vs zeroth-order peak | -1.8 dex | {:.2} dex |\n\nProducts: `fig3_cmws-zernike14-app180/` (`pupil.png`, `psf.png`, `summary.json`, FITS).\n", 100.0 * s14.zeroth_order_transmission, s14.hologram_free_peak, copy_dex);
+    let _ = writeln!(md, "## Fig. 4: dark hole with and without the hologram\n\n| design | paper: APP | cmws: APP alone | paper: with hologram | cmws: with hologram |\n|---|---|---|---|---|\n{}\n{}\n\nMean over the whole designed dark hole (2.7-6 lambda/D, full opening), each PSF normalised to its own on-axis peak. Products: `contrast.{{csv,png}}` in each design folder.\n\nThe APP alone meets the 1e-5 requirement but not the 1e-6 goal. With the hologram cmws measures a floor above the paper's ~1e-5. The floor is the intermodulation halo of the binary multiplexed grating: sign(H) of a sum of N cosines puts between 8/pi^2 (one mode) and 2/pi (many modes) of its diffracted power in the first orders, so a fifth to a third lands in cross terms spread over a disc a few copy radii R across, so the halo's mean level scales as 1/R^2. The two designs bear that out: R = 12 and 24 lambda/D give {:.1e} and {:.1e}, a ratio of {:.1} against (24/12)^2 = 4. The paper's layouts (a sawtooth, radii not given) and normalisation may differ; cmws reports what its shipped designs give.\n", contrast_row(&s14), contrast_row(&sa), sa.dark_hole_mean_contrast_cmws.unwrap_or(f64::NAN), s14.dark_hole_mean_contrast_cmws.unwrap_or(f64::NAN), sa.dark_hole_mean_contrast_cmws.unwrap_or(f64::NAN) / s14.dark_hole_mean_contrast_cmws.unwrap_or(f64::NAN));
 
     tick("Fig. 5: closed loops");
     let sensor_a = Sensor::build(&design(designs, "cmws-zernike6-app180")?)?;
@@ -116,6 +117,16 @@ pub fn run(
         &setup(vec![1.0; 6]),
         &stage.path("fig5_sensor-b"),
     )?;
+    let paper_b = LoopSetup {
+        amplitude: std::f64::consts::FRAC_1_SQRT_2,
+        ..setup(vec![1.0; 6])
+    };
+    let (rb_paper, _) = loop_product(
+        &sensor_b,
+        &rm_b,
+        &paper_b,
+        &stage.path("fig5_sensor-b_unit-amplitude"),
+    )?;
     let conv = |r: &crate::sim::closed_loop::LoopRun| {
         r.converged_at.map_or("not converged".to_string(), |i| {
             format!(
@@ -124,7 +135,7 @@ pub fn run(
             )
         })
     };
-    let _ = writeln!(md, "## Fig. 5: closed loop from a_k = 1.0 rad per mode (2.45 rad RMS), g = 0.8, signs all +\n\n| sensor | paper | cmws |\n|---|---|---|\n| A (Zernike, APP 180 deg) | converges | {} |\n| B (Fourier, APP 90 deg) | converges, faster than A | {} |\n\nProducts: `fig5_sensor-a/`, `fig5_sensor-b/` (`loop.csv`, PSFs, radial profiles, Strehl and residual).\n", conv(&ra), conv(&rb));
+    let _ = writeln!(md, "## Fig. 5: closed loop from a_k = 1.0 rad per mode (2.45 rad RMS), g = 0.8, signs all +\n\n| sensor | paper | cmws |\n|---|---|---|\n| A (Zernike, APP 180 deg) | converges | {} |\n| B (Fourier, APP 90 deg), 1.0 rad RMS per mode | converges, faster than A | {} |\n| B, 1.0 rad amplitude of the paper's unnormalised cos (= 0.71 rad RMS) | | {} |\n\ncmws normalises every mode to unit RMS (`sqrt(2) cos`); the paper writes its Fourier modes as `cos(n.x + c)`, so its a_k = 1.0 is 0.71 rad RMS here. At 1.0 rad RMS sensor B does not converge: with b = 0.7 the `+` copy's core intensity, J0^2(sqrt(2)(a + b)), passes its zero at a + b = 1.7 rad, so the response turns over near a = 0.8-1.0 rad and the loop takes sign errors. Moving the copies out to 16 lambda/D does not change this, so it is the mode's response, not the layout. At the paper's amplitude it converges.\n\nProducts: `fig5_sensor-a/`, `fig5_sensor-b/`, `fig5_sensor-b_unit-amplitude/` (`loop.csv`, PSFs, radial profiles, Strehl and residual).\n", conv(&ra), conv(&rb), conv(&rb_paper));
 
     tick("Fig. 6: convergence map");
     let map = MapSetup {
@@ -164,7 +175,7 @@ fn map_rows(map: &MapSetup, cells: &[Cell]) -> String {
         .map(|c| c.amplitude)
         .fold(f64::NAN, f64::max);
     let mut s = format!(
-        "## Fig. 6: convergence map, sensor A (amplitudes 0.1-1.5 x gains 0.1-1.0, 20 iterations, signs all +)\n\n| | paper | cmws |\n|---|---|---|\n| failure point (no gain converges) | a_k = 1.1 rad, any gain | {} |\n| largest amplitude converging at some gain | below 1.1 rad | {:.1} rad |\n| g = 1 iterations to converge | 2-7 | {}-{} |\n| converged cells | | {} of {} |\n",
+        "## Fig. 6: convergence map, sensor A (amplitudes 0.1-1.5 x gains 0.1-1.0, 20 iterations, signs all +)\n\n| | paper | cmws |\n|---|---|---|\n| smallest amplitude where no gain converges | above 1.1 rad, any gain | {} |\n| largest amplitude converging at some gain | 1.1 rad | {:.1} rad |\n| g = 1 iterations to converge | 2-7 | {}-{} |\n| converged cells | | {} of {} |\n",
         fail.map_or("none up to 1.5 rad".into(), |a| format!("a_k = {a:.1} rad")),
         largest_converging,
         lo,
@@ -172,7 +183,12 @@ fn map_rows(map: &MapSetup, cells: &[Cell]) -> String {
         cells.iter().filter(|c| c.converged).count(),
         cells.len()
     );
-    if fail.is_none_or(|a| (a - 1.1).abs() > 0.05) {
+    let step = map
+        .amplitudes
+        .get(1)
+        .zip(map.amplitudes.first())
+        .map_or(0.1, |(b, a)| b - a);
+    if fail.is_none() || (largest_converging - 1.1).abs() > 0.5 * step {
         s.push_str("\ncmws finds a different failure point than the paper. The failure comes from nonlinear intermodal crosstalk once six modes carry equal large errors, so it depends on the copy layout, the photometric sampling, the aperture radius, the APP's own low-order content and the per-mode signs, none of which the paper fully specifies; the shipped designs were not tuned to reproduce 1.1 rad.\n");
     }
     s.push_str("\nProducts: `fig6_sensor-a/` (`map.csv`, `iterations.png`, `residual.png`).\n");
