@@ -83,19 +83,28 @@ pub fn build_sensor(
     Ok(sensor)
 }
 
-/// Signs from `--signs`, else from `--seed`, else all positive; checked against the mode count.
-pub fn resolve_signs(
-    signs: Option<Vec<f64>>,
-    seed: Option<u64>,
-    n: usize,
-) -> Result<Vec<f64>, super::UsageError> {
-    match (signs, seed) {
-        (Some(s), _) if s.len() != n => Err(super::UsageError(format!(
-            "--signs has {} entries; the design senses {n} modes",
-            s.len()
-        ))),
-        (Some(s), _) => Ok(s),
-        (None, Some(seed)) => Ok(crate::sim::closed_loop::seeded_signs(n, seed)),
-        (None, None) => Ok(vec![1.0; n]),
+/// `--seed S` or `--signs +,-,...`: the per-mode signs of a closed loop's initial aberration.
+#[derive(Debug, clap::Args)]
+pub struct SignArgs {
+    /// Draw the per-mode signs from this seed (default: all positive).
+    #[arg(long, conflicts_with = "signs")]
+    pub seed: Option<u64>,
+    /// Explicit per-mode signs, e.g. `+,-,+,+,-,-`.
+    #[arg(long, value_parser = parse_signs, allow_hyphen_values = true)]
+    pub signs: Option<Signs>,
+}
+
+impl SignArgs {
+    /// Signs from `--signs`, else from `--seed`, else all positive; checked against `n` modes.
+    pub fn resolve(&self, n: usize) -> Result<Vec<f64>, super::UsageError> {
+        match (&self.signs, self.seed) {
+            (Some(s), _) if s.0.len() != n => Err(super::UsageError(format!(
+                "--signs has {} entries; the design senses {n} modes",
+                s.0.len()
+            ))),
+            (Some(s), _) => Ok(s.0.clone()),
+            (None, Some(seed)) => Ok(crate::sim::closed_loop::seeded_signs(n, seed)),
+            (None, None) => Ok(vec![1.0; n]),
+        }
     }
 }

@@ -1,6 +1,6 @@
 //! `cmws closed-loop DESIGN.toml --amplitude A --gain G [--iterations 20] [--seed S | --signs ..] --out DIR`.
 
-use super::args::{build_sensor, parse_signs, resolve_signs, Signs};
+use super::args::{build_sensor, SignArgs};
 use super::{Context, UsageError};
 use crate::products::closed_loop::{self, LoopSetup};
 use clap::Args;
@@ -19,12 +19,8 @@ pub struct ClosedLoopArgs {
     /// Iterations to run.
     #[arg(long, default_value_t = 20)]
     iterations: usize,
-    /// Draw the per-mode signs from this seed (default: all positive).
-    #[arg(long, conflicts_with = "signs")]
-    seed: Option<u64>,
-    /// Explicit per-mode signs, e.g. `+,-,+,+,-,-`.
-    #[arg(long, value_parser = parse_signs, allow_hyphen_values = true)]
-    signs: Option<Signs>,
+    #[command(flatten)]
+    signs: SignArgs,
     /// Output directory.
     #[arg(long)]
     out: PathBuf,
@@ -51,14 +47,14 @@ pub fn check_loop(amplitude: f64, gain: f64, iterations: usize) -> Result<(), Us
 pub fn run(args: ClosedLoopArgs, ctx: &Context) -> anyhow::Result<()> {
     check_loop(args.amplitude, args.gain, args.iterations)?;
     let sensor = build_sensor(&args.design, ctx.progress)?;
-    let signs = resolve_signs(args.signs.map(|s| s.0), args.seed, sensor.basis.len())?;
+    let signs = args.signs.resolve(sensor.basis.len())?;
     let rm = sensor.calibrate();
     let setup = LoopSetup {
         amplitude: args.amplitude,
         gain: args.gain,
         iterations: args.iterations,
         signs,
-        seed: args.seed,
+        seed: args.signs.seed,
     };
     let (run, dir) = closed_loop::loop_product(&sensor, &rm, &setup, &args.out)?;
     let name = &sensor.design.name;

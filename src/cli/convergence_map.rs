@@ -1,6 +1,6 @@
 //! `cmws convergence-map DESIGN.toml --amplitudes A0:A1:N --gains G0:G1:M [--iterations 20] --out DIR`.
 
-use super::args::{build_sensor, parse_range, parse_signs, resolve_signs, Range, Signs};
+use super::args::{build_sensor, parse_range, Range, SignArgs};
 use super::closed_loop::check_loop;
 use super::{progress, Context};
 use crate::products::closed_loop::{self, MapSetup};
@@ -20,12 +20,8 @@ pub struct ConvergenceMapArgs {
     /// Iterations per loop.
     #[arg(long, default_value_t = 20)]
     iterations: usize,
-    /// Draw the per-mode signs from this seed (default: all positive).
-    #[arg(long, conflicts_with = "signs")]
-    seed: Option<u64>,
-    /// Explicit per-mode signs, e.g. `+,-,+,+,-,-`.
-    #[arg(long, value_parser = parse_signs, allow_hyphen_values = true)]
-    signs: Option<Signs>,
+    #[command(flatten)]
+    signs: SignArgs,
     /// Output directory.
     #[arg(long)]
     out: PathBuf,
@@ -40,7 +36,7 @@ pub fn run(args: ConvergenceMapArgs, ctx: &Context) -> anyhow::Result<()> {
         }
     }
     let sensor = build_sensor(&args.design, ctx.progress)?;
-    let signs = resolve_signs(args.signs.map(|s| s.0), args.seed, sensor.basis.len())?;
+    let signs = args.signs.resolve(sensor.basis.len())?;
     let rm = sensor.calibrate();
     let pb = progress::bar(
         (amps.len() * gains.len()) as u64,
@@ -52,7 +48,7 @@ pub fn run(args: ConvergenceMapArgs, ctx: &Context) -> anyhow::Result<()> {
         gains,
         iterations: args.iterations,
         signs,
-        seed: args.seed,
+        seed: args.signs.seed,
     };
     let (cells, dir) = closed_loop::map_product(&sensor, &rm, &setup, &args.out, &|| pb.inc(1))?;
     pb.finish_and_clear();

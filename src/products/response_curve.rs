@@ -76,7 +76,7 @@ pub fn write_plot(sensor: &Sensor, curve: &ResponseCurve, path: &Path) -> Result
         width: 2,
         dashed: true,
     }];
-    for (k, id) in ids.iter().enumerate().filter(|(k, _)| *k != curve.mode) {
+    for k in (0..ids.len()).filter(|&k| k != curve.mode) {
         series.push(Series {
             name: (k == usize::from(curve.mode == 0)).then(|| "other modes".into()),
             points: curve
@@ -89,7 +89,6 @@ pub fn write_plot(sensor: &Sensor, curve: &ResponseCurve, path: &Path) -> Result
             width: 1,
             dashed: false,
         });
-        let _ = id;
     }
     series.push(Series {
         name: Some(format!("{} (aberrated)", ids[curve.mode])),
