@@ -2,6 +2,7 @@
 //! subcommand. Exit codes: 0 success, 2 bad input (design file, arguments), 1 anything else.
 
 mod args;
+mod atmosphere;
 mod closed_loop;
 mod convergence_map;
 mod design;
@@ -41,6 +42,10 @@ enum Command {
     ClosedLoop(closed_loop::ClosedLoopArgs),
     /// Closed loops over a grid of initial amplitudes and gains (paper Fig. 6).
     ConvergenceMap(convergence_map::ConvergenceMapArgs),
+    /// Noll (1976) Kolmogorov variances and residuals, computed from the theory.
+    Noll(atmosphere::NollArgs),
+    /// Phase-screen statistics.
+    Atmosphere(atmosphere::AtmosphereArgs),
     /// Regenerate the paper's simulated figures (2-6) with an index of paper vs cmws.
     Paper(paper::PaperArgs),
 }
@@ -82,6 +87,8 @@ pub fn main() -> i32 {
         Command::ClosedLoop(a) => closed_loop::run(a, &ctx),
         Command::ConvergenceMap(a) => convergence_map::run(a, &ctx),
         Command::Paper(a) => paper::run(a, &ctx),
+        Command::Noll(a) => atmosphere::noll(a),
+        Command::Atmosphere(a) => atmosphere::atmosphere(a),
     };
     match result {
         Ok(()) => {

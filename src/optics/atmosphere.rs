@@ -182,5 +182,52 @@ fn add_subharmonics(
     }
 }
 
+/// Measured Zernike variances (rad^2) of Noll 2..=`max_j` over `screens` Kolmogorov screens
+/// at `d_over_r0`: each screen is 4 D square (3 subharmonic levels) and yields its 16 disjoint
+/// pupils of `n_px` pixels. Screens are drawn in parallel, each from its own seed, and summed
+/// in order, so the result does not depend on the thread count.
+pub fn zernike_variances(
+    d_over_r0: f64,
+    screens: usize,
+    max_j: usize,
+    seed: u64,
+    n_px: usize,
+) -> Vec<f64> {
+    use super::{aperture, grid::PupilGrid, modes::ModeBasis};
+    use rand::SeedableRng;
+    use rayon::prelude::*;
+    let grid = PupilGrid::new(n_px);
+    let ap = aperture::circular(&grid);
+    let js: Vec<usize> = (2..=max_j).collect();
+    let basis = ModeBasis::zernike(&grid, &js).orthonormalised(&ap);
+    let spec = ScreenSpec {
+        nx: 4 * n_px,
+        ny: 4 * n_px,
+        dx_m: 1.0 / n_px as f64,
+        r0_m: 1.0 / d_over_r0,
+        outer_scale_m: f64::INFINITY,
+        subharmonic_levels: 3,
+    };
+    let per_screen: Vec<Vec<f64>> = (0..screens)
+        .into_par_iter()
+        .map(|k| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed.wrapping_add(k as u64));
+            let screen = PhaseScreen::generate(&spec, &mut rng);
+            let mut sums = vec![0.0; js.len()];
+            for (px, py) in (0..4).flat_map(|a| (0..4).map(move |b| (a, b))) {
+                let patch = screen.patch(n_px, px as f64, py as f64);
+                for (s, c) in sums.iter_mut().zip(basis.project(&patch, &ap)) {
+                    *s += c * c;
+                }
+            }
+            sums
+        })
+        .collect();
+    let n = (16 * screens) as f64;
+    (0..js.len())
+        .map(|m| per_screen.iter().map(|s| s[m]).sum::<f64>() / n)
+        .collect()
+}
+
 #[cfg(test)]
 mod tests;

@@ -3,6 +3,7 @@
 
 pub mod closed_loop;
 pub mod convergence;
+pub mod detector;
 
 #[cfg(test)]
 mod tests;
