@@ -1,7 +1,8 @@
 //! Criterion benches of the optics core: one propagation of a 128 px pupil to the focal
 //! region holding all copies (the full picture grid, and the photometric patches only), and
 //! full simulated calibrations of the shipped 6- and 14-mode designs, and the sensor-A
-//! convergence map of paper Fig. 6 (150 closed loops of 20 iterations).
+//! convergence map of paper Fig. 6 (150 closed loops of 20 iterations), and synthetic-archive
+//! generation (one 32-frame chunk of the default broadband scenario).
 
 use cmws::design::{Design, Optics, Sensor};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
@@ -66,5 +67,34 @@ fn convergence_map(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, propagation, calibration, convergence_map);
+fn archive_generation(c: &mut Criterion) {
+    let path =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/scenarios/broadband-seeing.toml");
+    let scenario =
+        cmws::sim::scenario::Scenario::from_file(&path, false).expect("shipped scenario");
+    let observer = cmws::sim::observe::Observer::new(scenario).expect("builds");
+    let segment = observer.scenario.segments[0].clone();
+    let mut g = c.benchmark_group("archive");
+    g.sample_size(10);
+    // one parallel chunk of the default broadband archive (256 x 256, 14 wavelengths)
+    g.bench_function("broadband_frames_x32", |b| {
+        b.iter(|| {
+            use rayon::prelude::*;
+            let frames: Vec<_> = (0..32)
+                .into_par_iter()
+                .map(|k| observer.frame(&segment, k))
+                .collect();
+            black_box(frames)
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(
+    benches,
+    propagation,
+    calibration,
+    convergence_map,
+    archive_generation
+);
 criterion_main!(benches);

@@ -9,6 +9,7 @@ mod design;
 mod paper;
 mod progress;
 mod response_curve;
+mod simulate;
 
 use clap::{ArgAction, Parser, Subcommand};
 
@@ -42,6 +43,8 @@ enum Command {
     ClosedLoop(closed_loop::ClosedLoopArgs),
     /// Closed loops over a grid of initial amplitudes and gains (paper Fig. 6).
     ConvergenceMap(convergence_map::ConvergenceMapArgs),
+    /// Write a synthetic frame archive (FITS and/or MCAP) with truth from a scenario.
+    Simulate(simulate::SimulateArgs),
     /// Noll (1976) Kolmogorov variances and residuals, computed from the theory.
     Noll(atmosphere::NollArgs),
     /// Phase-screen statistics.
@@ -87,6 +90,7 @@ pub fn main() -> i32 {
         Command::ClosedLoop(a) => closed_loop::run(a, &ctx),
         Command::ConvergenceMap(a) => convergence_map::run(a, &ctx),
         Command::Paper(a) => paper::run(a, &ctx),
+        Command::Simulate(a) => simulate::run(a, &ctx),
         Command::Noll(a) => atmosphere::noll(a),
         Command::Atmosphere(a) => atmosphere::atmosphere(a),
     };
@@ -108,6 +112,10 @@ fn exit_code(e: &anyhow::Error) -> i32 {
         c.is::<UsageError>()
             || c.is::<crate::design::ConfigError>()
             || matches!(c.downcast_ref::<BuildError>(), Some(BuildError::Design(_)))
+            || matches!(
+                c.downcast_ref::<crate::products::archive::ArchiveError>(),
+                Some(crate::products::archive::ArchiveError::Scenario(_))
+            )
     });
     if bad_input {
         2

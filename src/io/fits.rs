@@ -72,6 +72,121 @@ pub fn write_cube(path: &Path, planes: &[Array2<f64>], keys: &[Key]) -> Result<(
     std::fs::rename(&tmp, path).map_err(|e| IoError::file(path, e))
 }
 
+/// A uint16 cube (BITPIX 16, BZERO 32768, as astropy and DS9 read unsigned data) written
+/// plane by plane to a temporary file and renamed into place by [`CubeWriter::finish`].
+pub struct CubeWriter {
+    file: FitsFile,
+    hdu: fitsio::hdu::FitsHdu,
+    plane: usize,
+    written: usize,
+    planes: usize,
+    tmp: std::path::PathBuf,
+    path: std::path::PathBuf,
+}
+
+impl CubeWriter {
+    /// Starts a cube of `planes` images of `ny x nx`.
+    pub fn create(
+        path: &Path,
+        planes: usize,
+        ny: usize,
+        nx: usize,
+        keys: &[Key],
+    ) -> Result<Self, IoError> {
+        let tmp = path.with_extension("fits.tmp");
+        if tmp.exists() {
+            std::fs::remove_file(&tmp).map_err(|e| IoError::file(&tmp, e))?;
+        }
+        let dims = [planes, ny, nx];
+        let description = ImageDescription {
+            data_type: ImageType::UnsignedShort,
+            dimensions: &dims,
+        };
+        let mut file = FitsFile::create(&tmp)
+            .with_custom_primary(&description)
+            .open()
+            .map_err(|e| fits_err(path, e))?;
+        let hdu = file.primary_hdu().map_err(|e| fits_err(path, e))?;
+        remove_extname(&mut file);
+        write_keys(&mut file, &hdu, keys, path)?;
+        Ok(Self {
+            file,
+            hdu,
+            plane: ny * nx,
+            written: 0,
+            planes,
+            tmp,
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// Appends planes in order.
+    pub fn append(&mut self, planes: &[&Array2<u16>]) -> Result<(), IoError> {
+        if self.written + planes.len() > self.planes {
+            return Err(fits_err(
+                &self.path,
+                "more planes than the cube was created for",
+            ));
+        }
+        let data: Vec<u16> = planes.iter().flat_map(|p| p.iter().copied()).collect();
+        let start = self.written * self.plane;
+        self.hdu
+            .write_section(&mut self.file, start, start + data.len(), &data)
+            .map_err(|e| fits_err(&self.path, e))?;
+        self.written += planes.len();
+        Ok(())
+    }
+
+    /// Closes the file and moves it into place; an incomplete cube is an error.
+    pub fn finish(self) -> Result<(), IoError> {
+        if self.written != self.planes {
+            return Err(fits_err(
+                &self.path,
+                format!("only {} of {} planes written", self.written, self.planes),
+            ));
+        }
+        drop(self.file);
+        std::fs::rename(&self.tmp, &self.path).map_err(|e| IoError::file(&self.path, e))
+    }
+}
+
+fn write_keys(
+    f: &mut FitsFile,
+    hdu: &fitsio::hdu::FitsHdu,
+    keys: &[Key],
+    path: &Path,
+) -> Result<(), IoError> {
+    for k in keys {
+        let r = match k {
+            Key::Float(n, v, c) => hdu.write_key(f, n, (*v, *c)),
+            Key::Int(n, v, c) => hdu.write_key(f, n, (*v, *c)),
+            Key::Str(n, v, c) => hdu.write_key(f, n, (v.clone(), *c)),
+        };
+        r.map_err(|e| fits_err(path, e))?;
+    }
+    Ok(())
+}
+
+/// Reads a uint16 cube as `(shape, data)`.
+pub fn read_u16(path: &Path) -> Result<(Vec<usize>, Vec<u16>), IoError> {
+    let mut f = FitsFile::open(path).map_err(|e| fits_err(path, e))?;
+    let hdu = f.primary_hdu().map_err(|e| fits_err(path, e))?;
+    let shape = match &hdu.info {
+        fitsio::hdu::HduInfo::ImageInfo { shape, .. } => shape.clone(),
+        _ => return Err(fits_err(path, "primary HDU is not an image")),
+    };
+    let data: Vec<u16> = hdu.read_image(&mut f).map_err(|e| fits_err(path, e))?;
+    Ok((shape, data))
+}
+
+/// Reads a string keyword of the primary header.
+pub fn read_key_string(path: &Path, key: &str) -> Result<String, IoError> {
+    let mut f = FitsFile::open(path).map_err(|e| fits_err(path, e))?;
+    let hdu = f.primary_hdu().map_err(|e| fits_err(path, e))?;
+    hdu.read_key::<String>(&mut f, key)
+        .map_err(|e| fits_err(path, format!("key {key}: {e}")))
+}
+
 /// `fitsio` names a custom primary `_PRIMARY` through EXTNAME; the primary needs none.
 fn remove_extname(f: &mut FitsFile) {
     let key = std::ffi::CString::new("EXTNAME").expect("static key");

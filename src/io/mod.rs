@@ -3,6 +3,7 @@
 
 pub mod atomic;
 pub mod fits;
+pub mod mcap;
 pub mod table;
 
 /// A product that could not be read or written.

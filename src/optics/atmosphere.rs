@@ -125,6 +125,37 @@ impl PhaseScreen {
         }
     }
 
+    /// An `n x n` pupil of pitch `pitch_m` centred at `(x_m, y_m)` on the screen, its axes
+    /// rotated by `angle_rad`, bilinearly interpolated and wrapping periodically.
+    pub fn sample(
+        &self,
+        n: usize,
+        pitch_m: f64,
+        centre_m: (f64, f64),
+        angle_rad: f64,
+    ) -> Array2<f64> {
+        let (ny, nx) = self.phase.dim();
+        let (s, c) = angle_rad.sin_cos();
+        let half = 0.5 * (n as f64 - 1.0);
+        Array2::from_shape_fn((n, n), |(j, i)| {
+            let (px, py) = ((i as f64 - half) * pitch_m, (j as f64 - half) * pitch_m);
+            let fx = (centre_m.0 + c * px - s * py) / self.dx_m;
+            let fy = (centre_m.1 + s * px + c * py) / self.dx_m;
+            self.bilinear(fx, fy, nx, ny)
+        })
+    }
+
+    fn bilinear(&self, fx: f64, fy: f64, nx: usize, ny: usize) -> f64 {
+        let (ix, iy) = (fx.floor(), fy.floor());
+        let (tx, ty) = (fx - ix, fy - iy);
+        let x0 = (ix as i64).rem_euclid(nx as i64) as usize;
+        let y0 = (iy as i64).rem_euclid(ny as i64) as usize;
+        let (x1, y1) = ((x0 + 1) % nx, (y0 + 1) % ny);
+        let p = &self.phase;
+        (1.0 - ty) * ((1.0 - tx) * p[[y0, x0]] + tx * p[[y0, x1]])
+            + ty * ((1.0 - tx) * p[[y1, x0]] + tx * p[[y1, x1]])
+    }
+
     /// The `n x n` patch whose lower-left sample sits at `(x_m, y_m)`, bilinearly
     /// interpolated, wrapping periodically.
     pub fn patch(&self, n: usize, x_m: f64, y_m: f64) -> Array2<f64> {

@@ -4,6 +4,8 @@
 pub mod closed_loop;
 pub mod convergence;
 pub mod detector;
+pub mod observe;
+pub mod scenario;
 
 #[cfg(test)]
 mod tests;

@@ -3,6 +3,7 @@
 mod bad_input;
 mod design_build;
 mod response_curve;
+mod simulate;
 
 use std::path::PathBuf;
 

@@ -1,0 +1,243 @@
+//! `cmws simulate`: a synthetic frame archive with truth. Frames are made in parallel in
+//! chunks and streamed to disk in order (memory stays at a few chunks whatever the archive
+//! size): one uint16 FITS cube per segment (focus position, SLM setting, or the whole seeing
+//! run), and/or one MCAP file, plus `truth.parquet` and the scenario used. Everything is
+//! staged and appears only once complete.
+
+use crate::design::ConfigError;
+use crate::io::atomic::{self, StagedDir};
+use crate::io::fits::{CubeWriter, Key};
+use crate::io::mcap::FrameStream;
+use crate::io::table::{write_parquet, Table};
+use crate::io::IoError;
+use crate::sim::observe::{Frame, Observer, Truth};
+use crate::sim::scenario::Scenario;
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// Frames made per parallel batch.
+pub const CHUNK_FRAMES: usize = 32;
+
+/// Which containers to write.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Format {
+    Fits,
+    Mcap,
+    Both,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ArchiveError {
+    #[error(transparent)]
+    Scenario(#[from] ConfigError),
+    #[error(transparent)]
+    Io(#[from] IoError),
+}
+
+struct TruthRow {
+    file: String,
+    frame: usize,
+    truth: Truth,
+}
+
+/// `date` (ISO 8601, `YYYY-MM-DDThh:mm:ss[.fff]`) plus `seconds`, or `None` if unparsable.
+pub fn add_seconds(date: &str, seconds: f64) -> Option<String> {
+    let (d, t) = date.split_once('T')?;
+    let mut dp = d.split('-').map(|v| v.parse::<i64>().ok());
+    let (y, m, day) = (dp.next()??, dp.next()??, dp.next()??);
+    let mut tp = t.split(':');
+    let (hh, mm): (i64, i64) = (tp.next()?.parse().ok()?, tp.next()?.parse().ok()?);
+    let ss: f64 = tp.next().unwrap_or("0").parse().ok()?;
+    // days from civil (H. Hinnant)
+    let yy = if m <= 2 { y - 1 } else { y };
+    let era = yy.div_euclid(400);
+    let yoe = yy - era * 400;
+    let doy = (153 * (m + if m > 2 { -3 } else { 9 }) + 2) / 5 + day - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    let days = era * 146_097 + doe - 719_468;
+    let total = days as f64 * 86400.0 + (hh * 3600 + mm * 60) as f64 + ss + seconds;
+    let (days, sod) = ((total / 86400.0).floor() as i64, total.rem_euclid(86400.0));
+    // civil from days
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let dd = doy - (153 * mp + 2) / 5 + 1;
+    let mo = if mp < 10 { mp + 3 } else { mp - 9 };
+    let yr = yoe + era * 400 + i64::from(mo <= 2);
+    let (h, rem) = ((sod / 3600.0).floor(), sod % 3600.0);
+    let (mi, s) = ((rem / 60.0).floor(), rem % 60.0);
+    Some(format!(
+        "{yr:04}-{mo:02}-{dd:02}T{:02}:{:02}:{s:06.3}",
+        h as i64, mi as i64
+    ))
+}
+
+fn header(o: &Observer, seg: &crate::sim::scenario::Segment, start_s: f64) -> Vec<Key> {
+    let sc = &o.scenario;
+    let mut keys = vec![
+        Key::Str(
+            "DATE-OBS",
+            add_seconds(&sc.date_obs, start_s).unwrap_or_else(|| sc.date_obs.clone()),
+            "UTC start of the first frame",
+        ),
+        Key::Float("EXPTIME", sc.exposure_s, "exposure per frame (s)"),
+        Key::Float("CADENCE", sc.cadence_hz, "frames per second"),
+        Key::Str("FILTER", sc.filter.clone(), "filter"),
+        Key::Str("OBJECT", sc.target.clone(), "target"),
+        Key::Str("INSTRUME", sc.instrument.clone(), "camera"),
+        Key::Str("DESIGN", sc.design.name.clone(), "cmws sensor design"),
+        Key::Float("LAMBDA0", sc.design.wavelength_nm, "design wavelength (nm)"),
+        Key::Float("SAMPLING", sc.pixels_per_lod, "pixels per lambda0/D"),
+        Key::Float(
+            "CRPIX1",
+            (o.grid.nx / 2) as f64 + 1.0,
+            "zeroth order (1-based pixel)",
+        ),
+        Key::Float(
+            "CRPIX2",
+            (o.grid.ny / 2) as f64 + 1.0,
+            "zeroth order (1-based pixel)",
+        ),
+        Key::Str("SCENARIO", sc.name.clone(), "cmws scenario"),
+        Key::Int("SEED", sc.seed as i64, "simulation seed"),
+        Key::Str("CMWSVER", crate::VERSION.to_string(), "cmws version"),
+    ];
+    if let Some(mm) = seg.focus_mm {
+        keys.push(Key::Float(
+            "FOCUSPOS",
+            mm,
+            "secondary-mirror focus position (mm)",
+        ));
+    }
+    keys
+}
+
+/// Writes the archive of `scenario` into `out`; `tick(n)` is told of every `n` frames made.
+pub fn simulate(
+    scenario: Scenario,
+    out: &Path,
+    format: Format,
+    tick: &(dyn Fn(usize) + Sync),
+) -> Result<(PathBuf, usize), ArchiveError> {
+    let observer = Observer::new(scenario)?;
+    let stage = StagedDir::new(out)?;
+    let sc = &observer.scenario;
+    let mut mcap = match format {
+        Format::Mcap | Format::Both => Some(FrameStream::create(&stage.path("archive.mcap"))?),
+        Format::Fits => None,
+    };
+    let mut rows: Vec<TruthRow> = Vec::with_capacity(sc.total_frames());
+    let mut global = 0usize;
+    for seg in &sc.segments {
+        let file = format!("{}.fits", seg.stem);
+        let start_s = global as f64 / sc.cadence_hz;
+        let mut cube = match format {
+            Format::Fits | Format::Both => Some(CubeWriter::create(
+                &stage.path(&file),
+                seg.frames,
+                observer.grid.ny,
+                observer.grid.nx,
+                &header(&observer, seg, start_s),
+            )?),
+            Format::Mcap => None,
+        };
+        for chunk_start in (0..seg.frames).step_by(CHUNK_FRAMES) {
+            let chunk_end = (chunk_start + CHUNK_FRAMES).min(seg.frames);
+            let frames: Vec<Frame> = (chunk_start..chunk_end)
+                .into_par_iter()
+                .map(|k| observer.frame(seg, global + k))
+                .collect();
+            if let Some(c) = cube.as_mut() {
+                c.append(&frames.iter().map(|f| &f.image).collect::<Vec<_>>())?;
+            }
+            for (k, f) in frames.into_iter().enumerate() {
+                let index = chunk_start + k;
+                if let Some(m) = mcap.as_mut() {
+                    let meta = serde_json::json!({"file": file, "frame": index, "time_s": f.truth.time_s, "focus_mm": seg.focus_mm, "segment": seg.stem});
+                    m.write(
+                        &f.image,
+                        (f.truth.time_s * 1e9).round() as u64,
+                        &seg.stem,
+                        &meta,
+                    )?;
+                }
+                rows.push(TruthRow {
+                    file: file.clone(),
+                    frame: index,
+                    truth: f.truth,
+                });
+            }
+            tick(chunk_end - chunk_start);
+        }
+        if let Some(c) = cube {
+            c.finish()?;
+        }
+        global += seg.frames;
+    }
+    if let Some(m) = mcap {
+        m.finish()?;
+    }
+    write_truth(&observer, &rows, &stage.path("truth.parquet"))?;
+    atomic::write_file(&stage.path("scenario.toml"), sc.to_toml().as_bytes())?;
+    atomic::write_file(&stage.path("design.toml"), sc.design.to_toml().as_bytes())?;
+    Ok((stage.commit()?, global))
+}
+
+fn write_truth(o: &Observer, rows: &[TruthRow], path: &Path) -> Result<(), IoError> {
+    let col = |f: &dyn Fn(&Truth) -> f64| rows.iter().map(|r| f(&r.truth)).collect::<Vec<f64>>();
+    let mut t = Table::new()
+        .str("file", rows.iter().map(|r| r.file.clone()).collect())
+        .i64("frame", rows.iter().map(|r| r.frame as i64).collect())
+        .f64("time_s", col(&|t| t.time_s));
+    let ids = o.sensor.basis.ids();
+    for (k, id) in ids.iter().enumerate() {
+        t = t.f64(&format!("a_{}", id.label()), col(&|t| t.sensed[k]));
+    }
+    for (k, j) in [2usize, 3].iter().enumerate() {
+        if !ids.iter().any(|id| id.label() == j.to_string()) {
+            t = t.f64(&format!("a_{j}"), col(&|t| t.tip_tilt[k]));
+        }
+    }
+    let mut df = t
+        .f64("residual_rms", col(&|t| t.residual_rms))
+        .f64("strehl", col(&|t| t.strehl))
+        .i64(
+            "cosmic_rays",
+            rows.iter()
+                .map(|r| r.truth.events.cosmic_rays as i64)
+                .collect(),
+        )
+        .i64(
+            "saturated_pixels",
+            rows.iter()
+                .map(|r| r.truth.events.saturated_pixels as i64)
+                .collect(),
+        )
+        .frame();
+    write_parquet(&mut df, path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dates_advance_across_midnight_and_month_ends() {
+        assert_eq!(
+            add_seconds("2016-07-21T23:59:50", 15.5).unwrap(),
+            "2016-07-22T00:00:05.500"
+        );
+        assert_eq!(
+            add_seconds("2016-02-28T12:00:00", 86400.0).unwrap(),
+            "2016-02-29T12:00:00.000"
+        );
+        assert_eq!(
+            add_seconds("2015-12-31T23:00:00", 3600.0).unwrap(),
+            "2016-01-01T00:00:00.000"
+        );
+        assert!(add_seconds("yesterday", 1.0).is_none());
+    }
+}

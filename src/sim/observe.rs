@@ -1,0 +1,265 @@
+//! Synthetic frames: frozen-flow turbulence, static and scanned aberrations, the sensor's
+//! pupil optics, broadband propagation onto the detector, ghosts, photons and the camera;
+//! with the truth of every frame.
+//!
+//! The hologram and APP are achromatic (geometric) phases; atmosphere and aberrations are
+//! OPD and scale as `lambda0/lambda`. Each frame draws its noise from its own generator seeded
+//! by the scenario seed and the frame's global index, so frames can be made in any order and
+//! on any number of threads with the same bytes.
+
+use super::detector::{ExposureEvents, PixelMap};
+use super::scenario::{Scenario, Segment};
+use crate::design::{ConfigError, Sensor};
+use crate::optics::atmosphere::{PhaseScreen, ScreenSpec};
+use crate::optics::focal::FocalGrid;
+use crate::optics::modes::ModeBasis;
+use crate::optics::propagate::{Band, Propagator, PupilPhase, Wavelength};
+use ndarray::{s, Array2, Zip};
+use num_complex::Complex64;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// The truth of one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Truth {
+    pub time_s: f64,
+    /// True coefficients (rad RMS at lambda0) of every sensed mode.
+    pub sensed: Vec<f64>,
+    /// True Noll 2 and 3.
+    pub tip_tilt: [f64; 2],
+    /// RMS of the piston-removed phase (rad at lambda0).
+    pub residual_rms: f64,
+    /// `|<exp(i (phi - tip/tilt))>|^2` at lambda0: Strehl without the image motion.
+    pub strehl: f64,
+    pub events: ExposureEvents,
+}
+
+/// One frame and its truth.
+pub struct Frame {
+    pub image: Array2<u16>,
+    pub truth: Truth,
+}
+
+/// Everything fixed over an archive.
+pub struct Observer {
+    pub scenario: Scenario,
+    pub sensor: Sensor,
+    pub grid: FocalGrid,
+    propagator: Propagator,
+    cover_plate: Option<(FocalGrid, Propagator)>,
+    tip_tilt: ModeBasis,
+    screen: Option<PhaseScreen>,
+    static_phase: Array2<f64>,
+    pixel_map: PixelMap,
+    photons_per_frame: f64,
+}
+
+fn seeded(seed: u64, stream: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(stream);
+    rng
+}
+
+impl Observer {
+    pub fn new(scenario: Scenario) -> Result<Self, ConfigError> {
+        let sensor = Sensor::build(&scenario.design)?;
+        let n = sensor.grid.n();
+        let (nx, ny) = scenario.roi_px;
+        let q = scenario.pixels_per_lod;
+        let grid = FocalGrid {
+            q,
+            x0: -(nx as i64 / 2),
+            y0: -(ny as i64 / 2),
+            nx,
+            ny,
+        };
+        let propagator = Propagator::new(
+            sensor.grid,
+            sensor.aperture.clone(),
+            std::slice::from_ref(&grid),
+            scenario.band.clone(),
+        );
+        let cover_plate = scenario.ghosts.cover_plate_offset_lod.map(|off| {
+            let g = FocalGrid::patch(q, off, 6.0);
+            let centre = central(&scenario.band);
+            let p = Propagator::new(
+                sensor.grid,
+                sensor.aperture.clone(),
+                std::slice::from_ref(&g),
+                Band {
+                    wavelengths: vec![centre],
+                },
+            );
+            (g, p)
+        });
+        let tip_tilt = ModeBasis::zernike(&sensor.grid, &[2, 3]).orthonormalised(&sensor.aperture);
+        let lambda0 = scenario.design.wavelength_nm;
+        let screen = scenario.turbulence.as_ref().map(|t| {
+            let spec = ScreenSpec {
+                nx: t.screen_length_px,
+                ny: 4 * n,
+                dx_m: scenario.pupil_diameter_m / n as f64,
+                r0_m: t.r0_500nm_m,
+                outer_scale_m: t.outer_scale_m,
+                subharmonic_levels: 3,
+            };
+            let mut s = PhaseScreen::generate(&spec, &mut seeded(scenario.seed, u64::MAX));
+            // radians at 500 nm -> radians at lambda0
+            s.phase.mapv_inplace(|p| p * 500.0 / lambda0);
+            s
+        });
+        let zern = |js: &[(usize, f64)]| -> Array2<f64> {
+            let ids: Vec<usize> = js.iter().map(|(j, _)| *j).collect();
+            if ids.is_empty() {
+                return Array2::zeros((n, n));
+            }
+            let b = ModeBasis::zernike(&sensor.grid, &ids).orthonormalised(&sensor.aperture);
+            b.phase(&js.iter().map(|(_, a)| *a).collect::<Vec<_>>())
+        };
+        let static_phase = zern(&scenario.static_aberrations);
+        let pixel_map =
+            scenario
+                .detector
+                .pixel_map(ny, nx, &mut seeded(scenario.seed, u64::MAX - 1));
+        let photons_per_frame = scenario.photons_per_s * scenario.exposure_s;
+        Ok(Self {
+            scenario,
+            sensor,
+            grid,
+            propagator,
+            cover_plate,
+            tip_tilt,
+            screen,
+            static_phase,
+            pixel_map,
+            photons_per_frame,
+        })
+    }
+
+    /// The OPD phase (rad at lambda0) of frame `index` in `segment` at time `t`.
+    pub fn phase(&self, segment: &Segment, t: f64) -> Array2<f64> {
+        let n = self.sensor.grid.n();
+        let mut phase = self.static_phase.clone();
+        if let (Some(screen), Some(turb)) = (&self.screen, &self.scenario.turbulence) {
+            let travel = turb.wind_speed_m_s * t;
+            let pitch = self.scenario.pupil_diameter_m / n as f64;
+            let centre = (travel, 2.0 * self.scenario.pupil_diameter_m);
+            phase += &screen.sample(n, pitch, centre, -turb.wind_direction_deg.to_radians());
+        }
+        if !segment.extra.is_empty() {
+            let ids: Vec<usize> = segment.extra.iter().map(|(j, _)| *j).collect();
+            let b =
+                ModeBasis::zernike(&self.sensor.grid, &ids).orthonormalised(&self.sensor.aperture);
+            phase += &b.phase(&segment.extra.iter().map(|(_, a)| *a).collect::<Vec<_>>());
+        }
+        phase
+    }
+
+    /// Synthesises frame `index` (global, over the archive) of `segment`.
+    pub fn frame(&self, segment: &Segment, index: usize) -> Frame {
+        let t = index as f64 / self.scenario.cadence_hz;
+        let phase = self.phase(segment, t);
+        let geometric = self.sensor.pupil_phase();
+        let mut intensity = self
+            .propagator
+            .intensity(PupilPhase {
+                geometric: Some(geometric),
+                opd_rad: Some(&phase),
+            })
+            .remove(0);
+        self.add_ghosts(&mut intensity, &phase);
+        let scale = self.photons_per_frame * self.grid.pixel_area() / self.propagator.total_flux();
+        let photons = intensity.mapv(|i| (i * scale).max(0.0));
+        let mut rng = seeded(self.scenario.seed, index as u64);
+        let (image, events) = self.scenario.detector.expose(
+            &photons,
+            self.scenario.exposure_s,
+            &self.pixel_map,
+            &mut rng,
+        );
+        Frame {
+            image,
+            truth: self.truth(&phase, t, events),
+        }
+    }
+
+    fn add_ghosts(&self, img: &mut Array2<f64>, phase: &Array2<f64>) {
+        let g = &self.scenario.ghosts;
+        let q = self.grid.q;
+        let pix = |(u, v): (f64, f64)| ((u * q).round() as i64, (v * q).round() as i64);
+        let mut ghost = Array2::<f64>::zeros(img.raw_dim());
+        if let Some((pg, p)) = &self.cover_plate {
+            // the reflection sees the turbulence but not the SLM's phase
+            let cp = p
+                .intensity(PupilPhase {
+                    geometric: None,
+                    opd_rad: Some(phase),
+                })
+                .remove(0);
+            let mut placed = Array2::<f64>::zeros(img.raw_dim());
+            add_shifted(
+                &mut placed,
+                &cp,
+                (pg.x0 - self.grid.x0, pg.y0 - self.grid.y0),
+                g.cover_plate_ratio,
+            );
+            ghost += &placed;
+        }
+        let base = &*img + &ghost;
+        for &off in &g.filter_offsets_lod {
+            add_shifted(&mut ghost, &base, pix(off), g.filter_ratio);
+        }
+        *img += &ghost;
+    }
+
+    fn truth(&self, phase: &Array2<f64>, t: f64, events: ExposureEvents) -> Truth {
+        let ap = &self.sensor.aperture;
+        let sensed = self.sensor.basis.project(phase, ap);
+        let tt = self.tip_tilt.project(phase, ap);
+        let w = ap.sum();
+        let mean = (phase * ap).sum() / w;
+        let rms = (phase.mapv(|p| (p - mean).powi(2)) * ap).sum() / w;
+        let residual = phase - &self.tip_tilt.phase(&tt);
+        let mut field = Complex64::new(0.0, 0.0);
+        Zip::from(&residual)
+            .and(ap)
+            .for_each(|&p, &a| field += a * Complex64::from_polar(1.0, p));
+        Truth {
+            time_s: t,
+            sensed,
+            tip_tilt: [tt[0], tt[1]],
+            residual_rms: rms.sqrt(),
+            strehl: (field / w).norm_sqr(),
+            events,
+        }
+    }
+}
+
+/// The band's photon-weighted central wavelength.
+fn central(band: &Band) -> Wavelength {
+    let w: f64 = band.wavelengths.iter().map(|w| w.weight).sum();
+    let ratio = band
+        .wavelengths
+        .iter()
+        .map(|w| w.weight * w.ratio)
+        .sum::<f64>()
+        / w;
+    Wavelength { ratio, weight: 1.0 }
+}
+
+/// `dst += ratio * src` shifted by `(dx, dy)` pixels (parts falling outside are dropped).
+fn add_shifted(dst: &mut Array2<f64>, src: &Array2<f64>, (dx, dy): (i64, i64), ratio: f64) {
+    let (dny, dnx) = (dst.nrows() as i64, dst.ncols() as i64);
+    let (sny, snx) = (src.nrows() as i64, src.ncols() as i64);
+    let (x0, x1) = (dx.max(0), (dx + snx).min(dnx));
+    let (y0, y1) = (dy.max(0), (dy + sny).min(dny));
+    if x0 >= x1 || y0 >= y1 {
+        return;
+    }
+    let from = src.slice(s![
+        (y0 - dy) as usize..(y1 - dy) as usize,
+        (x0 - dx) as usize..(x1 - dx) as usize
+    ]);
+    let mut to = dst.slice_mut(s![y0 as usize..y1 as usize, x0 as usize..x1 as usize]);
+    to.scaled_add(ratio, &from);
+}
