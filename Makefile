@@ -6,6 +6,7 @@ DEMO    ?= reports/demo
 DESIGNS := hmws-zernike6 hmws-zernike14 wht-hmws-zernike6 \
            cmws-zernike6-app180 cmws-fourier6-app90 cmws-zernike14-app180
 PAPER   ?= reports/paper
+SCENARIOS := defocus-scan broadband-seeing lab-calibration
 CMWS    := target/release/cmws
 
 .PHONY: demo paper test bench lint build clean
@@ -13,10 +14,14 @@ CMWS    := target/release/cmws
 build:
 	$(CARGO) build --release
 
-## The main job on the embedded default: build every shipped design, write its products,
-## pictures and defocus response curve under reports/demo/.
+## The main job on the embedded default: generate the default synthetic archives (FITS and
+## MCAP with truth) under reports/demo/archives/, build every shipped design and write its
+## products, pictures and response curve under reports/demo/.
 demo: build
-	@mkdir -p $(DEMO)
+	@mkdir -p $(DEMO)/archives
+	@for s in $(SCENARIOS); do \
+	  $(CMWS) simulate data/scenarios/$$s.toml --format both --out $(DEMO)/archives/$$s || exit $$?; \
+	done
 	@for d in $(DESIGNS); do \
 	  $(CMWS) design build data/designs/$$d.toml --out $(DEMO)/$$d || exit $$?; \
 	  mode=$$(case $$d in *fourier*) echo f1s;; *) echo 4;; esac); \
