@@ -221,6 +221,20 @@ mod tests {
     }
 
     #[test]
+    fn sawtooth_layout_zigzags_along_a_row_and_mirrors_through_the_origin() {
+        let spec = LayoutSpec::Sawtooth {
+            spacing_lod: 6.0,
+            row_lod: 8.0,
+            tooth_lod: 4.0,
+        };
+        let u = carrier_positions(&spec, 4);
+        assert_eq!(u, vec![(-9.0, 8.0), (-3.0, 12.0), (3.0, 8.0), (9.0, 12.0)]);
+        let c = copies(&u);
+        assert_eq!(c[7].position_lod, (-9.0, -12.0));
+        assert!((min_separation(&c) - 6.0f64.hypot(4.0)).abs() < 1e-12);
+    }
+
+    #[test]
     fn close_pairs_are_named() {
         let spec = LayoutSpec::Explicit(vec![(6.0, 0.0), (6.0, 3.0)]);
         let c = copies(&carrier_positions(&spec, 2));
