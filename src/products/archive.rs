@@ -164,9 +164,15 @@ pub fn simulate(
                         &meta,
                     )?;
                 }
+                // the truth names what holds the frame: the FITS cube and the plane in it,
+                // or the MCAP stream and the message's place in it
+                let (holder, at) = match cube {
+                    Some(_) => (file.clone(), index),
+                    None => ("archive.mcap".to_string(), global + index),
+                };
                 rows.push(TruthRow {
-                    file: file.clone(),
-                    frame: index,
+                    file: holder,
+                    frame: at,
                     truth: f.truth,
                 });
             }

@@ -54,6 +54,7 @@ pub struct Summary {
     pub reconstruction_reference: ReferenceKind,
     pub calibration_amplitudes_rad: Vec<f64>,
     pub calibration_propagations: usize,
+    /// The coronagraph phase projected on the sensed modes (zeros without one).
     pub a_c: Vec<f64>,
     pub psf_sampling_px_per_lod: f64,
     /// Mean dark-hole contrast of the APP alone (designs with an APP).
@@ -62,6 +63,10 @@ pub struct Summary {
     /// The same with the hologram multiplexed.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub dark_hole_mean_contrast_cmws: Option<f64>,
+    /// `G+ I_ref - a_c`: what the projection reference reads with no aberration (designs
+    /// with an APP); the offset reference reads zero there by construction.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub projection_zero_point_rad: Option<Vec<f64>>,
     /// APP optimisation: iterations run.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub app_iterations: Option<usize>,
@@ -99,6 +104,7 @@ pub fn build(
         summary.dark_hole_mean_contrast_app = Some(c.mean_app);
         summary.dark_hole_mean_contrast_cmws = Some(c.mean_cmws);
         summary.app_iterations = Some(app.history.len());
+        summary.projection_zero_point_rad = Some(rm.projection_zero_point(&sensor.a_c()));
         fits::write_image(
             &stage.path("app_phase.fits"),
             &app.phase,
@@ -192,11 +198,12 @@ fn summarise(
         reconstruction_reference: rm.reference,
         calibration_amplitudes_rad: d.calibration_amplitudes_rad.clone(),
         calibration_propagations: calibration_propagations(d),
-        a_c: rm.a_c.clone(),
+        a_c: sensor.a_c(),
         psf_sampling_px_per_lod: grid.q,
         dark_hole_mean_contrast_app: None,
         dark_hole_mean_contrast_cmws: None,
         app_iterations: None,
+        projection_zero_point_rad: None,
         nearby_terms: nearby,
     }
 }
