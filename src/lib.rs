@@ -17,6 +17,7 @@ pub mod design;
 pub mod io;
 pub mod optics;
 pub mod products;
+pub mod reduce;
 pub mod report;
 pub mod sensing;
 pub mod sim;

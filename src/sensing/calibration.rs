@@ -110,7 +110,11 @@ impl ResponseMatrix {
     /// zero only if the static phase `a_c` lies in the linear range.
     pub fn projection_zero_point(&self, a_c: &[f64]) -> Vec<f64> {
         let i = DVector::from_column_slice(&self.reference_metric);
-        (&self.inverse * i).iter().zip(a_c).map(|(a, c)| a - c).collect()
+        (&self.inverse * i)
+            .iter()
+            .zip(a_c)
+            .map(|(a, c)| a - c)
+            .collect()
     }
 
     /// Modal coefficients (radians RMS) from a metric vector, with the configured reference.

@@ -136,8 +136,9 @@ impl Observer {
         })
     }
 
-    /// The OPD phase (rad at lambda0) of frame `index` in `segment` at time `t`.
-    pub fn phase(&self, segment: &Segment, t: f64) -> Array2<f64> {
+    /// The OPD phase (rad at lambda0) of `segment` at time `t`, upstream of the SLM and on
+    /// it: `(upstream, slm)`.
+    pub fn phase(&self, segment: &Segment, t: f64) -> (Array2<f64>, Option<Array2<f64>>) {
         let n = self.sensor.grid.n();
         let mut phase = self.static_phase.clone();
         if let (Some(screen), Some(turb)) = (&self.screen, &self.scenario.turbulence) {
@@ -146,19 +147,27 @@ impl Observer {
             let centre = (travel, 2.0 * self.scenario.pupil_diameter_m);
             phase += &screen.sample(n, pitch, centre, -turb.wind_direction_deg.to_radians());
         }
-        if !segment.extra.is_empty() {
-            let ids: Vec<usize> = segment.extra.iter().map(|(j, _)| *j).collect();
-            let b =
-                ModeBasis::zernike(&self.sensor.grid, &ids).orthonormalised(&self.sensor.aperture);
-            phase += &b.phase(&segment.extra.iter().map(|(_, a)| *a).collect::<Vec<_>>());
+        if segment.extra.is_empty() {
+            return (phase, None);
         }
-        phase
+        let ids: Vec<usize> = segment.extra.iter().map(|(j, _)| *j).collect();
+        let b = ModeBasis::zernike(&self.sensor.grid, &ids).orthonormalised(&self.sensor.aperture);
+        let extra = b.phase(&segment.extra.iter().map(|(_, a)| *a).collect::<Vec<_>>());
+        if segment.on_slm {
+            (phase, Some(extra))
+        } else {
+            (phase + extra, None)
+        }
     }
 
     /// Synthesises frame `index` (global, over the archive) of `segment`.
     pub fn frame(&self, segment: &Segment, index: usize) -> Frame {
         let t = index as f64 / self.scenario.cadence_hz;
-        let phase = self.phase(segment, t);
+        let (upstream, slm) = self.phase(segment, t);
+        let phase = match &slm {
+            Some(s) => &upstream + s,
+            None => upstream.clone(),
+        };
         let geometric = self.sensor.pupil_phase();
         let mut intensity = self
             .propagator
@@ -167,7 +176,7 @@ impl Observer {
                 opd_rad: Some(&phase),
             })
             .remove(0);
-        self.add_ghosts(&mut intensity, &phase);
+        self.add_ghosts(&mut intensity, &upstream);
         let scale = self.photons_per_frame * self.grid.pixel_area() / self.propagator.total_flux();
         let photons = intensity.mapv(|i| (i * scale).max(0.0));
         let mut rng = seeded(self.scenario.seed, index as u64);
@@ -183,17 +192,18 @@ impl Observer {
         }
     }
 
-    fn add_ghosts(&self, img: &mut Array2<f64>, phase: &Array2<f64>) {
+    /// Filter ghosts and the cover-plate reflection; `upstream` is the phase before the SLM
+    /// (the reflection sees the turbulence and the telescope, not the SLM).
+    fn add_ghosts(&self, img: &mut Array2<f64>, upstream: &Array2<f64>) {
         let g = &self.scenario.ghosts;
         let q = self.grid.q;
         let pix = |(u, v): (f64, f64)| ((u * q).round() as i64, (v * q).round() as i64);
         let mut ghost = Array2::<f64>::zeros(img.raw_dim());
         if let Some((pg, p)) = &self.cover_plate {
-            // the reflection sees the turbulence but not the SLM's phase
             let cp = p
                 .intensity(PupilPhase {
                     geometric: None,
-                    opd_rad: Some(phase),
+                    opd_rad: Some(upstream),
                 })
                 .remove(0);
             let mut placed = Array2::<f64>::zeros(img.raw_dim());

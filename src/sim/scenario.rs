@@ -202,6 +202,9 @@ pub struct Segment {
     pub extra: Vec<(usize, f64)>,
     /// The FOCUSPOS keyword (mm) where it applies.
     pub focus_mm: Option<f64>,
+    /// Whether `extra` is put on by the SLM (calibration) rather than upstream of it (the
+    /// telescope's focus): the cover-plate reflection bypasses the SLM.
+    pub on_slm: bool,
 }
 
 /// Ghost images.
@@ -530,6 +533,7 @@ impl Scenario {
                         frames: n,
                         extra: vec![(4, mm * scale)],
                         focus_mm: Some(mm),
+                        on_slm: false,
                     })
                     .collect();
                 (segs, Some(scale))
@@ -541,6 +545,7 @@ impl Scenario {
                     frames: n,
                     extra: vec![],
                     focus_mm: None,
+                    on_slm: true,
                 }];
                 for j in &cal.noll {
                     for a in &cal.amplitudes_rad {
@@ -549,6 +554,7 @@ impl Scenario {
                             frames: n,
                             extra: vec![(*j, *a)],
                             focus_mm: None,
+                            on_slm: true,
                         });
                     }
                 }
@@ -560,6 +566,7 @@ impl Scenario {
                     frames: pick(e.frames, e.full_frames),
                     extra: vec![],
                     focus_mm: None,
+                    on_slm: false,
                 }],
                 None,
             ),

@@ -1,0 +1,216 @@
+//! Registration: the detector geometry (scale in pixels per lambda0/D, rotation, offset)
+//! that maps the design's copy positions onto a (stacked) image, from the copies'
+//! centroids; and a frame's tip-tilt shift from its zeroth-order centroid.
+//!
+//! Pixel coordinates are `(x, y) = (column, row)` of the array, pixel centres at integers.
+
+use ndarray::Array2;
+
+/// `pixel = offset + scale R(rotation) u` for a focal position `u` in lambda0/D.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Geometry {
+    pub scale_px_per_lod: f64,
+    pub rotation_rad: f64,
+    pub offset_px: (f64, f64),
+}
+
+impl Geometry {
+    /// Detector pixel of focal position `u` (lambda0/D).
+    pub fn to_pixel(&self, u: (f64, f64)) -> (f64, f64) {
+        let (s, c) = self.rotation_rad.sin_cos();
+        let k = self.scale_px_per_lod;
+        (
+            self.offset_px.0 + k * (c * u.0 - s * u.1),
+            self.offset_px.1 + k * (s * u.0 + c * u.1),
+        )
+    }
+}
+
+/// Intensity-weighted centroid of the positive, background-subtracted pixels within
+/// `radius_px` of `guess`; `None` if there is no signal there.
+pub fn centroid(
+    img: &Array2<f64>,
+    guess: (f64, f64),
+    radius_px: f64,
+    background: f64,
+) -> Option<(f64, f64)> {
+    let (ny, nx) = img.dim();
+    let r = radius_px.ceil() as i64;
+    let (gx, gy) = (guess.0.round() as i64, guess.1.round() as i64);
+    let (mut sw, mut sx, mut sy) = (0.0, 0.0, 0.0);
+    for y in (gy - r).max(0)..=(gy + r).min(ny as i64 - 1) {
+        for x in (gx - r).max(0)..=(gx + r).min(nx as i64 - 1) {
+            let (dx, dy) = (x as f64 - guess.0, y as f64 - guess.1);
+            if dx * dx + dy * dy > radius_px * radius_px {
+                continue;
+            }
+            let w = img[[y as usize, x as usize]] - background;
+            if w > 0.0 {
+                sw += w;
+                sx += w * x as f64;
+                sy += w * y as f64;
+            }
+        }
+    }
+    (sw > 0.0).then(|| (sx / sw, sy / sw))
+}
+
+/// Median of an image (the background level of a sparse PSF image).
+pub fn median(img: &Array2<f64>) -> f64 {
+    let mut v: Vec<f64> = img.iter().copied().collect();
+    let mid = v.len() / 2;
+    v.select_nth_unstable_by(mid, f64::total_cmp);
+    v[mid]
+}
+
+/// Least-squares similarity transform from focal positions `u` to measured pixels `p`:
+/// `p = t + [a -b; b a] u`, linear in `(a, b, t)`.
+pub fn fit_similarity(u: &[(f64, f64)], p: &[(f64, f64)]) -> Option<Geometry> {
+    if u.len() < 2 || u.len() != p.len() {
+        return None;
+    }
+    // normal equations of the 4-parameter linear model
+    let mut m = nalgebra::Matrix4::<f64>::zeros();
+    let mut rhs = nalgebra::Vector4::<f64>::zeros();
+    for (&(ux, uy), &(px, py)) in u.iter().zip(p) {
+        for (row, target) in [([ux, -uy, 1.0, 0.0], px), ([uy, ux, 0.0, 1.0], py)] {
+            let r = nalgebra::Vector4::from(row);
+            m += r * r.transpose();
+            rhs += r * target;
+        }
+    }
+    let sol = m.lu().solve(&rhs)?;
+    Some(Geometry {
+        scale_px_per_lod: sol[0].hypot(sol[1]),
+        rotation_rad: sol[1].atan2(sol[0]),
+        offset_px: (sol[2], sol[3]),
+    })
+}
+
+/// Window radius (lambda0/D) of the centroids the geometry is fitted to.
+pub const CENTROID_RADIUS_LOD: f64 = 1.5;
+
+/// Where the centroids of the design's copies (and the zeroth order, last) fall in its own
+/// simulated PSF, in lambda0/D, measured with the same window as on the sky. A biased copy's
+/// centroid is not its carrier position (a coma bias moves it), so the geometry is fitted to
+/// these rather than to the carriers.
+pub fn reference_centroids(sensor: &crate::design::Sensor, q: f64) -> Vec<(f64, f64)> {
+    let grid = sensor.picture_grid();
+    let grid = crate::optics::focal::FocalGrid::centred(q, grid.u(grid.nx - 1));
+    let psf = sensor.psf(None, &grid, crate::design::Optics::Full);
+    let pix = Geometry {
+        scale_px_per_lod: q,
+        rotation_rad: 0.0,
+        offset_px: (-grid.x0 as f64, -grid.y0 as f64),
+    };
+    let mut carriers: Vec<(f64, f64)> = sensor.copies.iter().map(|c| c.position_lod).collect();
+    carriers.push((0.0, 0.0));
+    carriers
+        .iter()
+        .map(|&u| {
+            let mut c = pix.to_pixel(u);
+            for _ in 0..5 {
+                c = centroid_subpixel(&psf, c, CENTROID_RADIUS_LOD * q, 0.0).unwrap_or(c);
+            }
+            ((c.0 - pix.offset_px.0) / q, (c.1 - pix.offset_px.1) / q)
+        })
+        .collect()
+}
+
+/// Solves the geometry from a stacked image: starts from `guess` (nominal scale, no
+/// rotation, the brightest pixel as the zeroth order when `guess` is `None`), then
+/// alternates centroiding every copy near its predicted place and refitting. `positions`
+/// are where the copies' centroids fall in lambda0/D ([`reference_centroids`], or the
+/// carriers for a rough solution), the zeroth order included.
+pub fn solve_geometry(
+    img: &Array2<f64>,
+    positions: &[(f64, f64)],
+    nominal_scale: f64,
+    guess: Option<Geometry>,
+) -> Option<Geometry> {
+    let bg = median(img);
+    let mut g = guess.unwrap_or_else(|| {
+        let (at, _) = img
+            .indexed_iter()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .expect("non-empty image");
+        Geometry {
+            scale_px_per_lod: nominal_scale,
+            rotation_rad: 0.0,
+            offset_px: (at.1 as f64, at.0 as f64),
+        }
+    });
+    for capture in [true, false, false, false] {
+        let radius_px = if capture { 2.5 } else { CENTROID_RADIUS_LOD } * g.scale_px_per_lod;
+        let (us, ps): (Vec<_>, Vec<_>) = positions
+            .iter()
+            .filter_map(|&u| {
+                let p = if capture {
+                    centroid(img, g.to_pixel(u), radius_px, bg)
+                } else {
+                    // re-centred like the reference centroids
+                    let mut c = g.to_pixel(u);
+                    for _ in 0..5 {
+                        c = centroid_subpixel(img, c, radius_px, bg)?;
+                    }
+                    Some(c)
+                };
+                p.map(|p| (u, p))
+            })
+            .unzip();
+        g = fit_similarity(&us, &ps)?;
+    }
+    Some(g)
+}
+
+/// A frame's tip-tilt shift (pixels) from its zeroth-order centroid relative to `geometry`.
+/// The window is re-centred on the estimate a few times so that truncating the PSF's wings
+/// does not pull the centroid back towards the reference.
+pub fn frame_shift(
+    frame: &Array2<f64>,
+    geometry: &Geometry,
+    radius_lod: f64,
+) -> Option<(f64, f64)> {
+    let centre = geometry.offset_px;
+    let bg = median(frame);
+    let mut c = centre;
+    for _ in 0..5 {
+        c = centroid_subpixel(frame, c, radius_lod * geometry.scale_px_per_lod, bg)?;
+    }
+    Some((c.0 - centre.0, c.1 - centre.1))
+}
+
+/// Centroid with a window centred exactly on `guess` (fractional pixel weights at the edge),
+/// so that re-centring converges smoothly.
+fn centroid_subpixel(
+    img: &Array2<f64>,
+    guess: (f64, f64),
+    radius_px: f64,
+    background: f64,
+) -> Option<(f64, f64)> {
+    const SUB: usize = 4;
+    let (ny, nx) = img.dim();
+    let r = radius_px.ceil() as i64 + 1;
+    let (gx, gy) = (guess.0.round() as i64, guess.1.round() as i64);
+    let (mut sw, mut sx, mut sy) = (0.0, 0.0, 0.0);
+    for y in (gy - r).max(0)..=(gy + r).min(ny as i64 - 1) {
+        for x in (gx - r).max(0)..=(gx + r).min(nx as i64 - 1) {
+            let mut inside = 0usize;
+            for a in 0..SUB {
+                for b in 0..SUB {
+                    let px = x as f64 - 0.5 + (a as f64 + 0.5) / SUB as f64 - guess.0;
+                    let py = y as f64 - 0.5 + (b as f64 + 0.5) / SUB as f64 - guess.1;
+                    inside += usize::from(px * px + py * py <= radius_px * radius_px);
+                }
+            }
+            let w = (img[[y as usize, x as usize]] - background).max(0.0) * inside as f64;
+            sw += w;
+            sx += w * x as f64;
+            sy += w * y as f64;
+        }
+    }
+    (sw > 0.0).then(|| (sx / sw, sy / sw))
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,100 @@
+//! Registration on frames made by the project's own optics: a design propagated onto a
+//! detector grid whose scale and rotation differ from nominal.
+
+use super::*;
+use crate::design::config::LayoutSpec;
+use crate::design::{Design, Optics, Sensor};
+use crate::optics::focal::FocalGrid;
+use std::path::PathBuf;
+
+fn design() -> Design {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/designs/hmws-zernike6.toml");
+    Design::from_file(&p).unwrap()
+}
+
+/// A 192 x 192 detector image of `d` at `q` px per lambda/D, zeroth order at (96, 96).
+fn image(d: &Design, q: f64) -> Array2<f64> {
+    let s = Sensor::build(d).unwrap();
+    let grid = FocalGrid {
+        q,
+        x0: -96,
+        y0: -96,
+        nx: 192,
+        ny: 192,
+    };
+    s.psf(None, &grid, Optics::Full)
+}
+
+#[test]
+fn the_geometry_solution_recovers_an_injected_rotation_and_scale() {
+    let nominal = design();
+    let LayoutSpec::Circular {
+        radius_lod,
+        start_angle_deg,
+    } = nominal.layout.clone()
+    else {
+        panic!()
+    };
+    // the instrument rotates the focal plane by 2.5 degrees and samples 4.3 px per lambda/D
+    let mut rotated = nominal.clone();
+    rotated.layout = LayoutSpec::Circular {
+        radius_lod,
+        start_angle_deg: start_angle_deg + 2.5,
+    };
+    let img = image(&rotated, 4.3);
+    let s = Sensor::build(&nominal).unwrap();
+    let positions = reference_centroids(&s, 4.0);
+    let g = solve_geometry(&img, &positions, 4.0, None).unwrap();
+    // fitted to the design's own copy centroids: left are the pixelation of the centroid
+    // windows and the small differences between the rotated and nominal holograms
+    assert!(
+        (g.rotation_rad.to_degrees() - 2.5).abs() < 0.05,
+        "{}",
+        g.rotation_rad.to_degrees()
+    );
+    assert!(
+        (g.scale_px_per_lod / 4.3 - 1.0).abs() < 0.002,
+        "{}",
+        g.scale_px_per_lod
+    );
+    assert!(
+        (g.offset_px.0 - 96.0).abs() < 0.05 && (g.offset_px.1 - 96.0).abs() < 0.05,
+        "{:?}",
+        g.offset_px
+    );
+}
+
+#[test]
+fn an_injected_subpixel_shift_is_recovered() {
+    let d = design();
+    let s = Sensor::build(&d).unwrap();
+    let q = 4.0;
+    let reference = Geometry {
+        scale_px_per_lod: q,
+        rotation_rad: 0.0,
+        offset_px: (96.0, 96.0),
+    };
+    for (dx, dy) in [(0.3, -0.2), (-0.45, 0.15), (1.25, 0.7)] {
+        // a tilt in the pupil moves the image by (dx, dy) pixels = (dx, dy)/q lambda/D
+        let tilt =
+            crate::optics::modes::ModeBasis::zernike(&s.grid, &[2, 3]).orthonormalised(&s.aperture);
+        // Noll tip of 1 rad RMS moves the image by 2/pi lambda/D
+        let k = std::f64::consts::PI / 2.0 / q;
+        let phase = tilt.phase(&[dx * k, dy * k]);
+        let grid = FocalGrid {
+            q,
+            x0: -96,
+            y0: -96,
+            nx: 192,
+            ny: 192,
+        };
+        let frame = s.psf(Some(&phase), &grid, Optics::Full);
+        let (mx, my) = frame_shift(&frame, &reference, 1.5).unwrap();
+        // a noiseless Airy core centroided within 1.5 lambda/D: biased by the truncated
+        // wings by a few hundredths of a pixel at most
+        assert!(
+            (mx - dx).abs() < 0.05 && (my - dy).abs() < 0.05,
+            "injected ({dx}, {dy}), got ({mx:.3}, {my:.3})"
+        );
+    }
+}

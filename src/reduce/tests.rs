@@ -1,0 +1,78 @@
+//! End to end on the simulator's own lab-calibration frames: registration, photometry and
+//! reconstruction on detector frames read what the design model reads for the SLM-injected
+//! aberrations.
+
+use super::photometry::reconstruct;
+use super::register::{reference_centroids, solve_geometry};
+use crate::sim::observe::Observer;
+use crate::sim::scenario::Scenario;
+use ndarray::Array2;
+use std::path::PathBuf;
+
+#[test]
+fn injected_slm_aberrations_come_back_from_detector_frames() {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/scenarios/lab-calibration.toml");
+    let mut sc = Scenario::from_file(&p, false).unwrap();
+    sc.limit_frames(10);
+    let obs = Observer::new(sc).unwrap();
+    let rm = obs.sensor.calibrate();
+    let to_f64 = |img: &Array2<u16>| img.mapv(f64::from);
+    // geometry from the stacked flat frames
+    let flat = obs.scenario.segments[0].clone();
+    let mut stack = Array2::<f64>::zeros(obs.scenario.roi_px);
+    for k in 0..flat.frames {
+        stack += &to_f64(&obs.frame(&flat, k).image);
+    }
+    let positions = reference_centroids(&obs.sensor, obs.scenario.pixels_per_lod);
+    let g = solve_geometry(&stack, &positions, obs.scenario.pixels_per_lod, None).unwrap();
+    // 10 stacked noisy frames with ghosts (the cover-plate reflection 3 lambda/D from the
+    // zeroth order, filter ghosts below it): measured 0.15 % in scale and 0.2 deg; the
+    // noiseless geometry test holds the tight bounds
+    assert!(
+        (g.scale_px_per_lod / 4.0 - 1.0).abs() < 0.005
+            && g.rotation_rad.abs() < 0.5f64.to_radians(),
+        "{g:?}"
+    );
+    // the electronic offset (bias and dark current): the light of the hologram's halo in the
+    // apertures is part of the signal the simulated response matrix was calibrated with
+    let det = &obs.scenario.detector;
+    let offset = det.bias_adu + det.dark_e_per_s * obs.scenario.exposure_s / det.gain_e_per_adu;
+    let mut global = flat.frames;
+    for seg in obs.scenario.segments[1..].iter() {
+        let (j, a) = seg.extra[0];
+        let k = obs
+            .sensor
+            .design
+            .modes
+            .iter()
+            .position(|m| m.label() == j.to_string())
+            .unwrap();
+        let mut sum = 0.0;
+        for f in 0..seg.frames {
+            let img = to_f64(&obs.frame(seg, global + f).image);
+            // no turbulence in the lab: the image does not move, and the mask stays where the
+            // geometry put it. (A zeroth-order centroid would follow coma's centroid shift,
+            // 1.5 px for 1.5 rad of Noll 7, and drag the mask with it.)
+            sum += reconstruct(&img, &obs.sensor, &rm, &g, (0.0, 0.0), offset)[k];
+        }
+        global += seg.frames;
+        let est = sum / seg.frames as f64;
+        // what the design model itself reads for this input (b = 1.5 rad bends the response:
+        // 0.5 rad of defocus reads 0.39)
+        let mut input = vec![0.0; obs.sensor.basis.len()];
+        input[k] = a;
+        let model = rm.reconstruct(&obs.sensor.metric_for_modes(&input))[k];
+        // photon and read noise over 4 frames and the ghosts: about 0.01 rad
+        assert!(est.signum() == a.signum(), "{}: {est}", seg.stem);
+        if a.abs() <= 0.5 {
+            // photon and read noise over 10 frames and the ghosts (~0.015 rad with the exact
+            // geometry), plus the solved geometry's residual (~0.2 deg: 0.2 px at the copies),
+            // which the coma copies' steep edges feel most (measured up to 0.034 rad)
+            assert!(
+                (est - model).abs() < 0.05,
+                "{}: injected {a}, model {model:.3}, recovered from frames {est:.3}",
+                seg.stem
+            );
+        }
+    }
+}
