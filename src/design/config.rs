@@ -302,12 +302,18 @@ pub struct Design {
     raw: RawDesign,
 }
 
-struct Checker<'a> {
-    file: &'a str,
+/// Validation helpers whose errors name the file, the key and the value.
+pub(crate) struct Checker<'a> {
+    pub(crate) file: &'a str,
 }
 
 impl Checker<'_> {
-    fn invalid(&self, key: &str, value: impl std::fmt::Display, reason: &str) -> ConfigError {
+    pub(crate) fn invalid(
+        &self,
+        key: &str,
+        value: impl std::fmt::Display,
+        reason: &str,
+    ) -> ConfigError {
         ConfigError::Invalid {
             file: self.file.to_string(),
             key: key.to_string(),
@@ -316,7 +322,7 @@ impl Checker<'_> {
         }
     }
 
-    fn positive(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
+    pub(crate) fn positive(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
         if v.is_finite() && v > 0.0 {
             Ok(v)
         } else {
@@ -324,7 +330,7 @@ impl Checker<'_> {
         }
     }
 
-    fn non_negative(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
+    pub(crate) fn non_negative(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
         if v.is_finite() && v >= 0.0 {
             Ok(v)
         } else {
@@ -332,7 +338,20 @@ impl Checker<'_> {
         }
     }
 
-    fn required(&self, key: &str, v: Option<f64>, why: &str) -> Result<f64, ConfigError> {
+    pub(crate) fn fraction(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
+        if (0.0..=1.0).contains(&v) {
+            Ok(v)
+        } else {
+            Err(self.invalid(key, v, "must be between 0 and 1"))
+        }
+    }
+
+    pub(crate) fn required(
+        &self,
+        key: &str,
+        v: Option<f64>,
+        why: &str,
+    ) -> Result<f64, ConfigError> {
         v.ok_or_else(|| self.invalid(key, "(missing)", why))
     }
 }

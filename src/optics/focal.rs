@@ -86,31 +86,37 @@ impl FocalGrid {
     /// `centre`, estimated on a `sub x sub` sub-grid per pixel (area error ~ 1/sub per edge
     /// pixel).
     pub fn disc_weights(&self, centre: (f64, f64), radius_lod: f64, sub: usize) -> Array2<f64> {
-        let r2 = radius_lod * radius_lod;
-        let step = 1.0 / (self.q * sub as f64);
-        let half_diag = std::f64::consts::FRAC_1_SQRT_2 / self.q;
         Array2::from_shape_fn((self.ny, self.nx), |(j, i)| {
-            let (u, v) = (self.u(i) - centre.0, self.v(j) - centre.1);
-            let d = u.hypot(v);
-            if d > radius_lod + half_diag {
-                return 0.0;
-            }
-            if d < radius_lod - half_diag {
-                return 1.0;
-            }
-            let mut inside = 0usize;
-            for a in 0..sub {
-                for b in 0..sub {
-                    let du = u - 0.5 / self.q + (a as f64 + 0.5) * step;
-                    let dv = v - 0.5 / self.q + (b as f64 + 0.5) * step;
-                    if du * du + dv * dv <= r2 {
-                        inside += 1;
-                    }
-                }
-            }
-            inside as f64 / (sub * sub) as f64
+            let (du, dv) = (
+                (self.u(i) - centre.0) * self.q,
+                (self.v(j) - centre.1) * self.q,
+            );
+            pixel_coverage(du, dv, radius_lod * self.q, sub)
         })
     }
+}
+
+/// Fraction of a unit square pixel whose centre sits at `(dx, dy)` (pixels) from a disc's
+/// centre that lies inside the disc of `radius_px`, estimated on a `sub x sub` sub-grid.
+pub fn pixel_coverage(dx: f64, dy: f64, radius_px: f64, sub: usize) -> f64 {
+    let half_diag = std::f64::consts::FRAC_1_SQRT_2;
+    let d = dx.hypot(dy);
+    if d > radius_px + half_diag {
+        return 0.0;
+    }
+    if d < radius_px - half_diag {
+        return 1.0;
+    }
+    let r2 = radius_px * radius_px;
+    let mut inside = 0usize;
+    for a in 0..sub {
+        for b in 0..sub {
+            let px = dx - 0.5 + (a as f64 + 0.5) / sub as f64;
+            let py = dy - 0.5 + (b as f64 + 0.5) / sub as f64;
+            inside += usize::from(px * px + py * py <= r2);
+        }
+    }
+    inside as f64 / (sub * sub) as f64
 }
 
 #[cfg(test)]

@@ -3,6 +3,7 @@
 //! not resampled), then the sensor's metric and reconstruction.
 
 use super::register::Geometry;
+use crate::optics::focal::pixel_coverage;
 use ndarray::Array2;
 
 /// Sub-samples per pixel side for the fractional disc weights.
@@ -17,17 +18,9 @@ pub fn disc_flux(img: &Array2<f64>, centre: (f64, f64), radius_px: f64, backgrou
     let mut sum = 0.0;
     for y in (cy - r).max(0)..=(cy + r).min(ny as i64 - 1) {
         for x in (cx - r).max(0)..=(cx + r).min(nx as i64 - 1) {
-            let mut inside = 0usize;
-            for a in 0..SUB {
-                for b in 0..SUB {
-                    let px = x as f64 - 0.5 + (a as f64 + 0.5) / SUB as f64 - centre.0;
-                    let py = y as f64 - 0.5 + (b as f64 + 0.5) / SUB as f64 - centre.1;
-                    inside += usize::from(px * px + py * py <= radius_px * radius_px);
-                }
-            }
-            if inside > 0 {
-                sum += (img[[y as usize, x as usize]] - background) * inside as f64
-                    / (SUB * SUB) as f64;
+            let w = pixel_coverage(x as f64 - centre.0, y as f64 - centre.1, radius_px, SUB);
+            if w > 0.0 {
+                sum += (img[[y as usize, x as usize]] - background) * w;
             }
         }
     }

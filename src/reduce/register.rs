@@ -4,6 +4,7 @@
 //!
 //! Pixel coordinates are `(x, y) = (column, row)` of the array, pixel centres at integers.
 
+use crate::optics::focal::pixel_coverage;
 use ndarray::Array2;
 
 /// `pixel = offset + scale R(rotation) u` for a focal position `u` in lambda0/D.
@@ -195,15 +196,8 @@ fn centroid_subpixel(
     let (mut sw, mut sx, mut sy) = (0.0, 0.0, 0.0);
     for y in (gy - r).max(0)..=(gy + r).min(ny as i64 - 1) {
         for x in (gx - r).max(0)..=(gx + r).min(nx as i64 - 1) {
-            let mut inside = 0usize;
-            for a in 0..SUB {
-                for b in 0..SUB {
-                    let px = x as f64 - 0.5 + (a as f64 + 0.5) / SUB as f64 - guess.0;
-                    let py = y as f64 - 0.5 + (b as f64 + 0.5) / SUB as f64 - guess.1;
-                    inside += usize::from(px * px + py * py <= radius_px * radius_px);
-                }
-            }
-            let w = (img[[y as usize, x as usize]] - background).max(0.0) * inside as f64;
+            let cover = pixel_coverage(x as f64 - guess.0, y as f64 - guess.1, radius_px, SUB);
+            let w = (img[[y as usize, x as usize]] - background).max(0.0) * cover;
             sw += w;
             sx += w * x as f64;
             sy += w * y as f64;

@@ -4,6 +4,7 @@
 //! the file, the key and the value.
 
 use super::detector::Detector;
+use crate::design::config::Checker;
 use crate::design::{ConfigError, Design};
 use crate::optics::propagate::{Band, Wavelength};
 use serde::{Deserialize, Serialize};
@@ -291,40 +292,6 @@ pub fn bessel_r(nm: f64) -> f64 {
         })
 }
 
-struct Check<'a>(&'a str);
-
-impl Check<'_> {
-    fn bad(&self, key: &str, value: impl std::fmt::Display, reason: &str) -> ConfigError {
-        ConfigError::Invalid {
-            file: self.0.to_string(),
-            key: key.into(),
-            value: value.to_string(),
-            reason: reason.into(),
-        }
-    }
-    fn pos(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
-        if v.is_finite() && v > 0.0 {
-            Ok(v)
-        } else {
-            Err(self.bad(key, v, "must be a positive number"))
-        }
-    }
-    fn nonneg(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
-        if v.is_finite() && v >= 0.0 {
-            Ok(v)
-        } else {
-            Err(self.bad(key, v, "must be zero or positive"))
-        }
-    }
-    fn fraction(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
-        if (0.0..=1.0).contains(&v) {
-            Ok(v)
-        } else {
-            Err(self.bad(key, v, "must be between 0 and 1"))
-        }
-    }
-}
-
 impl Scenario {
     /// Reads and validates a scenario; `full` selects the paper-sized frame counts.
     pub fn from_file(path: &Path, full: bool) -> Result<Self, ConfigError> {
@@ -353,33 +320,33 @@ impl Scenario {
         full: bool,
     ) -> Result<Self, ConfigError> {
         let file = path.display().to_string();
-        let c = Check(&file);
+        let c = Checker { file: &file };
         let design = Design::from_file(&dir.join(&raw.design))?;
         let t = &raw.target;
         if !t.magnitude.is_finite() {
-            return Err(c.bad("target.magnitude", t.magnitude, "must be finite"));
+            return Err(c.invalid("target.magnitude", t.magnitude, "must be finite"));
         }
-        let zp = c.pos(
+        let zp = c.positive(
             "target.zero_point_photons_per_s_m2",
             t.zero_point_photons_per_s_m2,
         )?;
         let throughput = c.fraction("target.throughput", t.throughput)?;
-        let d = c.pos("telescope.pupil_diameter_m", raw.telescope.pupil_diameter_m)?;
+        let d = c.positive("telescope.pupil_diameter_m", raw.telescope.pupil_diameter_m)?;
         let area = std::f64::consts::PI * d * d / 4.0;
         let photons_per_s = zp * 10f64.powf(-0.4 * t.magnitude) * throughput * area;
         let turbulence = match &raw.atmosphere {
             None => None,
             Some(a) => {
-                let seeing = c.pos("atmosphere.seeing_arcsec", a.seeing_arcsec)?;
+                let seeing = c.positive("atmosphere.seeing_arcsec", a.seeing_arcsec)?;
                 if a.outer_scale_m.is_nan() || a.outer_scale_m <= 0.0 {
-                    return Err(c.bad(
+                    return Err(c.invalid(
                         "atmosphere.outer_scale_m",
                         a.outer_scale_m,
                         "must be positive (inf for Kolmogorov)",
                     ));
                 }
                 if !(256..=65536).contains(&a.screen_length_px) {
-                    return Err(c.bad(
+                    return Err(c.invalid(
                         "atmosphere.screen_length_px",
                         a.screen_length_px,
                         "must be between 256 and 65536",
@@ -389,7 +356,8 @@ impl Scenario {
                     seeing_arcsec: seeing,
                     r0_500nm_m: crate::optics::atmosphere::r0_from_seeing(seeing, 500e-9),
                     outer_scale_m: a.outer_scale_m,
-                    wind_speed_m_s: c.nonneg("atmosphere.wind_speed_m_s", a.wind_speed_m_s)?,
+                    wind_speed_m_s: c
+                        .non_negative("atmosphere.wind_speed_m_s", a.wind_speed_m_s)?,
                     wind_direction_deg: a.wind_direction_deg,
                     screen_length_px: a.screen_length_px,
                 })
@@ -404,13 +372,13 @@ impl Scenario {
         let (band, band_name) = match b.kind.as_str() {
             "laser" => (
                 Band {
-                    wavelengths: vec![sample(c.pos("band.centre_nm", b.centre_nm)?, 1.0)],
+                    wavelengths: vec![sample(c.positive("band.centre_nm", b.centre_nm)?, 1.0)],
                 },
                 format!("laser {} nm", b.centre_nm),
             ),
             "narrowband" => {
-                let centre = c.pos("band.centre_nm", b.centre_nm)?;
-                let width = c.pos("band.width_nm", b.width_nm)?;
+                let centre = c.positive("band.centre_nm", b.centre_nm)?;
+                let width = c.positive("band.width_nm", b.width_nm)?;
                 let n = 3;
                 let w = (0..n)
                     .map(|k| sample(centre + width * ((k as f64 + 0.5) / n as f64 - 0.5), 1.0))
@@ -418,7 +386,7 @@ impl Scenario {
                 (Band { wavelengths: w }, format!("{centre}/{width} nm"))
             }
             "bessel-r" => {
-                let step = c.pos("band.step_nm", b.step_nm)?;
+                let step = c.positive("band.step_nm", b.step_nm)?;
                 let mut w = Vec::new();
                 let mut nm = 550.0 + 0.5 * step;
                 while nm < 900.0 {
@@ -428,7 +396,7 @@ impl Scenario {
                 (Band { wavelengths: w }, "Bessel R 550-900 nm".into())
             }
             other => {
-                return Err(c.bad(
+                return Err(c.invalid(
                     "band.kind",
                     format!("\"{other}\""),
                     "must be \"narrowband\", \"bessel-r\" or \"laser\"",
@@ -436,26 +404,26 @@ impl Scenario {
             }
         };
         let e = &raw.exposure;
-        let exposure_s = c.pos("exposure.exposure_s", e.exposure_s)?;
-        let cadence_hz = c.pos("exposure.cadence_hz", e.cadence_hz)?;
+        let exposure_s = c.positive("exposure.exposure_s", e.exposure_s)?;
+        let cadence_hz = c.positive("exposure.cadence_hz", e.cadence_hz)?;
         if exposure_s > 1.0 / cadence_hz + 1e-12 {
-            return Err(c.bad(
+            return Err(c.invalid(
                 "exposure.exposure_s",
                 exposure_s,
                 "is longer than one frame period (1/cadence_hz)",
             ));
         }
         let dt = &raw.detector;
-        let q = c.pos("detector.pixels_per_lod", dt.pixels_per_lod)?;
+        let q = c.positive("detector.pixels_per_lod", dt.pixels_per_lod)?;
         if !(8..=4096).contains(&dt.roi_px[0]) || !(8..=4096).contains(&dt.roi_px[1]) {
-            return Err(c.bad(
+            return Err(c.invalid(
                 "detector.roi_px",
                 format!("{:?}", dt.roi_px),
                 "each side must be between 8 and 4096",
             ));
         }
         if !(8..=16).contains(&dt.bit_depth) {
-            return Err(c.bad(
+            return Err(c.invalid(
                 "detector.bit_depth",
                 dt.bit_depth,
                 "must be between 8 and 16",
@@ -463,28 +431,29 @@ impl Scenario {
         }
         let detector = Detector {
             quantum_efficiency: c.fraction("detector.quantum_efficiency", dt.quantum_efficiency)?,
-            gain_e_per_adu: c.pos("detector.gain_e_per_adu", dt.gain_e_per_adu)?,
-            read_noise_e: c.nonneg("detector.read_noise_e", dt.read_noise_e)?,
-            bias_adu: c.nonneg("detector.bias_adu", dt.bias_adu)?,
+            gain_e_per_adu: c.positive("detector.gain_e_per_adu", dt.gain_e_per_adu)?,
+            read_noise_e: c.non_negative("detector.read_noise_e", dt.read_noise_e)?,
+            bias_adu: c.non_negative("detector.bias_adu", dt.bias_adu)?,
             bit_depth: dt.bit_depth,
-            dark_e_per_s: c.nonneg("detector.dark_e_per_s", dt.dark_e_per_s)?,
+            dark_e_per_s: c.non_negative("detector.dark_e_per_s", dt.dark_e_per_s)?,
             hot_pixel_fraction: c.fraction("detector.hot_pixel_fraction", dt.hot_pixel_fraction)?,
-            hot_dark_e_per_s: c.nonneg("detector.hot_dark_e_per_s", dt.hot_dark_e_per_s)?,
+            hot_dark_e_per_s: c.non_negative("detector.hot_dark_e_per_s", dt.hot_dark_e_per_s)?,
             cold_pixel_fraction: c
                 .fraction("detector.cold_pixel_fraction", dt.cold_pixel_fraction)?,
-            cosmic_ray_rate_hz: c.nonneg("detector.cosmic_ray_rate_hz", dt.cosmic_ray_rate_hz)?,
-            cosmic_ray_e: c.nonneg("detector.cosmic_ray_e", dt.cosmic_ray_e)?,
+            cosmic_ray_rate_hz: c
+                .non_negative("detector.cosmic_ray_rate_hz", dt.cosmic_ray_rate_hz)?,
+            cosmic_ray_e: c.non_negative("detector.cosmic_ray_e", dt.cosmic_ray_e)?,
         };
         let g = &raw.ghosts;
         let ghosts = Ghosts {
             filter_offsets_lod: g.filter_offsets_lod.iter().map(|p| (p[0], p[1])).collect(),
-            filter_ratio: c.nonneg("ghosts.filter_ratio", g.filter_ratio)?,
+            filter_ratio: c.non_negative("ghosts.filter_ratio", g.filter_ratio)?,
             cover_plate_offset_lod: g.cover_plate_offset_lod.map(|p| (p[0], p[1])),
-            cover_plate_ratio: c.nonneg("ghosts.cover_plate_ratio", g.cover_plate_ratio)?,
+            cover_plate_ratio: c.non_negative("ghosts.cover_plate_ratio", g.cover_plate_ratio)?,
         };
         let ab = &raw.aberrations;
         if ab.noll.len() != ab.rad.len() {
-            return Err(c.bad(
+            return Err(c.invalid(
                 "aberrations.rad",
                 format!("{} values", ab.rad.len()),
                 &format!("needs one per aberrations.noll entry ({})", ab.noll.len()),
@@ -492,7 +461,7 @@ impl Scenario {
         }
         for (k, j) in ab.noll.iter().enumerate() {
             if *j < 2 || *j > 231 {
-                return Err(c.bad(
+                return Err(c.invalid(
                     &format!("aberrations.noll[{k}]"),
                     j,
                     "must be a Noll index between 2 and 231",
@@ -508,16 +477,16 @@ impl Scenario {
         let pick = |small: usize, big: usize| if full { big } else { small };
         let (segments, focus_rad_per_mm) = match (&raw.focus_scan, &raw.calibration) {
             (Some(_), Some(_)) => {
-                return Err(c.bad(
+                return Err(c.invalid(
                     "focus_scan",
                     "(with calibration)",
                     "a scenario has a focus scan or an SLM calibration, not both",
                 ))
             }
             (Some(f), None) => {
-                let scale = c.pos("focus_scan.rad_per_mm", f.rad_per_mm)?;
+                let scale = c.positive("focus_scan.rad_per_mm", f.rad_per_mm)?;
                 if f.positions_mm.is_empty() || f.frames_per_position == 0 {
-                    return Err(c.bad(
+                    return Err(c.invalid(
                         "focus_scan.positions_mm",
                         format!("{:?}", f.positions_mm),
                         "needs positions and frames_per_position >= 1",
@@ -572,7 +541,7 @@ impl Scenario {
             ),
         };
         if segments.iter().any(|s| s.frames == 0) {
-            return Err(c.bad("exposure.frames", 0, "every file needs at least one frame"));
+            return Err(c.invalid("exposure.frames", 0, "every file needs at least one frame"));
         }
         Ok(Self {
             name: raw.name.clone(),
