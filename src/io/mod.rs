@@ -3,6 +3,7 @@
 
 pub mod atomic;
 pub mod fits;
+pub mod frames;
 pub mod mcap;
 pub mod table;
 
