@@ -3,6 +3,7 @@
 //! function here is pure computation on in-memory frames; reading and writing belong to the
 //! pipeline runner (issue 5, in progress).
 
+pub mod jitter;
 pub mod photometry;
 pub mod register;
 

@@ -65,6 +65,17 @@ fn injected_slm_aberrations_come_back_from_detector_frames() {
         // photon and read noise over 4 frames and the ghosts: about 0.01 rad
         assert!(est.signum() == a.signum(), "{}: {est}", seg.stem);
         if a.abs() <= 0.5 {
+            // the mask-jitter error of one frame: the paper finds ~0.04 rad per mode; measured
+            // here 0.008-0.086 rad over Noll 4-9 for every +-0.5 rad setting
+            let img = to_f64(&obs.frame(seg, global - 1).image);
+            let sigma = super::jitter::spread(&img, &obs.sensor, &rm, &g, (0.0, 0.0), offset);
+            assert!(
+                sigma.iter().all(|s| (0.003..0.1).contains(s)),
+                "{}: {sigma:?}",
+                seg.stem
+            );
+        }
+        if a.abs() <= 0.5 {
             // photon and read noise over 10 frames and the ghosts (~0.015 rad with the exact
             // geometry), plus the solved geometry's residual (~0.2 deg: 0.2 px at the copies),
             // which the coma copies' steep edges feel most (measured up to 0.034 rad)
