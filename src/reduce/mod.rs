@@ -6,6 +6,7 @@
 pub mod jitter;
 pub mod photometry;
 pub mod register;
+pub mod strehl;
 
 #[cfg(test)]
 mod tests;
