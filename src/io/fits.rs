@@ -167,26 +167,6 @@ fn write_keys(
     Ok(())
 }
 
-/// Reads a uint16 cube as `(shape, data)`.
-pub fn read_u16(path: &Path) -> Result<(Vec<usize>, Vec<u16>), IoError> {
-    let mut f = FitsFile::open(path).map_err(|e| fits_err(path, e))?;
-    let hdu = f.primary_hdu().map_err(|e| fits_err(path, e))?;
-    let shape = match &hdu.info {
-        fitsio::hdu::HduInfo::ImageInfo { shape, .. } => shape.clone(),
-        _ => return Err(fits_err(path, "primary HDU is not an image")),
-    };
-    let data: Vec<u16> = hdu.read_image(&mut f).map_err(|e| fits_err(path, e))?;
-    Ok((shape, data))
-}
-
-/// Reads a string keyword of the primary header.
-pub fn read_key_string(path: &Path, key: &str) -> Result<String, IoError> {
-    let mut f = FitsFile::open(path).map_err(|e| fits_err(path, e))?;
-    let hdu = f.primary_hdu().map_err(|e| fits_err(path, e))?;
-    hdu.read_key::<String>(&mut f, key)
-        .map_err(|e| fits_err(path, format!("key {key}: {e}")))
-}
-
 /// `fitsio` names a custom primary `_PRIMARY` through EXTNAME; the primary needs none.
 fn remove_extname(f: &mut FitsFile) {
     let key = std::ffi::CString::new("EXTNAME").expect("static key");
@@ -197,24 +177,45 @@ fn remove_extname(f: &mut FitsFile) {
     }
 }
 
-/// Reads the primary image as `(planes, ny, nx, data)`.
-pub fn read_primary(path: &Path) -> Result<(Vec<usize>, Vec<f64>), IoError> {
+/// Reads the primary image as `(shape, data)` in C order, values of type `T` (cfitsio applies
+/// BZERO/BSCALE and converts).
+fn read_primary_as<T: fitsio::images::ReadImage>(path: &Path) -> Result<(Vec<usize>, T), IoError> {
     let mut f = FitsFile::open(path).map_err(|e| fits_err(path, e))?;
     let hdu = f.primary_hdu().map_err(|e| fits_err(path, e))?;
     let shape = match &hdu.info {
         fitsio::hdu::HduInfo::ImageInfo { shape, .. } => shape.clone(),
         _ => return Err(fits_err(path, "primary HDU is not an image")),
     };
-    let data: Vec<f64> = hdu.read_image(&mut f).map_err(|e| fits_err(path, e))?;
+    let data = hdu.read_image(&mut f).map_err(|e| fits_err(path, e))?;
     Ok((shape, data))
+}
+
+/// Reads the primary image as physical float64 values.
+pub fn read_primary(path: &Path) -> Result<(Vec<usize>, Vec<f64>), IoError> {
+    read_primary_as(path)
+}
+
+/// Reads a uint16 cube as `(shape, data)`.
+pub fn read_u16(path: &Path) -> Result<(Vec<usize>, Vec<u16>), IoError> {
+    read_primary_as(path)
+}
+
+/// Reads a keyword of the primary header.
+fn read_key<T: fitsio::headers::ReadsKey>(path: &Path, key: &str) -> Result<T, IoError> {
+    let mut f = FitsFile::open(path).map_err(|e| fits_err(path, e))?;
+    let hdu = f.primary_hdu().map_err(|e| fits_err(path, e))?;
+    hdu.read_key::<T>(&mut f, key)
+        .map_err(|e| fits_err(path, format!("key {key}: {e}")))
 }
 
 /// Reads a float keyword of the primary header.
 pub fn read_key_f64(path: &Path, key: &str) -> Result<f64, IoError> {
-    let mut f = FitsFile::open(path).map_err(|e| fits_err(path, e))?;
-    let hdu = f.primary_hdu().map_err(|e| fits_err(path, e))?;
-    hdu.read_key::<f64>(&mut f, key)
-        .map_err(|e| fits_err(path, format!("key {key}: {e}")))
+    read_key(path, key)
+}
+
+/// Reads a string keyword of the primary header.
+pub fn read_key_string(path: &Path, key: &str) -> Result<String, IoError> {
+    read_key(path, key)
 }
 
 #[cfg(test)]
