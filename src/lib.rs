@@ -8,7 +8,10 @@
 //! - [`optics`]: grids, apertures, mode bases, Fourier transforms, propagation, metrics.
 //! - [`design`]: design files, copy layouts, the hologram and the assembled [`design::Sensor`].
 //! - [`sensing`]: photometry, metrics, response-matrix calibration and reconstruction.
-//! - [`io`]: FITS, Parquet/CSV, atomic products.
+//! - [`sim`]: atmosphere, detector, observing scenarios and closed loops.
+//! - [`reduce`]: the per-frame stages and analyses of a reduction (pure computation).
+//! - [`pipeline`]: pipeline files, inputs, and the streaming runner that writes products.
+//! - [`io`]: FITS, MCAP, Parquet/CSV, atomic products.
 //! - [`report`]: colour maps and plots.
 //! - [`cli`]: the `cmws` command line.
 
@@ -16,6 +19,7 @@ pub mod cli;
 pub mod design;
 pub mod io;
 pub mod optics;
+pub mod pipeline;
 pub mod products;
 pub mod reduce;
 pub mod report;

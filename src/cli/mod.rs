@@ -8,6 +8,7 @@ mod convergence_map;
 mod design;
 mod paper;
 mod progress;
+mod reduce;
 mod response_curve;
 mod simulate;
 
@@ -49,6 +50,10 @@ enum Command {
     Noll(atmosphere::NollArgs),
     /// Phase-screen statistics.
     Atmosphere(atmosphere::AtmosphereArgs),
+    /// Reduce a frame archive with a pipeline file (paper Sec. 4).
+    Reduce(reduce::ReduceArgs),
+    /// Empirical response matrix from a lab-calibration archive.
+    Calibrate(reduce::CalibrateArgs),
     /// Regenerate the paper's simulated figures (2-6) with an index of paper vs cmws.
     Paper(paper::PaperArgs),
 }
@@ -90,6 +95,8 @@ pub fn main() -> i32 {
         Command::ClosedLoop(a) => closed_loop::run(a, &ctx),
         Command::ConvergenceMap(a) => convergence_map::run(a, &ctx),
         Command::Paper(a) => paper::run(a, &ctx),
+        Command::Reduce(a) => reduce::run(a, &ctx),
+        Command::Calibrate(a) => reduce::calibrate(a, &ctx),
         Command::Simulate(a) => simulate::run(a, &ctx),
         Command::Noll(a) => atmosphere::noll(a),
         Command::Atmosphere(a) => atmosphere::atmosphere(a),
@@ -112,6 +119,8 @@ fn exit_code(e: &anyhow::Error) -> i32 {
         c.is::<UsageError>()
             || c.is::<crate::design::ConfigError>()
             || matches!(c.downcast_ref::<BuildError>(), Some(BuildError::Design(_)))
+            || c.downcast_ref::<crate::pipeline::PipelineError>()
+                .is_some_and(|p| p.is_bad_input())
             || matches!(
                 c.downcast_ref::<crate::products::archive::ArchiveError>(),
                 Some(crate::products::archive::ArchiveError::Scenario(_))

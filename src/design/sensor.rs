@@ -181,6 +181,35 @@ impl Sensor {
         }
     }
 
+    /// The sensor observed at `lambda_nm` instead of its design wavelength. The hologram and
+    /// APP are achromatic (geometric) phase, so the biases stay while an aberration's phase
+    /// scales as `lambda0 / lambda`; the copies move outward with `lambda / lambda0`, and the
+    /// photometric apertures follow them (centres and radius scaled), as apertures placed by
+    /// a geometry solved on such frames do.
+    pub fn observed_at(mut self, lambda_nm: f64) -> Self {
+        let ratio = lambda_nm / self.design.wavelength_nm;
+        if (ratio - 1.0).abs() < 1e-12 {
+            return self;
+        }
+        self.band = Band {
+            wavelengths: vec![crate::optics::propagate::Wavelength { ratio, weight: 1.0 }],
+        };
+        let centres: Vec<(f64, f64)> = self
+            .copies
+            .iter()
+            .map(|c| (c.position_lod.0 * ratio, c.position_lod.1 * ratio))
+            .collect();
+        let (grid, ap, band) = (self.grid, self.aperture.clone(), self.band.clone());
+        self.photometry = Photometry::new(
+            &centres,
+            self.design.aperture_radius_lod * ratio,
+            self.design.sampling_px_per_lod,
+            |patches| Propagator::new(grid, ap, patches, band),
+        );
+        self.update_unbiased_scale();
+        self
+    }
+
     fn update_unbiased_scale(&mut self) {
         let f = self.fluxes(None);
         let mean_copy =

@@ -23,6 +23,32 @@ fn sibling(path: &Path, tag: &str) -> PathBuf {
     path.with_file_name(format!(".{name}.{tag}-{}", std::process::id()))
 }
 
+/// Removes staging directories of `target` left by runs that were killed (their process is
+/// gone), so a rerun starts clean.
+fn remove_abandoned(target: &Path) {
+    let (Some(parent), Some(name)) = (target.parent(), target.file_name()) else {
+        return;
+    };
+    let parent = if parent.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        parent
+    };
+    let prefix = format!(".{}.partial-", name.to_string_lossy());
+    let Ok(entries) = std::fs::read_dir(parent) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let n = e.file_name().to_string_lossy().into_owned();
+        let Some(pid) = n.strip_prefix(&prefix).and_then(|p| p.parse::<u32>().ok()) else {
+            continue;
+        };
+        if pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists() {
+            let _ = std::fs::remove_dir_all(e.path());
+        }
+    }
+}
+
 /// An output directory under construction; removed unless committed.
 pub struct StagedDir {
     target: PathBuf,
@@ -36,6 +62,7 @@ impl StagedDir {
         if let Some(parent) = target.parent().filter(|p| !p.as_os_str().is_empty()) {
             std::fs::create_dir_all(parent).map_err(|e| IoError::file(parent, e))?;
         }
+        remove_abandoned(target);
         let staging = sibling(target, "partial");
         if staging.exists() {
             std::fs::remove_dir_all(&staging).map_err(|e| IoError::file(&staging, e))?;

@@ -75,6 +75,11 @@ impl FitsCube {
     pub fn key_f64(&mut self, key: &str) -> Option<f64> {
         self.hdu.read_key::<f64>(&mut self.file, key).ok()
     }
+
+    /// A string header keyword of the image HDU, if present.
+    pub fn key_string(&mut self, key: &str) -> Option<String> {
+        self.hdu.read_key::<String>(&mut self.file, key).ok()
+    }
 }
 
 #[cfg(test)]

@@ -25,6 +25,11 @@ impl Table {
         self
     }
 
+    pub fn bool(mut self, name: &str, values: Vec<bool>) -> Self {
+        self.columns.push(Column::new(name.into(), values));
+        self
+    }
+
     pub fn str(mut self, name: &str, values: Vec<String>) -> Self {
         self.columns.push(Column::new(name.into(), values));
         self

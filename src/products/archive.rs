@@ -40,9 +40,10 @@ struct TruthRow {
     truth: Truth,
 }
 
-/// `date` (ISO 8601, `YYYY-MM-DDThh:mm:ss[.fff]`) plus `seconds`, or `None` if unparsable.
-pub fn add_seconds(date: &str, seconds: f64) -> Option<String> {
-    let (d, t) = date.split_once('T')?;
+/// Seconds since 1970-01-01T00:00:00 of an ISO 8601 date (`YYYY-MM-DDThh:mm:ss[.fff]`), or
+/// `None` if unparsable.
+pub fn epoch_seconds(date: &str) -> Option<f64> {
+    let (d, t) = date.trim().split_once('T')?;
     let mut dp = d.split('-').map(|v| v.parse::<i64>().ok());
     let (y, m, day) = (dp.next()??, dp.next()??, dp.next()??);
     let mut tp = t.split(':');
@@ -55,7 +56,12 @@ pub fn add_seconds(date: &str, seconds: f64) -> Option<String> {
     let doy = (153 * (m + if m > 2 { -3 } else { 9 }) + 2) / 5 + day - 1;
     let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
     let days = era * 146_097 + doe - 719_468;
-    let total = days as f64 * 86400.0 + (hh * 3600 + mm * 60) as f64 + ss + seconds;
+    Some(days as f64 * 86400.0 + (hh * 3600 + mm * 60) as f64 + ss)
+}
+
+/// `date` (ISO 8601, `YYYY-MM-DDThh:mm:ss[.fff]`) plus `seconds`, or `None` if unparsable.
+pub fn add_seconds(date: &str, seconds: f64) -> Option<String> {
+    let total = epoch_seconds(date)? + seconds;
     let (days, sod) = ((total / 86400.0).floor() as i64, total.rem_euclid(86400.0));
     // civil from days
     let z = days + 719_468;
@@ -105,6 +111,14 @@ fn header(o: &Observer, seg: &crate::sim::scenario::Segment, start_s: f64) -> Ve
         Key::Int("SEED", sc.seed as i64, "simulation seed"),
         Key::Str("CMWSVER", crate::VERSION.to_string(), "cmws version"),
     ];
+    if let (true, Some(&(noll, rad))) = (seg.on_slm, seg.extra.first()) {
+        keys.push(Key::Int("SLMNOLL", noll as i64, "SLM-injected Noll mode"));
+        keys.push(Key::Float(
+            "SLMAMP",
+            rad,
+            "SLM-injected amplitude (rad RMS)",
+        ));
+    }
     if let Some(mm) = seg.focus_mm {
         keys.push(Key::Float(
             "FOCUSPOS",

@@ -178,6 +178,7 @@ pub fn write_loop_pictures(
     line_plot(
         &stage.path("strehl.png"),
         &LinePlot {
+            markers: Vec::new(),
             title: format!("{name}: science-PSF Strehl"),
             x_label: "iteration".into(),
             y_label: "Strehl (relative to the unaberrated sensor)".into(),
@@ -211,6 +212,7 @@ pub fn write_loop_pictures(
     line_plot(
         &stage.path("residual.png"),
         &LinePlot {
+            markers: Vec::new(),
             title: format!("{name}: residual wavefront error"),
             x_label: "iteration".into(),
             y_label: "log10 residual RMS (rad)".into(),
@@ -274,6 +276,7 @@ fn write_profiles(
     line_plot(
         &stage.path("radial_profiles.png"),
         &LinePlot {
+            markers: Vec::new(),
             title: format!("{}: azimuthal mean intensity", sensor.design.name),
             x_label: "radius (lambda/D)".into(),
             y_label: "log10 intensity (Strehl units)".into(),

@@ -119,6 +119,7 @@ pub fn write_plot(c: &Contrast, title: &str, path: &Path) -> Result<(), IoError>
     line_plot(
         path,
         &LinePlot {
+            markers: Vec::new(),
             title: title.to_string(),
             x_label: "radius (lambda/D)".into(),
             y_label: "log10 contrast (dashed: mean + 1 sigma)".into(),

@@ -1,10 +1,12 @@
-//! Products of the design commands: everything `cmws design build` writes, and response
-//! curves. Each writes into a staged directory or atomically, never a partial product.
+//! Products: everything `cmws design build` writes, response curves, closed loops, synthetic
+//! archives, and the pictures and fits of reductions. Each writes into a staged directory or atomically, never a partial product.
 
 pub mod archive;
 pub mod closed_loop;
 pub mod contrast;
 pub mod design_build;
+pub mod focus_scan;
 pub mod paper;
 pub mod pictures;
+pub mod reduction_plots;
 pub mod response_curve;

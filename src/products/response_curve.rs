@@ -105,6 +105,7 @@ pub fn write_plot(sensor: &Sensor, curve: &ResponseCurve, path: &Path) -> Result
     line_plot(
         path,
         &LinePlot {
+            markers: Vec::new(),
             title: format!("{}: response to {}", sensor.design.name, ids[curve.mode]),
             x_label: format!("input a[{}] (rad RMS)", ids[curve.mode]),
             y_label: "calibrated estimate (rad RMS)".into(),

@@ -1,11 +1,17 @@
-//! Reduction of frame archives (paper Sec. 4): registration of the detector geometry and
-//! frame jitter, and aperture photometry with reconstruction on detector frames. Every
-//! function here is pure computation on in-memory frames; reading and writing belong to the
-//! pipeline runner (issue 5, in progress).
+//! Reduction of frame archives (paper Sec. 4): detrending, registration of the detector
+//! geometry and frame jitter, aperture photometry with reconstruction, the mask-jitter
+//! error, Strehl, stacking and the focus-scan fit. Everything here is pure computation on
+//! in-memory frames and rows; reading and writing belong to [`crate::pipeline`].
 
+pub mod detrend;
+pub mod focus;
 pub mod jitter;
 pub mod photometry;
 pub mod register;
+pub mod seeing;
+pub mod stacks;
+pub mod stage;
+pub mod stages;
 pub mod strehl;
 
 #[cfg(test)]

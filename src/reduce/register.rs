@@ -164,21 +164,91 @@ pub fn solve_geometry(
     Some(g)
 }
 
-/// A frame's tip-tilt shift (pixels) from its zeroth-order centroid relative to `geometry`.
+/// A frame's tip-tilt shift (pixels) from its zeroth-order centroid relative to `geometry`,
+/// above `background` per pixel.
 /// The window is re-centred on the estimate a few times so that truncating the PSF's wings
 /// does not pull the centroid back towards the reference.
 pub fn frame_shift(
     frame: &Array2<f64>,
     geometry: &Geometry,
     radius_lod: f64,
+    background: f64,
 ) -> Option<(f64, f64)> {
     let centre = geometry.offset_px;
-    let bg = median(frame);
+    let bg = background;
     let mut c = centre;
     for _ in 0..5 {
         c = centroid_subpixel(frame, c, radius_lod * geometry.scale_px_per_lod, bg)?;
     }
     Some((c.0 - centre.0, c.1 - centre.1))
+}
+
+/// Sub-pixel shift of `frame` against `reference` (same pixel grid) by cross-correlating the
+/// `(2 half + 1)^2` patch around `centre`: the correlation is evaluated at integer shifts
+/// within `reach` pixels of `guess` and its peak refined by a parabola through its
+/// neighbours on each axis. Unlike the zeroth-order centroid it follows the whole PSF's
+/// shape, so aberrations that move the centroid (coma) pull it far less.
+pub fn xcorr_shift(
+    frame: &Array2<f64>,
+    reference: &Array2<f64>,
+    centre: (f64, f64),
+    half: usize,
+    guess: (f64, f64),
+    reach: i64,
+    background: f64,
+) -> Option<(f64, f64)> {
+    let (ny, nx) = frame.dim();
+    let (cx, cy) = (centre.0.round() as i64, centre.1.round() as i64);
+    let h = half as i64;
+    let (gx, gy) = (guess.0.round() as i64, guess.1.round() as i64);
+    let corr = |dx: i64, dy: i64| -> Option<f64> {
+        let mut sum = 0.0;
+        for y in cy - h..=cy + h {
+            for x in cx - h..=cx + h {
+                let (fy, fx) = (y + dy, x + dx);
+                if y < 0 || x < 0 || fy < 0 || fx < 0 {
+                    return None;
+                }
+                let (y, x, fy, fx) = (y as usize, x as usize, fy as usize, fx as usize);
+                if y >= ny || x >= nx || fy >= ny || fx >= nx {
+                    return None;
+                }
+                sum += (frame[[fy, fx]] - background) * reference[[y, x]];
+            }
+        }
+        Some(sum)
+    };
+    let side = (2 * (reach + 1) + 1) as usize;
+    let mut table = vec![f64::NAN; side * side];
+    let at =
+        |dx: i64, dy: i64| ((dy - gy + reach + 1) as usize) * side + (dx - gx + reach + 1) as usize;
+    for dy in gy - reach - 1..=gy + reach + 1 {
+        for dx in gx - reach - 1..=gx + reach + 1 {
+            table[at(dx, dy)] = corr(dx, dy)?;
+        }
+    }
+    let mut best = (gx, gy);
+    for dy in gy - reach..=gy + reach {
+        for dx in gx - reach..=gx + reach {
+            if table[at(dx, dy)] > table[at(best.0, best.1)] {
+                best = (dx, dy);
+            }
+        }
+    }
+    let vertex = |m: f64, c: f64, p: f64| {
+        let d = m - 2.0 * c + p;
+        if d < 0.0 {
+            (0.5 * (m - p) / d).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        }
+    };
+    let (bx, by) = best;
+    let c = table[at(bx, by)];
+    Some((
+        bx as f64 + vertex(table[at(bx - 1, by)], c, table[at(bx + 1, by)]),
+        by as f64 + vertex(table[at(bx, by - 1)], c, table[at(bx, by + 1)]),
+    ))
 }
 
 /// Centroid with a window centred exactly on `guess` (fractional pixel weights at the edge),

@@ -1,31 +1,30 @@
-//! Strehl and Marechal (paper Sec. 4.4): the science PSF's peak over its flux near the zeroth
-//! order, divided by the same ratio of the design's diffraction-limited reference at the same
-//! sampling and the same sub-pixel position (peak-pixel Strehl depends on where the peak falls
-//! in its pixel, so the reference is shifted to the frame's measured position);
-//! `sigma_S = sqrt(-ln S)`.
+//! Strehl and Marechal (paper Sec. 4.4, PHYSICS.md Sec. 8): the science PSF's peak over the
+//! frame's total flux, divided by the same ratio of the design's diffraction-limited
+//! reference at the same sampling and the same sub-pixel position (peak-pixel Strehl depends
+//! on where the peak falls in its pixel, so the reference is shifted to the frame's measured
+//! position); `sigma_S = sqrt(-ln S)`. The total includes the copies in both, so the
+//! hologram's share of the light cancels; a seeing halo reaching past any small window is
+//! counted, which a peak-over-local-flux ratio would miss.
 
 use crate::design::{Optics, Sensor};
 use crate::optics::focal::FocalGrid;
 use crate::optics::modes::ModeBasis;
 use ndarray::Array2;
 
-/// Peak over flux within `radius_px` of `centre` (background-subtracted).
-pub fn peak_ratio(img: &Array2<f64>, centre: (f64, f64), radius_px: f64, background: f64) -> f64 {
+/// The brightest background-subtracted pixel within `radius_px` of `centre`.
+pub fn peak(img: &Array2<f64>, centre: (f64, f64), radius_px: f64, background: f64) -> f64 {
     let (ny, nx) = img.dim();
-    let (mut peak, mut flux) = (f64::MIN, 0.0);
     let r = radius_px.ceil() as i64;
     let (cx, cy) = (centre.0.round() as i64, centre.1.round() as i64);
+    let mut best = f64::MIN;
     for y in (cy - r).max(0)..=(cy + r).min(ny as i64 - 1) {
         for x in (cx - r).max(0)..=(cx + r).min(nx as i64 - 1) {
-            if (x as f64 - centre.0).hypot(y as f64 - centre.1) > radius_px {
-                continue;
+            if (x as f64 - centre.0).hypot(y as f64 - centre.1) <= radius_px {
+                best = best.max(img[[y as usize, x as usize]] - background);
             }
-            let v = img[[y as usize, x as usize]] - background;
-            peak = peak.max(v);
-            flux += v;
         }
     }
-    peak / flux
+    best
 }
 
 /// The sensor's unaberrated PSF on `grid`, moved by `shift_px` (through a pupil tilt, so the
@@ -38,8 +37,8 @@ pub fn reference_psf(sensor: &Sensor, grid: &FocalGrid, shift_px: (f64, f64)) ->
     sensor.psf(Some(&phase), grid, Optics::Full)
 }
 
-/// Strehl of `frame` against `reference` (same grid and position), both measured within
-/// `radius_px` of `centre`; and the Marechal error `sqrt(-ln S)` (rad).
+/// Strehl of `frame` against `reference` (same grid, same star position `centre`): peak
+/// within `radius_px` over the whole array's flux, for each; and `sqrt(-ln S)` (rad).
 pub fn strehl(
     frame: &Array2<f64>,
     reference: &Array2<f64>,
@@ -47,9 +46,81 @@ pub fn strehl(
     radius_px: f64,
     background: f64,
 ) -> (f64, f64) {
-    let s = peak_ratio(frame, centre, radius_px, background)
-        / peak_ratio(reference, centre, radius_px, 0.0);
+    let flux = frame.sum() - background * frame.len() as f64;
+    marechal(
+        (peak(frame, centre, radius_px, background) / flux)
+            / (peak(reference, centre, radius_px, 0.0) / reference.sum()),
+    )
+}
+
+/// `(S, sqrt(-ln S))`, the error 0 for `S >= 1`.
+pub fn marechal(s: f64) -> (f64, f64) {
     (s, (-s.ln()).max(0.0).sqrt())
+}
+
+/// The reference's peak over its total flux on the detector, as a function of where the star
+/// falls inside its pixel: tabulated on an `n x n` lattice of sub-pixel positions and
+/// interpolated bilinearly (periodic in whole pixels), so a frame's Strehl costs no
+/// propagation.
+pub struct ReferenceTable {
+    n: usize,
+    ratios: Vec<f64>,
+    pub radius_px: f64,
+}
+
+impl ReferenceTable {
+    /// `q` pixels per lambda0/D on a detector of `dims` (rows, columns) with the zeroth order
+    /// near pixel `centre`; peaks searched within `radius_px`; `n` sub-pixel steps per axis.
+    pub fn new(
+        sensor: &Sensor,
+        q: f64,
+        dims: (usize, usize),
+        centre: (f64, f64),
+        radius_px: f64,
+        n: usize,
+    ) -> Self {
+        use rayon::prelude::*;
+        let frame = FocalGrid {
+            q,
+            x0: -(centre.0.round() as i64),
+            y0: -(centre.1.round() as i64),
+            nx: dims.1,
+            ny: dims.0,
+        };
+        let total = sensor.psf(None, &frame, Optics::Full).sum();
+        let r = radius_px.ceil() as i64 + 2;
+        let grid = FocalGrid {
+            q,
+            x0: -r,
+            y0: -r,
+            nx: (2 * r + 1) as usize,
+            ny: (2 * r + 1) as usize,
+        };
+        let ratios = (0..n * n)
+            .into_par_iter()
+            .map(|k| {
+                let f = ((k % n) as f64 / n as f64, (k / n) as f64 / n as f64);
+                let psf = reference_psf(sensor, &grid, f);
+                peak(&psf, (r as f64 + f.0, r as f64 + f.1), radius_px, 0.0) / total
+            })
+            .collect();
+        Self {
+            n,
+            ratios,
+            radius_px,
+        }
+    }
+
+    /// The reference's peak-over-total for a star at pixel position `at`.
+    pub fn ratio(&self, at: (f64, f64)) -> f64 {
+        let n = self.n as f64;
+        let (fx, fy) = (at.0.rem_euclid(1.0) * n, at.1.rem_euclid(1.0) * n);
+        let (ix, iy) = (fx.floor() as usize % self.n, fy.floor() as usize % self.n);
+        let (tx, ty) = (fx - fx.floor(), fy - fy.floor());
+        let v = |x: usize, y: usize| self.ratios[(y % self.n) * self.n + x % self.n];
+        (1.0 - ty) * ((1.0 - tx) * v(ix, iy) + tx * v(ix + 1, iy))
+            + ty * ((1.0 - tx) * v(ix, iy + 1) + tx * v(ix + 1, iy + 1))
+    }
 }
 
 #[cfg(test)]
@@ -77,14 +148,14 @@ mod tests {
             c[k] = a;
             let phase = s.modal_phase(&c);
             let frame = s.psf(Some(&phase), &grid, Optics::Full);
-            let (est, sigma) = strehl(&frame, &reference, (64.0, 64.0), 4.0 * q, 0.0);
+            let (est, sigma) = strehl(&frame, &reference, (64.0, 64.0), 1.5 * q, 0.0);
             let mut field = Complex64::new(0.0, 0.0);
             for (&p, &w) in phase.iter().zip(s.aperture.iter()) {
                 field += w * Complex64::from_polar(1.0, p);
             }
             let truth = (field / s.aperture.sum()).norm_sqr();
-            // the 4 lambda/D window misses the halo beyond it and holds some hologram scatter:
-            // measured within 0.011 of the pupil Strehl
+            // the copies' share of the light differs a little between aberrated and flat
+            // pupils, and light beyond the 32 lambda/D grid is lost: within 0.02
             assert!(
                 (est - truth).abs() < 0.02,
                 "mode {k}, a = {a}: {est} vs {truth}"
@@ -93,6 +164,40 @@ mod tests {
             assert!(
                 (sigma - a.abs()).abs() < 0.03,
                 "mode {k}, a = {a}: sigma {sigma}"
+            );
+        }
+    }
+}
+
+#[cfg(test)]
+mod table_tests {
+    use super::*;
+    use crate::design::Design;
+    use std::path::PathBuf;
+
+    #[test]
+    fn the_tabulated_reference_matches_a_direct_propagation_between_lattice_points() {
+        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/designs/hmws-zernike6.toml");
+        let s = Sensor::build(&Design::from_file(&p).unwrap()).unwrap();
+        let q = 4.0;
+        let table = ReferenceTable::new(&s, q, (129, 129), (64.0, 64.0), 1.5 * q, 8);
+        let grid = FocalGrid {
+            q,
+            x0: -64,
+            y0: -64,
+            nx: 129,
+            ny: 129,
+        };
+        let total = s.psf(None, &grid, Optics::Full).sum();
+        for f in [(0.3, 0.7), (0.55, 0.05)] {
+            let psf = reference_psf(&s, &grid, f);
+            let direct = peak(&psf, (64.0 + f.0, 64.0 + f.1), 1.5 * q, 0.0) / total;
+            let tab = table.ratio((131.0 + f.0, 77.0 + f.1));
+            // the peak pixel's value varies smoothly over a pixel: bilinear over 1/8 px steps
+            // is good to a few 1e-3 of the ratio
+            assert!(
+                (tab / direct - 1.0).abs() < 5e-3,
+                "{f:?}: {tab} vs {direct}"
             );
         }
     }

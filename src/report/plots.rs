@@ -163,6 +163,15 @@ pub struct Series {
     pub dashed: bool,
 }
 
+/// Measured points drawn as dots with vertical error bars.
+#[derive(Debug, Clone)]
+pub struct Markers {
+    pub name: Option<String>,
+    /// `(x, y, 1-sigma error in y)`.
+    pub points: Vec<(f64, f64, f64)>,
+    pub color: RGBColor,
+}
+
 /// A line plot with optional legend.
 pub struct LinePlot {
     pub title: String,
@@ -171,6 +180,7 @@ pub struct LinePlot {
     pub x_range: (f64, f64),
     pub y_range: (f64, f64),
     pub series: Vec<Series>,
+    pub markers: Vec<Markers>,
 }
 
 /// Draws a line plot to `path` (`.svg` for SVG, anything else PNG), 900 x 650.
@@ -229,6 +239,25 @@ where
             drawn.label(name.as_str()).legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3))
             });
+        }
+    }
+    for m in &plot.markers {
+        let c = m.color;
+        let finite = || {
+            m.points
+                .iter()
+                .filter(|p| p.0.is_finite() && p.1.is_finite())
+        };
+        chart.draw_series(finite().filter(|p| p.2.is_finite()).map(|&(x, y, e)| {
+            plotters::element::ErrorBar::new_vertical(x, y - e, y, y + e, c.stroke_width(2), 8)
+        }))?;
+        let drawn =
+            chart.draw_series(finite().map(|&(x, y, _)| Circle::new((x, y), 4, c.filled())))?;
+        if let Some(name) = &m.name {
+            any_legend = true;
+            drawn
+                .label(name.as_str())
+                .legend(move |(x, y)| Circle::new((x + 10, y), 4, c.filled()));
         }
     }
     if any_legend {

@@ -58,13 +58,35 @@ impl Calibrator<'_> {
                     .collect::<Vec<_>>()
             },
         );
-        let per_mode = self.amplitudes_rad.len();
+        let points: Vec<(usize, f64, Vec<f64>)> = jobs
+            .iter()
+            .zip(pokes)
+            .map(|(&(j, a), m)| (j, a, m))
+            .collect();
+        self.fit(reference_metric, &points)
+    }
+
+    /// `G` from measured metrics: `points` are `(mode, amplitude, metric)`, any number per
+    /// mode (repeated settings, or frames); `G_ij` is the least-squares slope of `I_i` over
+    /// mode `j`'s points with the unaberrated `reference_metric` at zero.
+    pub fn fit(
+        &self,
+        reference_metric: Vec<f64>,
+        points: &[(usize, f64, Vec<f64>)],
+    ) -> ResponseMatrix {
+        let n = self.n_modes;
         let g = DMatrix::from_fn(n, n, |i, j| {
             let mut pts: Vec<(f64, f64)> = vec![(0.0, reference_metric[i])];
-            pts.extend((0..per_mode).map(|p| (self.amplitudes_rad[p], pokes[j * per_mode + p][i])));
+            pts.extend(points.iter().filter(|p| p.0 == j).map(|p| (p.1, p.2[i])));
             slope(&pts)
         });
         self.invert(g, reference_metric)
+    }
+
+    /// A response matrix from a known `G` (e.g. a stored empirical calibration).
+    pub fn from_g(&self, g: &[Vec<f64>], reference_metric: Vec<f64>) -> ResponseMatrix {
+        let n = self.n_modes;
+        self.invert(DMatrix::from_fn(n, n, |i, j| g[i][j]), reference_metric)
     }
 
     fn invert(&self, g: DMatrix<f64>, reference_metric: Vec<f64>) -> ResponseMatrix {

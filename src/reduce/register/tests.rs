@@ -89,7 +89,7 @@ fn an_injected_subpixel_shift_is_recovered() {
             ny: 192,
         };
         let frame = s.psf(Some(&phase), &grid, Optics::Full);
-        let (mx, my) = frame_shift(&frame, &reference, 1.5).unwrap();
+        let (mx, my) = frame_shift(&frame, &reference, 1.5, 0.0).unwrap();
         // a noiseless Airy core centroided within 1.5 lambda/D: biased by the truncated
         // wings by a few hundredths of a pixel at most
         assert!(
@@ -97,4 +97,62 @@ fn an_injected_subpixel_shift_is_recovered() {
             "injected ({dx}, {dy}), got ({mx:.3}, {my:.3})"
         );
     }
+}
+
+#[test]
+fn injected_shifts_in_noisy_frames_come_back_to_a_twentieth_of_a_pixel() {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Poisson};
+    let d = design();
+    let s = Sensor::build(&d).unwrap();
+    let q = 4.0;
+    let grid = FocalGrid {
+        q,
+        x0: -48,
+        y0: -48,
+        nx: 96,
+        ny: 96,
+    };
+    let geometry = Geometry {
+        scale_px_per_lod: q,
+        rotation_rad: 0.0,
+        offset_px: (48.0, 48.0),
+    };
+    let tilt =
+        crate::optics::modes::ModeBasis::zernike(&s.grid, &[2, 3]).orthonormalised(&s.aperture);
+    let k = std::f64::consts::FRAC_PI_2 / q;
+    let reference = s.psf(None, &grid, Optics::Full);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    // 2e6 photons in the frame (a bright star in 20 ms) and a 20-count background
+    let photons = 2e6 / reference.sum();
+    let (mut sq_c, mut sq_x, mut n) = (0.0, 0.0, 0.0);
+    for i in 0..12 {
+        let (dx, dy) = ((i as f64 * 0.37).sin() * 1.7, (i as f64 * 0.61).cos() * 1.3);
+        let clean = s.psf(Some(&tilt.phase(&[dx * k, dy * k])), &grid, Optics::Full);
+        let noisy = clean.mapv(|v| {
+            let mean = v * photons + 20.0;
+            Poisson::new(mean).unwrap().sample(&mut rng)
+        });
+        let (cx, cy) = frame_shift(&noisy, &geometry, 1.5, 20.0).unwrap();
+        let reference_counts = reference.mapv(|v| v * photons);
+        let (xx, xy) = xcorr_shift(
+            &noisy,
+            &reference_counts,
+            geometry.offset_px,
+            12,
+            (cx, cy),
+            2,
+            20.0,
+        )
+        .unwrap();
+        sq_c += (cx - dx).powi(2) + (cy - dy).powi(2);
+        sq_x += (xx - dx).powi(2) + (xy - dy).powi(2);
+        n += 2.0;
+    }
+    let (rms_c, rms_x) = ((sq_c / n).sqrt(), (sq_x / n).sqrt());
+    // the target of the reduction: 0.05 px RMS at high SNR. Photon noise alone on a 2e6
+    // photon core is ~1e-3 px; what remains is the window truncation (centroid) and the
+    // parabola's bias between integer lags (cross-correlation)
+    assert!(rms_c < 0.05, "centroid RMS error {rms_c:.4} px");
+    assert!(rms_x < 0.05, "cross-correlation RMS error {rms_x:.4} px");
 }

@@ -1,0 +1,143 @@
+//! `cmws reduce PIPELINE.toml [--input PATH...] --out DIR [--force] [--set L.K=V] [--skip L]
+//! [--csv]` and `cmws calibrate PIPELINE.toml [--input PATH...] --out DIR`.
+
+use super::{progress, Context, UsageError};
+use crate::pipeline::calibrate::empirical;
+use crate::pipeline::inputs::resolve;
+use crate::pipeline::runner::run_frames;
+use crate::pipeline::{reduce, Outcome, Overrides, PipelineConfig, RunOptions};
+use clap::Args;
+use std::path::PathBuf;
+
+#[derive(Debug, Args)]
+pub struct ReduceArgs {
+    /// The pipeline file (TOML).
+    pipeline: PathBuf,
+    /// Inputs replacing the pipeline file's: FITS files, MCAP files, directories or globs.
+    #[arg(long, num_args = 1..)]
+    input: Vec<PathBuf>,
+    /// Output directory (appears only once every product is complete).
+    #[arg(long)]
+    out: PathBuf,
+    /// Reduce again even if the products are complete for these inputs and settings.
+    #[arg(long)]
+    force: bool,
+    /// Change a stage parameter: LABEL.KEY=VALUE (VALUE read as TOML; a bare word is text).
+    #[arg(long, value_name = "LABEL.KEY=VALUE")]
+    set: Vec<String>,
+    /// Do not run the stage with this label.
+    #[arg(long, value_name = "LABEL")]
+    skip: Vec<String>,
+    /// Also write CSV copies of the tables.
+    #[arg(long)]
+    csv: bool,
+}
+
+fn load(a: &ReduceArgs) -> anyhow::Result<PipelineConfig> {
+    let mut o = Overrides {
+        skip: a.skip.clone(),
+        ..Overrides::default()
+    };
+    for s in &a.set {
+        let (lk, v) = s
+            .split_once('=')
+            .ok_or_else(|| UsageError(format!("--set {s}: expected LABEL.KEY=VALUE")))?;
+        let (l, k) = lk
+            .split_once('.')
+            .ok_or_else(|| UsageError(format!("--set {s}: expected LABEL.KEY=VALUE")))?;
+        o.set.push((l.to_string(), k.to_string(), v.to_string()));
+    }
+    let mut cfg = PipelineConfig::from_file(&a.pipeline, &o)?;
+    cfg.csv |= a.csv;
+    Ok(cfg)
+}
+
+pub fn run(a: ReduceArgs, ctx: &Context) -> anyhow::Result<()> {
+    let cfg = load(&a)?;
+    let pb = progress::bar(0, "frames", ctx.progress);
+    let on_start = |n: Option<usize>| pb.set_length(n.unwrap_or(0) as u64);
+    let on_chunk = |n: usize| pb.inc(n as u64);
+    let opts = RunOptions {
+        inputs: (!a.input.is_empty()).then(|| a.input.clone()),
+        out: a.out.clone(),
+        force: a.force,
+        on_start: &on_start,
+        on_chunk: &on_chunk,
+    };
+    let outcome = reduce(&cfg, &opts)?;
+    pb.finish_and_clear();
+    match outcome {
+        Outcome::UpToDate(dir) => println!(
+            "{}: products in {} are complete for these inputs and settings (use --force to redo)",
+            cfg.name,
+            dir.display()
+        ),
+        Outcome::Reduced {
+            dir,
+            frames,
+            rejected,
+            stacks,
+        } => println!(
+            "{}: {frames} frames ({rejected} rejected), {stacks} stacks -> {}",
+            cfg.name,
+            dir.display()
+        ),
+    }
+    Ok(())
+}
+
+#[derive(Debug, Args)]
+pub struct CalibrateArgs {
+    #[command(flatten)]
+    reduce: ReduceArgs,
+    /// Leave out SLM settings larger than this (rad RMS).
+    #[arg(long, default_value_t = 0.5)]
+    max_amplitude: f64,
+}
+
+/// Reduces a lab-calibration archive and writes the empirical `response.json` (loadable as
+/// `photometry.response`) with the simulated G at the same amplitudes, plus the reduction.
+pub fn calibrate(a: CalibrateArgs, ctx: &Context) -> anyhow::Result<()> {
+    if !(a.max_amplitude.is_finite() && a.max_amplitude > 0.0) {
+        return Err(UsageError(format!(
+            "--max-amplitude {}: must be positive",
+            a.max_amplitude
+        ))
+        .into());
+    }
+    let cfg = load(&a.reduce)?;
+    let inputs = if a.reduce.input.is_empty() {
+        cfg.inputs.clone()
+    } else {
+        a.reduce.input.clone()
+    };
+    let sources = resolve(&inputs)?;
+    let pb = progress::bar(0, "frames", ctx.progress);
+    let red = run_frames(&cfg, sources, &|n| pb.inc(n as u64))?;
+    pb.finish_and_clear();
+    let e = empirical(&red, a.max_amplitude)?;
+    let stage = crate::io::atomic::StagedDir::new(&a.reduce.out)?;
+    let text = serde_json::to_string_pretty(&serde_json::json!({
+        "cmws_version": crate::VERSION,
+        "design": red.prepared.sensor.design.name,
+        "modes": e.modes,
+        "g": e.g,
+        "reference_metric": e.reference_metric,
+        "condition_number": e.condition_number,
+        "settings": e.settings,
+        "simulated_g_same_amplitudes": e.simulated_g,
+        "diagonal_difference": e.diagonal_difference,
+    }))?;
+    crate::io::atomic::write_file(&stage.path("response.json"), text.as_bytes())?;
+    crate::pipeline::products::write_all(&cfg, &red, "calibration", &stage)?;
+    let dir = stage.commit()?;
+    println!(
+        "empirical G of {} modes -> {}/response.json",
+        e.modes.len(),
+        dir.display()
+    );
+    for (m, d) in e.modes.iter().zip(&e.diagonal_difference) {
+        println!("  Z{m}: G_jj empirical / simulated - 1 = {:+.3}", d);
+    }
+    Ok(())
+}

@@ -1,0 +1,111 @@
+use super::*;
+
+const GOOD: &str = r#"
+name = "scan"
+design = "../data/designs/wht-hmws-zernike6.toml"
+inputs = ["../reports/demo/archives/defocus-scan"]
+
+[[stage]]
+kind = "detrend"
+offset = 64.1
+
+[[stage]]
+kind = "register"
+method = "centroid"
+
+[[stage]]
+kind = "photometry"
+
+[[stage]]
+label = "per-focus"
+kind = "stack"
+by = "FOCUSPOS"
+"#;
+
+fn parse(text: &str, o: &Overrides) -> Result<PipelineConfig, PipelineError> {
+    PipelineConfig::from_toml(text, "p.toml", Path::new("/x/pipelines"), o)
+}
+
+#[test]
+fn a_good_file_parses_with_defaults_and_resolved_paths() {
+    let c = parse(GOOD, &Overrides::default()).unwrap();
+    assert_eq!(c.stages.len(), 4);
+    assert_eq!(c.stages[3].label, "per-focus");
+    assert_eq!(
+        c.design,
+        Path::new("/x/pipelines/../data/designs/wht-hmws-zernike6.toml")
+    );
+    assert_eq!(c.chunk_frames, 32);
+    let StageKind::Register(r) = &c.stage("register").unwrap().kind else {
+        panic!()
+    };
+    assert_eq!((r.radius_lod, r.geometry_frames), (1.5, 16));
+}
+
+#[test]
+fn command_line_settings_win_and_are_checked_like_the_file() {
+    let o = Overrides {
+        set: vec![("register".into(), "method".into(), "xcorr".into())],
+        skip: vec!["per-focus".into()],
+    };
+    let c = parse(GOOD, &o).unwrap();
+    let StageKind::Register(r) = &c.stage("register").unwrap().kind else {
+        panic!()
+    };
+    assert_eq!(r.method, "xcorr");
+    assert!(c.stage("stack").is_none());
+    let o = Overrides {
+        set: vec![("register".into(), "method".into(), "guess".into())],
+        skip: vec![],
+    };
+    let e = parse(GOOD, &o).unwrap_err().to_string();
+    assert!(e.contains("register.method") && e.contains("guess"), "{e}");
+    let o = Overrides {
+        set: vec![("nosuch".into(), "a".into(), "1".into())],
+        skip: vec![],
+    };
+    assert!(parse(GOOD, &o)
+        .unwrap_err()
+        .to_string()
+        .contains("no stage has this label"));
+}
+
+#[test]
+fn unknown_stages_keys_and_bad_orders_are_named() {
+    let e = parse(
+        &GOOD.replace("kind = \"stack\"", "kind = \"stacker\""),
+        &Overrides::default(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("p.toml") && e.contains("stacker") && e.contains("unknown stage kind"),
+        "{e}"
+    );
+    let e = parse(
+        &GOOD.replace("method = \"centroid\"", "methd = \"centroid\""),
+        &Overrides::default(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("methd") && e.contains("register"), "{e}");
+    let swapped = GOOD
+        .replace("kind = \"register\"", "kind = \"tmp\"")
+        .replace("kind = \"photometry\"", "kind = \"register\"")
+        .replace("kind = \"tmp\"", "kind = \"photometry\"");
+    let e = parse(&swapped, &Overrides::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("must run in the order"), "{e}");
+    let e = parse(
+        &GOOD.replace("by = \"FOCUSPOS\"", ""),
+        &Overrides::default(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("exactly one of"), "{e}");
+    let e = parse(&format!("colour = 1\n{GOOD}"), &Overrides::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("unknown key `colour`"), "{e}");
+}

@@ -1,0 +1,397 @@
+//! Inputs: FITS cubes or single frames (any BITPIX, scaled, `.fz` tile-compressed) and MCAP
+//! files of `foxglove.RawImage` frames, named directly, as a directory, or by a glob
+//! (`*` and `?` in the file name). A directory holding FITS files is read for those (an
+//! archive written with `--format both` also holds the same frames as MCAP); one holding
+//! only MCAP files is read for those. Frames are read a chunk at a time.
+
+use super::PipelineError;
+use crate::io::frames::FitsCube;
+use base64::Engine;
+use ndarray::Array2;
+use std::path::{Path, PathBuf};
+
+/// The container of a source.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Container {
+    Fits,
+    Mcap,
+}
+
+/// One input file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Source {
+    pub path: PathBuf,
+    /// The file's name as products refer to it.
+    pub name: String,
+    pub container: Container,
+}
+
+fn container_of(p: &Path) -> Option<Container> {
+    let n = p.file_name()?.to_string_lossy().to_lowercase();
+    let fits = [".fits", ".fit", ".fts", ".fits.fz", ".fz", ".fits.gz"];
+    if fits.iter().any(|e| n.ends_with(e)) {
+        Some(Container::Fits)
+    } else if n.ends_with(".mcap") {
+        Some(Container::Mcap)
+    } else {
+        None
+    }
+}
+
+fn input_err(path: &Path, message: impl Into<String>) -> PipelineError {
+    PipelineError::Input {
+        path: path.display().to_string(),
+        message: message.into(),
+    }
+}
+
+/// `*` and `?` wildcard match of a file name.
+fn matches(pattern: &[u8], name: &[u8]) -> bool {
+    match (pattern.first(), name.first()) {
+        (None, None) => true,
+        (Some(b'*'), _) => {
+            matches(&pattern[1..], name) || (!name.is_empty() && matches(pattern, &name[1..]))
+        }
+        (Some(b'?'), Some(_)) => matches(&pattern[1..], &name[1..]),
+        (Some(p), Some(n)) if p == n => matches(&pattern[1..], &name[1..]),
+        _ => false,
+    }
+}
+
+fn listing(dir: &Path) -> Result<Vec<PathBuf>, PipelineError> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| input_err(dir, format!("cannot list: {e}")))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file())
+        .collect();
+    v.sort();
+    Ok(v)
+}
+
+/// The sources named by `paths`, in order (each directory and glob sorted by name).
+pub fn resolve(paths: &[PathBuf]) -> Result<Vec<Source>, PipelineError> {
+    let mut out: Vec<Source> = Vec::new();
+    for p in paths {
+        let name = p
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let found: Vec<PathBuf> = if name.contains(['*', '?']) {
+            let dir = p
+                .parent()
+                .filter(|d| !d.as_os_str().is_empty())
+                .unwrap_or(Path::new("."));
+            let hits: Vec<PathBuf> = listing(dir)?
+                .into_iter()
+                .filter(|f| {
+                    f.file_name()
+                        .is_some_and(|n| matches(name.as_bytes(), n.to_string_lossy().as_bytes()))
+                })
+                .collect();
+            if hits.is_empty() {
+                return Err(input_err(p, "no file matches this pattern"));
+            }
+            hits
+        } else if p.is_dir() {
+            let files: Vec<PathBuf> = listing(p)?
+                .into_iter()
+                .filter(|f| container_of(f).is_some())
+                .collect();
+            let fits: Vec<PathBuf> = files
+                .iter()
+                .filter(|f| container_of(f) == Some(Container::Fits))
+                .cloned()
+                .collect();
+            let chosen = if fits.is_empty() { files } else { fits };
+            if chosen.is_empty() {
+                return Err(input_err(p, "the directory holds no FITS or MCAP files"));
+            }
+            chosen
+        } else if p.is_file() {
+            vec![p.clone()]
+        } else {
+            return Err(input_err(p, "no such file or directory"));
+        };
+        for f in found {
+            let container = container_of(&f)
+                .ok_or_else(|| input_err(&f, "not a FITS (.fits, .fz) or MCAP (.mcap) file"))?;
+            let name = f
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            if !out.iter().any(|s| s.path == f) {
+                out.push(Source {
+                    path: f,
+                    name,
+                    container,
+                });
+            }
+        }
+    }
+    if out.is_empty() {
+        return Err(PipelineError::Input {
+            path: "(none)".into(),
+            message: "no inputs: give --input or list `inputs` in the pipeline file".into(),
+        });
+    }
+    Ok(out)
+}
+
+/// Header facts of a source that the reduction uses.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SourceInfo {
+    /// Seconds of DATE-OBS since 1970 (FITS), or of the first message (MCAP).
+    pub start_s: Option<f64>,
+    /// Seconds between frames (1/CADENCE, else EXPTIME).
+    pub frame_s: Option<f64>,
+    /// Pixels per lambda0/D (SAMPLING).
+    pub sampling: Option<f64>,
+    /// The stacking key's value.
+    pub group: Option<f64>,
+}
+
+/// Reads a source's frames a chunk at a time.
+pub enum Reader {
+    Fits {
+        cube: FitsCube,
+        next: usize,
+        name: String,
+        path: PathBuf,
+    },
+    Mcap {
+        messages: Box<mcap::io::MessageReader<std::io::BufReader<std::fs::File>>>,
+        next: usize,
+        pending: Option<(u64, Array2<f64>)>,
+        group_key: Option<String>,
+        path: PathBuf,
+        name: String,
+    },
+}
+
+/// A frame as read: where it is, when (nanoseconds or seconds), its group, and the pixels.
+pub struct RawFrame {
+    pub frame: usize,
+    /// Seconds since the source's start.
+    pub time_s: f64,
+    pub group: Option<f64>,
+    pub image: Array2<f64>,
+}
+
+impl Reader {
+    /// Opens `source`; `group_key` is the stacking header key, if any.
+    pub fn open(
+        source: &Source,
+        group_key: Option<&str>,
+    ) -> Result<(Self, SourceInfo), PipelineError> {
+        match source.container {
+            Container::Fits => {
+                let mut cube = FitsCube::open(&source.path)
+                    .map_err(|e| input_err(&source.path, e.to_string()))?;
+                let cadence = cube.key_f64("CADENCE").filter(|c| *c > 0.0);
+                let info = SourceInfo {
+                    start_s: cube
+                        .key_string("DATE-OBS")
+                        .and_then(|d| crate::products::archive::epoch_seconds(&d)),
+                    frame_s: cadence.map(|c| 1.0 / c).or_else(|| cube.key_f64("EXPTIME")),
+                    sampling: cube.key_f64("SAMPLING"),
+                    group: group_key.and_then(|k| cube.key_f64(k)),
+                };
+                Ok((
+                    Self::Fits {
+                        cube,
+                        next: 0,
+                        name: source.name.clone(),
+                        path: source.path.clone(),
+                    },
+                    info,
+                ))
+            }
+            Container::Mcap => {
+                let f = std::fs::File::open(&source.path)
+                    .map_err(|e| input_err(&source.path, format!("cannot open: {e}")))?;
+                let reader = Self::Mcap {
+                    messages: Box::new(mcap::io::MessageReader::new(std::io::BufReader::new(f))),
+                    next: 0,
+                    pending: None,
+                    group_key: group_key.map(str::to_lowercase),
+                    path: source.path.clone(),
+                    name: source.name.clone(),
+                };
+                Ok((reader, SourceInfo::default()))
+            }
+        }
+    }
+
+    /// The number of frames, when the container says so up front.
+    pub fn frames(&self) -> Option<usize> {
+        match self {
+            Self::Fits { cube, .. } => Some(cube.planes),
+            Self::Mcap { .. } => None,
+        }
+    }
+
+    pub fn name(&self) -> &str {
+        match self {
+            Self::Fits { name, .. } | Self::Mcap { name, .. } => name,
+        }
+    }
+
+    /// Up to `n` more frames (none at the end). MCAP times are the messages' log times
+    /// (seconds); FITS times are left at NaN for the caller to set from the header.
+    pub fn chunk(&mut self, n: usize) -> Result<Vec<RawFrame>, PipelineError> {
+        match self {
+            Self::Fits {
+                cube, next, path, ..
+            } => {
+                let planes = cube
+                    .read(*next, n)
+                    .map_err(|e| input_err(path, format!("frames {}..: {e}", *next)))?;
+                let start = *next;
+                *next += planes.len();
+                Ok(planes
+                    .into_iter()
+                    .enumerate()
+                    .map(|(k, image)| RawFrame {
+                        frame: start + k,
+                        time_s: f64::NAN,
+                        group: None,
+                        image,
+                    })
+                    .collect())
+            }
+            Self::Mcap {
+                messages,
+                next,
+                pending,
+                group_key,
+                path,
+                ..
+            } => {
+                let mut out = Vec::new();
+                while out.len() < n {
+                    let Some(m) = messages.next() else { break };
+                    let m = m.map_err(|e| input_err(path, format!("unreadable MCAP: {e}")))?;
+                    match m.channel.topic.as_str() {
+                        "/camera/image" => {
+                            if let Some((t, image)) = pending.take() {
+                                out.push(RawFrame {
+                                    frame: *next,
+                                    time_s: t as f64 * 1e-9,
+                                    group: None,
+                                    image,
+                                });
+                                *next += 1;
+                            }
+                            *pending = Some((
+                                m.log_time,
+                                decode_raw_image(&m.data).map_err(|e| input_err(path, e))?,
+                            ));
+                        }
+                        "/camera/meta" => {
+                            if let Some((t, image)) = pending.take() {
+                                let group =
+                                    group_key.as_deref().and_then(|k| meta_value(&m.data, k));
+                                out.push(RawFrame {
+                                    frame: *next,
+                                    time_s: t as f64 * 1e-9,
+                                    group,
+                                    image,
+                                });
+                                *next += 1;
+                            }
+                        }
+                        _ => {}
+                    }
+                }
+                if out.len() < n {
+                    if let Some((t, image)) = pending.take() {
+                        out.push(RawFrame {
+                            frame: *next,
+                            time_s: t as f64 * 1e-9,
+                            group: None,
+                            image,
+                        });
+                        *next += 1;
+                    }
+                }
+                Ok(out)
+            }
+        }
+    }
+}
+
+/// A numeric field of a `/camera/meta` object, by key (case-insensitive; FOCUSPOS is the
+/// simulator's `focus_mm`).
+fn meta_value(data: &[u8], key: &str) -> Option<f64> {
+    let v: serde_json::Value = serde_json::from_slice(data).ok()?;
+    let obj = v.as_object()?;
+    let alias = if key == "focuspos" { "focus_mm" } else { key };
+    obj.iter()
+        .find(|(k, _)| k.to_lowercase() == key || k.as_str() == alias)
+        .and_then(|(_, v)| v.as_f64())
+}
+
+/// The pixels of a JSON `foxglove.RawImage` (mono8, mono16 or 32FC1, little-endian).
+pub fn decode_raw_image(data: &[u8]) -> Result<Array2<f64>, String> {
+    let v: serde_json::Value =
+        serde_json::from_slice(data).map_err(|e| format!("RawImage is not JSON: {e}"))?;
+    let w = v["width"].as_u64().ok_or("RawImage without width")? as usize;
+    let h = v["height"].as_u64().ok_or("RawImage without height")? as usize;
+    let enc = v["encoding"].as_str().unwrap_or("mono16");
+    let raw = base64::engine::general_purpose::STANDARD
+        .decode(v["data"].as_str().ok_or("RawImage without data")?)
+        .map_err(|e| format!("RawImage data: {e}"))?;
+    let px: Vec<f64> = match enc {
+        "mono8" | "8UC1" => raw.iter().map(|&b| f64::from(b)).collect(),
+        "mono16" | "16UC1" => raw
+            .chunks_exact(2)
+            .map(|c| f64::from(u16::from_le_bytes([c[0], c[1]])))
+            .collect(),
+        "32FC1" => raw
+            .chunks_exact(4)
+            .map(|c| f64::from(f32::from_le_bytes([c[0], c[1], c[2], c[3]])))
+            .collect(),
+        other => return Err(format!("RawImage encoding `{other}` is not supported")),
+    };
+    if px.len() != w * h || w * h == 0 {
+        return Err(format!("RawImage of {w} x {h} holds {} pixels", px.len()));
+    }
+    Array2::from_shape_vec((h, w), px).map_err(|e| e.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wildcards_match_file_names() {
+        assert!(matches(b"focus_*.fits", b"focus_03.fits"));
+        assert!(matches(b"slm_z?_*.fits", b"slm_z4_+0.50.fits"));
+        assert!(!matches(b"focus_*.fits", b"focus_03.fits.fz"));
+        assert!(matches(b"*", b""));
+    }
+
+    #[test]
+    fn directories_prefer_fits_and_missing_inputs_are_named() {
+        let d = tempfile::tempdir().unwrap();
+        for n in ["b.fits", "a.fits", "archive.mcap", "notes.txt"] {
+            std::fs::write(d.path().join(n), "x").unwrap();
+        }
+        let s = resolve(&[d.path().to_path_buf()]).unwrap();
+        let names: Vec<&str> = s.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(names, ["a.fits", "b.fits"]);
+        let s = resolve(&[d.path().join("*.mcap")]).unwrap();
+        assert_eq!(s[0].container, Container::Mcap);
+        let e = resolve(&[d.path().join("nothere.fits")])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("nothere.fits") && e.contains("no such file"),
+            "{e}"
+        );
+        let e = resolve(&[d.path().join("notes.txt")])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("not a FITS"), "{e}");
+    }
+}

@@ -1,0 +1,41 @@
+//! The reduction pipeline: a pipeline file ([`config`]) names the design and the ordered
+//! stages; [`inputs`] finds and reads the frames; [`prepare`] solves the detector geometry
+//! and builds the stages; [`runner`] streams the archive through them in chunks, in
+//! parallel, and [`products`] writes the tables, plots and manifest atomically.
+
+pub mod calibrate;
+pub mod config;
+pub mod inputs;
+pub mod prepare;
+pub mod products;
+pub mod runner;
+
+pub use config::{Overrides, PipelineConfig};
+pub use runner::{reduce, Outcome, RunOptions};
+
+/// Why a reduction could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    #[error("pipeline file {file}: {message}")]
+    Config { file: String, message: String },
+    #[error("pipeline file {file}: key `{key}` = {value}: {reason}")]
+    Invalid {
+        file: String,
+        key: String,
+        value: String,
+        reason: String,
+    },
+    #[error("input {path}: {message}")]
+    Input { path: String, message: String },
+    #[error(transparent)]
+    Design(#[from] crate::design::ConfigError),
+    #[error(transparent)]
+    Io(#[from] crate::io::IoError),
+}
+
+impl PipelineError {
+    /// Bad input (exit code 2) rather than a failure while writing.
+    pub fn is_bad_input(&self) -> bool {
+        !matches!(self, Self::Io(_))
+    }
+}

@@ -1,0 +1,355 @@
+//! Before the frames stream: the design and its calibration (simulated, or an empirical G
+//! from `cmws calibrate`), the detector geometry solved on a co-add of the first frames of
+//! every input, and the configured per-frame stages built around them. Frames too small for
+//! the design, or a geometry that cannot be found, stop the run here.
+
+use super::config::{kind_name, PipelineConfig, StageKind};
+use super::inputs::{Reader, Source, SourceInfo};
+use super::PipelineError;
+use crate::design::{Design, Sensor};
+use crate::io::frames::FitsCube;
+use crate::reduce::register::{frame_shift, reference_centroids, solve_geometry, Geometry};
+use crate::reduce::stacks::{shift_whole, StackBy};
+use crate::reduce::stage::{FrameRecord, Origin, Stage};
+use crate::reduce::stages::{
+    BadPixels, Detrend, Jitter, Model, Offset, Photometry, Register, ShiftMethod, Strehl,
+};
+use crate::reduce::strehl::ReferenceTable;
+use crate::sensing::{Calibrator, ResponseMatrix};
+use ndarray::Array2;
+use std::path::Path;
+use std::sync::Arc;
+
+/// Everything the frame loop needs.
+pub struct Prepared {
+    pub sensor: Arc<Sensor>,
+    pub model: Arc<Model>,
+    pub stages: Vec<Box<dyn Stage>>,
+    pub stack_by: Option<StackBy>,
+    pub geometry: Geometry,
+    /// Frame size `(rows, columns)`.
+    pub dims: (usize, usize),
+    pub infos: Vec<SourceInfo>,
+    /// The earliest input's start (s since 1970), the zero of `time_s`.
+    pub night_start_s: f64,
+    /// The offset-subtracted co-add the geometry was solved on.
+    pub stacked: Array2<f64>,
+    pub stacked_frames: usize,
+    /// `"simulated"` or the empirical response file used.
+    pub response: String,
+}
+
+fn input_err(path: &Path, message: impl Into<String>) -> PipelineError {
+    PipelineError::Input {
+        path: path.display().to_string(),
+        message: message.into(),
+    }
+}
+
+/// Mean of a FITS image or cube.
+fn read_mean_image(path: &Path) -> Result<Array2<f64>, PipelineError> {
+    let mut c = FitsCube::open(path).map_err(|e| input_err(path, e.to_string()))?;
+    let planes = c
+        .read(0, c.planes)
+        .map_err(|e| input_err(path, e.to_string()))?;
+    let n = planes.len() as f64;
+    let mut sum = Array2::<f64>::zeros((c.ny, c.nx));
+    for p in &planes {
+        sum += p;
+    }
+    Ok(sum / n)
+}
+
+fn detrend_stage(label: &str, p: &super::config::DetrendParams) -> Result<Detrend, PipelineError> {
+    let offset = match &p.offset {
+        toml::Value::Float(v) => Offset::Fixed(*v),
+        toml::Value::Integer(v) => Offset::Fixed(*v as f64),
+        _ => Offset::Border(p.border_px),
+    };
+    let dark = p
+        .dark
+        .as_deref()
+        .map(read_mean_image)
+        .transpose()?
+        .map(Arc::new);
+    let bad_pixels = match p.bad_pixels.as_deref() {
+        Some(path) => {
+            let m = read_mean_image(path)?;
+            let mask = m.mapv(|v| v != 0.0);
+            let list = mask
+                .indexed_iter()
+                .filter(|(_, &b)| b)
+                .map(|(i, _)| i)
+                .collect();
+            Some(Arc::new(BadPixels { list, mask }))
+        }
+        None => None,
+    };
+    Ok(Detrend {
+        label: label.to_string(),
+        offset,
+        dark,
+        bad_pixels,
+        saturation_adu: p.saturation_adu,
+    })
+}
+
+/// Reads a `response.json` written by `cmws calibrate` for `sensor`.
+pub fn read_response(path: &Path, sensor: &Sensor) -> Result<ResponseMatrix, PipelineError> {
+    let text =
+        std::fs::read_to_string(path).map_err(|e| input_err(path, format!("cannot read: {e}")))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| input_err(path, format!("not JSON: {e}")))?;
+    let labels: Vec<String> = sensor.basis.ids().iter().map(|i| i.label()).collect();
+    let modes: Vec<String> = v["modes"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|m| m.as_str().map(String::from))
+                .collect()
+        })
+        .unwrap_or_default();
+    if modes != labels {
+        return Err(input_err(
+            path,
+            format!("calibrated modes {modes:?} are not the design's {labels:?}"),
+        ));
+    }
+    let n = labels.len();
+    let row = |r: &serde_json::Value| -> Option<Vec<f64>> {
+        let v: Vec<f64> = r.as_array()?.iter().filter_map(|x| x.as_f64()).collect();
+        (v.len() == n).then_some(v)
+    };
+    let g: Option<Vec<Vec<f64>>> = v["g"]
+        .as_array()
+        .and_then(|rows| rows.iter().map(row).collect());
+    let reference = row(&v["reference_metric"]);
+    match (g, reference) {
+        (Some(g), Some(reference)) if g.len() == n => Ok(Calibrator {
+            n_modes: n,
+            amplitudes_rad: &[],
+            condition_limit: sensor.design.condition_limit,
+            reference: sensor.design.reference,
+            a_c: vec![0.0; n],
+        }
+        .from_g(&g, reference)),
+        _ => Err(input_err(
+            path,
+            format!("needs `g` ({n} x {n}) and `reference_metric` ({n})"),
+        )),
+    }
+}
+
+/// Builds the run: design, calibration, geometry and stages.
+pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, PipelineError> {
+    let design = Design::from_file(&cfg.design)?;
+    let mut sensor = Sensor::build(&design)?;
+    if let Some(l) = cfg.wavelength_nm {
+        sensor = sensor.observed_at(l);
+    }
+    let sensor = Arc::new(sensor);
+    let stack_by = match cfg.stage("stack").map(|s| &s.kind) {
+        Some(StageKind::Stack(p)) => match (&p.by, p.window_s) {
+            (Some(k), _) => Some(StackBy::Key(k.clone())),
+            (None, Some(w)) => Some(StackBy::Window(w)),
+            _ => None,
+        },
+        _ => None,
+    };
+    let group_key = match &stack_by {
+        Some(StackBy::Key(k)) => Some(k.as_str()),
+        _ => None,
+    };
+    let detrend_spec = cfg.stage("detrend").expect("checked: detrend runs");
+    let StageKind::Detrend(dp) = &detrend_spec.kind else {
+        unreachable!("stage(\"detrend\") is a detrend stage")
+    };
+    let detrend = detrend_stage(&detrend_spec.label, dp)?;
+    let register = cfg.stage("register").map(|s| match &s.kind {
+        StageKind::Register(p) => (s.label.clone(), p.clone()),
+        _ => unreachable!("stage(\"register\") is a register stage"),
+    });
+    let per_file = register.as_ref().map_or(16, |r| r.1.geometry_frames);
+
+    // open every input: headers, and the first frames for the geometry co-add
+    let mut infos = Vec::new();
+    let mut stacked: Option<Array2<f64>> = None;
+    let mut stacked_frames = 0;
+    for s in sources {
+        let (mut reader, info) = Reader::open(s, group_key)?;
+        for raw in reader.chunk(per_file)? {
+            let origin = Origin {
+                file: s.name.clone(),
+                frame: raw.frame,
+                time_s: 0.0,
+                group: None,
+            };
+            let mut f = FrameRecord::new(origin, raw.image);
+            if let Some(acc) = &stacked {
+                if acc.dim() != f.image.dim() {
+                    return Err(input_err(
+                        &s.path,
+                        format!(
+                            "frames of {} x {} px, but the first input's are {} x {}",
+                            f.image.ncols(),
+                            f.image.nrows(),
+                            acc.ncols(),
+                            acc.nrows()
+                        ),
+                    ));
+                }
+            }
+            if detrend.run(&mut f).is_err() {
+                continue;
+            }
+            // shift-and-add on the zeroth order's centroid (whole pixels), so the jitter
+            // does not blur the copies the geometry is fitted to
+            let mut img = f.image.mapv(|v| v - f.background);
+            let (ny, nx) = img.dim();
+            let centre = Geometry {
+                scale_px_per_lod: 1.0,
+                rotation_rad: 0.0,
+                offset_px: ((nx / 2) as f64, (ny / 2) as f64),
+            };
+            let reach = (ny.min(nx) / 16).max(2) as f64;
+            if let Some((dx, dy)) = frame_shift(&img, &centre, reach, 0.0) {
+                img = shift_whole(&img, -(dx.round() as i64), -(dy.round() as i64), 0.0);
+            }
+            match stacked.as_mut() {
+                Some(acc) => *acc += &img,
+                None => stacked = Some(img),
+            }
+            stacked_frames += 1;
+        }
+        infos.push(info);
+    }
+    let first = &sources[0].path;
+    let stacked = stacked.ok_or_else(|| input_err(first, "no usable frame in any input"))?;
+    let dims = stacked.dim();
+    let q = register
+        .as_ref()
+        .and_then(|r| r.1.pixels_per_lod)
+        .or_else(|| infos.iter().find_map(|i| i.sampling))
+        .ok_or_else(|| {
+            input_err(
+                first,
+                "no pixel scale: the frames have no SAMPLING keyword; set register.pixels_per_lod",
+            )
+        })?;
+    let centre = ((dims.1 / 2) as f64, (dims.0 / 2) as f64);
+    let nominal = Geometry {
+        scale_px_per_lod: q,
+        rotation_rad: 0.0,
+        offset_px: centre,
+    };
+    check_fits(&sensor, &nominal, dims, first)?;
+    let geometry = match &register {
+        Some(_) => {
+            let positions = reference_centroids(&sensor, q);
+            solve_geometry(&stacked, &positions, q, None).ok_or_else(|| {
+                input_err(
+                    first,
+                    format!(
+                        "the copies could not be found in the co-add of {stacked_frames} frames"
+                    ),
+                )
+            })?
+        }
+        None => nominal,
+    };
+    check_fits(&sensor, &geometry, dims, first)?;
+    let (rm, response) = match cfg.stage("photometry").map(|s| &s.kind) {
+        Some(StageKind::Photometry(p)) if p.response != "simulated" => (
+            read_response(Path::new(&p.response), &sensor)?,
+            p.response.clone(),
+        ),
+        _ => (sensor.calibrate(), "simulated".to_string()),
+    };
+    let model = Arc::new(Model::new(sensor.clone(), Arc::new(rm), geometry));
+    let mut stages: Vec<Box<dyn Stage>> = vec![Box::new(detrend)];
+    for spec in cfg.stages.iter().filter(|s| !s.skip) {
+        let label = spec.label.clone();
+        match &spec.kind {
+            StageKind::Register(p) => stages.push(Box::new(Register {
+                label,
+                geometry,
+                method: match p.method.as_str() {
+                    "fixed" => ShiftMethod::Fixed,
+                    "xcorr" => ShiftMethod::Xcorr,
+                    _ => ShiftMethod::Centroid,
+                },
+                radius_lod: p.radius_lod,
+                reference: Some(Arc::new(stacked.clone())),
+                max_shift_px: p.max_shift_px,
+            })),
+            StageKind::Photometry(_) => stages.push(Box::new(Photometry {
+                label,
+                model: model.clone(),
+            })),
+            StageKind::Jitter(_) => stages.push(Box::new(Jitter {
+                label,
+                model: model.clone(),
+            })),
+            StageKind::Strehl(p) => {
+                let k = geometry.scale_px_per_lod;
+                let table =
+                    ReferenceTable::new(&sensor, k, dims, geometry.offset_px, p.radius_lod * k, 8);
+                stages.push(Box::new(Strehl {
+                    label,
+                    geometry,
+                    table: Arc::new(table),
+                }));
+            }
+            _ => {}
+        }
+        debug_assert!(super::config::KINDS.contains(&kind_name(&spec.kind)));
+    }
+    let night_start_s = infos
+        .iter()
+        .filter_map(|i| i.start_s)
+        .fold(f64::INFINITY, f64::min);
+    Ok(Prepared {
+        sensor,
+        model,
+        stages,
+        stack_by,
+        geometry,
+        dims,
+        infos,
+        night_start_s: if night_start_s.is_finite() {
+            night_start_s
+        } else {
+            0.0
+        },
+        stacked,
+        stacked_frames,
+        response,
+    })
+}
+
+/// Every copy's aperture must lie inside the frame.
+fn check_fits(
+    sensor: &Sensor,
+    g: &Geometry,
+    dims: (usize, usize),
+    path: &Path,
+) -> Result<(), PipelineError> {
+    let r = sensor.design.aperture_radius_lod * g.scale_px_per_lod;
+    for c in &sensor.copies {
+        let (x, y) = g.to_pixel(c.position_lod);
+        if x - r < 0.0 || y - r < 0.0 || x + r > dims.1 as f64 - 1.0 || y + r > dims.0 as f64 - 1.0
+        {
+            return Err(input_err(
+                path,
+                format!(
+                    "frames of {} x {} px cannot hold the design's copy {} (at pixel {x:.1}, {y:.1}, \
+                     aperture radius {r:.1} px)",
+                    dims.1,
+                    dims.0,
+                    sensor.copy_label(c)
+                ),
+            ));
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,284 @@
+//! The products of a reduction, written into the staging directory: `frames.parquet` (one
+//! row per frame, rejected ones included with their reason), `stacks.parquet`,
+//! `jitter.parquet` (per frame and per stack), `focus_fit.json` with the Fig. 9 picture,
+//! `geometry.json` with a picture of the co-add and the mask, a coefficient time series,
+//! CSV copies on request, `config.json` (the pipeline as run, the design, the cmws version)
+//! and last `manifest.json`, whose fingerprint of inputs and configuration lets a rerun skip
+//! complete products.
+
+use super::config::{PipelineConfig, StageKind};
+use super::inputs::Source;
+use super::runner::Reduction;
+use super::PipelineError;
+use crate::io::atomic::{self, StagedDir};
+use crate::io::table::{write_csv, write_parquet, Table};
+use crate::io::IoError;
+use crate::reduce::stage::FrameRecord;
+use polars::prelude::DataFrame;
+use std::path::Path;
+
+/// FNV-1a, 64 bits: a stable fingerprint (not a cryptographic one).
+fn fnv(bytes: &[u8], mut h: u64) -> u64 {
+    for b in bytes {
+        h ^= u64::from(*b);
+        h = h.wrapping_mul(0x100_0000_01b3);
+    }
+    h
+}
+
+/// Fingerprint of the configuration, the design, the cmws version and every input's name,
+/// size and modification time.
+pub fn fingerprint(cfg: &PipelineConfig, sources: &[Source]) -> Result<String, PipelineError> {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    h = fnv(cfg.to_json().to_string().as_bytes(), h);
+    h = fnv(crate::VERSION.as_bytes(), h);
+    let design = std::fs::read(&cfg.design).map_err(|e| crate::design::ConfigError::Read {
+        file: cfg.design.display().to_string(),
+        source: e,
+    })?;
+    h = fnv(&design, h);
+    for s in sources {
+        let m = std::fs::metadata(&s.path).map_err(|e| IoError::file(&s.path, e))?;
+        let mtime = m
+            .modified()
+            .ok()
+            .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+            .map_or(0, |d| d.as_nanos());
+        h = fnv(
+            format!("{}|{}|{mtime}", s.path.display(), m.len()).as_bytes(),
+            h,
+        );
+    }
+    Ok(format!("{h:016x}"))
+}
+
+/// Whether `out` holds a finished reduction with this fingerprint whose listed products
+/// are all present with their recorded sizes.
+pub fn is_complete(out: &Path, fingerprint: &str) -> bool {
+    let Ok(text) = std::fs::read_to_string(out.join("manifest.json")) else {
+        return false;
+    };
+    let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+        return false;
+    };
+    v["fingerprint"].as_str() == Some(fingerprint)
+        && v["products"].as_object().is_some_and(|p| {
+            p.iter().all(|(name, size)| {
+                std::fs::metadata(out.join(name)).is_ok_and(|m| Some(m.len()) == size.as_u64())
+            })
+        })
+}
+
+fn labels(red: &Reduction) -> Vec<String> {
+    red.prepared
+        .sensor
+        .basis
+        .ids()
+        .iter()
+        .map(|i| i.label())
+        .collect()
+}
+
+/// The per-frame table.
+pub fn frames_table(red: &Reduction) -> DataFrame {
+    let rows = &red.rows;
+    let col = |f: &dyn Fn(&FrameRecord) -> f64| rows.iter().map(f).collect::<Vec<f64>>();
+    let at = |v: &[f64], k: usize| v.get(k).copied().unwrap_or(f64::NAN);
+    let mut t = Table::new()
+        .str("file", rows.iter().map(|r| r.origin.file.clone()).collect())
+        .i64(
+            "frame",
+            rows.iter().map(|r| r.origin.frame as i64).collect(),
+        )
+        .f64("time_s", col(&|r| r.origin.time_s))
+        .f64("group", col(&|r| r.origin.group.unwrap_or(f64::NAN)))
+        .f64("shift_x_px", col(&|r| r.shift_px.0))
+        .f64("shift_y_px", col(&|r| r.shift_px.1))
+        .f64("flux", col(&|r| r.flux));
+    let ls = labels(red);
+    for (k, j) in ls.iter().enumerate() {
+        let pair = |r: &FrameRecord, plus: bool| {
+            r.fluxes
+                .get(k)
+                .map_or(f64::NAN, |p| if plus { p.0 } else { p.1 })
+        };
+        t = t
+            .f64(&format!("i_plus_{j}"), col(&|r| pair(r, true)))
+            .f64(&format!("i_minus_{j}"), col(&|r| pair(r, false)));
+    }
+    for (k, j) in ls.iter().enumerate() {
+        t = t.f64(&format!("metric_{j}"), col(&|r| at(&r.metric, k)));
+    }
+    for (k, j) in ls.iter().enumerate() {
+        t = t.f64(&format!("a_{j}"), col(&|r| at(&r.coeffs, k)));
+    }
+    t.f64(
+        "sigma_wfs",
+        col(&|r| {
+            if r.coeffs.is_empty() {
+                f64::NAN
+            } else {
+                r.coeffs.iter().map(|a| a * a).sum::<f64>().sqrt()
+            }
+        }),
+    )
+    .f64("strehl", col(&|r| r.strehl))
+    .f64("sigma_s", col(&|r| r.sigma_s))
+    .bool(
+        "rejected",
+        rows.iter().map(|r| r.rejection.is_some()).collect(),
+    )
+    .str(
+        "reason",
+        rows.iter()
+            .map(|r| r.rejection.clone().unwrap_or_default())
+            .collect(),
+    )
+    .frame()
+}
+
+/// The per-stack table.
+pub fn stacks_table(red: &Reduction) -> DataFrame {
+    let s = &red.stacks;
+    let col =
+        |f: &dyn Fn(&crate::reduce::stacks::Stack) -> f64| s.iter().map(f).collect::<Vec<f64>>();
+    let mut t = Table::new()
+        .i64("stack", s.iter().map(|x| x.index as i64).collect())
+        .f64("key", col(&|x| x.key))
+        .i64("frames", s.iter().map(|x| x.frames as i64).collect())
+        .i64("rejected", s.iter().map(|x| x.rejected as i64).collect())
+        .f64("time_s", col(&|x| x.time_s));
+    for (k, j) in labels(red).iter().enumerate() {
+        t = t
+            .f64(&format!("a_{j}"), col(&|x| x.mean[k]))
+            .f64(&format!("std_{j}"), col(&|x| x.std[k]))
+            .f64(&format!("sem_{j}"), col(&|x| x.sem[k]))
+            .f64(&format!("coadded_{j}"), col(&|x| x.coadded[k]))
+            .f64(&format!("jitter_{j}"), col(&|x| x.jitter[k]));
+    }
+    t.frame()
+}
+
+/// Mask-jitter errors: one row per frame that had them, then one per stack.
+pub fn jitter_table(red: &Reduction) -> DataFrame {
+    let frames: Vec<&FrameRecord> = red.rows.iter().filter(|r| !r.jitter.is_empty()).collect();
+    let ls = labels(red);
+    let n = frames.len() + red.stacks.len();
+    let mut scope = Vec::with_capacity(n);
+    let mut file = Vec::with_capacity(n);
+    let mut index = Vec::with_capacity(n);
+    let mut key = Vec::with_capacity(n);
+    let mut sigma: Vec<Vec<f64>> = vec![Vec::with_capacity(n); ls.len()];
+    for r in &frames {
+        scope.push("frame".to_string());
+        file.push(r.origin.file.clone());
+        index.push(r.origin.frame as i64);
+        key.push(r.origin.group.unwrap_or(f64::NAN));
+        for (k, s) in sigma.iter_mut().enumerate() {
+            s.push(r.jitter[k]);
+        }
+    }
+    for st in &red.stacks {
+        scope.push("stack".to_string());
+        file.push(String::new());
+        index.push(st.index as i64);
+        key.push(st.key);
+        for (k, s) in sigma.iter_mut().enumerate() {
+            s.push(st.jitter[k]);
+        }
+    }
+    let mut t = Table::new()
+        .str("scope", scope)
+        .str("file", file)
+        .i64("index", index)
+        .f64("key", key);
+    for (j, s) in ls.iter().zip(sigma) {
+        t = t.f64(&format!("sigma_{j}"), s);
+    }
+    t.frame()
+}
+
+fn table(
+    df: &mut DataFrame,
+    stage: &StagedDir,
+    name: &str,
+    csv: bool,
+) -> Result<(), PipelineError> {
+    write_parquet(df, &stage.path(&format!("{name}.parquet")))?;
+    if csv {
+        write_csv(df, &stage.path(&format!("{name}.csv")))?;
+    }
+    Ok(())
+}
+
+fn saves(cfg: &PipelineConfig, kind: &str) -> bool {
+    cfg.stage(kind).is_some_and(|s| s.save)
+}
+
+/// Writes every product of `red`, the manifest last.
+pub fn write_all(
+    cfg: &PipelineConfig,
+    red: &Reduction,
+    fingerprint: &str,
+    stage: &StagedDir,
+) -> Result<(), PipelineError> {
+    table(&mut frames_table(red), stage, "frames", cfg.csv)?;
+    if saves(cfg, "stack") && !red.stacks.is_empty() {
+        table(&mut stacks_table(red), stage, "stacks", cfg.csv)?;
+    }
+    if saves(cfg, "jitter") || (saves(cfg, "stack") && !red.stacks.is_empty()) {
+        table(&mut jitter_table(red), stage, "jitter", cfg.csv)?;
+    }
+    if let Some(StageKind::FocusFit(p)) = cfg.stage("focus-fit").filter(|s| s.save).map(|s| &s.kind)
+    {
+        crate::products::focus_scan::write(red, p, stage)?;
+    }
+    let g = red.prepared.geometry;
+    let geometry = serde_json::json!({
+        "scale_px_per_lod": g.scale_px_per_lod,
+        "rotation_deg": g.rotation_rad.to_degrees(),
+        "offset_px": [g.offset_px.0, g.offset_px.1],
+        "frames_coadded": red.prepared.stacked_frames,
+        "frame_px": [red.prepared.dims.1, red.prepared.dims.0],
+    });
+    write_json(stage, "geometry.json", &geometry)?;
+    crate::products::reduction_plots::write(red, stage)?;
+    let sources: Vec<serde_json::Value> = red
+        .sources
+        .iter()
+        .map(|s| serde_json::json!({"name": s.name, "path": s.path.display().to_string()}))
+        .collect();
+    let config = serde_json::json!({
+        "cmws_version": crate::VERSION,
+        "pipeline": cfg.to_json(),
+        "pipeline_file": cfg.file,
+        "design": std::fs::read_to_string(&cfg.design).unwrap_or_default(),
+        "response": red.prepared.response,
+        "inputs": sources,
+    });
+    write_json(stage, "config.json", &config)?;
+    let mut products = serde_json::Map::new();
+    let mut entries: Vec<_> = std::fs::read_dir(stage.path(""))
+        .map_err(|e| IoError::file(&stage.path(""), e))?
+        .filter_map(|e| e.ok())
+        .collect();
+    entries.sort_by_key(|e| e.file_name());
+    for e in entries {
+        let len = e.metadata().map_err(|x| IoError::file(&e.path(), x))?.len();
+        products.insert(e.file_name().to_string_lossy().into_owned(), len.into());
+    }
+    let rejected = red.rows.iter().filter(|r| r.rejection.is_some()).count();
+    let manifest = serde_json::json!({
+        "fingerprint": fingerprint,
+        "frames": red.rows.len(),
+        "rejected": rejected,
+        "stacks": red.stacks.len(),
+        "products": products,
+    });
+    write_json(stage, "manifest.json", &manifest)
+}
+
+fn write_json(stage: &StagedDir, name: &str, v: &serde_json::Value) -> Result<(), PipelineError> {
+    let text = serde_json::to_string_pretty(v).expect("JSON values serialise");
+    Ok(atomic::write_file(&stage.path(name), text.as_bytes())?)
+}

@@ -1,0 +1,166 @@
+//! The frame loop: every input is read a chunk at a time, the chunk's frames go through the
+//! stages in parallel (rayon; each frame independently, collected in order, so the result
+//! does not depend on the thread count), then, in archive order, into the stacker and the
+//! row list. Only a chunk of images is in memory at a time. Products are written to a
+//! staging directory that replaces `out` only when complete; a run whose manifest matches
+//! the inputs and configuration is skipped unless forced.
+
+use super::config::PipelineConfig;
+use super::inputs::{resolve, Reader, Source};
+use super::prepare::{prepare, Prepared};
+use super::products;
+use super::PipelineError;
+use crate::io::atomic::StagedDir;
+use crate::reduce::stacks::{Stack, Stacker};
+use crate::reduce::stage::{run_all, FrameRecord, Origin};
+use ndarray::Array2;
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// How to run.
+pub struct RunOptions<'a> {
+    /// Inputs replacing the pipeline file's.
+    pub inputs: Option<Vec<PathBuf>>,
+    pub out: PathBuf,
+    pub force: bool,
+    /// Told the number of frames expected (when known), then of every chunk reduced.
+    pub on_start: &'a dyn Fn(Option<usize>),
+    pub on_chunk: &'a (dyn Fn(usize) + Sync),
+}
+
+/// What a run did.
+pub enum Outcome {
+    /// The products were already complete for these inputs and this configuration.
+    UpToDate(PathBuf),
+    Reduced {
+        dir: PathBuf,
+        frames: usize,
+        rejected: usize,
+        stacks: usize,
+    },
+}
+
+/// A reduced archive in memory: per-frame rows (images dropped) and stacks.
+pub struct Reduction {
+    pub prepared: Prepared,
+    pub rows: Vec<FrameRecord>,
+    pub stacks: Vec<Stack>,
+    pub sources: Vec<Source>,
+}
+
+/// Streams `sources` through the prepared stages.
+pub fn run_frames(
+    cfg: &PipelineConfig,
+    sources: Vec<Source>,
+    on_chunk: &(dyn Fn(usize) + Sync),
+) -> Result<Reduction, PipelineError> {
+    let prepared = prepare(cfg, &sources)?;
+    let group_key = match &prepared.stack_by {
+        Some(crate::reduce::stacks::StackBy::Key(k)) => Some(k.clone()),
+        _ => None,
+    };
+    let mut stacker = prepared
+        .stack_by
+        .clone()
+        .map(|by| Stacker::new(by, prepared.sensor.basis.len()));
+    let mut rows: Vec<FrameRecord> = Vec::new();
+    let mut mcap_zero: Option<f64> = None;
+    for (source, info) in sources.iter().zip(&prepared.infos) {
+        let (mut reader, _) = Reader::open(source, group_key.as_deref())?;
+        let start = info.start_s.map_or(0.0, |s| s - prepared.night_start_s);
+        let step = info.frame_s.unwrap_or(0.0);
+        loop {
+            let raw = reader.chunk(cfg.chunk_frames)?;
+            if raw.is_empty() {
+                break;
+            }
+            let mut chunk: Vec<FrameRecord> = Vec::with_capacity(raw.len());
+            for r in raw {
+                if r.image.dim() != prepared.dims {
+                    return Err(PipelineError::Input {
+                        path: source.path.display().to_string(),
+                        message: format!(
+                            "frame {} is {} x {} px, the reduction's frames are {} x {}",
+                            r.frame,
+                            r.image.ncols(),
+                            r.image.nrows(),
+                            prepared.dims.1,
+                            prepared.dims.0
+                        ),
+                    });
+                }
+                let time_s = if r.time_s.is_finite() {
+                    r.time_s - *mcap_zero.get_or_insert(r.time_s)
+                } else {
+                    start + r.frame as f64 * step
+                };
+                let origin = Origin {
+                    file: reader.name().to_string(),
+                    frame: r.frame,
+                    time_s,
+                    group: r.group.or(info.group),
+                };
+                chunk.push(FrameRecord::new(origin, r.image));
+            }
+            chunk
+                .par_iter_mut()
+                .for_each(|f| run_all(&prepared.stages, f));
+            let n = chunk.len();
+            for mut f in chunk {
+                if let Some(s) = stacker.as_mut() {
+                    s.add(&f, &prepared.model);
+                }
+                f.image = Array2::zeros((0, 0));
+                f.saturated = Vec::new();
+                rows.push(f);
+            }
+            on_chunk(n);
+        }
+    }
+    let stacks = stacker.map_or_else(Vec::new, |s| s.finish(&prepared.model));
+    Ok(Reduction {
+        prepared,
+        rows,
+        stacks,
+        sources,
+    })
+}
+
+/// Reduces the inputs with `cfg` into `opts.out`.
+pub fn reduce(cfg: &PipelineConfig, opts: &RunOptions) -> Result<Outcome, PipelineError> {
+    let inputs = opts.inputs.clone().unwrap_or_else(|| cfg.inputs.clone());
+    let sources = resolve(&inputs)?;
+    let fingerprint = products::fingerprint(cfg, &sources)?;
+    if !opts.force && products::is_complete(&opts.out, &fingerprint) {
+        return Ok(Outcome::UpToDate(opts.out.clone()));
+    }
+    let expected = expected_frames(&sources);
+    (opts.on_start)(expected);
+    let stage = StagedDir::new(&opts.out)?;
+    let red = run_frames(cfg, sources, opts.on_chunk)?;
+    products::write_all(cfg, &red, &fingerprint, &stage)?;
+    let rejected = red.rows.iter().filter(|r| r.rejection.is_some()).count();
+    let (frames, stacks) = (red.rows.len(), red.stacks.len());
+    let dir = stage.commit()?;
+    Ok(Outcome::Reduced {
+        dir,
+        frames,
+        rejected,
+        stacks,
+    })
+}
+
+/// Frames in the FITS inputs (MCAP streams do not say up front).
+fn expected_frames(sources: &[Source]) -> Option<usize> {
+    let mut total = 0;
+    for s in sources {
+        let (r, _) = Reader::open(s, None).ok()?;
+        total += r.frames()?;
+    }
+    Some(total)
+}
+
+/// Whether `path` looks like a finished reduction directory.
+pub fn has_products(path: &Path) -> bool {
+    path.join("manifest.json").is_file()
+}

@@ -1,0 +1,226 @@
+//! The focus-scan product (paper Sec. 4.2, Fig. 9): the theory curve of the scanned mode
+//! from the design model, the fitted mm-to-radian scale and focus zero point, each focus
+//! position's reading inverted through the curve, as `focus_fit.json`; and the picture:
+//! the sensed mode against focus with the theory curve, the other modes with their
+//! mask-jitter error bars.
+
+use crate::io::atomic::{self, StagedDir};
+use crate::io::IoError;
+use crate::pipeline::config::FocusFitParams;
+use crate::pipeline::runner::Reduction;
+use crate::pipeline::PipelineError;
+use crate::reduce::focus::{fit, ResponseCurve};
+use crate::report::plots::{line_plot, LinePlot, Markers, Series};
+use plotters::style::RGBColor;
+
+/// Distinct colours for the modes.
+pub const PALETTE: [RGBColor; 8] = [
+    RGBColor(200, 30, 30),
+    RGBColor(30, 90, 200),
+    RGBColor(20, 150, 60),
+    RGBColor(230, 130, 0),
+    RGBColor(140, 50, 170),
+    RGBColor(0, 160, 170),
+    RGBColor(120, 90, 40),
+    RGBColor(90, 90, 90),
+];
+
+/// Writes `focus_fit.json`, `focus_scan.png`/`.svg` and `focus_scan_modes.png`.
+pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(), PipelineError> {
+    let sensor = &red.prepared.sensor;
+    let rm = &red.prepared.model.rm;
+    let ids: Vec<String> = sensor.basis.ids().iter().map(|i| i.label()).collect();
+    let k = ids
+        .iter()
+        .position(|l| *l == p.mode)
+        .ok_or_else(|| PipelineError::Input {
+            path: "focus-fit".into(),
+            message: format!(
+                "mode `{}` is not sensed by the design ({})",
+                p.mode,
+                ids.join(", ")
+            ),
+        })?;
+    let n = ids.len();
+    let clean = ResponseCurve::tabulate(p.reach_rad, 201, |a| {
+        let mut c = vec![0.0; n];
+        c[k] = a;
+        rm.reconstruct(&sensor.metric_for_modes(&c))[k]
+    });
+    let stacks: Vec<_> = red
+        .stacks
+        .iter()
+        .filter(|s| s.mean[k].is_finite())
+        .collect();
+    let points: Vec<(f64, f64)> = stacks.iter().map(|s| (s.key, s.mean[k])).collect();
+    // the seeing the frames show: the best-focused stack's RMS Marechal error
+    let sigma = stacks
+        .iter()
+        .map(|s| s.sigma_s_rms)
+        .filter(|v| v.is_finite())
+        .fold(f64::INFINITY, f64::min);
+    let seeing = (p.seeing == "measured" && sigma.is_finite()).then(|| {
+        let screens = crate::reduce::seeing::screens(sensor, sigma, p.screens, 20_161_013);
+        ResponseCurve::tabulate(p.reach_rad, 81, |a| {
+            crate::reduce::seeing::mean_reading(sensor, rm, k, a, &screens)
+        })
+    });
+    if p.seeing == "measured" && seeing.is_none() {
+        log::warn!("focus-fit: no Strehl stage ran, so the diffraction-limited curve is used");
+    }
+    let curve = seeing.as_ref().unwrap_or(&clean);
+    let fitted = fit(curve, &points);
+    let fitted_clean = fit(&clean, &points);
+    let rows: Vec<serde_json::Value> = stacks
+        .iter()
+        .map(|s| {
+            serde_json::json!({
+                "focus_mm": s.key,
+                "frames": s.frames,
+                "rejected": s.rejected,
+                "measured_rad": s.mean[k],
+                "sem_rad": s.sem[k],
+                "jitter_rad": s.jitter[k],
+                "sigma_s_rms_rad": s.sigma_s_rms,
+                "recovered_rad": curve.invert(s.mean[k]),
+                "recovered_diffraction_limited_rad": clean.invert(s.mean[k]),
+                "theory_rad": fitted.as_ref().map(|f| f.rad_per_mm * (s.key - f.zero_mm)),
+            })
+        })
+        .collect();
+    let json = serde_json::json!({
+        "mode": p.mode,
+        "curve_used": if seeing.is_some() { "seeing" } else { "diffraction-limited" },
+        "seeing_sigma_rad": seeing.as_ref().map(|_| sigma),
+        "fit": fitted,
+        "fit_diffraction_limited_curve": fitted_clean,
+        "note": if fitted.is_none() { "fewer than three usable focus positions" } else { "" },
+        "positions": rows,
+        "curve": {"input_rad": curve.inputs, "reading_rad": curve.readings},
+        "curve_diffraction_limited": {"input_rad": clean.inputs, "reading_rad": clean.readings},
+    });
+    let text = serde_json::to_string_pretty(&json).expect("JSON values serialise");
+    atomic::write_file(&stage.path("focus_fit.json"), text.as_bytes())?;
+    if stacks.is_empty() {
+        return Ok(());
+    }
+    let (x0, x1) = stacks
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), s| {
+            (a.min(s.key), b.max(s.key))
+        });
+    let pad = 0.08 * (x1 - x0).max(0.1);
+    let (x0, x1) = (x0 - pad, x1 + pad);
+    let mut series = Vec::new();
+    if let Some(f) = &fitted {
+        let xs: Vec<f64> = (0..=200)
+            .map(|i| x0 + (x1 - x0) * i as f64 / 200.0)
+            .collect();
+        series.push(Series {
+            name: Some(format!(
+                "theory ({}), s = {:.3} rad/mm",
+                if seeing.is_some() {
+                    format!("seeing, {sigma:.2} rad")
+                } else {
+                    "no seeing".into()
+                },
+                f.rad_per_mm
+            )),
+            points: xs
+                .iter()
+                .filter_map(|&x| {
+                    curve
+                        .reading(f.rad_per_mm * (x - f.zero_mm))
+                        .map(|y| (x, y))
+                })
+                .collect(),
+            color: RGBColor(30, 30, 30),
+            width: 2,
+            dashed: false,
+        });
+        series.push(Series {
+            name: Some("applied s (x - x0)".into()),
+            points: vec![
+                (x0, f.rad_per_mm * (x0 - f.zero_mm)),
+                (x1, f.rad_per_mm * (x1 - f.zero_mm)),
+            ],
+            color: RGBColor(150, 150, 150),
+            width: 1,
+            dashed: true,
+        });
+    }
+    let sensed = Markers {
+        name: Some(format!("measured a_{} (mask-jitter 1-sigma)", p.mode)),
+        points: stacks
+            .iter()
+            .map(|s| (s.key, s.mean[k], s.jitter[k]))
+            .collect(),
+        color: PALETTE[0],
+    };
+    let span = |v: &mut dyn Iterator<Item = f64>| {
+        let (lo, hi) = v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| {
+            (a.min(y), b.max(y))
+        });
+        let pad = 0.1 * (hi - lo).max(0.1);
+        (lo - pad, hi + pad)
+    };
+    let y_range = span(
+        &mut sensed
+            .points
+            .iter()
+            .flat_map(|p| [p.1 - p.2.max(0.0), p.1 + p.2.max(0.0)])
+            .chain(series.iter().flat_map(|s| s.points.iter().map(|p| p.1)))
+            .filter(|v| v.is_finite()),
+    );
+    let title = format!(
+        "{}: focus scan, sensed mode Z{}",
+        sensor.design.name, p.mode
+    );
+    let sensed_plot = LinePlot {
+        title: title.clone(),
+        x_label: "focus position (mm)".into(),
+        y_label: format!("a_{} (rad RMS)", p.mode),
+        x_range: (x0, x1),
+        y_range,
+        series,
+        markers: vec![sensed],
+    };
+    for name in ["focus_scan.png", "focus_scan.svg"] {
+        line_plot(&stage.path(name), &sensed_plot)?;
+    }
+    let others: Vec<Markers> = (0..n)
+        .filter(|&j| j != k)
+        .enumerate()
+        .map(|(c, j)| Markers {
+            name: Some(format!("a_{}", ids[j])),
+            points: stacks
+                .iter()
+                .map(|s| (s.key, s.mean[j], s.jitter[j]))
+                .collect(),
+            color: PALETTE[(c + 1) % PALETTE.len()],
+        })
+        .collect();
+    let y_range = span(
+        &mut others
+            .iter()
+            .flat_map(|m| {
+                m.points
+                    .iter()
+                    .flat_map(|p| [p.1 - p.2.max(0.0), p.1 + p.2.max(0.0)])
+            })
+            .filter(|v| v.is_finite()),
+    );
+    line_plot(
+        &stage.path("focus_scan_modes.png"),
+        &LinePlot {
+            title: format!("{}: focus scan, other modes", sensor.design.name),
+            x_label: "focus position (mm)".into(),
+            y_label: "a_j (rad RMS)".into(),
+            x_range: (x0, x1),
+            y_range,
+            series: Vec::new(),
+            markers: others,
+        },
+    )
+    .map_err(|e: IoError| e.into())
+}

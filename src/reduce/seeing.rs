@@ -1,0 +1,111 @@
+//! The sensor's reading of a static aberration under seeing. Atmospheric phase added to
+//! every copy spreads light into a halo that both apertures of a pair collect, so the
+//! normalised difference of a seeing-limited frame responds more weakly than the
+//! diffraction-limited response curve says. The design model reproduces this with an
+//! ensemble of Kolmogorov screens (tip and tilt removed: the mask follows the star) of the
+//! residual RMS the frames themselves show (their Marechal error `sigma_S`).
+
+use crate::design::Sensor;
+use crate::optics::atmosphere::{PhaseScreen, ScreenSpec};
+use crate::optics::modes::ModeBasis;
+use crate::sensing::ResponseMatrix;
+use ndarray::Array2;
+use rand::SeedableRng;
+use rayon::prelude::*;
+
+/// Noll's tip-tilt-removed Kolmogorov variance coefficient: `Delta_3 (D/r0)^(5/3)` rad^2.
+const NOLL_DELTA_3: f64 = 0.134;
+
+/// `count` tip-tilt-free Kolmogorov screens over the sensor's pupil (rounded up to an even
+/// number), scaled together so that their mean variance over the aperture is `sigma_rad^2`.
+/// They come in antithetic pairs `(p, -p)` from disjoint patches, so the ensemble's mean
+/// coefficient of every mode is exactly zero: a handful of screens would otherwise carry a
+/// random net defocus of order `0.4 / sqrt(count)` rad into the curve. Seeded, so the same
+/// arguments give the same screens.
+pub fn screens(sensor: &Sensor, sigma_rad: f64, count: usize, seed: u64) -> Vec<Array2<f64>> {
+    let pairs = count.div_ceil(2);
+    let n = sensor.grid.n();
+    let d_over_r0 = (sigma_rad * sigma_rad / NOLL_DELTA_3).powf(0.6).max(0.1);
+    let side = (pairs as f64).sqrt().ceil() as usize;
+    let spec = ScreenSpec {
+        nx: (side * n).next_power_of_two(),
+        ny: (side * n).next_power_of_two(),
+        dx_m: 1.0 / n as f64,
+        r0_m: 1.0 / d_over_r0,
+        outer_scale_m: f64::INFINITY,
+        subharmonic_levels: 3,
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let screen = PhaseScreen::generate(&spec, &mut rng);
+    let w = &sensor.aperture;
+    let tilt = ModeBasis::zernike(&sensor.grid, &[2, 3]).orthonormalised(w);
+    let wsum = w.sum();
+    let mut out: Vec<Array2<f64>> = (0..pairs)
+        .flat_map(|i| {
+            let (x, y) = ((i % side) as f64, (i / side) as f64);
+            let mut p = screen.patch(n, x, y);
+            p -= &tilt.phase(&tilt.project(&p, w));
+            let mean = (&p * w).sum() / wsum;
+            p -= mean;
+            let m = -&p;
+            [p, m]
+        })
+        .collect();
+    let var = out.iter().map(|p| (&(p * p) * w).sum() / wsum).sum::<f64>() / out.len() as f64;
+    let k = if var > 0.0 {
+        sigma_rad / var.sqrt()
+    } else {
+        0.0
+    };
+    for p in &mut out {
+        p.mapv_inplace(|v| v * k);
+    }
+    out
+}
+
+/// The reading of mode `k` for `a` rad RMS of it under `screens`, averaged over them.
+pub fn mean_reading(
+    sensor: &Sensor,
+    rm: &ResponseMatrix,
+    k: usize,
+    a: f64,
+    screens: &[Array2<f64>],
+) -> f64 {
+    let mut c = vec![0.0; sensor.basis.len()];
+    c[k] = a;
+    let mode = sensor.modal_phase(&c);
+    let sum: f64 = screens
+        .par_iter()
+        .map(|s| rm.reconstruct(&sensor.metric(Some(&(s + &mode))))[k])
+        .sum();
+    sum / screens.len() as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::design::Design;
+    use std::path::PathBuf;
+
+    #[test]
+    fn screens_have_the_asked_rms_and_seeing_weakens_the_response() {
+        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/designs/hmws-zernike6.toml");
+        let s = Sensor::build(&Design::from_file(&p).unwrap()).unwrap();
+        let rm = s.calibrate();
+        let sc = screens(&s, 0.8, 16, 3);
+        let w = &s.aperture;
+        let var = sc
+            .iter()
+            .map(|p| (&(p * p) * w).sum() / w.sum())
+            .sum::<f64>()
+            / 16.0;
+        assert!((var.sqrt() - 0.8).abs() < 1e-9, "{}", var.sqrt());
+        assert_eq!(sc, screens(&s, 0.8, 16, 3), "seeded");
+        // 0.3 rad of defocus: read 1:1 without seeing (within 5 %), clearly less under
+        // 0.8 rad of residual turbulence (the halo dilutes both apertures)
+        let clean = mean_reading(&s, &rm, 0, 0.3, &[Array2::zeros(w.dim())]);
+        let seeing = mean_reading(&s, &rm, 0, 0.3, &sc);
+        assert!((clean / 0.3 - 1.0).abs() < 0.05, "{clean}");
+        assert!(seeing < 0.9 * clean && seeing > 0.0, "{seeing} vs {clean}");
+    }
+}

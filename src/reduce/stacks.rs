@@ -1,0 +1,229 @@
+//! Stacking: consecutive frames that share a header key's value (a focus position), or fall
+//! in the same time window, form a stack. A stack keeps the mean, spread and standard error
+//! of the accepted frames' coefficients, and a shift-and-add image (each frame moved by its
+//! whole-pixel shift) whose mask-jitter error gives the stack's error bar (paper Fig. 9).
+//! Only the open stack holds an image, so memory does not grow with the archive.
+
+use super::jitter;
+use super::photometry::{copy_fluxes, metric};
+use super::stage::FrameRecord;
+use super::stages::Model;
+use ndarray::Array2;
+
+/// What makes a stack.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StackBy {
+    /// The value of this header key (carried as the frame's group).
+    Key(String),
+    /// Time windows of this many seconds from the start of the night.
+    Window(f64),
+}
+
+impl StackBy {
+    fn key(&self, f: &FrameRecord) -> Option<f64> {
+        match self {
+            Self::Key(_) => f.origin.group,
+            Self::Window(w) => Some((f.origin.time_s / w).floor() * w),
+        }
+    }
+}
+
+/// A finished stack.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Stack {
+    pub index: usize,
+    /// The key's value, or the window's start (s).
+    pub key: f64,
+    pub frames: usize,
+    pub rejected: usize,
+    pub time_s: f64,
+    pub mean: Vec<f64>,
+    pub std: Vec<f64>,
+    pub sem: Vec<f64>,
+    /// Coefficients of the shift-and-add image.
+    pub coadded: Vec<f64>,
+    /// Mask-jitter error of the shift-and-add image.
+    pub jitter: Vec<f64>,
+    /// RMS of the accepted frames' Marechal error (NaN without a Strehl stage).
+    pub sigma_s_rms: f64,
+}
+
+struct Open {
+    key: f64,
+    frames: usize,
+    rejected: usize,
+    time_sum: f64,
+    sum: Vec<f64>,
+    sum_sq: Vec<f64>,
+    image: Option<Array2<f64>>,
+    background: f64,
+    residual: (f64, f64),
+    sigma_s_sq: (f64, usize),
+}
+
+/// Builds stacks from frames handed over in archive order.
+pub struct Stacker {
+    by: StackBy,
+    n_modes: usize,
+    open: Option<Open>,
+    done: Vec<Stack>,
+}
+
+impl Stacker {
+    pub fn new(by: StackBy, n_modes: usize) -> Self {
+        Self {
+            by,
+            n_modes,
+            open: None,
+            done: Vec::new(),
+        }
+    }
+
+    /// Adds a reduced frame (its image is still attached).
+    pub fn add(&mut self, f: &FrameRecord, model: &Model) {
+        let Some(key) = self.by.key(f) else { return };
+        if self.open.as_ref().is_some_and(|o| o.key != key) {
+            self.close(model);
+        }
+        let n = self.n_modes;
+        let o = self.open.get_or_insert_with(|| Open {
+            key,
+            frames: 0,
+            rejected: 0,
+            time_sum: 0.0,
+            sum: vec![0.0; n],
+            sum_sq: vec![0.0; n],
+            image: None,
+            background: 0.0,
+            residual: (0.0, 0.0),
+            sigma_s_sq: (0.0, 0),
+        });
+        o.frames += 1;
+        o.time_sum += f.origin.time_s;
+        if f.rejection.is_some() || f.coeffs.len() != n {
+            o.rejected += 1;
+            return;
+        }
+        for (k, a) in f.coeffs.iter().enumerate() {
+            o.sum[k] += a;
+            o.sum_sq[k] += a * a;
+        }
+        let s = if f.shift_px.0.is_finite() {
+            f.shift_px
+        } else {
+            (0.0, 0.0)
+        };
+        let (ix, iy) = (s.0.round(), s.1.round());
+        let moved = shift_whole(&f.image, -(ix as i64), -(iy as i64), f.background);
+        match o.image.as_mut() {
+            Some(img) => *img += &moved,
+            None => o.image = Some(moved),
+        }
+        o.background += f.background;
+        if f.sigma_s.is_finite() {
+            o.sigma_s_sq.0 += f.sigma_s * f.sigma_s;
+            o.sigma_s_sq.1 += 1;
+        }
+        o.residual.0 += s.0 - ix;
+        o.residual.1 += s.1 - iy;
+    }
+
+    fn close(&mut self, model: &Model) {
+        let Some(o) = self.open.take() else { return };
+        let used = (o.frames - o.rejected) as f64;
+        let n = self.n_modes;
+        let nan = vec![f64::NAN; n];
+        let (mean, std, sem, coadded, jit) = match &o.image {
+            Some(img) if used > 0.0 => {
+                let mean: Vec<f64> = o.sum.iter().map(|s| s / used).collect();
+                let std: Vec<f64> = (0..n)
+                    .map(|k| {
+                        if used < 2.0 {
+                            return f64::NAN;
+                        }
+                        let var = (o.sum_sq[k] - used * mean[k] * mean[k]) / (used - 1.0);
+                        var.max(0.0).sqrt()
+                    })
+                    .collect();
+                let sem = std.iter().map(|s| s / used.sqrt()).collect();
+                let shift = (o.residual.0 / used, o.residual.1 / used);
+                let f = copy_fluxes(
+                    img,
+                    &model.positions,
+                    &model.geometry,
+                    shift,
+                    model.radius_lod,
+                    o.background,
+                );
+                let coadded = model.rm.reconstruct(&metric(&f));
+                let jit = jitter::spread(
+                    img,
+                    &model.sensor,
+                    &model.rm,
+                    &model.geometry,
+                    shift,
+                    o.background,
+                );
+                (mean, std, sem, coadded, jit)
+            }
+            _ => (nan.clone(), nan.clone(), nan.clone(), nan.clone(), nan),
+        };
+        self.done.push(Stack {
+            index: self.done.len(),
+            key: o.key,
+            frames: o.frames,
+            rejected: o.rejected,
+            time_s: o.time_sum / o.frames as f64,
+            mean,
+            std,
+            sem,
+            coadded,
+            jitter: jit,
+            sigma_s_rms: if o.sigma_s_sq.1 > 0 {
+                (o.sigma_s_sq.0 / o.sigma_s_sq.1 as f64).sqrt()
+            } else {
+                f64::NAN
+            },
+        });
+    }
+
+    /// Closes the open stack and returns them all in order.
+    pub fn finish(mut self, model: &Model) -> Vec<Stack> {
+        self.close(model);
+        self.done
+    }
+}
+
+/// `img` moved by whole pixels (`dx` columns, `dy` rows), the uncovered edge set to `fill`.
+pub fn shift_whole(img: &Array2<f64>, dx: i64, dy: i64, fill: f64) -> Array2<f64> {
+    let (ny, nx) = img.dim();
+    let mut out = Array2::from_elem((ny, nx), fill);
+    for y in 0..ny as i64 {
+        let sy = y - dy;
+        if sy < 0 || sy >= ny as i64 {
+            continue;
+        }
+        for x in 0..nx as i64 {
+            let sx = x - dx;
+            if sx >= 0 && sx < nx as i64 {
+                out[[y as usize, x as usize]] = img[[sy as usize, sx as usize]];
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn whole_pixel_shifts_move_the_image_and_fill_the_edge() {
+        let mut img = Array2::zeros((5, 5));
+        img[[2, 2]] = 1.0;
+        let m = shift_whole(&img, 1, -2, 7.0);
+        assert_eq!(m[[0, 3]], 1.0);
+        assert_eq!(m[[2, 2]], 0.0);
+        assert_eq!(m[[4, 0]], 7.0);
+    }
+}
