@@ -127,6 +127,8 @@ pub fn calibrate(a: CalibrateArgs, ctx: &Context) -> anyhow::Result<()> {
         "settings": e.settings,
         "simulated_g_same_amplitudes": e.simulated_g,
         "diagonal_difference": e.diagonal_difference,
+        "design_g": e.design_g,
+        "diagonal_difference_design": e.diagonal_difference_design,
     }))?;
     crate::io::atomic::write_file(&stage.path("response.json"), text.as_bytes())?;
     crate::pipeline::products::write_all(&cfg, &red, "calibration", &stage)?;
@@ -136,8 +138,16 @@ pub fn calibrate(a: CalibrateArgs, ctx: &Context) -> anyhow::Result<()> {
         e.modes.len(),
         dir.display()
     );
-    for (m, d) in e.modes.iter().zip(&e.diagonal_difference) {
-        println!("  Z{m}: G_jj empirical / simulated - 1 = {:+.3}", d);
+    println!(
+        "  G_jj empirical / simulated - 1, at the same amplitudes | with the design's amplitudes:"
+    );
+    for ((m, d), dd) in e
+        .modes
+        .iter()
+        .zip(&e.diagonal_difference)
+        .zip(&e.diagonal_difference_design)
+    {
+        println!("  Z{m}: {d:+.3} | {dd:+.3}");
     }
     Ok(())
 }

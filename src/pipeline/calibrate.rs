@@ -24,6 +24,9 @@ pub struct Empirical {
     pub simulated_g: Vec<Vec<f64>>,
     /// `G_jj(empirical) / G_jj(simulated) - 1` per mode.
     pub diagonal_difference: Vec<f64>,
+    /// The design's own simulated G (its calibration amplitudes) and the same ratio to it.
+    pub design_g: Vec<Vec<f64>>,
+    pub diagonal_difference_design: Vec<f64>,
 }
 
 /// Fits `G` from the reduced lab archive; settings with `|amplitude| > max_amplitude` are
@@ -116,6 +119,10 @@ pub fn empirical(red: &Reduction, max_amplitude: f64) -> Result<Empirical, Pipel
     let diagonal_difference = (0..n)
         .map(|j| measured.g[j][j] / simulated.g[j][j] - 1.0)
         .collect();
+    let design_g = red.prepared.model.rm.g.clone();
+    let diagonal_difference_design = (0..n)
+        .map(|j| measured.g[j][j] / design_g[j][j] - 1.0)
+        .collect();
     Ok(Empirical {
         modes,
         g: measured.g.clone(),
@@ -124,5 +131,7 @@ pub fn empirical(red: &Reduction, max_amplitude: f64) -> Result<Empirical, Pipel
         settings,
         simulated_g: simulated.g,
         diagonal_difference,
+        design_g,
+        diagonal_difference_design,
     })
 }

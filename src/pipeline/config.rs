@@ -251,7 +251,12 @@ impl PipelineConfig {
         for (label, key, value) in &overrides.set {
             let t = stage_tables
                 .iter_mut()
-                .find(|t| t.get("label").and_then(|v| v.as_str()) == Some(label.as_str()))
+                .find(|t| {
+                    t.get("label")
+                        .or_else(|| t.get("kind"))
+                        .and_then(|v| v.as_str())
+                        == Some(label.as_str())
+                })
                 .ok_or_else(|| {
                     invalid(
                         &format!("--set {label}.{key}"),

@@ -10,6 +10,9 @@ use base64::Engine;
 use ndarray::Array2;
 use std::path::{Path, PathBuf};
 
+/// The largest MCAP record accepted (a 4k x 4k 32-bit frame in base64 JSON is ~90 MB).
+const MAX_MCAP_RECORD: usize = 256 << 20;
+
 /// The container of a source.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Container {
@@ -210,7 +213,12 @@ impl Reader {
                 let f = std::fs::File::open(&source.path)
                     .map_err(|e| input_err(&source.path, format!("cannot open: {e}")))?;
                 let reader = Self::Mcap {
-                    messages: Box::new(mcap::io::MessageReader::new(std::io::BufReader::new(f))),
+                    messages: Box::new(mcap::io::MessageReader::new_with_options(
+                        std::io::BufReader::new(f),
+                        // a corrupt length field must be an error, not a huge allocation
+                        mcap::sans_io::LinearReaderOptions::default()
+                            .with_record_length_limit(MAX_MCAP_RECORD),
+                    )),
                     next: 0,
                     pending: None,
                     group_key: group_key.map(str::to_lowercase),

@@ -11,6 +11,9 @@ pub mod products;
 pub mod runner;
 
 pub use config::{Overrides, PipelineConfig};
+
+#[cfg(test)]
+mod tests;
 pub use runner::{reduce, Outcome, RunOptions};
 
 /// Why a reduction could not run.

@@ -118,8 +118,38 @@ pub fn reference_centroids(sensor: &crate::design::Sensor, q: f64) -> Vec<(f64, 
         .collect()
 }
 
+/// Where the zeroth order probably is: the brightest pixel within `radius_px` of the image's
+/// light-weighted centroid. The copies come in pairs placed symmetrically about the zeroth
+/// order, so the centroid lands near it even when a biased copy outshines it (a copy whose
+/// bias cancels a large aberration collapses to an Airy core brighter than the aberrated
+/// zeroth order).
+fn zeroth_order_guess(img: &Array2<f64>, background: f64, radius_px: f64) -> (f64, f64) {
+    let (mut sw, mut sx, mut sy) = (0.0, 0.0, 0.0);
+    for ((y, x), &v) in img.indexed_iter() {
+        let w = (v - background).max(0.0);
+        sw += w;
+        sx += w * x as f64;
+        sy += w * y as f64;
+    }
+    let (ny, nx) = img.dim();
+    let c = if sw > 0.0 {
+        (sx / sw, sy / sw)
+    } else {
+        ((nx / 2) as f64, (ny / 2) as f64)
+    };
+    let mut best = (c.0.round(), c.1.round());
+    let mut peak = f64::MIN;
+    for ((y, x), &v) in img.indexed_iter() {
+        if (x as f64 - c.0).hypot(y as f64 - c.1) <= radius_px && v > peak {
+            peak = v;
+            best = (x as f64, y as f64);
+        }
+    }
+    best
+}
+
 /// Solves the geometry from a stacked image: starts from `guess` (nominal scale, no
-/// rotation, the brightest pixel as the zeroth order when `guess` is `None`), then
+/// rotation, [`zeroth_order_guess`] when `guess` is `None`), then
 /// alternates centroiding every copy near its predicted place and refitting. `positions`
 /// are where the copies' centroids fall in lambda0/D ([`reference_centroids`], or the
 /// carriers for a rough solution), the zeroth order included.
@@ -130,16 +160,10 @@ pub fn solve_geometry(
     guess: Option<Geometry>,
 ) -> Option<Geometry> {
     let bg = median(img);
-    let mut g = guess.unwrap_or_else(|| {
-        let (at, _) = img
-            .indexed_iter()
-            .max_by(|a, b| a.1.total_cmp(b.1))
-            .expect("non-empty image");
-        Geometry {
-            scale_px_per_lod: nominal_scale,
-            rotation_rad: 0.0,
-            offset_px: (at.1 as f64, at.0 as f64),
-        }
+    let mut g = guess.unwrap_or_else(|| Geometry {
+        scale_px_per_lod: nominal_scale,
+        rotation_rad: 0.0,
+        offset_px: zeroth_order_guess(img, bg, 3.0 * nominal_scale),
     });
     for capture in [true, false, false, false] {
         let radius_px = if capture { 2.5 } else { CENTROID_RADIUS_LOD } * g.scale_px_per_lod;

@@ -89,10 +89,13 @@ fn unknown_stages_keys_and_bad_orders_are_named() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("methd") && e.contains("register"), "{e}");
+    // photometry moved in front of register
     let swapped = GOOD
-        .replace("kind = \"register\"", "kind = \"tmp\"")
-        .replace("kind = \"photometry\"", "kind = \"register\"")
-        .replace("kind = \"tmp\"", "kind = \"photometry\"");
+        .replace("[[stage]]\nkind = \"photometry\"\n", "")
+        .replace(
+            "[[stage]]\nkind = \"register\"",
+            "[[stage]]\nkind = \"photometry\"\n\n[[stage]]\nkind = \"register\"",
+        );
     let e = parse(&swapped, &Overrides::default())
         .unwrap_err()
         .to_string();

@@ -1,0 +1,281 @@
+//! The pipeline end to end on the simulator's own archives: the focus scan, the lab
+//! calibration, determinism over thread counts, reruns, and bad input.
+
+use super::calibrate::empirical;
+use super::config::{Overrides, PipelineConfig};
+use super::inputs::resolve;
+use super::runner::{reduce, run_frames, Outcome, RunOptions};
+use super::PipelineError;
+use crate::io::table::read_parquet;
+use crate::products::archive::{simulate, Format};
+use crate::sim::scenario::Scenario;
+use std::path::{Path, PathBuf};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn archive(scenario: &str, frames: usize, out: &Path, edit: impl FnOnce(&mut Scenario)) {
+    let mut sc = Scenario::from_file(&root().join("data/scenarios").join(scenario), false).unwrap();
+    sc.limit_frames(frames);
+    edit(&mut sc);
+    simulate(sc, out, Format::Fits, &|_| {}).unwrap();
+}
+
+fn pipeline(name: &str) -> PipelineConfig {
+    PipelineConfig::from_file(&root().join("pipelines").join(name), &Overrides::default()).unwrap()
+}
+
+fn options(input: &Path, out: &Path, force: bool) -> RunOptions<'static> {
+    RunOptions {
+        inputs: Some(vec![input.to_path_buf()]),
+        out: out.to_path_buf(),
+        force,
+        on_start: &|_| {},
+        on_chunk: &|_| {},
+    }
+}
+
+fn f64s(df: &polars::prelude::DataFrame, c: &str) -> Vec<f64> {
+    let ca = df.column(c).unwrap().f64().unwrap();
+    (0..ca.len())
+        .map(|i| ca.get(i).unwrap_or(f64::NAN))
+        .collect()
+}
+
+fn strings(df: &polars::prelude::DataFrame, c: &str) -> Vec<String> {
+    let ca = df.column(c).unwrap().str().unwrap();
+    (0..ca.len())
+        .map(|i| ca.get(i).unwrap_or("").to_string())
+        .collect()
+}
+
+fn truth_by_file(dir: &Path, column: &str) -> Vec<(String, f64)> {
+    let t = read_parquet(&dir.join("truth.parquet")).unwrap();
+    let mut out: Vec<(String, f64, usize)> = Vec::new();
+    for (f, x) in strings(&t, "file").into_iter().zip(f64s(&t, column)) {
+        match out.iter_mut().find(|e| e.0 == f) {
+            Some(e) => {
+                e.1 += x;
+                e.2 += 1;
+            }
+            None => out.push((f, x, 1)),
+        }
+    }
+    out.into_iter().map(|(f, s, n)| (f, s / n as f64)).collect()
+}
+
+#[test]
+fn a_seeing_free_focus_scan_gives_back_its_defocus_and_its_scale() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = dir.path().join("scan");
+    // the shipped scan at its default size (20 frames per focus position), without the
+    // atmosphere (under the scenario's 1" seeing cmws does not meet these bounds: see the
+    // focus-scan notes in pipelines/README.md)
+    archive("defocus-scan.toml", 20, &arch, |s| s.turbulence = None);
+    let out = dir.path().join("reduced");
+    let cfg = pipeline("defocus-scan.toml");
+    assert!(matches!(
+        reduce(&cfg, &options(&arch, &out, false)).unwrap(),
+        Outcome::Reduced { .. }
+    ));
+    let fit: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("focus_fit.json")).unwrap())
+            .unwrap();
+    let s = fit["fit"]["rad_per_mm"].as_f64().unwrap();
+    // the scenario's 2.0 rad/mm; measured 1.980 (photon noise over 20 frames, the static
+    // astigmatism's cross-talk, the model's residual-aberration ensemble)
+    assert!((s / 2.0 - 1.0).abs() < 0.03, "fitted {s} rad/mm");
+    let truth = truth_by_file(&arch, "a_4");
+    for (p, (file, a)) in fit["positions"].as_array().unwrap().iter().zip(&truth) {
+        let rec = p["recovered_rad"].as_f64();
+        if a.abs() <= 0.5 + 1e-9 {
+            // the linear range of the b = 1.5 design; at |a| = 1 the curve's slope is 0.1 and
+            // a 0.01 reading error is 0.1 rad (measured -0.895 for -1.0, 1.013 for 1.0)
+            let rec = rec.unwrap();
+            assert!(
+                (rec - a).abs() < 0.05,
+                "{file}: truth {a:.3}, recovered {rec:.3}"
+            );
+        }
+        let j = p["jitter_rad"].as_f64().unwrap();
+        // the mask-jitter error of a stack, of the paper's order (0.04 rad per mode)
+        assert!((0.002..0.1).contains(&j), "{file}: jitter {j}");
+    }
+    // the stack table's jitter errors over all modes average to the paper's order
+    let jt = read_parquet(&out.join("jitter.parquet")).unwrap();
+    let labels = ["4", "5", "6", "7", "8", "9"];
+    let mut sum = (0.0, 0);
+    for l in labels {
+        for v in f64s(&jt, &format!("sigma_{l}")) {
+            sum = (sum.0 + v, sum.1 + 1);
+        }
+    }
+    let mean = sum.0 / sum.1 as f64;
+    assert!((0.01..0.1).contains(&mean), "mean jitter error {mean}");
+    // a second run with the same input and settings is skipped; forced, it redoes the work
+    assert!(matches!(
+        reduce(&cfg, &options(&arch, &out, false)).unwrap(),
+        Outcome::UpToDate(_)
+    ));
+    assert!(matches!(
+        reduce(&cfg, &options(&arch, &out, true)).unwrap(),
+        Outcome::Reduced { .. }
+    ));
+}
+
+#[test]
+fn the_lab_archive_gives_an_empirical_g_that_matches_the_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = dir.path().join("lab");
+    archive("lab-calibration.toml", 6, &arch, |_| {});
+    let cfg = pipeline("lab-calibration.toml");
+    let red = run_frames(&cfg, resolve(&[arch]).unwrap(), &|_| {}).unwrap();
+    let e = empirical(&red, 0.5).unwrap();
+    assert_eq!(e.settings.len(), 12, "+-0.5 rad of six modes");
+    for (m, d) in e.modes.iter().zip(&e.diagonal_difference) {
+        // against the model fitted at the same +-0.5 rad settings: photon and read noise over
+        // 6 frames, the ghosts; measured within 1.5 %
+        assert!(d.abs() < 0.1, "Z{m}: {d:+.3}");
+    }
+    // the design's own G (+-0.1 rad) is steeper: b = 1.5 rad bends the response within
+    // +-0.5 rad, so a wide-swing lab calibration reads 7-24 % lower (this is the sensor, not
+    // noise, and is why the comparison above refits the model at the lab's amplitudes)
+    assert!(
+        e.diagonal_difference_design.iter().all(|d| *d < 0.0),
+        "{:?}",
+        e.diagonal_difference_design
+    );
+}
+
+#[test]
+fn one_and_two_threads_give_identical_frame_tables() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = dir.path().join("scan");
+    archive("defocus-scan.toml", 3, &arch, |_| {});
+    let cfg = pipeline("defocus-scan.toml");
+    let run = |threads: usize, out: &Path| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| reduce(&cfg, &options(&arch, out, true)).unwrap());
+        std::fs::read(out.join("frames.parquet")).unwrap()
+    };
+    let (one, two) = (
+        run(1, &dir.path().join("t1")),
+        run(2, &dir.path().join("t2")),
+    );
+    assert!(one == two, "frames.parquet differs between 1 and 2 threads");
+}
+
+#[test]
+fn a_killed_run_leaves_nothing_and_the_rerun_completes() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = dir.path().join("scan");
+    archive("defocus-scan.toml", 2, &arch, |_| {});
+    let cfg = pipeline("defocus-scan.toml");
+    let out = dir.path().join("reduced");
+    // what a run killed mid-way leaves: its staging directory, under a process id that is gone
+    let stale = dir.path().join(".reduced.partial-4000000");
+    std::fs::create_dir(&stale).unwrap();
+    std::fs::write(stale.join("frames.parquet"), "half").unwrap();
+    reduce(&cfg, &options(&arch, &out, false)).unwrap();
+    assert!(
+        !stale.exists(),
+        "the abandoned staging directory is cleared"
+    );
+    let first = std::fs::read(out.join("frames.parquet")).unwrap();
+    // a complete earlier product is replaced whole
+    reduce(&cfg, &options(&arch, &out, true)).unwrap();
+    assert_eq!(first, std::fs::read(out.join("frames.parquet")).unwrap());
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with('.'))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+}
+
+fn write_cube(path: &Path, planes: &[ndarray::Array2<f64>]) {
+    crate::io::fits::write_cube(
+        path,
+        planes,
+        &[crate::io::fits::Key::Float("SAMPLING", 4.0, "")],
+    )
+    .unwrap();
+}
+
+#[test]
+fn bad_frames_are_flagged_and_bad_files_stop_the_run_with_nothing_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = dir.path().join("scan");
+    archive("defocus-scan.toml", 2, &arch, |_| {});
+    let cfg = pipeline("defocus-scan.toml");
+    // a cube with a NaN frame and an all-zero frame next to a good one
+    let good = crate::io::frames::FitsCube::open(&arch.join("focus_04.fits"))
+        .unwrap()
+        .read(0, 1)
+        .unwrap();
+    let mut nan = good[0].clone();
+    nan[[10, 10]] = f64::NAN;
+    let bad = dir.path().join("bad");
+    std::fs::create_dir(&bad).unwrap();
+    write_cube(
+        &bad.join("mixed.fits"),
+        &[good[0].clone(), nan, good[0].mapv(|_| 0.0)],
+    );
+    let out = dir.path().join("flagged");
+    reduce(&cfg, &options(&bad, &out, false)).unwrap();
+    let f = read_parquet(&out.join("frames.parquet")).unwrap();
+    let flags = f.column("rejected").unwrap().bool().unwrap();
+    let rejected: Vec<bool> = (0..flags.len()).map(|i| flags.get(i).unwrap()).collect();
+    assert_eq!(rejected, [false, true, true]);
+    let reasons = strings(&f, "reason");
+    assert!(
+        reasons[1].contains("1 non-finite pixels") && reasons[2].contains("every pixel is zero"),
+        "{reasons:?}"
+    );
+
+    let fails = |input: &Path| -> String {
+        let out = dir.path().join("never");
+        let e = reduce(&cfg, &options(input, &out, true))
+            .err()
+            .expect("must fail");
+        assert!(e.is_bad_input(), "{e}");
+        assert!(!out.exists(), "no product after a failure");
+        e.to_string()
+    };
+    // truncated FITS: the header survives, the data does not
+    let trunc = dir.path().join("trunc.fits");
+    let bytes = std::fs::read(arch.join("focus_00.fits")).unwrap();
+    std::fs::write(&trunc, &bytes[..bytes.len() / 2]).unwrap();
+    let e = fails(&trunc);
+    assert!(e.contains("trunc.fits"), "{e}");
+    // frames too small for the design
+    let small = dir.path().join("small.fits");
+    write_cube(
+        &small,
+        &[good[0].slice(ndarray::s![96..160, 96..160]).to_owned()],
+    );
+    let e = fails(&small);
+    assert!(e.contains("small.fits") && e.contains("cannot hold"), "{e}");
+    // an unreadable MCAP
+    let junk = dir.path().join("junk.mcap");
+    std::fs::write(&junk, b"\x89MCAP0\r\nnot really").unwrap();
+    let e = fails(&junk);
+    assert!(e.contains("junk.mcap") && e.contains("MCAP"), "{e}");
+    // a pipeline file with an unknown stage
+    let text = std::fs::read_to_string(root().join("pipelines/defocus-scan.toml")).unwrap();
+    let e = PipelineConfig::from_toml(
+        &text.replace("kind = \"jitter\"", "kind = \"jiter\""),
+        "x.toml",
+        &root().join("pipelines"),
+        &Overrides::default(),
+    )
+    .unwrap_err();
+    assert!(
+        matches!(e, PipelineError::Invalid { .. }) && e.to_string().contains("jiter"),
+        "{e}"
+    );
+}
