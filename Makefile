@@ -15,20 +15,26 @@ build:
 	$(CARGO) build --release
 
 ## The main job on the embedded default: generate the default synthetic archives (FITS and
-## MCAP with truth) under reports/demo/archives/, build every shipped design and write its
-## products, pictures and response curve under reports/demo/.
+## MCAP with truth) under reports/demo/archives/, reduce the focus scan and the lab
+## calibration, build every shipped design and write its products, pictures and response
+## curve under reports/demo/.
 demo: build
 	@mkdir -p $(DEMO)/archives
 	@for s in $(SCENARIOS); do \
 	  $(CMWS) simulate data/scenarios/$$s.toml --format both --out $(DEMO)/archives/$$s || exit $$?; \
 	done
+	$(CMWS) reduce pipelines/defocus-scan.toml --input $(DEMO)/archives/defocus-scan \
+	  --out $(DEMO)/defocus-scan-reduced --force
+	$(CMWS) calibrate pipelines/lab-calibration.toml --input $(DEMO)/archives/lab-calibration \
+	  --out $(DEMO)/lab-calibration-reduced
 	@for d in $(DESIGNS); do \
 	  $(CMWS) design build data/designs/$$d.toml --out $(DEMO)/$$d || exit $$?; \
 	  mode=$$(case $$d in *fourier*) echo f1s;; *) echo 4;; esac); \
 	  $(CMWS) response-curve data/designs/$$d.toml --mode $$mode --amplitudes -2:2:81 \
 	    --out $(DEMO)/$$d/response_$$mode.csv --plot $(DEMO)/$$d/response_$$mode.png || exit $$?; \
 	done
-	@echo "demo products: $(DEMO)/ (start with $(DEMO)/hmws-zernike6/psf.png and response_4.png)"
+	@echo "demo products: $(DEMO)/ (start with $(DEMO)/defocus-scan-reduced/focus_scan.png,"
+	@echo "  $(DEMO)/hmws-zernike6/psf.png and response_4.png)"
 
 ## The paper's simulated figures 2-6 and an index of paper vs cmws numbers.
 paper: build
@@ -41,6 +47,7 @@ test:
 
 bench:
 	$(CARGO) bench --bench optics
+	$(CARGO) bench --bench reduce
 
 lint:
 	$(CARGO) fmt --check

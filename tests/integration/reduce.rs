@@ -1,0 +1,185 @@
+//! `cmws reduce` and `cmws calibrate` on small simulated archives: the products a user gets,
+//! the skip of complete products, and exit code 2 with nothing written for bad input.
+
+use super::cmws;
+use predicates::prelude::*;
+use std::path::{Path, PathBuf};
+
+fn repo(p: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(p)
+}
+
+fn simulate(scenario: &str, frames: &str, out: &Path) {
+    cmws()
+        .arg("simulate")
+        .arg(repo("data/scenarios").join(scenario))
+        .args(["--frames", frames, "--format", "both", "--out"])
+        .arg(out)
+        .assert()
+        .success();
+}
+
+#[test]
+fn a_focus_scan_reduces_to_tables_plots_and_a_fit_and_is_skipped_when_complete() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = dir.path().join("scan");
+    simulate("defocus-scan.toml", "3", &arch);
+    let out = dir.path().join("reduced");
+    let run = |extra: &[&str]| {
+        cmws()
+            .arg("reduce")
+            .arg(repo("pipelines/defocus-scan.toml"))
+            .arg("--input")
+            .arg(&arch)
+            .arg("--out")
+            .arg(&out)
+            .args(extra)
+            .assert()
+            .success()
+    };
+    run(&["--csv"]).stdout(predicate::str::contains("27 frames"));
+    for f in [
+        "frames.parquet",
+        "frames.csv",
+        "stacks.parquet",
+        "jitter.parquet",
+        "focus_fit.json",
+        "focus_scan.png",
+        "focus_scan.svg",
+        "focus_scan_modes.png",
+        "geometry.png",
+        "coefficients.png",
+        "geometry.json",
+        "config.json",
+        "manifest.json",
+    ] {
+        let m = std::fs::metadata(out.join(f)).unwrap_or_else(|_| panic!("{f} missing"));
+        assert!(m.len() > 100, "{f} is {} bytes", m.len());
+    }
+    let csv = std::fs::read_to_string(out.join("frames.csv")).unwrap();
+    let header = csv.lines().next().unwrap();
+    for c in [
+        "file",
+        "frame",
+        "time_s",
+        "shift_x_px",
+        "shift_y_px",
+        "flux",
+        "i_plus_4",
+        "i_minus_4",
+        "metric_4",
+        "a_4",
+        "sigma_wfs",
+        "strehl",
+        "sigma_s",
+        "rejected",
+        "reason",
+    ] {
+        assert!(
+            header.split(',').any(|h| h == c),
+            "frames.csv lacks {c}: {header}"
+        );
+    }
+    let config = std::fs::read_to_string(out.join("config.json")).unwrap();
+    assert!(config.contains(env!("CARGO_PKG_VERSION")) && config.contains("focus-fit"));
+    run(&["--csv"]).stdout(predicate::str::contains("complete"));
+    // a changed setting is a different configuration: reduced again
+    run(&[]).stdout(predicate::str::contains("27 frames"));
+    // the same frames from the MCAP stream (no SAMPLING keyword there: given on the line)
+    let from_mcap = dir.path().join("from-mcap");
+    cmws()
+        .arg("reduce")
+        .arg(repo("pipelines/defocus-scan.toml"))
+        .arg("--input")
+        .arg(arch.join("archive.mcap"))
+        .args(["--set", "register.pixels_per_lod=4.0", "--out"])
+        .arg(&from_mcap)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("27 frames").and(predicate::str::contains("9 stacks")));
+}
+
+#[test]
+fn bad_pipelines_and_inputs_exit_2_and_write_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = dir.path().join("scan");
+    simulate("defocus-scan.toml", "1", &arch);
+    let text = std::fs::read_to_string(repo("pipelines/defocus-scan.toml")).unwrap();
+    let bad = dir.path().join("bad.toml");
+    let design = repo("data/designs/wht-hmws-zernike6.toml");
+    let text = text
+        .replace(
+            "../data/designs/wht-hmws-zernike6.toml",
+            &design.display().to_string(),
+        )
+        .replace("kind = \"strehl\"", "kind = \"strehel\"");
+    std::fs::write(&bad, text).unwrap();
+    let out = dir.path().join("never");
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (vec![bad.display().to_string()], "strehel"),
+        (
+            vec![
+                repo("pipelines/defocus-scan.toml").display().to_string(),
+                "--set".into(),
+                "register.method=guess".into(),
+            ],
+            "register.method",
+        ),
+        (
+            vec![
+                repo("pipelines/defocus-scan.toml").display().to_string(),
+                "--input".into(),
+                dir.path().join("nothing-here").display().to_string(),
+            ],
+            "nothing-here",
+        ),
+    ];
+    for (args, needle) in cases {
+        let mut c = cmws();
+        c.arg("reduce").args(&args);
+        if !args.iter().any(|a| a == "--input") {
+            c.arg("--input").arg(&arch);
+        }
+        c.arg("--out")
+            .arg(&out)
+            .assert()
+            .code(2)
+            .stderr(predicate::str::contains(needle));
+        assert!(!out.exists());
+    }
+}
+
+#[test]
+fn calibrate_writes_an_empirical_response_that_reduce_can_use() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = dir.path().join("lab");
+    simulate("lab-calibration.toml", "4", &arch);
+    let cal = dir.path().join("cal");
+    cmws()
+        .arg("calibrate")
+        .arg(repo("pipelines/lab-calibration.toml"))
+        .arg("--input")
+        .arg(&arch)
+        .arg("--out")
+        .arg(&cal)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("empirical G of 6 modes"));
+    let out = dir.path().join("with-empirical-g");
+    cmws()
+        .arg("reduce")
+        .arg(repo("pipelines/lab-calibration.toml"))
+        .arg("--input")
+        .arg(arch.join("flat.fits"))
+        .arg("--set")
+        .arg(format!(
+            "photometry.response=\"{}\"",
+            cal.join("response.json").display()
+        ))
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .success();
+    let config = std::fs::read_to_string(out.join("config.json")).unwrap();
+    assert!(config.contains("response.json"), "{config}");
+}
