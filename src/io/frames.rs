@@ -61,14 +61,16 @@ impl FitsCube {
             return Ok(Vec::new());
         }
         let plane = self.ny * self.nx;
-        let data: Vec<f64> = self
-            .hdu
-            .read_section(&mut self.file, start * plane, end * plane)
-            .map_err(|e| err(&self.path, e))?;
-        Ok(data
-            .chunks_exact(plane)
-            .map(|c| Array2::from_shape_vec((self.ny, self.nx), c.to_vec()).expect("plane size"))
-            .collect())
+        // one read per plane, straight into the plane's own buffer
+        (start..end)
+            .map(|p| {
+                let data: Vec<f64> = self
+                    .hdu
+                    .read_section(&mut self.file, p * plane, (p + 1) * plane)
+                    .map_err(|e| err(&self.path, e))?;
+                Ok(Array2::from_shape_vec((self.ny, self.nx), data).expect("plane size"))
+            })
+            .collect()
     }
 
     /// A numeric header keyword of the image HDU, if present.

@@ -99,24 +99,60 @@ impl FocalGrid {
 /// Fraction of a unit square pixel whose centre sits at `(dx, dy)` (pixels) from a disc's
 /// centre that lies inside the disc of `radius_px`, estimated on a `sub x sub` sub-grid.
 pub fn pixel_coverage(dx: f64, dy: f64, radius_px: f64, sub: usize) -> f64 {
+    // squared distances: no square root on the (common) pixels wholly in or out
     let half_diag = std::f64::consts::FRAC_1_SQRT_2;
-    let d = dx.hypot(dy);
-    if d > radius_px + half_diag {
+    let d2 = dx * dx + dy * dy;
+    let outer = radius_px + half_diag;
+    if d2 > outer * outer {
         return 0.0;
     }
-    if d < radius_px - half_diag {
+    let inner = radius_px - half_diag;
+    if inner > 0.0 && d2 < inner * inner {
         return 1.0;
     }
+    // per row of sub-samples, count those inside the chord |px| <= half directly:
+    // px_a = dx - 0.5 + (a + 0.5) / sub lies in [-half, half] for a in [lo, hi]
     let r2 = radius_px * radius_px;
-    let mut inside = 0usize;
-    for a in 0..sub {
-        for b in 0..sub {
-            let px = dx - 0.5 + (a as f64 + 0.5) / sub as f64;
-            let py = dy - 0.5 + (b as f64 + 0.5) / sub as f64;
-            inside += usize::from(px * px + py * py <= r2);
+    let n = sub as f64;
+    let mut inside = 0i64;
+    for b in 0..sub {
+        let py = dy - 0.5 + (b as f64 + 0.5) / n;
+        let rest = r2 - py * py;
+        if rest < 0.0 {
+            continue;
+        }
+        let half = rest.sqrt();
+        // clamped to [-1, sub] first, so the integer floor and ceiling below are exact
+        // (and need no libm call)
+        let lo = ((-half - dx + 0.5) * n - 0.5).clamp(-1.0, n);
+        let hi = ((half - dx + 0.5) * n - 0.5).clamp(-1.0, n);
+        let lo = ceil_small(lo).max(0);
+        let hi = floor_small(hi).min(sub as i64 - 1);
+        if hi >= lo {
+            inside += hi - lo + 1;
         }
     }
     inside as f64 / (sub * sub) as f64
+}
+
+/// `floor` of a small finite value by integer conversion.
+fn floor_small(v: f64) -> i64 {
+    let t = v as i64;
+    if (t as f64) > v {
+        t - 1
+    } else {
+        t
+    }
+}
+
+/// `ceil` of a small finite value by integer conversion.
+fn ceil_small(v: f64) -> i64 {
+    let t = v as i64;
+    if (t as f64) < v {
+        t + 1
+    } else {
+        t
+    }
 }
 
 #[cfg(test)]

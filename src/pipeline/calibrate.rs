@@ -62,7 +62,7 @@ pub fn empirical(red: &Reduction, max_amplitude: f64) -> Result<Empirical, Pipel
             .collect();
         match setting {
             None => reference.push(mean),
-            Some((_, a)) if a == 0.0 => reference.push(mean),
+            Some((_, 0.0)) => reference.push(mean),
             Some((j, a)) => {
                 let label = format!("{}", j as i64);
                 let Some(k) = modes.iter().position(|m| *m == label) else {

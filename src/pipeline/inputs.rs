@@ -380,6 +380,26 @@ mod tests {
     }
 
     #[test]
+    fn raw_images_of_every_supported_encoding_decode_and_bad_ones_are_named() {
+        let b64 = |bytes: &[u8]| base64::engine::general_purpose::STANDARD.encode(bytes);
+        let msg = |enc: &str, w: usize, h: usize, bytes: &[u8]| {
+            serde_json::json!({"width": w, "height": h, "encoding": enc, "data": b64(bytes)})
+                .to_string()
+        };
+        let m8 = decode_raw_image(msg("mono8", 2, 1, &[3, 250]).as_bytes()).unwrap();
+        assert_eq!(m8[[0, 1]], 250.0);
+        let m16 = decode_raw_image(msg("mono16", 1, 2, &[1, 1, 0, 2]).as_bytes()).unwrap();
+        assert_eq!((m16[[0, 0]], m16[[1, 0]]), (257.0, 512.0));
+        let f = 1.5f32.to_le_bytes();
+        let f32c1 = decode_raw_image(msg("32FC1", 1, 1, &f).as_bytes()).unwrap();
+        assert_eq!(f32c1[[0, 0]], 1.5);
+        let e = decode_raw_image(msg("rgb8", 1, 1, &[1, 2, 3]).as_bytes()).unwrap_err();
+        assert!(e.contains("rgb8"), "{e}");
+        let e = decode_raw_image(msg("mono16", 4, 4, &[0, 0]).as_bytes()).unwrap_err();
+        assert!(e.contains("4 x 4 holds 1 pixels"), "{e}");
+    }
+
+    #[test]
     fn directories_prefer_fits_and_missing_inputs_are_named() {
         let d = tempfile::tempdir().unwrap();
         for n in ["b.fits", "a.fits", "archive.mcap", "notes.txt"] {

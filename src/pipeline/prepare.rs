@@ -9,7 +9,7 @@ use super::PipelineError;
 use crate::design::{Design, Sensor};
 use crate::io::frames::FitsCube;
 use crate::reduce::register::{frame_shift, reference_centroids, solve_geometry, Geometry};
-use crate::reduce::stacks::{shift_whole, StackBy};
+use crate::reduce::stacks::{add_shifted, StackBy};
 use crate::reduce::stage::{FrameRecord, Origin, Stage};
 use crate::reduce::stages::{
     BadPixels, Detrend, Jitter, Model, Offset, Photometry, Register, ShiftMethod, Strehl,
@@ -204,7 +204,7 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
             }
             // shift-and-add on the zeroth order's centroid (whole pixels), so the jitter
             // does not blur the copies the geometry is fitted to
-            let mut img = f.image.mapv(|v| v - f.background);
+            let img = f.image.mapv(|v| v - f.background);
             let (ny, nx) = img.dim();
             let centre = Geometry {
                 scale_px_per_lod: 1.0,
@@ -212,13 +212,9 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
                 offset_px: ((nx / 2) as f64, (ny / 2) as f64),
             };
             let reach = (ny.min(nx) / 16).max(2) as f64;
-            if let Some((dx, dy)) = frame_shift(&img, &centre, reach, 0.0) {
-                img = shift_whole(&img, -(dx.round() as i64), -(dy.round() as i64), 0.0);
-            }
-            match stacked.as_mut() {
-                Some(acc) => *acc += &img,
-                None => stacked = Some(img),
-            }
+            let (dx, dy) = frame_shift(&img, &centre, reach, 0.0).unwrap_or((0.0, 0.0));
+            let acc = stacked.get_or_insert_with(|| Array2::zeros(img.dim()));
+            add_shifted(acc, &img, -(dx.round() as i64), -(dy.round() as i64), 0.0);
             stacked_frames += 1;
         }
         infos.push(info);

@@ -54,7 +54,15 @@ pub fn run_frames(
     sources: Vec<Source>,
     on_chunk: &(dyn Fn(usize) + Sync),
 ) -> Result<Reduction, PipelineError> {
+    let started = std::time::Instant::now();
     let prepared = prepare(cfg, &sources)?;
+    log::info!(
+        "prepared in {:.2} s: geometry {:.3} px per lambda/D, rotation {:.2} deg",
+        started.elapsed().as_secs_f64(),
+        prepared.geometry.scale_px_per_lod,
+        prepared.geometry.rotation_rad.to_degrees()
+    );
+    let started = std::time::Instant::now();
     let group_key = match &prepared.stack_by {
         Some(crate::reduce::stacks::StackBy::Key(k)) => Some(k.clone()),
         _ => None,
@@ -65,15 +73,30 @@ pub fn run_frames(
         .map(|by| Stacker::new(by, prepared.sensor.basis.len()));
     let mut rows: Vec<FrameRecord> = Vec::new();
     let mut mcap_zero: Option<f64> = None;
+    let mut finished: Option<Vec<FrameRecord>> = None;
+    let file = |done: Vec<FrameRecord>,
+                stacker: &mut Option<Stacker>,
+                rows: &mut Vec<FrameRecord>,
+                model: &crate::reduce::stages::Model| {
+        let n = done.len();
+        for mut f in done {
+            if let Some(s) = stacker.as_mut() {
+                s.add(&f, model);
+            }
+            f.image = Array2::zeros((0, 0));
+            f.saturated = Vec::new();
+            f.discs = Vec::new();
+            rows.push(f);
+        }
+        on_chunk(n);
+    };
     for (source, info) in sources.iter().zip(&prepared.infos) {
         let (mut reader, _) = Reader::open(source, group_key.as_deref())?;
         let start = info.start_s.map_or(0.0, |s| s - prepared.night_start_s);
         let step = info.frame_s.unwrap_or(0.0);
-        loop {
-            let raw = reader.chunk(cfg.chunk_frames)?;
-            if raw.is_empty() {
-                break;
-            }
+        // the next chunk is read while the current one is reduced
+        let mut raw = reader.chunk(cfg.chunk_frames)?;
+        while !raw.is_empty() {
             let mut chunk: Vec<FrameRecord> = Vec::with_capacity(raw.len());
             for r in raw {
                 if r.image.dim() != prepared.dims {
@@ -102,22 +125,32 @@ pub fn run_frames(
                 };
                 chunk.push(FrameRecord::new(origin, r.image));
             }
-            chunk
-                .par_iter_mut()
-                .for_each(|f| run_all(&prepared.stages, f));
-            let n = chunk.len();
-            for mut f in chunk {
-                if let Some(s) = stacker.as_mut() {
-                    s.add(&f, &prepared.model);
+            // while the workers reduce this chunk, this thread reads the next one and files
+            // the previous one (stack, rows) in archive order
+            let stages = &prepared.stages;
+            let previous = finished.take();
+            let next = std::thread::scope(|scope| {
+                let work = scope.spawn(|| chunk.par_iter_mut().for_each(|f| run_all(stages, f)));
+                let next = reader.chunk(cfg.chunk_frames);
+                if let Some(done) = previous {
+                    file(done, &mut stacker, &mut rows, &prepared.model);
                 }
-                f.image = Array2::zeros((0, 0));
-                f.saturated = Vec::new();
-                rows.push(f);
-            }
-            on_chunk(n);
+                work.join().expect("reduction workers do not panic");
+                next
+            })?;
+            finished = Some(chunk);
+            raw = next;
         }
     }
+    if let Some(done) = finished.take() {
+        file(done, &mut stacker, &mut rows, &prepared.model);
+    }
     let stacks = stacker.map_or_else(Vec::new, |s| s.finish(&prepared.model));
+    log::info!(
+        "{} frames reduced in {:.2} s",
+        rows.len(),
+        started.elapsed().as_secs_f64()
+    );
     Ok(Reduction {
         prepared,
         rows,

@@ -279,3 +279,80 @@ fn bad_frames_are_flagged_and_bad_files_stop_the_run_with_nothing_written() {
         "{e}"
     );
 }
+
+#[test]
+fn a_dark_frame_and_a_bad_pixel_mask_are_applied() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = dir.path().join("scan");
+    archive("defocus-scan.toml", 2, &arch, |_| {});
+    // the camera's electronic offset as a master dark (bias 64 ADU + 20 e/s x 20 ms / 4 e/ADU)
+    let dark = dir.path().join("dark.fits");
+    let shape = (256, 256);
+    crate::io::fits::write_image(&dark, &ndarray::Array2::from_elem(shape, 64.1), &[]).unwrap();
+    // a hot pixel in the Z4+ aperture's neighbourhood and one in a corner
+    let mut raw = crate::io::frames::FitsCube::open(&arch.join("focus_04.fits"))
+        .unwrap()
+        .read(0, 2)
+        .unwrap();
+    let hot = (60usize, 30usize);
+    for p in &mut raw {
+        p[hot] = 4095.0;
+    }
+    let input = dir.path().join("hot");
+    std::fs::create_dir(&input).unwrap();
+    write_cube(&input.join("hot.fits"), &raw);
+    let mut mask = ndarray::Array2::<f64>::zeros(shape);
+    mask[hot] = 1.0;
+    mask[[0, 0]] = 1.0;
+    let bad = dir.path().join("bad.fits");
+    crate::io::fits::write_image(&bad, &mask, &[]).unwrap();
+    let overrides = Overrides {
+        set: vec![
+            (
+                "detrend".into(),
+                "dark".into(),
+                format!("\"{}\"", dark.display()),
+            ),
+            (
+                "detrend".into(),
+                "bad_pixels".into(),
+                format!("\"{}\"", bad.display()),
+            ),
+            ("detrend".into(), "offset".into(), "0.0".into()),
+        ],
+        skip: vec![],
+    };
+    let cfg =
+        PipelineConfig::from_file(&root().join("pipelines/defocus-scan.toml"), &overrides).unwrap();
+    let red = run_frames(
+        &cfg,
+        resolve(std::slice::from_ref(&input)).unwrap(),
+        &|_| {},
+    )
+    .unwrap();
+    // the same frames with the same offset as a single level and no mask
+    let fixed = Overrides {
+        set: vec![("detrend".into(), "offset".into(), "64.1".into())],
+        skip: vec![],
+    };
+    let cfg =
+        PipelineConfig::from_file(&root().join("pipelines/defocus-scan.toml"), &fixed).unwrap();
+    let plain = run_frames(&cfg, resolve(&[input]).unwrap(), &|_| {}).unwrap();
+    for ((a, b), img) in red.rows.iter().zip(&plain.rows).zip(&raw) {
+        assert!(a.rejection.is_none(), "{:?}", a.rejection);
+        // repairing takes out the hot pixel's excess over its neighbours' median; the corner
+        // pixel's repair moves the total by read noise (5 ADU) at most a few times over
+        let mut around: Vec<f64> = (-1i64..=1)
+            .flat_map(|dy| (-1i64..=1).map(move |dx| (dy, dx)))
+            .filter(|&d| d != (0, 0))
+            .map(|(dy, dx)| img[[(hot.0 as i64 + dy) as usize, (hot.1 as i64 + dx) as usize]])
+            .collect();
+        around.sort_by(f64::total_cmp);
+        let excess = 4095.0 - 0.5 * (around[3] + around[4]);
+        let removed = b.flux - a.flux;
+        assert!(
+            (removed - excess).abs() < 40.0,
+            "removed {removed}, hot excess {excess}"
+        );
+    }
+}

@@ -4,27 +4,101 @@
 
 use ndarray::Array2;
 
+/// One pass over a raw frame: what the detrending needs to know.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Survey {
+    pub non_finite: usize,
+    pub all_zero: bool,
+    /// Pixels at or above the saturation level, `(row, column)`.
+    pub saturated: Vec<(usize, usize)>,
+    /// Sum of the finite pixels.
+    pub sum: f64,
+}
+
+pub fn survey(image: &Array2<f64>, saturation: f64) -> Survey {
+    let owned;
+    let data: &[f64] = match image.as_slice() {
+        Some(d) => d,
+        None => {
+            owned = image.iter().copied().collect::<Vec<f64>>();
+            &owned
+        }
+    };
+    // eight independent lanes, so the pass vectorises; the rare cases (non-finite or
+    // saturated pixels, a zero frame) are looked at again only when the lanes say so
+    const LANES: usize = 8;
+    let (mut sum, mut max, mut abs) = ([0.0; LANES], [f64::MIN; LANES], [0.0; LANES]);
+    let chunks = data.chunks_exact(LANES);
+    let tail = chunks.remainder();
+    for c in chunks {
+        for i in 0..LANES {
+            sum[i] += c[i];
+            max[i] = max[i].max(c[i]);
+            abs[i] += c[i].abs();
+        }
+    }
+    for (i, &v) in tail.iter().enumerate() {
+        sum[i] += v;
+        max[i] = max[i].max(v);
+        abs[i] += v.abs();
+    }
+    let total: f64 = sum.iter().sum();
+    let peak = max.iter().copied().fold(f64::MIN, f64::max);
+    let nx = image.ncols().max(1);
+    let mut s = Survey {
+        non_finite: 0,
+        all_zero: abs.iter().sum::<f64>() == 0.0,
+        saturated: Vec::new(),
+        sum: total,
+    };
+    if !total.is_finite() || !peak.is_finite() {
+        s.non_finite = data.iter().filter(|v| !v.is_finite()).count();
+        s.sum = data.iter().filter(|v| v.is_finite()).sum();
+        s.all_zero = false;
+    }
+    if peak >= saturation || s.non_finite > 0 {
+        s.saturated = data
+            .iter()
+            .enumerate()
+            .filter(|(_, &v)| v.is_finite() && v >= saturation)
+            .map(|(i, _)| (i / nx, i % nx))
+            .collect();
+    }
+    s
+}
+
+impl Survey {
+    /// Why the frame cannot be reduced at all, or `None` if it can.
+    pub fn unusable(&self) -> Option<String> {
+        if self.non_finite > 0 {
+            Some(format!("{} non-finite pixels", self.non_finite))
+        } else if self.all_zero {
+            Some("empty frame (every pixel is zero)".into())
+        } else {
+            None
+        }
+    }
+}
+
 /// Why a frame cannot be reduced at all, or `None` if it can.
 pub fn unusable(image: &Array2<f64>) -> Option<String> {
-    let bad = image.iter().filter(|v| !v.is_finite()).count();
-    if bad > 0 {
-        return Some(format!("{bad} non-finite pixels"));
-    }
-    if image.iter().all(|&v| v == 0.0) {
-        return Some("empty frame (every pixel is zero)".into());
-    }
-    None
+    survey(image, f64::INFINITY).unusable()
 }
 
 /// Median of the pixels within `width` of the frame's edges: the electronic offset where the
 /// PSF's light has fallen to nothing (the corners of a 64 lambda/D frame).
 pub fn border_level(image: &Array2<f64>, width: usize) -> f64 {
     let (ny, nx) = image.dim();
-    let mut v: Vec<f64> = image
-        .indexed_iter()
-        .filter(|((y, x), _)| *y < width || *x < width || *y + width >= ny || *x + width >= nx)
-        .map(|(_, &p)| p)
-        .collect();
+    let w = width.min(ny / 2).min(nx / 2);
+    let mut v: Vec<f64> = Vec::with_capacity(2 * w * (nx + ny));
+    for (y, row) in image.rows().into_iter().enumerate() {
+        if y < w || y + w >= ny {
+            v.extend(row.iter().copied());
+        } else {
+            v.extend(row.iter().take(w).copied());
+            v.extend(row.iter().skip(nx - w).copied());
+        }
+    }
     if v.is_empty() {
         return 0.0;
     }
@@ -66,6 +140,23 @@ pub fn repair(image: &mut Array2<f64>, bad: &[(usize, usize)], mask: &Array2<boo
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_survey_counts_sums_and_finds_saturated_pixels() {
+        let mut img = Array2::from_shape_fn((5, 7), |(y, x)| (y * 7 + x) as f64);
+        img[[3, 2]] = 4095.0;
+        img[[4, 6]] = 5000.0;
+        let s = survey(&img, 4095.0);
+        assert_eq!(s.saturated, vec![(3, 2), (4, 6)]);
+        let expected: f64 = img.iter().sum();
+        assert_eq!(s.sum, expected);
+        assert_eq!((s.non_finite, s.all_zero), (0, false));
+        img[[0, 1]] = f64::NAN;
+        let s = survey(&img, 4095.0);
+        assert_eq!(s.non_finite, 1);
+        assert_eq!(s.sum, expected - 1.0);
+        assert_eq!(s.saturated.len(), 2);
+    }
 
     #[test]
     fn nan_and_empty_frames_are_named_and_good_ones_pass() {

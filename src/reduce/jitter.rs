@@ -2,7 +2,7 @@
 //! 1-sigma spread of the estimate over the complete set of 1-pixel translations of the mask
 //! (dx, dy in {-1, 0, 1}) and the two rotations that move the outermost aperture by one pixel.
 
-use super::photometry::reconstruct;
+use super::photometry::{copy_discs, disc_fluxes, metric, Disc};
 use super::register::Geometry;
 use crate::design::Sensor;
 use crate::sensing::ResponseMatrix;
@@ -33,7 +33,9 @@ pub fn perturbations(sensor: &Sensor, geometry: &Geometry) -> Vec<(Geometry, (f6
     out
 }
 
-/// Per-mode 1-sigma spread (rad RMS) of the estimate of `img` over [`perturbations`].
+/// Per-mode 1-sigma spread (rad RMS) of the estimate of `img` over [`perturbations`]. The
+/// nine translations reuse one set of disc masks moved by whole pixels; only the two
+/// rotations need masks of their own.
 pub fn spread(
     img: &Array2<f64>,
     sensor: &Sensor,
@@ -42,19 +44,40 @@ pub fn spread(
     shift_px: (f64, f64),
     background: f64,
 ) -> Vec<f64> {
-    let estimates: Vec<Vec<f64>> = perturbations(sensor, geometry)
-        .iter()
-        .map(|(g, d)| {
-            reconstruct(
-                img,
-                sensor,
-                rm,
-                g,
-                (shift_px.0 + d.0, shift_px.1 + d.1),
-                background,
-            )
-        })
-        .collect();
+    let positions: Vec<(f64, f64)> = sensor.copies.iter().map(|c| c.position_lod).collect();
+    let base = copy_discs(
+        &positions,
+        geometry,
+        shift_px,
+        sensor.design.aperture_radius_lod,
+    );
+    spread_from(img, &base, sensor, rm, geometry, shift_px, background)
+}
+
+/// [`spread`] with the unperturbed mask's discs already made (by the photometry).
+pub fn spread_from(
+    img: &Array2<f64>,
+    base: &[Disc],
+    sensor: &Sensor,
+    rm: &ResponseMatrix,
+    geometry: &Geometry,
+    shift_px: (f64, f64),
+    background: f64,
+) -> Vec<f64> {
+    let positions: Vec<(f64, f64)> = sensor.copies.iter().map(|c| c.position_lod).collect();
+    let r = sensor.design.aperture_radius_lod;
+    let estimate = |discs: &[Disc], dx: i64, dy: i64| {
+        rm.reconstruct(&metric(&disc_fluxes(img, discs, dx, dy, background)))
+    };
+    let mut estimates: Vec<Vec<f64>> = Vec::with_capacity(11);
+    for (g, d) in perturbations(sensor, geometry) {
+        if g == *geometry {
+            estimates.push(estimate(base, d.0 as i64, d.1 as i64));
+        } else {
+            let rotated = copy_discs(&positions, &g, (shift_px.0 + d.0, shift_px.1 + d.1), r);
+            estimates.push(estimate(&rotated, 0, 0));
+        }
+    }
     let n = estimates.len() as f64;
     (0..sensor.basis.len())
         .map(|k| {

@@ -9,22 +9,105 @@ use ndarray::Array2;
 /// Sub-samples per pixel side for the fractional disc weights.
 const SUB: usize = 8;
 
+/// A photometric disc on the pixel grid: the fractional weight of every pixel it touches.
+/// Moving the disc by whole pixels leaves the weights unchanged, so one mask serves every
+/// integer translation (the jitter analysis's nine).
+#[derive(Debug, Clone)]
+pub struct Disc {
+    x0: i64,
+    y0: i64,
+    side: usize,
+    weights: Vec<f64>,
+}
+
+impl Disc {
+    /// The disc of `radius_px` centred on pixel position `centre`.
+    pub fn new(centre: (f64, f64), radius_px: f64) -> Self {
+        let r = radius_px.ceil() as i64 + 1;
+        let (cx, cy) = (centre.0.round() as i64, centre.1.round() as i64);
+        let side = (2 * r + 1) as usize;
+        let mut weights = Vec::with_capacity(side * side);
+        for y in cy - r..=cy + r {
+            for x in cx - r..=cx + r {
+                weights.push(pixel_coverage(
+                    x as f64 - centre.0,
+                    y as f64 - centre.1,
+                    radius_px,
+                    SUB,
+                ));
+            }
+        }
+        Self {
+            x0: cx - r,
+            y0: cy - r,
+            side,
+            weights,
+        }
+    }
+
+    /// Flux above `background` per pixel with the disc moved by `(dx, dy)` whole pixels;
+    /// pixels off the image count nothing.
+    pub fn flux(&self, img: &Array2<f64>, dx: i64, dy: i64, background: f64) -> f64 {
+        let (ny, nx) = img.dim();
+        let mut sum = 0.0;
+        for (row, w) in self.weights.chunks_exact(self.side).enumerate() {
+            let y = self.y0 + dy + row as i64;
+            if y < 0 || y >= ny as i64 {
+                continue;
+            }
+            let line = img.row(y as usize);
+            for (col, &wt) in w.iter().enumerate() {
+                let x = self.x0 + dx + col as i64;
+                if wt > 0.0 && x >= 0 && x < nx as i64 {
+                    sum += (line[x as usize] - background) * wt;
+                }
+            }
+        }
+        sum
+    }
+}
+
 /// Flux in a disc of `radius_px` at pixel `centre` above `background` per pixel, with
 /// fractional edge weights.
 pub fn disc_flux(img: &Array2<f64>, centre: (f64, f64), radius_px: f64, background: f64) -> f64 {
-    let (ny, nx) = img.dim();
-    let r = radius_px.ceil() as i64 + 1;
-    let (cx, cy) = (centre.0.round() as i64, centre.1.round() as i64);
-    let mut sum = 0.0;
-    for y in (cy - r).max(0)..=(cy + r).min(ny as i64 - 1) {
-        for x in (cx - r).max(0)..=(cx + r).min(nx as i64 - 1) {
-            let w = pixel_coverage(x as f64 - centre.0, y as f64 - centre.1, radius_px, SUB);
-            if w > 0.0 {
-                sum += (img[[y as usize, x as usize]] - background) * w;
-            }
-        }
-    }
-    sum
+    Disc::new(centre, radius_px).flux(img, 0, 0, background)
+}
+
+/// The discs of copies ordered `[mode 0 +, mode 0 -, ...]` at `positions` (lambda0/D),
+/// placed by `geometry` and moved by `shift_px`.
+pub fn copy_discs(
+    positions: &[(f64, f64)],
+    geometry: &Geometry,
+    shift_px: (f64, f64),
+    radius_lod: f64,
+) -> Vec<Disc> {
+    let r = radius_lod * geometry.scale_px_per_lod;
+    positions
+        .iter()
+        .map(|&u| {
+            let p = geometry.to_pixel(u);
+            Disc::new((p.0 + shift_px.0, p.1 + shift_px.1), r)
+        })
+        .collect()
+}
+
+/// `(I_k+, I_k-)` per mode measured with `discs` moved by whole pixels `(dx, dy)`.
+pub fn disc_fluxes(
+    img: &Array2<f64>,
+    discs: &[Disc],
+    dx: i64,
+    dy: i64,
+    background: f64,
+) -> Vec<(f64, f64)> {
+    discs
+        .chunks(2)
+        .map(|pair| {
+            (
+                pair[0].flux(img, dx, dy, background),
+                pair[1].flux(img, dx, dy, background),
+            )
+        })
+        .collect()
 }
 
 /// `(I_k+, I_k-)` per mode for copies ordered `[mode 0 +, mode 0 -, ...]` at `positions`
@@ -37,15 +120,8 @@ pub fn copy_fluxes(
     radius_lod: f64,
     background: f64,
 ) -> Vec<(f64, f64)> {
-    let r = radius_lod * geometry.scale_px_per_lod;
-    let flux = |u: (f64, f64)| {
-        let p = geometry.to_pixel(u);
-        disc_flux(img, (p.0 + shift_px.0, p.1 + shift_px.1), r, background)
-    };
-    positions
-        .chunks(2)
-        .map(|pair| (flux(pair[0]), flux(pair[1])))
-        .collect()
+    let discs = copy_discs(positions, geometry, shift_px, radius_lod);
+    disc_fluxes(img, &discs, 0, 0, background)
 }
 
 /// Type-B metric `(I+ - I-)/(I+ + I-)` of measured copy fluxes.
@@ -78,6 +154,20 @@ pub fn reconstruct(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_disc_moved_by_whole_pixels_measures_what_a_disc_placed_there_does() {
+        let img = Array2::from_shape_fn((40, 40), |(y, x)| ((x * 7 + y * 13) % 11) as f64);
+        let d = Disc::new((17.3, 21.8), 4.88);
+        let moved = d.flux(&img, 2, -3, 1.0);
+        let placed = disc_flux(&img, (19.3, 18.8), 4.88, 1.0);
+        assert!((moved - placed).abs() < 1e-9, "{moved} vs {placed}");
+        // off the edge: only the pixels on the image count (a quarter disc plus the half-pixel
+        // margins of the first row and column: 10.3 of 28.3 px^2)
+        let corner = Disc::new((0.0, 0.0), 3.0).flux(&Array2::from_elem((10, 10), 1.0), 0, 0, 0.0);
+        let full = std::f64::consts::PI * 9.0;
+        assert!(corner > 0.3 * full && corner < 0.4 * full, "{corner}");
+    }
 
     #[test]
     fn a_uniform_image_gives_the_disc_area() {

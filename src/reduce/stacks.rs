@@ -79,7 +79,7 @@ impl Stacker {
         }
     }
 
-    /// Adds a reduced frame (its image is still attached).
+    /// Adds a reduced frame (its image still attached), in archive order.
     pub fn add(&mut self, f: &FrameRecord, model: &Model) {
         let Some(key) = self.by.key(f) else { return };
         if self.open.as_ref().is_some_and(|o| o.key != key) {
@@ -108,17 +108,10 @@ impl Stacker {
             o.sum[k] += a;
             o.sum_sq[k] += a * a;
         }
-        let s = if f.shift_px.0.is_finite() {
-            f.shift_px
-        } else {
-            (0.0, 0.0)
-        };
+        let s = whole_shift(f);
         let (ix, iy) = (s.0.round(), s.1.round());
-        let moved = shift_whole(&f.image, -(ix as i64), -(iy as i64), f.background);
-        match o.image.as_mut() {
-            Some(img) => *img += &moved,
-            None => o.image = Some(moved),
-        }
+        let img = o.image.get_or_insert_with(|| Array2::zeros(f.image.dim()));
+        add_shifted(img, &f.image, -(ix as i64), -(iy as i64), f.background);
         o.background += f.background;
         if f.sigma_s.is_finite() {
             o.sigma_s_sq.0 += f.sigma_s * f.sigma_s;
@@ -194,23 +187,41 @@ impl Stacker {
     }
 }
 
-/// `img` moved by whole pixels (`dx` columns, `dy` rows), the uncovered edge set to `fill`.
-pub fn shift_whole(img: &Array2<f64>, dx: i64, dy: i64, fill: f64) -> Array2<f64> {
+fn whole_shift(f: &FrameRecord) -> (f64, f64) {
+    if f.shift_px.0.is_finite() && f.shift_px.1.is_finite() {
+        f.shift_px
+    } else {
+        (0.0, 0.0)
+    }
+}
+
+/// Adds `img` moved by whole pixels (`dx` columns, `dy` rows) to `acc`; where the moved
+/// image does not reach, `fill` is added instead.
+pub fn add_shifted(acc: &mut Array2<f64>, img: &Array2<f64>, dx: i64, dy: i64, fill: f64) {
     let (ny, nx) = img.dim();
-    let mut out = Array2::from_elem((ny, nx), fill);
-    for y in 0..ny as i64 {
-        let sy = y - dy;
+    let x0 = dx.clamp(0, nx as i64) as usize;
+    let x1 = (nx as i64 + dx.min(0)).clamp(x0 as i64, nx as i64) as usize;
+    let src0 = (x0 as i64 - dx).max(0) as usize;
+    for y in 0..ny {
+        let sy = y as i64 - dy;
+        let mut dst = acc.row_mut(y);
+        let dst = dst
+            .as_slice_mut()
+            .expect("rows of a standard array are contiguous");
         if sy < 0 || sy >= ny as i64 {
+            dst.iter_mut().for_each(|v| *v += fill);
             continue;
         }
-        for x in 0..nx as i64 {
-            let sx = x - dx;
-            if sx >= 0 && sx < nx as i64 {
-                out[[y as usize, x as usize]] = img[[sy as usize, sx as usize]];
-            }
-        }
+        let src = img.row(sy as usize);
+        let src = &src
+            .as_slice()
+            .expect("rows of a standard array are contiguous")[src0..src0 + (x1 - x0)];
+        let (left, rest) = dst.split_at_mut(x0);
+        let (mid, right) = rest.split_at_mut(x1 - x0);
+        left.iter_mut().for_each(|v| *v += fill);
+        mid.iter_mut().zip(src).for_each(|(d, s)| *d += s);
+        right.iter_mut().for_each(|v| *v += fill);
     }
-    out
 }
 
 #[cfg(test)]
@@ -221,9 +232,11 @@ mod tests {
     fn whole_pixel_shifts_move_the_image_and_fill_the_edge() {
         let mut img = Array2::zeros((5, 5));
         img[[2, 2]] = 1.0;
-        let m = shift_whole(&img, 1, -2, 7.0);
-        assert_eq!(m[[0, 3]], 1.0);
-        assert_eq!(m[[2, 2]], 0.0);
-        assert_eq!(m[[4, 0]], 7.0);
+        let mut m = Array2::from_elem((5, 5), 10.0);
+        add_shifted(&mut m, &img, 1, -2, 7.0);
+        assert_eq!(m[[0, 3]], 11.0);
+        assert_eq!(m[[2, 2]], 10.0);
+        assert_eq!(m[[4, 0]], 17.0);
+        assert_eq!(m[[0, 0]], 17.0, "column 0 is not reached by a shift of +1");
     }
 }

@@ -33,6 +33,8 @@ pub struct FrameRecord {
     pub shift_px: (f64, f64),
     /// Total flux above the background (ADU).
     pub flux: f64,
+    /// The photometric discs as placed on this frame (kept for the jitter analysis).
+    pub discs: Vec<super::photometry::Disc>,
     /// `(I_k+, I_k-)` per mode.
     pub fluxes: Vec<(f64, f64)>,
     pub metric: Vec<f64>,
@@ -56,6 +58,7 @@ impl FrameRecord {
             saturated: Vec::new(),
             shift_px: (f64::NAN, f64::NAN),
             flux: f64::NAN,
+            discs: Vec::new(),
             fluxes: Vec::new(),
             metric: Vec::new(),
             coeffs: Vec::new(),

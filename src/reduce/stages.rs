@@ -3,7 +3,7 @@
 
 use super::detrend;
 use super::jitter;
-use super::photometry::{copy_fluxes, metric};
+use super::photometry::{copy_discs, disc_fluxes, metric};
 use super::register::{frame_shift, xcorr_shift, Geometry};
 use super::stage::{FrameRecord, Rejection, Stage};
 use super::strehl::{marechal, peak, ReferenceTable};
@@ -43,26 +43,26 @@ impl Stage for Detrend {
     }
 
     fn run(&self, f: &mut FrameRecord) -> Result<(), Rejection> {
-        if let Some(why) = detrend::unusable(&f.image) {
+        let survey = detrend::survey(&f.image, self.saturation_adu);
+        if let Some(why) = survey.unusable() {
             return Err(Rejection(why));
         }
-        f.saturated = f
-            .image
-            .indexed_iter()
-            .filter(|(_, &v)| v >= self.saturation_adu)
-            .map(|(i, _)| i)
-            .collect();
+        let mut sum = survey.sum;
+        f.saturated = survey.saturated;
         if let Some(d) = &self.dark {
             f.image -= &**d;
+            sum = f.image.sum();
         }
         if let Some(b) = &self.bad_pixels {
+            let before: f64 = b.list.iter().map(|&i| f.image[i]).sum();
             detrend::repair(&mut f.image, &b.list, &b.mask);
+            sum += b.list.iter().map(|&i| f.image[i]).sum::<f64>() - before;
         }
         f.background = match self.offset {
             Offset::Fixed(v) => v,
             Offset::Border(w) => detrend::border_level(&f.image, w),
         };
-        f.flux = f.image.sum() - f.background * f.image.len() as f64;
+        f.flux = sum - f.background * f.image.len() as f64;
         if f.flux <= 0.0 {
             return Err(Rejection("no light above the offset".into()));
         }
@@ -175,14 +175,8 @@ impl Stage for Photometry {
     fn run(&self, f: &mut FrameRecord) -> Result<(), Rejection> {
         let m = &self.model;
         let shift = Model::shift(f);
-        f.fluxes = copy_fluxes(
-            &f.image,
-            &m.positions,
-            &m.geometry,
-            shift,
-            m.radius_lod,
-            f.background,
-        );
+        f.discs = copy_discs(&m.positions, &m.geometry, shift, m.radius_lod);
+        f.fluxes = disc_fluxes(&f.image, &f.discs, 0, 0, f.background);
         f.metric = metric(&f.fluxes);
         f.coeffs = m.rm.reconstruct(&f.metric);
         let r_px = m.radius_lod * m.geometry.scale_px_per_lod + 1.0;
@@ -226,14 +220,20 @@ impl Stage for Jitter {
 
     fn run(&self, f: &mut FrameRecord) -> Result<(), Rejection> {
         let m = &self.model;
-        f.jitter = jitter::spread(
-            &f.image,
-            &m.sensor,
-            &m.rm,
-            &m.geometry,
-            Model::shift(f),
-            f.background,
-        );
+        let shift = Model::shift(f);
+        f.jitter = if f.discs.is_empty() {
+            jitter::spread(&f.image, &m.sensor, &m.rm, &m.geometry, shift, f.background)
+        } else {
+            jitter::spread_from(
+                &f.image,
+                &f.discs,
+                &m.sensor,
+                &m.rm,
+                &m.geometry,
+                shift,
+                f.background,
+            )
+        };
         Ok(())
     }
 }
