@@ -1,7 +1,8 @@
 //! Criterion benches of the reduction: the shipped focus-scan pipeline over 2,007 frames of
 //! 256 x 256 uint16 (nine cubes of 223 frames, made once under `target/bench-data/`), next to
-//! merely reading the same cubes in 32-frame chunks (from the page cache after the first
-//! pass). Throughput is in frames per second.
+//! merely reading the same cubes in 32-frame chunks. Throughput is in frames per second.
+//! `CMWS_BENCH_DATA=/dev/shm/cmws-bench` puts the archive in memory (tmpfs), for machines whose
+//! page cache does not keep it.
 
 use cmws::pipeline::config::{Overrides, PipelineConfig};
 use cmws::pipeline::inputs::{resolve, Reader};
@@ -14,7 +15,10 @@ const FRAMES_PER_POSITION: usize = 223;
 
 fn archive() -> PathBuf {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let dir = root.join("target/bench-data/defocus-scan-2007");
+    let dir = std::env::var_os("CMWS_BENCH_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.join("target/bench-data"))
+        .join("defocus-scan-2007");
     if !dir.join("truth.parquet").exists() {
         let mut sc = cmws::sim::scenario::Scenario::from_file(
             &root.join("data/scenarios/defocus-scan.toml"),

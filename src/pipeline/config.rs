@@ -120,7 +120,8 @@ pub struct FocusFitParams {
     #[serde(default = "default_reach")]
     pub reach_rad: f64,
     /// `"measured"`: the theory curve under the seeing the frames show (their best stack's
-    /// RMS Marechal error); `"none"`: the diffraction-limited curve only.
+    /// RMS Marechal error); a number: under that residual RMS (rad, tip-tilt removed, e.g.
+    /// from a seeing monitor); `"none"`: the diffraction-limited curve only.
     #[serde(default = "default_seeing")]
     pub seeing: String,
     /// Phase screens averaged for the seeing curve.
@@ -463,11 +464,12 @@ impl PipelineConfig {
                     }
                 },
                 StageKind::FocusFit(p) => {
-                    if !["measured", "none"].contains(&p.seeing.as_str()) {
+                    let number = p.seeing.parse::<f64>().is_ok_and(|v| v.is_finite() && v >= 0.0);
+                    if !number && !["measured", "none"].contains(&p.seeing.as_str()) {
                         return Err(invalid(
                             &key("seeing"),
                             &p.seeing,
-                            "must be measured or none",
+                            "must be measured, none or a residual RMS in rad",
                         ));
                     }
                     if p.screens == 0 {

@@ -59,7 +59,8 @@ pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(
         .map(|s| s.sigma_s_rms)
         .filter(|v| v.is_finite())
         .fold(f64::INFINITY, f64::min);
-    let seeing = (p.seeing == "measured" && sigma.is_finite()).then(|| {
+    let sigma = p.seeing.parse::<f64>().unwrap_or(sigma);
+    let seeing = (p.seeing != "none" && sigma.is_finite()).then(|| {
         let screens = crate::reduce::seeing::screens(sensor, sigma, p.screens, 20_161_013);
         ResponseCurve::tabulate(p.reach_rad, 81, |a| {
             crate::reduce::seeing::mean_reading(sensor, rm, k, a, &screens)
