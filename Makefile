@@ -24,7 +24,7 @@ demo: build
 	  $(CMWS) simulate data/scenarios/$$s.toml --format both --out $(DEMO)/archives/$$s || exit $$?; \
 	done
 	$(CMWS) reduce pipelines/defocus-scan.toml --input $(DEMO)/archives/defocus-scan \
-	  --out $(DEMO)/defocus-scan-reduced --force
+	  --out $(DEMO)/defocus-scan-reduced
 	$(CMWS) calibrate pipelines/lab-calibration.toml --input $(DEMO)/archives/lab-calibration \
 	  --out $(DEMO)/lab-calibration-reduced
 	@for d in $(DESIGNS); do \
