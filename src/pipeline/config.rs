@@ -464,7 +464,10 @@ impl PipelineConfig {
                     }
                 },
                 StageKind::FocusFit(p) => {
-                    let number = p.seeing.parse::<f64>().is_ok_and(|v| v.is_finite() && v >= 0.0);
+                    let number = p
+                        .seeing
+                        .parse::<f64>()
+                        .is_ok_and(|v| v.is_finite() && v >= 0.0);
                     if !number && !["measured", "none"].contains(&p.seeing.as_str()) {
                         return Err(invalid(
                             &key("seeing"),

@@ -70,8 +70,8 @@ fn a_seeing_free_focus_scan_gives_back_its_defocus_and_its_scale() {
     let dir = tempfile::tempdir().unwrap();
     let arch = dir.path().join("scan");
     // the shipped scan at its default size (20 frames per focus position), without the
-    // atmosphere (under the scenario's 1" seeing cmws does not meet these bounds: see the
-    // focus-scan notes in pipelines/README.md)
+    // atmosphere (under the scenario's 1" seeing the scale still comes back, the next test,
+    // but single positions do not to 0.05 rad: see pipelines/README.md)
     archive("defocus-scan.toml", 20, &arch, |s| s.turbulence = None);
     let out = dir.path().join("reduced");
     let cfg = pipeline("defocus-scan.toml");
@@ -83,7 +83,7 @@ fn a_seeing_free_focus_scan_gives_back_its_defocus_and_its_scale() {
         serde_json::from_str(&std::fs::read_to_string(out.join("focus_fit.json")).unwrap())
             .unwrap();
     let s = fit["fit"]["rad_per_mm"].as_f64().unwrap();
-    // the scenario's 2.0 rad/mm; measured 1.980 (photon noise over 20 frames, the static
+    // the scenario's 2.0 rad/mm; measured 1.994 (photon noise over 20 frames, the static
     // astigmatism's cross-talk, the model's residual-aberration ensemble)
     assert!((s / 2.0 - 1.0).abs() < 0.03, "fitted {s} rad/mm");
     let truth = truth_by_file(&arch, "a_4");
@@ -91,7 +91,7 @@ fn a_seeing_free_focus_scan_gives_back_its_defocus_and_its_scale() {
         let rec = p["recovered_rad"].as_f64();
         if a.abs() <= 0.5 + 1e-9 {
             // the linear range of the b = 1.5 design; at |a| = 1 the curve's slope is 0.1 and
-            // a 0.01 reading error is 0.1 rad (measured -0.895 for -1.0, 1.013 for 1.0)
+            // a 0.01 reading error is 0.1 rad (measured -0.909 for -1.0, 0.999 for 1.0)
             let rec = rec.unwrap();
             assert!(
                 (rec - a).abs() < 0.05,
@@ -355,4 +355,28 @@ fn a_dark_frame_and_a_bad_pixel_mask_are_applied() {
             "removed {removed}, hot excess {excess}"
         );
     }
+}
+
+#[test]
+fn the_focus_scan_under_seeing_gives_back_its_scale() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = dir.path().join("scan");
+    // the shipped scan as it is: 1" seeing (D/r0 ~ 3 at 650 nm), 20 frames per position
+    archive("defocus-scan.toml", 20, &arch, |_| {});
+    let out = dir.path().join("reduced");
+    reduce(&pipeline("defocus-scan.toml"), &options(&arch, &out, false)).unwrap();
+    let fit: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("focus_fit.json")).unwrap())
+            .unwrap();
+    let s = fit["fit"]["rad_per_mm"].as_f64().unwrap();
+    // the theory curve under the measured seeing: measured 2.005 rad/mm for 2.0; with the
+    // diffraction-limited curve the halo's dilution makes it ~0.8
+    assert!((s / 2.0 - 1.0).abs() < 0.03, "fitted {s} rad/mm");
+    let clean = fit["fit_diffraction_limited_curve"]["rad_per_mm"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        clean < 0.8 * s,
+        "seeing makes the difference: {clean} vs {s}"
+    );
 }
