@@ -9,7 +9,7 @@ PAPER   ?= reports/paper
 SCENARIOS := defocus-scan broadband-seeing lab-calibration
 CMWS    := target/release/cmws
 
-.PHONY: demo paper test bench lint build clean
+.PHONY: demo paper test bench lint build clean reduce
 
 build:
 	$(CARGO) build --release
@@ -35,6 +35,25 @@ demo: build
 	done
 	@echo "demo products: $(DEMO)/ (start with $(DEMO)/defocus-scan-reduced/focus_scan.png,"
 	@echo "  $(DEMO)/hmws-zernike6/psf.png and response_4.png)"
+
+## Reduce an archive: make reduce ARCHIVE=dir PIPELINE=pipelines/x.toml [OUT=dir] [SHARDS=n]
+## Products already complete for the same inputs and settings are skipped, so reruns and
+## `make -j` over many archives are safe; SHARDS=n reduces n parts in turn and merges them.
+ARCHIVE  ?=
+PIPELINE ?=
+SHARDS   ?= 1
+OUT      ?= reports/reduced/$(notdir $(ARCHIVE))-$(basename $(notdir $(PIPELINE)))
+reduce: build
+	@test -n "$(ARCHIVE)" -a -n "$(PIPELINE)" || { echo "usage: make reduce ARCHIVE=dir PIPELINE=file"; exit 2; }
+	@if [ "$(SHARDS)" = 1 ]; then \
+	  $(CMWS) reduce $(PIPELINE) --input $(ARCHIVE) --out $(OUT); \
+	else \
+	  for i in $$(seq 1 $(SHARDS)); do \
+	    $(CMWS) reduce $(PIPELINE) --input $(ARCHIVE) --shard $$i/$(SHARDS) \
+	      --out $(OUT).shards/$$i-of-$(SHARDS) || exit $$?; \
+	  done; \
+	  $(CMWS) merge $(OUT).shards/*-of-$(SHARDS) --out $(OUT); \
+	fi
 
 ## The paper's simulated figures 2-6 and an index of paper vs cmws numbers.
 paper: build

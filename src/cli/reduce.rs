@@ -1,5 +1,6 @@
 //! `cmws reduce PIPELINE.toml [--input PATH...] --out DIR [--force] [--set L.K=V] [--skip L]
-//! [--csv]` and `cmws calibrate PIPELINE.toml [--input PATH...] --out DIR`.
+//! [--csv] [--shard I/N]`, `cmws calibrate PIPELINE.toml [--input PATH...] --out DIR` and
+//! `cmws merge SHARD_DIR... --out DIR`.
 
 use super::{progress, Context, UsageError};
 use crate::pipeline::calibrate::empirical;
@@ -31,6 +32,9 @@ pub struct ReduceArgs {
     /// Also write CSV copies of the tables.
     #[arg(long)]
     csv: bool,
+    /// Reduce only part i of n (1-based), cut between stacks; combine with `cmws merge`.
+    #[arg(long, value_name = "I/N")]
+    shard: Option<crate::pipeline::shard::Shard>,
 }
 
 fn load(a: &ReduceArgs) -> anyhow::Result<PipelineConfig> {
@@ -61,6 +65,7 @@ pub fn run(a: ReduceArgs, ctx: &Context) -> anyhow::Result<()> {
         inputs: (!a.input.is_empty()).then(|| a.input.clone()),
         out: a.out.clone(),
         force: a.force,
+        shard: a.shard,
         on_start: &on_start,
         on_chunk: &on_chunk,
     };
@@ -149,5 +154,25 @@ pub fn calibrate(a: CalibrateArgs, ctx: &Context) -> anyhow::Result<()> {
     {
         println!("  Z{m}: {d:+.3} | {dd:+.3}");
     }
+    Ok(())
+}
+
+#[derive(Debug, Args)]
+pub struct MergeArgs {
+    /// The shard directories (`cmws reduce --shard i/n` for every i).
+    #[arg(required = true)]
+    shards: Vec<PathBuf>,
+    /// Output directory for the combined tables.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+pub fn merge(a: MergeArgs) -> anyhow::Result<()> {
+    let n = crate::pipeline::merge::merge(&a.shards, &a.out)?;
+    println!(
+        "{} shards, {n} frames -> {}",
+        a.shards.len(),
+        a.out.display()
+    );
     Ok(())
 }

@@ -230,6 +230,13 @@ impl Reader {
         }
     }
 
+    /// Continues reading at frame `frame` (FITS; an MCAP stream reads on from where it is).
+    pub fn seek(&mut self, frame: usize) {
+        if let Self::Fits { next, .. } = self {
+            *next = frame;
+        }
+    }
+
     /// The number of frames, when the container says so up front.
     pub fn frames(&self) -> Option<usize> {
         match self {

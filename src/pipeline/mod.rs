@@ -6,9 +6,11 @@
 pub mod calibrate;
 pub mod config;
 pub mod inputs;
+pub mod merge;
 pub mod prepare;
 pub mod products;
 pub mod runner;
+pub mod shard;
 
 pub use config::{Overrides, PipelineConfig};
 

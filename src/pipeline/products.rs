@@ -229,8 +229,11 @@ pub fn write_all(
     if saves(cfg, "jitter") || (saves(cfg, "stack") && !red.stacks.is_empty()) {
         table(&mut jitter_table(red), stage, "jitter", cfg.csv)?;
     }
-    if let Some(StageKind::FocusFit(p)) = cfg.stage("focus-fit").filter(|s| s.save).map(|s| &s.kind)
-    {
+    // a shard holds some stacks only: the scan is fitted once the shards are merged
+    if let (Some(StageKind::FocusFit(p)), None) = (
+        cfg.stage("focus-fit").filter(|s| s.save).map(|s| &s.kind),
+        red.shard,
+    ) {
         crate::products::focus_scan::write(red, p, stage)?;
     }
     let g = red.prepared.geometry;
@@ -273,6 +276,7 @@ pub fn write_all(
         "frames": red.rows.len(),
         "rejected": rejected,
         "stacks": red.stacks.len(),
+        "shard": red.shard.map(|s| s.to_string()),
         "products": products,
     });
     write_json(stage, "manifest.json", &manifest)

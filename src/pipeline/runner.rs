@@ -9,6 +9,7 @@ use super::config::PipelineConfig;
 use super::inputs::{resolve, Reader, Source};
 use super::prepare::{prepare, Prepared};
 use super::products;
+use super::shard::{plan, Shard};
 use super::PipelineError;
 use crate::io::atomic::StagedDir;
 use crate::reduce::stacks::{Stack, Stacker};
@@ -23,6 +24,8 @@ pub struct RunOptions<'a> {
     pub inputs: Option<Vec<PathBuf>>,
     pub out: PathBuf,
     pub force: bool,
+    /// Reduce only this part of the archive (see [`super::shard`]).
+    pub shard: Option<Shard>,
     /// Told the number of frames expected (when known), then of every chunk reduced.
     pub on_start: &'a dyn Fn(Option<usize>),
     pub on_chunk: &'a (dyn Fn(usize) + Sync),
@@ -43,6 +46,8 @@ pub enum Outcome {
 /// A reduced archive in memory: per-frame rows (images dropped) and stacks.
 pub struct Reduction {
     pub prepared: Prepared,
+    /// The part of the archive reduced, if not all of it.
+    pub shard: Option<Shard>,
     pub rows: Vec<FrameRecord>,
     pub stacks: Vec<Stack>,
     pub sources: Vec<Source>,
@@ -54,8 +59,29 @@ pub fn run_frames(
     sources: Vec<Source>,
     on_chunk: &(dyn Fn(usize) + Sync),
 ) -> Result<Reduction, PipelineError> {
+    run_shard(cfg, sources, None, on_chunk)
+}
+
+/// [`run_frames`] over one shard's frames only (the set-up is the whole archive's, so every
+/// shard uses the same geometry and calibration).
+pub fn run_shard(
+    cfg: &PipelineConfig,
+    sources: Vec<Source>,
+    shard: Option<Shard>,
+    on_chunk: &(dyn Fn(usize) + Sync),
+) -> Result<Reduction, PipelineError> {
     let started = std::time::Instant::now();
     let prepared = prepare(cfg, &sources)?;
+    let plan = match shard {
+        Some(s) => Some(plan(
+            s,
+            &sources,
+            &prepared.infos,
+            prepared.night_start_s,
+            prepared.stack_by.as_ref(),
+        )?),
+        None => None,
+    };
     log::info!(
         "prepared in {:.2} s: geometry {:.3} px per lambda/D, rotation {:.2} deg",
         started.elapsed().as_secs_f64(),
@@ -90,12 +116,25 @@ pub fn run_frames(
         }
         on_chunk(n);
     };
-    for (source, info) in sources.iter().zip(&prepared.infos) {
+    for (si, (source, info)) in sources.iter().zip(&prepared.infos).enumerate() {
+        let range = plan.as_ref().map(|p| p[si].clone());
+        if range.as_ref().is_some_and(|r| r.is_empty()) {
+            continue;
+        }
         let (mut reader, _) = Reader::open(source, group_key.as_deref())?;
         let start = info.start_s.map_or(0.0, |s| s - prepared.night_start_s);
         let step = info.frame_s.unwrap_or(0.0);
+        let end = range.as_ref().map_or(usize::MAX, |r| r.end);
+        if let Some(r) = &range {
+            reader.seek(r.start);
+        }
+        let read = |reader: &mut Reader| -> Result<Vec<super::inputs::RawFrame>, PipelineError> {
+            let mut c = reader.chunk(cfg.chunk_frames)?;
+            c.retain(|f| f.frame < end);
+            Ok(c)
+        };
         // the next chunk is read while the current one is reduced
-        let mut raw = reader.chunk(cfg.chunk_frames)?;
+        let mut raw = read(&mut reader)?;
         while !raw.is_empty() {
             let mut chunk: Vec<FrameRecord> = Vec::with_capacity(raw.len());
             for r in raw {
@@ -131,7 +170,7 @@ pub fn run_frames(
             let previous = finished.take();
             let next = std::thread::scope(|scope| {
                 let work = scope.spawn(|| chunk.par_iter_mut().for_each(|f| run_all(stages, f)));
-                let next = reader.chunk(cfg.chunk_frames);
+                let next = read(&mut reader);
                 if let Some(done) = previous {
                     file(done, &mut stacker, &mut rows, &prepared.model);
                 }
@@ -153,6 +192,7 @@ pub fn run_frames(
     );
     Ok(Reduction {
         prepared,
+        shard,
         rows,
         stacks,
         sources,
@@ -164,13 +204,17 @@ pub fn reduce(cfg: &PipelineConfig, opts: &RunOptions) -> Result<Outcome, Pipeli
     let inputs = opts.inputs.clone().unwrap_or_else(|| cfg.inputs.clone());
     let sources = resolve(&inputs)?;
     let fingerprint = products::fingerprint(cfg, &sources)?;
+    let fingerprint = match opts.shard {
+        Some(s) => format!("{fingerprint}-shard-{}-of-{}", s.index, s.count),
+        None => fingerprint,
+    };
     if !opts.force && products::is_complete(&opts.out, &fingerprint) {
         return Ok(Outcome::UpToDate(opts.out.clone()));
     }
-    let expected = expected_frames(&sources);
+    let expected = expected_frames(&sources).filter(|_| opts.shard.is_none());
     (opts.on_start)(expected);
     let stage = StagedDir::new(&opts.out)?;
-    let red = run_frames(cfg, sources, opts.on_chunk)?;
+    let red = run_shard(cfg, sources, opts.shard, opts.on_chunk)?;
     products::write_all(cfg, &red, &fingerprint, &stage)?;
     let rejected = red.rows.iter().filter(|r| r.rejection.is_some()).count();
     let (frames, stacks) = (red.rows.len(), red.stacks.len());

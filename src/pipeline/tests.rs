@@ -31,6 +31,7 @@ fn options(input: &Path, out: &Path, force: bool) -> RunOptions<'static> {
         inputs: Some(vec![input.to_path_buf()]),
         out: out.to_path_buf(),
         force,
+        shard: None,
         on_start: &|_| {},
         on_chunk: &|_| {},
     }
@@ -379,4 +380,52 @@ fn the_focus_scan_under_seeing_gives_back_its_scale() {
         clean < 0.8 * s,
         "seeing makes the difference: {clean} vs {s}"
     );
+}
+
+#[test]
+fn shards_merged_give_the_tables_of_a_single_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = dir.path().join("scan");
+    archive("defocus-scan.toml", 5, &arch, |_| {});
+    let text = std::fs::read_to_string(root().join("pipelines/defocus-scan.toml")).unwrap();
+    // stacks per focus position, and time windows of 0.07 s that straddle the files (5
+    // frames of 20 ms each)
+    let windows = text.replace("by = \"FOCUSPOS\"", "window_s = 0.07");
+    for (name, text) in [("focus", text.clone()), ("windows", windows)] {
+        let cfg = PipelineConfig::from_toml(
+            &text,
+            name,
+            &root().join("pipelines"),
+            &Overrides::default(),
+        )
+        .unwrap();
+        let single = dir.path().join(format!("{name}-single"));
+        reduce(&cfg, &options(&arch, &single, false)).unwrap();
+        let mut parts = Vec::new();
+        for i in 1..=3 {
+            let out = dir.path().join(format!("{name}-shard{i}"));
+            let mut o = options(&arch, &out, false);
+            o.shard = Some(super::shard::Shard { index: i, count: 3 });
+            reduce(&cfg, &o).unwrap();
+            parts.push(out);
+        }
+        let merged = dir.path().join(format!("{name}-merged"));
+        // in any order
+        parts.reverse();
+        super::merge::merge(&parts, &merged).unwrap();
+        for t in ["frames", "stacks", "jitter"] {
+            let a = read_parquet(&single.join(format!("{t}.parquet"))).unwrap();
+            let b = read_parquet(&merged.join(format!("{t}.parquet"))).unwrap();
+            assert!(
+                a.equals_missing(&b),
+                "{name}: {t}.parquet differs\n{a}\n{b}"
+            );
+        }
+        // a missing shard is refused
+        let e = super::merge::merge(&parts[..2], &dir.path().join("never")).unwrap_err();
+        assert!(
+            e.to_string().contains("missing") || e.to_string().contains("of 3"),
+            "{e}"
+        );
+    }
 }
