@@ -9,7 +9,7 @@ PAPER   ?= reports/paper
 SCENARIOS := defocus-scan broadband-seeing lab-calibration
 CMWS    := target/release/cmws
 
-.PHONY: demo paper test bench lint build clean reduce
+.PHONY: demo paper test bench lint build clean reduce reports
 
 build:
 	$(CARGO) build --release
@@ -25,6 +25,7 @@ demo: build
 	done
 	$(CMWS) reduce pipelines/defocus-scan.toml --input $(DEMO)/archives/defocus-scan \
 	  --out $(DEMO)/defocus-scan-reduced
+	$(CMWS) report $(DEMO)/defocus-scan-reduced
 	$(CMWS) calibrate pipelines/lab-calibration.toml --input $(DEMO)/archives/lab-calibration \
 	  --out $(DEMO)/lab-calibration-reduced
 	@for d in $(DESIGNS); do \
@@ -33,8 +34,8 @@ demo: build
 	  $(CMWS) response-curve data/designs/$$d.toml --mode $$mode --amplitudes -2:2:81 \
 	    --out $(DEMO)/$$d/response_$$mode.csv --plot $(DEMO)/$$d/response_$$mode.png || exit $$?; \
 	done
-	@echo "demo products: $(DEMO)/ (start with $(DEMO)/defocus-scan-reduced/focus_scan.png,"
-	@echo "  $(DEMO)/hmws-zernike6/psf.png and response_4.png)"
+	@echo "report: $(DEMO)/defocus-scan-reduced/report.html"
+	@echo "demo products: $(DEMO)/ (also $(DEMO)/hmws-zernike6/psf.png and response_4.png)"
 
 ## Reduce an archive: make reduce ARCHIVE=dir PIPELINE=pipelines/x.toml [OUT=dir] [SHARDS=n]
 ## Products already complete for the same inputs and settings are skipped, so reruns and
@@ -54,6 +55,12 @@ reduce: build
 	  done; \
 	  $(CMWS) merge $(OUT).shards/*-of-$(SHARDS) --out $(OUT); \
 	fi
+
+## A report (report.html, report.md) in every reduction under reports/reduced/.
+reports: build
+	@for d in reports/reduced/*/; do \
+	  [ -f $$d/manifest.json ] && { $(CMWS) report $$d || exit $$?; }; \
+	done; true
 
 ## The paper's simulated figures 2-6 and an index of paper vs cmws numbers.
 paper: build

@@ -54,6 +54,8 @@ enum Command {
     Reduce(reduce::ReduceArgs),
     /// Empirical response matrix from a lab-calibration archive.
     Calibrate(reduce::CalibrateArgs),
+    /// One self-contained HTML page (and a Markdown summary) of a reduction's products.
+    Report(reduce::ReportArgs),
     /// Combine the shards of a reduction (`reduce --shard i/n`) into one set of tables.
     Merge(reduce::MergeArgs),
     /// Regenerate the paper's simulated figures (2-6) with an index of paper vs cmws.
@@ -100,6 +102,7 @@ pub fn main() -> i32 {
         Command::Reduce(a) => reduce::run(a, &ctx),
         Command::Calibrate(a) => reduce::calibrate(a, &ctx),
         Command::Merge(a) => reduce::merge(a),
+        Command::Report(a) => reduce::report(a),
         Command::Simulate(a) => simulate::run(a, &ctx),
         Command::Noll(a) => atmosphere::noll(a),
         Command::Atmosphere(a) => atmosphere::atmosphere(a),

@@ -176,3 +176,22 @@ pub fn merge(a: MergeArgs) -> anyhow::Result<()> {
     );
     Ok(())
 }
+
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// A reduction's output directory (`cmws reduce --out`).
+    dir: PathBuf,
+}
+
+pub fn report(a: ReportArgs) -> anyhow::Result<()> {
+    if !a.dir.join("manifest.json").is_file() {
+        return Err(UsageError(format!(
+            "{}: not a finished reduction (no manifest.json)",
+            a.dir.display()
+        ))
+        .into());
+    }
+    let html = crate::products::report::write(&a.dir)?;
+    println!("report -> {} (and report.md)", html.display());
+    Ok(())
+}

@@ -9,4 +9,5 @@ pub mod focus_scan;
 pub mod paper;
 pub mod pictures;
 pub mod reduction_plots;
+pub mod report;
 pub mod response_curve;

@@ -82,6 +82,44 @@ fn a_focus_scan_reduces_to_tables_plots_and_a_fit_and_is_skipped_when_complete()
     }
     let config = std::fs::read_to_string(out.join("config.json")).unwrap();
     assert!(config.contains(env!("CARGO_PKG_VERSION")) && config.contains("focus-fit"));
+    // the report embeds every picture byte for byte and names every input with its checksum
+    cmws().arg("report").arg(&out).assert().success();
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    let mut pngs: Vec<_> = std::fs::read_dir(&out)
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "png"))
+        .collect();
+    pngs.sort();
+    let embedded: Vec<Vec<u8>> = html
+        .split("src=\"data:image/png;base64,")
+        .skip(1)
+        .map(|rest| {
+            use base64::Engine;
+            let b64 = &rest[..rest.find('"').unwrap()];
+            base64::engine::general_purpose::STANDARD
+                .decode(b64)
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(
+        embedded.len(),
+        pngs.len(),
+        "one embedded figure per picture"
+    );
+    for (bytes, p) in embedded.iter().zip(&pngs) {
+        assert_eq!(
+            bytes,
+            &std::fs::read(p).unwrap(),
+            "{} embedded as written",
+            p.display()
+        );
+        assert!(bytes.len() > 10_000, "{} is a real picture", p.display());
+    }
+    assert!(html.contains("focus_00.fits") && html.contains("SHA-256") && html.contains("rad/mm"));
+    assert!(html.trim_end().ends_with("</html>"));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("![focus_scan.png](focus_scan.png)"));
     run(&["--csv"]).stdout(predicate::str::contains("complete"));
     // a changed setting is a different configuration: reduced again
     run(&[]).stdout(predicate::str::contains("27 frames"));

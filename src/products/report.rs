@@ -1,0 +1,256 @@
+//! `cmws report DIR`: a reduction's products as one self-contained HTML page (every picture
+//! embedded, the key tables, the configuration as run, the inputs with their SHA-256 and
+//! size, the cmws version) and a Markdown summary beside it. A focus scan gets its fit and
+//! per-position table; every reduction gets its frame and stack summary.
+
+use crate::io::atomic;
+use crate::io::table::read_parquet;
+use crate::io::IoError;
+use base64::Engine;
+use polars::prelude::DataFrame;
+use sha2::{Digest, Sha256};
+use std::fmt::Write as _;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+/// What the page shows under each known picture.
+fn caption(name: &str) -> &'static str {
+    match name {
+        "focus_scan.png" => "The sensed mode against focus position with the theory curve (paper Fig. 9, top); error bars: the mask-jitter 1-sigma.",
+        "focus_scan_modes.png" => "The other modes against focus position with their mask-jitter errors (paper Fig. 9, bottom).",
+        "geometry.png" => "The co-add the detector geometry was solved on, with the photometric apertures as placed.",
+        "coefficients.png" => "Modal coefficients of the accepted frames against time.",
+        _ => "",
+    }
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+/// SHA-256 (hex) and size of a file, read in 1 MiB blocks.
+pub fn sha256(path: &Path) -> Result<(String, u64), IoError> {
+    let mut f = std::fs::File::open(path).map_err(|e| IoError::file(path, e))?;
+    let mut h = Sha256::new();
+    let mut buf = vec![0u8; 1 << 20];
+    let mut n = 0u64;
+    loop {
+        let k = f.read(&mut buf).map_err(|e| IoError::file(path, e))?;
+        if k == 0 {
+            break;
+        }
+        h.update(&buf[..k]);
+        n += k as u64;
+    }
+    let hex = h.finalize().iter().fold(String::new(), |mut s, b| {
+        let _ = write!(s, "{b:02x}");
+        s
+    });
+    Ok((hex, n))
+}
+
+fn read_json(path: &Path) -> Option<serde_json::Value> {
+    serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()
+}
+
+fn fmt(v: f64) -> String {
+    if v.is_nan() {
+        "".into()
+    } else if v.abs() >= 1000.0 || (v != 0.0 && v.abs() < 1e-3) {
+        format!("{v:.3e}")
+    } else {
+        format!("{v:.4}")
+    }
+}
+
+/// An HTML table and a Markdown table of `df` (at most `max_rows` rows).
+fn tables(df: &DataFrame, max_rows: usize) -> (String, String) {
+    let names: Vec<String> = df
+        .get_column_names()
+        .iter()
+        .map(|n| n.to_string())
+        .collect();
+    let mut html = String::from("<table><tr>");
+    let mut md = format!(
+        "| {} |\n|{}\n",
+        names.join(" | "),
+        "---|".repeat(names.len())
+    );
+    for n in &names {
+        let _ = write!(html, "<th>{}</th>", esc(n));
+    }
+    html.push_str("</tr>");
+    for i in 0..df.height().min(max_rows) {
+        html.push_str("<tr>");
+        let mut cells = Vec::new();
+        for c in df.columns() {
+            let v = c.get(i).map(|v| v.to_string()).unwrap_or_default();
+            let v = v
+                .parse::<f64>()
+                .map(fmt)
+                .unwrap_or_else(|_| v.trim_matches('"').to_string());
+            let _ = write!(html, "<td>{}</td>", esc(&v));
+            cells.push(v);
+        }
+        html.push_str("</tr>");
+        let _ = writeln!(md, "| {} |", cells.join(" | "));
+    }
+    html.push_str("</table>");
+    if df.height() > max_rows {
+        let _ = write!(html, "<p>({} of {} rows)</p>", max_rows, df.height());
+        let _ = writeln!(md, "\n({} of {} rows)", max_rows, df.height());
+    }
+    (html, md)
+}
+
+/// Writes `report.html` and `report.md` into `dir` (a reduction's output); returns the
+/// HTML's path.
+pub fn write(dir: &Path) -> Result<PathBuf, IoError> {
+    let missing = |what: &str| IoError::File {
+        path: dir.join(what).display().to_string(),
+        source: std::io::Error::new(std::io::ErrorKind::NotFound, "not a reduction directory"),
+    };
+    let config = read_json(&dir.join("config.json")).ok_or_else(|| missing("config.json"))?;
+    let manifest = read_json(&dir.join("manifest.json")).ok_or_else(|| missing("manifest.json"))?;
+    let name = config["pipeline"]["name"]
+        .as_str()
+        .unwrap_or("reduction")
+        .to_string();
+    let version = config["cmws_version"].as_str().unwrap_or("?").to_string();
+    let mut html = format!(
+        "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>cmws report: {n}</title>\
+         <style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto}}\
+         table{{border-collapse:collapse;font-size:12px}}td,th{{border:1px solid #ccc;padding:2px 5px}}\
+         img{{max-width:100%}}pre{{background:#f5f5f5;padding:1em;overflow:auto}}</style></head><body>\n\
+         <h1>cmws report: {n}</h1>\n<p>cmws {v}; products in <code>{d}</code></p>\n",
+        n = esc(&name),
+        v = esc(&version),
+        d = esc(&dir.display().to_string())
+    );
+    let mut md = format!(
+        "# cmws report: {name}\n\ncmws {version}; products in `{}`\n\n",
+        dir.display()
+    );
+    let frames = manifest["frames"].as_u64().unwrap_or(0);
+    let rejected = manifest["rejected"].as_u64().unwrap_or(0);
+    let stacks = manifest["stacks"].as_u64().unwrap_or(0);
+    let _ = write!(
+        html,
+        "<h2>Summary</h2><p>{frames} frames, {rejected} rejected, {stacks} stacks.</p>"
+    );
+    let _ = write!(
+        md,
+        "## Summary\n\n{frames} frames, {rejected} rejected, {stacks} stacks.\n\n"
+    );
+
+    if let Some(fit) = read_json(&dir.join("focus_fit.json")) {
+        let f = &fit["fit"];
+        let line = match f["rad_per_mm"].as_f64() {
+            Some(s) => format!(
+                "Focus scan of Z{}: {:.4} +- {:.4} rad/mm, focus zero {:.4} +- {:.4} mm, fit residual {:.4} rad RMS over {} positions (theory curve: {}{}).",
+                fit["mode"].as_str().unwrap_or("?"),
+                s,
+                f["rad_per_mm_error"].as_f64().unwrap_or(f64::NAN),
+                f["zero_mm"].as_f64().unwrap_or(f64::NAN),
+                f["zero_mm_error"].as_f64().unwrap_or(f64::NAN),
+                f["residual_rms_rad"].as_f64().unwrap_or(f64::NAN),
+                f["used"].as_u64().unwrap_or(0),
+                fit["curve_used"].as_str().unwrap_or("?"),
+                fit["seeing_sigma_rad"].as_f64().map(|s| format!(", {s:.3} rad residual")).unwrap_or_default(),
+            ),
+            None => "Focus scan: no fit (fewer than three usable positions).".into(),
+        };
+        let _ = write!(html, "<h2>Focus scan</h2><p>{}</p><table><tr><th>focus (mm)</th><th>frames</th><th>measured (rad)</th><th>jitter 1-sigma (rad)</th><th>recovered (rad)</th></tr>", esc(&line));
+        let _ = write!(md, "## Focus scan\n\n{line}\n\n| focus (mm) | frames | measured (rad) | jitter 1-sigma (rad) | recovered (rad) |\n|---|---|---|---|---|\n");
+        for p in fit["positions"].as_array().into_iter().flatten() {
+            let g = |k: &str| {
+                p[k].as_f64()
+                    .map(fmt)
+                    .unwrap_or_else(|| "beyond turnover".into())
+            };
+            let row = [
+                g("focus_mm"),
+                p["frames"].to_string(),
+                g("measured_rad"),
+                g("jitter_rad"),
+                g("recovered_rad"),
+            ];
+            let _ = write!(
+                html,
+                "<tr>{}</tr>",
+                row.iter()
+                    .map(|c| format!("<td>{}</td>", esc(c)))
+                    .collect::<String>()
+            );
+            let _ = writeln!(md, "| {} |", row.join(" | "));
+        }
+        html.push_str("</table>");
+        md.push('\n');
+    }
+
+    let mut pngs: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| IoError::file(dir, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "png"))
+        .collect();
+    pngs.sort();
+    html.push_str("<h2>Figures</h2>");
+    md.push_str("## Figures\n\n");
+    for p in &pngs {
+        let bytes = std::fs::read(p).map_err(|e| IoError::file(p, e))?;
+        let file = p
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let _ = writeln!(
+            html,
+            "<figure><img alt=\"{f}\" src=\"data:image/png;base64,{b}\"><figcaption><code>{f}</code> {c}</figcaption></figure>",
+            f = esc(&file),
+            b = base64::engine::general_purpose::STANDARD.encode(&bytes),
+            c = esc(caption(&file))
+        );
+        let _ = writeln!(md, "- ![{file}]({file}) {}", caption(&file));
+    }
+    md.push('\n');
+
+    for (title, file, rows) in [
+        ("Stacks", "stacks.parquet", 50),
+        ("Frames (first rows)", "frames.parquet", 20),
+    ] {
+        let path = dir.join(file);
+        if let Ok(df) = read_parquet(&path) {
+            let (h, m) = tables(&df, rows);
+            let _ = write!(html, "<h2>{title}</h2><p><code>{file}</code></p>{h}");
+            let _ = write!(md, "## {title}\n\n`{file}`\n\n{m}\n");
+        }
+    }
+
+    html.push_str("<h2>Inputs</h2><table><tr><th>file</th><th>bytes</th><th>SHA-256</th></tr>");
+    md.push_str("## Inputs\n\n| file | bytes | SHA-256 |\n|---|---|---|\n");
+    for i in config["inputs"].as_array().into_iter().flatten() {
+        let path = PathBuf::from(i["path"].as_str().unwrap_or_default());
+        let (sum, size) = sha256(&path).unwrap_or_else(|_| ("(unreadable now)".into(), 0));
+        let shown = path.display().to_string();
+        let _ = write!(
+            html,
+            "<tr><td>{}</td><td>{size}</td><td><code>{sum}</code></td></tr>",
+            esc(&shown)
+        );
+        let _ = writeln!(md, "| {shown} | {size} | `{sum}` |");
+    }
+    html.push_str("</table>");
+    let pretty = serde_json::to_string_pretty(&config["pipeline"]).unwrap_or_default();
+    let _ = writeln!(
+        html,
+        "<h2>Configuration</h2><pre>{}</pre><h3>Design</h3><pre>{}</pre></body></html>",
+        esc(&pretty),
+        esc(config["design"].as_str().unwrap_or_default())
+    );
+    let _ = write!(md, "\n## Configuration\n\n```json\n{pretty}\n```\n");
+    let out = dir.join("report.html");
+    atomic::write_file(&out, html.as_bytes())?;
+    atomic::write_file(&dir.join("report.md"), md.as_bytes())?;
+    Ok(out)
+}
