@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// Every stage kind, in the order a pipeline may list them.
-pub const KINDS: [&str; 7] = [
+pub const KINDS: [&str; 8] = [
     "detrend",
     "register",
     "photometry",
@@ -17,6 +17,7 @@ pub const KINDS: [&str; 7] = [
     "strehl",
     "stack",
     "focus-fit",
+    "atmosphere",
 ];
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
@@ -147,6 +148,20 @@ fn default_reach() -> f64 {
 #[serde(deny_unknown_fields)]
 pub struct JitterParams {}
 
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct AtmosphereParams {
+    /// For r0 and the seeing (default: the design's pupil or sub-aperture stop).
+    pub pupil_diameter_m: Option<f64>,
+    /// Welch segment length (frames).
+    #[serde(default = "default_welch")]
+    pub welch_frames: usize,
+}
+
+fn default_welch() -> usize {
+    256
+}
+
 /// A stage's parameters by kind.
 #[derive(Debug, Clone, Serialize)]
 #[serde(tag = "kind", rename_all = "kebab-case")]
@@ -158,6 +173,7 @@ pub enum StageKind {
     Strehl(StrehlParams),
     Stack(StackParams),
     FocusFit(FocusFitParams),
+    Atmosphere(AtmosphereParams),
 }
 
 /// One `[[stage]]` entry.
@@ -300,6 +316,7 @@ impl PipelineConfig {
                 "strehl" => StageKind::Strehl(params.try_into().map_err(bad)?),
                 "stack" => StageKind::Stack(params.try_into().map_err(bad)?),
                 "focus-fit" => StageKind::FocusFit(params.try_into().map_err(bad)?),
+                "atmosphere" => StageKind::Atmosphere(params.try_into().map_err(bad)?),
                 other => {
                     return Err(invalid(
                         &format!("{at}kind"),
@@ -486,6 +503,15 @@ impl PipelineConfig {
                         ));
                     }
                 }
+                StageKind::Atmosphere(p) => {
+                    if p.welch_frames < 8 {
+                        return Err(invalid(
+                            &key("welch_frames"),
+                            &p.welch_frames,
+                            "must be at least 8",
+                        ));
+                    }
+                }
                 StageKind::Photometry(_) | StageKind::Jitter(_) => {}
             }
         }
@@ -540,6 +566,7 @@ pub fn kind_name(k: &StageKind) -> &'static str {
         StageKind::Strehl(_) => "strehl",
         StageKind::Stack(_) => "stack",
         StageKind::FocusFit(_) => "focus-fit",
+        StageKind::Atmosphere(_) => "atmosphere",
     }
 }
 

@@ -236,6 +236,11 @@ pub fn write_all(
     ) {
         crate::products::focus_scan::write(red, p, stage)?;
     }
+    if let Some(StageKind::Atmosphere(p)) =
+        cfg.stage("atmosphere").filter(|s| s.save).map(|s| &s.kind)
+    {
+        crate::products::atmosphere::write(red, p, stage)?;
+    }
     let g = red.prepared.geometry;
     let geometry = serde_json::json!({
         "scale_px_per_lod": g.scale_px_per_lod,

@@ -429,3 +429,71 @@ fn shards_merged_give_the_tables_of_a_single_run() {
         );
     }
 }
+
+#[test]
+fn a_seeing_run_gets_its_atmospheric_statistics() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = dir.path().join("scan");
+    archive("defocus-scan.toml", 20, &arch, |_| {});
+    let text = std::fs::read_to_string(root().join("pipelines/defocus-scan.toml")).unwrap()
+        + "\n[[stage]]\nkind = \"atmosphere\"\nwelch_frames = 16\n";
+    let cfg = PipelineConfig::from_toml(
+        &text,
+        "atm",
+        &root().join("pipelines"),
+        &Overrides::default(),
+    )
+    .unwrap();
+    let out = dir.path().join("reduced");
+    reduce(&cfg, &options(&arch, &out, false)).unwrap();
+    let a: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("atmosphere.json")).unwrap())
+            .unwrap();
+    let c = &a["correlation_sigma_cmws_sigma_s"];
+    let (rho, lo, hi) = (
+        c["rho"].as_f64().unwrap(),
+        c["low"].as_f64().unwrap(),
+        c["high"].as_f64().unwrap(),
+    );
+    assert!(lo < rho && rho < hi && hi <= 1.0 && lo >= -1.0, "{c}");
+    assert_eq!(c["pairs"].as_u64().unwrap(), 180);
+    // the least-squares line passes through the means
+    let (mx, my) = (
+        a["mean_sigma_cmws_rad"].as_f64().unwrap(),
+        a["mean_sigma_s_rad"].as_f64().unwrap(),
+    );
+    let (k, b) = (
+        c["slope"].as_f64().unwrap(),
+        c["intercept"].as_f64().unwrap(),
+    );
+    assert!((b + k * mx - my).abs() < 1e-9, "{c}");
+    // through a focus scan sigma_cMWS hardly moves (measured rho ~ 0): the b = 1.5 design
+    // saturates at ~0.5 rad of defocus while sigma_S follows the defocus; and seeing
+    // dilutes every reading, so the sensor reads less than the true error in its modes
+    assert!(
+        mx < a["truth"]["mean_true_sensed_rad"].as_f64().unwrap(),
+        "{a}"
+    );
+    let share = a["kolmogorov_share_of_sensed_modes"].as_f64().unwrap();
+    assert!((share - 0.81).abs() < 0.01, "{share}");
+    let m = &a["modal_spectrum"];
+    assert!(
+        m["d_over_r0"].as_f64().unwrap() > 0.0 && m["pupil_diameter_m"].as_f64() == Some(0.423)
+    );
+    assert!(a["truth"]["correlation_sigma_cmws_true_sensed"]["rho"]
+        .as_f64()
+        .is_some());
+    for f in [
+        "atmosphere_density.png",
+        "modal_power.png",
+        "temporal_psd.png",
+        "modal_power.parquet",
+        "temporal_psd.parquet",
+    ] {
+        assert!(std::fs::metadata(out.join(f)).unwrap().len() > 500, "{f}");
+    }
+    let psd = read_parquet(&out.join("temporal_psd.parquet")).unwrap();
+    // 16-frame segments: 9 frequencies (0 to Nyquist) per mode, 25 Hz at the top
+    assert_eq!(psd.height(), 6 * 9);
+    assert!((f64s(&psd, "frequency_hz")[8] - 25.0).abs() < 1e-9);
+}

@@ -2,6 +2,7 @@
 //! archives, and the pictures and fits of reductions. Each writes into a staged directory or atomically, never a partial product.
 
 pub mod archive;
+pub mod atmosphere;
 pub mod closed_loop;
 pub mod contrast;
 pub mod design_build;

@@ -3,6 +3,7 @@
 //! error, Strehl, stacking and the focus-scan fit. Everything here is pure computation on
 //! in-memory frames and rows; reading and writing belong to [`crate::pipeline`].
 
+pub mod atmos;
 pub mod detrend;
 pub mod focus;
 pub mod jitter;
