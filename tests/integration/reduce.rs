@@ -221,3 +221,50 @@ fn calibrate_writes_an_empirical_response_that_reduce_can_use() {
     let config = std::fs::read_to_string(out.join("config.json")).unwrap();
     assert!(config.contains("response.json"), "{config}");
 }
+
+#[test]
+fn a_reduction_killed_mid_way_leaves_no_product_and_the_rerun_matches_a_clean_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = dir.path().join("scan");
+    simulate("defocus-scan.toml", "20", &arch);
+    let reduce = |out: &Path| {
+        let mut c = std::process::Command::new(assert_cmd::cargo::cargo_bin("cmws"));
+        c.arg("--no-progress")
+            .arg("reduce")
+            .arg(repo("pipelines/defocus-scan.toml"))
+            .arg("--input")
+            .arg(&arch)
+            .arg("--out")
+            .arg(out);
+        c
+    };
+    let clean = dir.path().join("clean");
+    assert!(reduce(&clean).status().unwrap().success());
+    let out = dir.path().join("killed");
+    let mut child = reduce(&out).spawn().unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    child.kill().unwrap(); // SIGKILL: no chance to clean up
+    let status = child.wait().unwrap();
+    if !status.success() {
+        assert!(!out.exists(), "a killed run must not leave a product");
+    }
+    assert!(reduce(&out).status().unwrap().success());
+    for f in [
+        "frames.parquet",
+        "stacks.parquet",
+        "jitter.parquet",
+        "focus_fit.json",
+    ] {
+        assert_eq!(
+            std::fs::read(clean.join(f)).unwrap(),
+            std::fs::read(out.join(f)).unwrap(),
+            "{f} differs after the rerun"
+        );
+    }
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with('.'))
+        .collect();
+    assert!(leftovers.is_empty(), "staging left behind: {leftovers:?}");
+}
