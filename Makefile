@@ -15,9 +15,9 @@ build:
 	$(CARGO) build --release
 
 ## The main job on the embedded default: generate the default synthetic archives (FITS and
-## MCAP with truth) under reports/demo/archives/, reduce the focus scan and the lab
-## calibration, build every shipped design and write its products, pictures and response
-## curve under reports/demo/.
+## MCAP with truth) under reports/demo/archives/, reduce the focus scan, the broadband seeing
+## run and the lab calibration (with reports), build every shipped design and write its
+## products, pictures and response curve under reports/demo/.
 demo: build
 	@mkdir -p $(DEMO)/archives
 	@for s in $(SCENARIOS); do \
@@ -26,6 +26,9 @@ demo: build
 	$(CMWS) reduce pipelines/defocus-scan.toml --input $(DEMO)/archives/defocus-scan \
 	  --out $(DEMO)/defocus-scan-reduced
 	$(CMWS) report $(DEMO)/defocus-scan-reduced
+	$(CMWS) reduce pipelines/broadband-seeing.toml --input $(DEMO)/archives/broadband-seeing \
+	  --out $(DEMO)/broadband-seeing-reduced
+	$(CMWS) report $(DEMO)/broadband-seeing-reduced
 	$(CMWS) calibrate pipelines/lab-calibration.toml --input $(DEMO)/archives/lab-calibration \
 	  --out $(DEMO)/lab-calibration-reduced
 	@for d in $(DESIGNS); do \
@@ -34,7 +37,7 @@ demo: build
 	  $(CMWS) response-curve data/designs/$$d.toml --mode $$mode --amplitudes -2:2:81 \
 	    --out $(DEMO)/$$d/response_$$mode.csv --plot $(DEMO)/$$d/response_$$mode.png || exit $$?; \
 	done
-	@echo "report: $(DEMO)/defocus-scan-reduced/report.html"
+	@echo "reports: $(DEMO)/defocus-scan-reduced/report.html, $(DEMO)/broadband-seeing-reduced/report.html"
 	@echo "demo products: $(DEMO)/ (also $(DEMO)/hmws-zernike6/psf.png and response_4.png)"
 
 ## Reduce an archive: make reduce ARCHIVE=dir PIPELINE=pipelines/x.toml [OUT=dir] [SHARDS=n]
