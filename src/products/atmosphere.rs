@@ -236,7 +236,12 @@ pub fn write(
             },
         )?;
     }
-    let idx: Vec<f64> = (0..var.len()).map(|k| k as f64).collect();
+    // the Noll index where there is one, else the mode's place in the basis
+    let idx: Vec<f64> = match &noll_modes {
+        Some(m) => m.iter().map(|&j| j as f64).collect(),
+        None => (0..var.len()).map(|k| k as f64).collect(),
+    };
+    let (x_lo, x_hi) = (idx[0] - 0.5, idx[idx.len() - 1] + 0.5);
     let mut series = Vec::new();
     if let Some((model, c, ..)) = &spectrum {
         series.push(Series {
@@ -253,7 +258,7 @@ pub fn write(
         let flat = spectrum.as_ref().map_or(f64::NAN, |s| s.3);
         series.push(Series {
             name: Some("flat".into()),
-            points: vec![(-0.2, flat.log10()), (var.len() as f64 - 0.8, flat.log10())],
+            points: vec![(x_lo + 0.3, flat.log10()), (x_hi - 0.3, flat.log10())],
             color: RGBColor(150, 150, 150),
             width: 1,
             dashed: true,
@@ -283,7 +288,12 @@ pub fn write(
                 sensor.design.name,
                 labels.join(", ")
             ),
-            x_label: "sensed mode (index)".into(),
+            x_label: if noll_modes.is_some() {
+                "Noll j"
+            } else {
+                "sensed mode (index)"
+            }
+            .into(),
             y_label: "log10 variance (rad^2)".into(),
             x_range: (-0.5, var.len() as f64 - 0.5),
             y_range: yr,
