@@ -295,7 +295,7 @@ pub fn write(
             }
             .into(),
             y_label: "log10 variance (rad^2)".into(),
-            x_range: (-0.5, var.len() as f64 - 0.5),
+            x_range: (x_lo, x_hi),
             y_range: yr,
             series,
             markers: vec![marks],
