@@ -9,12 +9,13 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// Every stage kind, in the order a pipeline may list them.
-pub const KINDS: [&str; 8] = [
+pub const KINDS: [&str; 9] = [
     "detrend",
     "register",
     "photometry",
     "jitter",
     "strehl",
+    "spectral",
     "stack",
     "focus-fit",
     "atmosphere",
@@ -150,6 +151,29 @@ pub struct JitterParams {}
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
+pub struct SpectralParams {
+    /// The band binned (nm).
+    #[serde(default = "default_from")]
+    pub from_nm: f64,
+    #[serde(default = "default_to")]
+    pub to_nm: f64,
+    /// Bin width (nm).
+    #[serde(default = "default_bin")]
+    pub bin_nm: f64,
+}
+
+fn default_from() -> f64 {
+    550.0
+}
+fn default_to() -> f64 {
+    900.0
+}
+fn default_bin() -> f64 {
+    20.0
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
 pub struct AtmosphereParams {
     /// For r0 and the seeing (default: the design's pupil or sub-aperture stop).
     pub pupil_diameter_m: Option<f64>,
@@ -171,6 +195,7 @@ pub enum StageKind {
     Photometry(PhotometryParams),
     Jitter(JitterParams),
     Strehl(StrehlParams),
+    Spectral(SpectralParams),
     Stack(StackParams),
     FocusFit(FocusFitParams),
     Atmosphere(AtmosphereParams),
@@ -314,6 +339,7 @@ impl PipelineConfig {
                 "photometry" => StageKind::Photometry(params.try_into().map_err(bad)?),
                 "jitter" => StageKind::Jitter(params.try_into().map_err(bad)?),
                 "strehl" => StageKind::Strehl(params.try_into().map_err(bad)?),
+                "spectral" => StageKind::Spectral(params.try_into().map_err(bad)?),
                 "stack" => StageKind::Stack(params.try_into().map_err(bad)?),
                 "focus-fit" => StageKind::FocusFit(params.try_into().map_err(bad)?),
                 "atmosphere" => StageKind::Atmosphere(params.try_into().map_err(bad)?),
@@ -503,6 +529,15 @@ impl PipelineConfig {
                         ));
                     }
                 }
+                StageKind::Spectral(p) => {
+                    if !(p.bin_nm > 0.0 && p.from_nm > 0.0 && p.to_nm >= p.from_nm + p.bin_nm) {
+                        return Err(invalid(
+                            &key("bin_nm"),
+                            &p.bin_nm,
+                            "needs 0 < from_nm, and to_nm at least one bin above it",
+                        ));
+                    }
+                }
                 StageKind::Atmosphere(p) => {
                     if p.welch_frames < 8 {
                         return Err(invalid(
@@ -564,6 +599,7 @@ pub fn kind_name(k: &StageKind) -> &'static str {
         StageKind::Photometry(_) => "photometry",
         StageKind::Jitter(_) => "jitter",
         StageKind::Strehl(_) => "strehl",
+        StageKind::Spectral(_) => "spectral",
         StageKind::Stack(_) => "stack",
         StageKind::FocusFit(_) => "focus-fit",
         StageKind::Atmosphere(_) => "atmosphere",

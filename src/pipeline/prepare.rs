@@ -9,6 +9,7 @@ use super::PipelineError;
 use crate::design::{Design, Sensor};
 use crate::io::frames::FitsCube;
 use crate::reduce::register::{frame_shift, reference_centroids, solve_geometry, Geometry};
+use crate::reduce::spectral::{bin_centres, SpectralBins};
 use crate::reduce::stacks::{add_shifted, StackBy};
 use crate::reduce::stage::{FrameRecord, Origin, Stage};
 use crate::reduce::stages::{
@@ -285,6 +286,16 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
             StageKind::Jitter(_) => stages.push(Box::new(Jitter {
                 label,
                 model: model.clone(),
+            })),
+            StageKind::Spectral(p) => stages.push(Box::new(SpectralBins {
+                label,
+                model: model.clone(),
+                geometry: Geometry {
+                    scale_px_per_lod: q,
+                    ..geometry
+                },
+                centres_nm: bin_centres(p.from_nm, p.to_nm, p.bin_nm),
+                lambda0_nm: sensor.design.wavelength_nm,
             })),
             StageKind::Strehl(p) => {
                 let k = geometry.scale_px_per_lod;

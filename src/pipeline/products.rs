@@ -236,6 +236,10 @@ pub fn write_all(
     ) {
         crate::products::focus_scan::write(red, p, stage)?;
     }
+    if let Some(StageKind::Spectral(p)) = cfg.stage("spectral").filter(|s| s.save).map(|s| &s.kind)
+    {
+        crate::products::spectral::write(red, p, stage)?;
+    }
     if let Some(StageKind::Atmosphere(p)) =
         cfg.stage("atmosphere").filter(|s| s.save).map(|s| &s.kind)
     {

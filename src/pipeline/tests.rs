@@ -497,3 +497,43 @@ fn a_seeing_run_gets_its_atmospheric_statistics() {
     assert_eq!(psd.height(), 6 * 9);
     assert!((f64s(&psd, "frequency_hz")[8] - 25.0).abs() < 1e-9);
 }
+
+#[test]
+fn the_spectral_stage_bins_the_band_and_its_transmission_peaks_inside_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = dir.path().join("bb");
+    archive("broadband-seeing.toml", 4, &arch, |s| s.turbulence = None);
+    let text = std::fs::read_to_string(root().join("pipelines/broadband-seeing.toml"))
+        .unwrap()
+        .replace(
+            "[[stage]]\nlabel = \"windows\"",
+            "[[stage]]\nkind = \"spectral\"\n\n[[stage]]\nlabel = \"windows\"",
+        );
+    let cfg = PipelineConfig::from_toml(
+        &text,
+        "bb",
+        &root().join("pipelines"),
+        &Overrides::default(),
+    )
+    .unwrap();
+    let out = dir.path().join("reduced");
+    reduce(&cfg, &options(&arch, &out, false)).unwrap();
+    let t = read_parquet(&out.join("spectral.parquet")).unwrap();
+    let (l, tr) = (f64s(&t, "lambda_nm"), f64s(&t, "transmission"));
+    assert_eq!(l.len(), 17, "20 nm bins over 550-900 nm");
+    // the Bessel R curve times the star: the copies' light peaks inside the filter's FWHM
+    // (580-750 nm) and falls off towards both ends
+    let peak = l[tr
+        .iter()
+        .enumerate()
+        .fold(0, |b, (i, v)| if *v > tr[b] { i } else { b })];
+    assert!((580.0..=750.0).contains(&peak), "peak at {peak} nm");
+    assert!(tr[0] < 0.8 && tr[16] < 0.5, "{tr:?}");
+    for f in [
+        "spectral.json",
+        "spectral_modes.png",
+        "spectral_transmission.png",
+    ] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+}

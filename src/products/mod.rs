@@ -12,3 +12,4 @@ pub mod pictures;
 pub mod reduction_plots;
 pub mod report;
 pub mod response_curve;
+pub mod spectral;

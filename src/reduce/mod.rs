@@ -10,6 +10,7 @@ pub mod jitter;
 pub mod photometry;
 pub mod register;
 pub mod seeing;
+pub mod spectral;
 pub mod stacks;
 pub mod stage;
 pub mod stages;

@@ -39,6 +39,8 @@ pub struct FrameRecord {
     pub fluxes: Vec<(f64, f64)>,
     pub metric: Vec<f64>,
     pub coeffs: Vec<f64>,
+    /// `I_k+-` per wavelength bin, `[bin][mode]` (empty unless spectral binning ran).
+    pub spectral: Vec<Vec<(f64, f64)>>,
     /// Per-mode aperture-mask jitter error (empty unless that stage ran).
     pub jitter: Vec<f64>,
     pub strehl: f64,
@@ -62,6 +64,7 @@ impl FrameRecord {
             fluxes: Vec::new(),
             metric: Vec::new(),
             coeffs: Vec::new(),
+            spectral: Vec::new(),
             jitter: Vec::new(),
             strehl: f64::NAN,
             sigma_s: f64::NAN,
