@@ -16,7 +16,7 @@ use crate::reduce::stacks::{Stack, Stacker};
 use crate::reduce::stage::{run_all, FrameRecord, Origin};
 use ndarray::Array2;
 use rayon::prelude::*;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// How to run.
 pub struct RunOptions<'a> {
@@ -235,9 +235,4 @@ fn expected_frames(sources: &[Source]) -> Option<usize> {
         total += r.frames()?;
     }
     Some(total)
-}
-
-/// Whether `path` looks like a finished reduction directory.
-pub fn has_products(path: &Path) -> bool {
-    path.join("manifest.json").is_file()
 }

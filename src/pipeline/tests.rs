@@ -26,6 +26,18 @@ fn pipeline(name: &str) -> PipelineConfig {
     PipelineConfig::from_file(&root().join("pipelines").join(name), &Overrides::default()).unwrap()
 }
 
+/// A shipped pipeline with its text edited (paths stay relative to `pipelines/`).
+fn edited(name: &str, edit: impl FnOnce(String) -> String) -> PipelineConfig {
+    let text = std::fs::read_to_string(root().join("pipelines").join(name)).unwrap();
+    PipelineConfig::from_toml(
+        &edit(text),
+        name,
+        &root().join("pipelines"),
+        &Overrides::default(),
+    )
+    .unwrap()
+}
+
 fn options(input: &Path, out: &Path, force: bool) -> RunOptions<'static> {
     RunOptions {
         inputs: Some(vec![input.to_path_buf()]),
@@ -435,15 +447,9 @@ fn a_seeing_run_gets_its_atmospheric_statistics() {
     let dir = tempfile::tempdir().unwrap();
     let arch = dir.path().join("scan");
     archive("defocus-scan.toml", 20, &arch, |_| {});
-    let text = std::fs::read_to_string(root().join("pipelines/defocus-scan.toml")).unwrap()
-        + "\n[[stage]]\nkind = \"atmosphere\"\nwelch_frames = 16\n";
-    let cfg = PipelineConfig::from_toml(
-        &text,
-        "atm",
-        &root().join("pipelines"),
-        &Overrides::default(),
-    )
-    .unwrap();
+    let cfg = edited("defocus-scan.toml", |t| {
+        t + "\n[[stage]]\nkind = \"atmosphere\"\nwelch_frames = 16\n"
+    });
     let out = dir.path().join("reduced");
     reduce(&cfg, &options(&arch, &out, false)).unwrap();
     let a: serde_json::Value =
@@ -503,19 +509,12 @@ fn the_spectral_stage_bins_the_band_and_its_transmission_peaks_inside_it() {
     let dir = tempfile::tempdir().unwrap();
     let arch = dir.path().join("bb");
     archive("broadband-seeing.toml", 4, &arch, |s| s.turbulence = None);
-    let text = std::fs::read_to_string(root().join("pipelines/broadband-seeing.toml"))
-        .unwrap()
-        .replace(
+    let cfg = edited("broadband-seeing.toml", |t| {
+        t.replace(
             "[[stage]]\nlabel = \"windows\"",
             "[[stage]]\nkind = \"spectral\"\n\n[[stage]]\nlabel = \"windows\"",
-        );
-    let cfg = PipelineConfig::from_toml(
-        &text,
-        "bb",
-        &root().join("pipelines"),
-        &Overrides::default(),
-    )
-    .unwrap();
+        )
+    });
     let out = dir.path().join("reduced");
     reduce(&cfg, &options(&arch, &out, false)).unwrap();
     let t = read_parquet(&out.join("spectral.parquet")).unwrap();
