@@ -173,13 +173,17 @@ fn one_and_two_threads_give_identical_frame_tables() {
             .build()
             .unwrap();
         pool.install(|| reduce(&cfg, &options(&arch, out, true)).unwrap());
-        std::fs::read(out.join("frames.parquet")).unwrap()
+        PRODUCTS.map(|f| std::fs::read(out.join(f)).unwrap())
     };
+    const PRODUCTS: [&str; 3] = ["frames.parquet", "stacks.parquet", "focus_fit.json"];
     let (one, two) = (
         run(1, &dir.path().join("t1")),
         run(2, &dir.path().join("t2")),
     );
-    assert!(one == two, "frames.parquet differs between 1 and 2 threads");
+    // the focus fit's seeing curve averages screens reduced in parallel: summed serially
+    for (f, (a, b)) in PRODUCTS.iter().zip(one.iter().zip(&two)) {
+        assert!(a == b, "{f} differs between 1 and 2 threads");
+    }
 }
 
 #[test]

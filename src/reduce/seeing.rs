@@ -74,11 +74,13 @@ pub fn mean_reading(
     let mut c = vec![0.0; sensor.basis.len()];
     c[k] = a;
     let mode = sensor.modal_phase(&c);
-    let sum: f64 = screens
+    // collected in order and summed serially: a parallel float sum's order (and so its last
+    // bits) would depend on the thread count
+    let readings: Vec<f64> = screens
         .par_iter()
         .map(|s| rm.reconstruct(&sensor.metric(Some(&(s + &mode))))[k])
-        .sum();
-    sum / screens.len() as f64
+        .collect();
+    readings.iter().sum::<f64>() / screens.len() as f64
 }
 
 #[cfg(test)]
