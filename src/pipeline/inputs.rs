@@ -288,50 +288,43 @@ impl Reader {
                     let m = m.map_err(|e| input_err(path, format!("unreadable MCAP: {e}")))?;
                     match m.channel.topic.as_str() {
                         "/camera/image" => {
-                            if let Some((t, image)) = pending.take() {
-                                out.push(RawFrame {
-                                    frame: *next,
-                                    time_s: t as f64 * 1e-9,
-                                    group: None,
-                                    image,
-                                });
-                                *next += 1;
-                            }
+                            emit(pending, None, next, &mut out);
                             *pending = Some((
                                 m.log_time,
                                 decode_raw_image(&m.data).map_err(|e| input_err(path, e))?,
                             ));
                         }
                         "/camera/meta" => {
-                            if let Some((t, image)) = pending.take() {
-                                let group =
-                                    group_key.as_deref().and_then(|k| meta_value(&m.data, k));
-                                out.push(RawFrame {
-                                    frame: *next,
-                                    time_s: t as f64 * 1e-9,
-                                    group,
-                                    image,
-                                });
-                                *next += 1;
-                            }
+                            let group = group_key.as_deref().and_then(|k| meta_value(&m.data, k));
+                            emit(pending, group, next, &mut out);
                         }
                         _ => {}
                     }
                 }
                 if out.len() < n {
-                    if let Some((t, image)) = pending.take() {
-                        out.push(RawFrame {
-                            frame: *next,
-                            time_s: t as f64 * 1e-9,
-                            group: None,
-                            image,
-                        });
-                        *next += 1;
-                    }
+                    emit(pending, None, next, &mut out);
                 }
                 Ok(out)
             }
         }
+    }
+}
+
+/// Moves the frame waiting for its metadata (if any) into `out` as frame `next`.
+fn emit(
+    pending: &mut Option<(u64, Array2<f64>)>,
+    group: Option<f64>,
+    next: &mut usize,
+    out: &mut Vec<RawFrame>,
+) {
+    if let Some((t, image)) = pending.take() {
+        out.push(RawFrame {
+            frame: *next,
+            time_s: t as f64 * 1e-9,
+            group,
+            image,
+        });
+        *next += 1;
     }
 }
 
