@@ -47,6 +47,7 @@ pub enum Optics {
 }
 
 /// A built sensor.
+#[derive(Clone)]
 pub struct Sensor {
     pub design: Design,
     pub grid: PupilGrid,
@@ -122,6 +123,7 @@ impl Sensor {
         let centres: Vec<(f64, f64)> = copies.iter().map(|c| c.position_lod).collect();
         let photometry = Photometry::new(
             &centres,
+            &vec![design.aperture_radius_lod; centres.len()],
             design.aperture_radius_lod,
             design.sampling_px_per_lod,
             |patches| Propagator::new(grid, ap.clone(), patches, band.clone()),
@@ -186,23 +188,39 @@ impl Sensor {
     /// scales as `lambda0 / lambda`; the copies move outward with `lambda / lambda0`, and the
     /// photometric apertures follow them (centres and radius scaled), as apertures placed by
     /// a geometry solved on such frames do.
-    pub fn observed_at(mut self, lambda_nm: f64) -> Self {
+    pub fn observed_at(self, lambda_nm: f64) -> Self {
         let ratio = lambda_nm / self.design.wavelength_nm;
         if (ratio - 1.0).abs() < 1e-12 {
             return self;
         }
-        self.band = Band {
+        let band = Band {
             wavelengths: vec![crate::optics::propagate::Wavelength { ratio, weight: 1.0 }],
         };
-        let centres: Vec<(f64, f64)> = self
-            .copies
-            .iter()
-            .map(|c| (c.position_lod.0 * ratio, c.position_lod.1 * ratio))
-            .collect();
+        self.observed_in_bins(band, &[lambda_nm])
+    }
+
+    /// The sensor observed through `band` with photometric apertures placed where the copies
+    /// of each wavelength in `discs_nm` land (centres and radius scaled by
+    /// `lambda / lambda0`): the bins of a radially dispersed broadband copy, each of which
+    /// also collects the neighbouring wavelengths of the band. The fluxes list the bins one
+    /// after the other, each as the copies do.
+    pub fn observed_in_bins(mut self, band: Band, discs_nm: &[f64]) -> Self {
+        let lambda0 = self.design.wavelength_nm;
+        let (mut centres, mut radii) = (Vec::new(), Vec::new());
+        for &l in discs_nm {
+            let ratio = l / lambda0;
+            for c in &self.copies {
+                centres.push((c.position_lod.0 * ratio, c.position_lod.1 * ratio));
+                radii.push(self.design.aperture_radius_lod * ratio);
+            }
+        }
+        let zeroth = self.design.aperture_radius_lod * discs_nm[0] / lambda0;
+        self.band = band;
         let (grid, ap, band) = (self.grid, self.aperture.clone(), self.band.clone());
         self.photometry = Photometry::new(
             &centres,
-            self.design.aperture_radius_lod * ratio,
+            &radii,
+            zeroth,
             self.design.sampling_px_per_lod,
             |patches| Propagator::new(grid, ap, patches, band),
         );

@@ -12,6 +12,7 @@ use ndarray::{s, Array2};
 use num_complex::Complex64;
 use std::f64::consts::TAU;
 
+#[derive(Clone)]
 struct PatchPlan {
     col_offset: usize,
     /// `ny x N`: rows of the patch against pupil rows.
@@ -19,6 +20,7 @@ struct PatchPlan {
 }
 
 /// A cached matrix-Fourier-transform plan.
+#[derive(Clone)]
 pub struct Mft {
     grids: Vec<FocalGrid>,
     /// `N x Nu`: pupil columns against the union of patch columns.

@@ -56,6 +56,7 @@ pub struct PupilPhase<'a> {
 
 /// Propagates pupils on one grid and aperture to fixed focal patches in a fixed band, with
 /// one cached MFT plan per wavelength.
+#[derive(Clone)]
 pub struct Propagator {
     grid: PupilGrid,
     amplitude: Array2<f64>,

@@ -160,6 +160,17 @@ pub struct SpectralParams {
     /// Bin width (nm).
     #[serde(default = "default_bin")]
     pub bin_nm: f64,
+    /// The bins' model seen through `"measured"` seeing (the frames' RMS Marechal error), a
+    /// residual RMS in rad, or `"none"` (diffraction-limited).
+    #[serde(default = "default_seeing")]
+    pub seeing: String,
+    /// Phase screens of the bins' seeing model.
+    #[serde(default = "default_spectral_screens")]
+    pub screens: usize,
+}
+
+fn default_spectral_screens() -> usize {
+    16
 }
 
 fn default_from() -> f64 {
@@ -425,6 +436,29 @@ impl PipelineConfig {
         Ok(cfg)
     }
 
+    /// What a seeing model's `seeing` and `screens` may be.
+    fn check_seeing(
+        seeing: &str,
+        screens: usize,
+        key: &dyn Fn(&str) -> String,
+        invalid: &dyn Fn(&str, &dyn std::fmt::Display, &str) -> PipelineError,
+    ) -> Result<(), PipelineError> {
+        let number = seeing
+            .parse::<f64>()
+            .is_ok_and(|v| v.is_finite() && v >= 0.0);
+        if !number && !["measured", "none"].contains(&seeing) {
+            return Err(invalid(
+                &key("seeing"),
+                &seeing,
+                "must be measured, none or a residual RMS in rad",
+            ));
+        }
+        if screens == 0 {
+            return Err(invalid(&key("screens"), &0, "must be at least 1"));
+        }
+        Ok(())
+    }
+
     fn check(
         &self,
         invalid: &dyn Fn(&str, &dyn std::fmt::Display, &str) -> PipelineError,
@@ -507,20 +541,7 @@ impl PipelineConfig {
                     }
                 },
                 StageKind::FocusFit(p) => {
-                    let number = p
-                        .seeing
-                        .parse::<f64>()
-                        .is_ok_and(|v| v.is_finite() && v >= 0.0);
-                    if !number && !["measured", "none"].contains(&p.seeing.as_str()) {
-                        return Err(invalid(
-                            &key("seeing"),
-                            &p.seeing,
-                            "must be measured, none or a residual RMS in rad",
-                        ));
-                    }
-                    if p.screens == 0 {
-                        return Err(invalid(&key("screens"), &0, "must be at least 1"));
-                    }
+                    Self::check_seeing(&p.seeing, p.screens, &key, invalid)?;
                     if !(p.reach_rad.is_finite() && p.reach_rad > 0.1) {
                         return Err(invalid(
                             &key("reach_rad"),
@@ -530,6 +551,7 @@ impl PipelineConfig {
                     }
                 }
                 StageKind::Spectral(p) => {
+                    Self::check_seeing(&p.seeing, p.screens, &key, invalid)?;
                     if !(p.bin_nm > 0.0 && p.from_nm > 0.0 && p.to_nm >= p.from_nm + p.bin_nm) {
                         return Err(invalid(
                             &key("bin_nm"),

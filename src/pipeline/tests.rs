@@ -508,30 +508,67 @@ fn a_seeing_run_gets_its_atmospheric_statistics() {
     assert!((f64s(&psd, "frequency_hz")[8] - 25.0).abs() < 1e-9);
 }
 
+/// The shipped broadband pipeline on `arch`; the spectrum JSON.
+fn spectral_run(arch: &Path, out: &Path) -> serde_json::Value {
+    reduce(
+        &pipeline("broadband-seeing.toml"),
+        &options(arch, out, false),
+    )
+    .unwrap();
+    serde_json::from_str(&std::fs::read_to_string(out.join("spectral.json")).unwrap()).unwrap()
+}
+
+/// `W_4` (nm) of the scenario's static 0.3 rad of defocus at lambda0 = 633 nm.
+const STATIC_W4_NM: f64 = 0.3 * 633.0 / std::f64::consts::TAU;
+
 #[test]
-fn the_spectral_stage_bins_the_band_and_its_transmission_peaks_inside_it() {
+fn the_spectral_fit_recovers_the_static_defocus_in_nanometres_and_the_filter_curve() {
     let dir = tempfile::tempdir().unwrap();
     let arch = dir.path().join("bb");
-    archive("broadband-seeing.toml", 4, &arch, |s| s.turbulence = None);
-    let cfg = edited("broadband-seeing.toml", |t| {
-        t.replace(
-            "[[stage]]\nlabel = \"windows\"",
-            "[[stage]]\nkind = \"spectral\"\n\n[[stage]]\nlabel = \"windows\"",
-        )
-    });
+    archive("broadband-seeing.toml", 40, &arch, |s| s.turbulence = None);
     let out = dir.path().join("reduced");
-    reduce(&cfg, &options(&arch, &out, false)).unwrap();
+    let json = spectral_run(&arch, &out);
     let t = read_parquet(&out.join("spectral.parquet")).unwrap();
     let (l, tr) = (f64s(&t, "lambda_nm"), f64s(&t, "transmission"));
     assert_eq!(l.len(), 17, "20 nm bins over 550-900 nm");
-    // the Bessel R curve times the star: the copies' light peaks inside the filter's FWHM
-    // (580-750 nm) and falls off towards both ends
-    let peak = l[tr
+    // T(lambda), deconvolved, follows the scenario's Bessel R curve: the bins reach +-70 nm,
+    // so the 550-580 nm edge (0 to 0.91 in 30 nm) is smoothed; 0.1 RMS allows that
+    let rms = (l
         .iter()
-        .enumerate()
-        .fold(0, |b, (i, v)| if *v > tr[b] { i } else { b })];
-    assert!((580.0..=750.0).contains(&peak), "peak at {peak} nm");
-    assert!(tr[0] < 0.8 && tr[16] < 0.5, "{tr:?}");
+        .zip(&tr)
+        .map(|(l, t)| (t - crate::sim::scenario::bessel_r(*l)).powi(2))
+        .sum::<f64>()
+        / l.len() as f64)
+        .sqrt();
+    assert!(rms < 0.1, "T {tr:?}: {rms} RMS from Bessel R");
+    // W_4 within 10 % of the truth (the issue's bound; measured 4.8 % high)
+    let w4 = json["w_nm"][0]["w_nm"].as_f64().unwrap();
+    assert!((w4 / STATIC_W4_NM - 1.0).abs() < 0.1, "W_4 {w4} nm");
+    // every fitted bin's own a_4 follows 2 pi W / lambda: within 0.04 rad (the 5 % model
+    // bias seen at mid-band plus 40 frames' photon noise), and the log-log slope, bins
+    // weighted by T as in the fit (a bin's own light goes as T), is -1
+    let a4 = f64s(&t, "a_4");
+    let pts: Vec<(f64, f64, f64)> = l
+        .iter()
+        .zip(&a4)
+        .zip(&tr)
+        .filter(|((_, a), _)| a.is_finite())
+        .map(|((l, a), t)| (*l, *a, *t))
+        .collect();
+    assert!(pts.len() >= 10, "{pts:?}");
+    for (l, a, _) in &pts {
+        let truth = 0.3 * 633.0 / l;
+        assert!((a - truth).abs() < 0.04, "a_4({l}) = {a}, truth {truth}");
+    }
+    let n: f64 = pts.iter().map(|p| p.2).sum();
+    let (mx, my) = pts.iter().fold((0.0, 0.0), |(x, y), (l, a, t)| {
+        (x + t * l.ln() / n, y + t * a.ln() / n)
+    });
+    let (sxy, sxx) = pts.iter().fold((0.0, 0.0), |(sxy, sxx), (l, a, t)| {
+        let dx = l.ln() - mx;
+        (sxy + t * dx * (a.ln() - my), sxx + t * dx * dx)
+    });
+    assert!((sxy / sxx + 1.0).abs() < 0.15, "slope {}", sxy / sxx);
     for f in [
         "spectral.json",
         "spectral_modes.png",
@@ -539,4 +576,22 @@ fn the_spectral_stage_bins_the_band_and_its_transmission_peaks_inside_it() {
     ] {
         assert!(out.join(f).exists(), "{f}");
     }
+}
+
+#[test]
+fn under_seeing_the_spectral_fit_still_recovers_the_static_defocus() {
+    // the shipped scenario's 1.2" seeing: 200 frames (4 s, 32 m of frozen flow) average
+    // the atmosphere's own defocus down to ~0.01 rad; the bins' model is seen through
+    // Kolmogorov screens of the frames' Marechal error
+    let dir = tempfile::tempdir().unwrap();
+    let arch = dir.path().join("bb");
+    archive("broadband-seeing.toml", 200, &arch, |_| {});
+    let json = spectral_run(&arch, &dir.path().join("reduced"));
+    assert!(
+        json["seeing_rad"].as_f64().unwrap() > 0.5,
+        "{}",
+        json["seeing_rad"]
+    );
+    let w4 = json["w_nm"][0]["w_nm"].as_f64().unwrap();
+    assert!((w4 / STATIC_W4_NM - 1.0).abs() < 0.1, "W_4 {w4} nm");
 }

@@ -10,14 +10,31 @@ use crate::pipeline::config::SpectralParams;
 use crate::pipeline::runner::Reduction;
 use crate::pipeline::PipelineError;
 use crate::reduce::spectral::{bin_centres, spectrum};
+use crate::reduce::stage::FrameRecord;
 use crate::report::plots::{line_plot, LinePlot, Markers, Series};
 use plotters::style::RGBColor;
+
+/// RMS of the accepted frames' Marechal error (rad), if the Strehl stage ran.
+fn rms_marechal(frames: &[&FrameRecord]) -> Option<f64> {
+    let v: Vec<f64> = frames
+        .iter()
+        .filter(|f| f.rejection.is_none() && f.sigma_s.is_finite())
+        .map(|f| f.sigma_s * f.sigma_s)
+        .collect();
+    (!v.is_empty()).then(|| (v.iter().sum::<f64>() / v.len() as f64).sqrt())
+}
 
 pub fn write(red: &Reduction, p: &SpectralParams, stage: &StagedDir) -> Result<(), PipelineError> {
     let model = &red.prepared.model;
     let centres = bin_centres(p.from_nm, p.to_nm, p.bin_nm);
     let frames: Vec<_> = red.rows.iter().collect();
-    let Some(s) = spectrum(&frames, model, &centres) else {
+    let seeing = match p.seeing.as_str() {
+        "none" => None,
+        "measured" => rms_marechal(&frames),
+        v => v.parse::<f64>().ok(),
+    }
+    .map(|sigma| (sigma, p.screens));
+    let Some(s) = spectrum(&frames, model, &centres, seeing) else {
         return Ok(());
     };
     let labels = model
@@ -35,6 +52,7 @@ pub fn write(red: &Reduction, p: &SpectralParams, stage: &StagedDir) -> Result<(
         .collect();
     let mut t = Table::new()
         .f64("lambda_nm", s.centres_nm.clone())
+        .f64("bin_flux", s.bin_flux.clone())
         .f64("transmission", s.transmission.clone());
     for (k, id) in ids.iter().enumerate() {
         t = t.f64(&format!("a_{id}"), s.a.iter().map(|b| b[k]).collect());
@@ -44,7 +62,8 @@ pub fn write(red: &Reduction, p: &SpectralParams, stage: &StagedDir) -> Result<(
     let json = serde_json::json!({
         "bin_nm": p.bin_nm,
         "lambda0_nm": lambda0,
-        "fit": "a_k(lambda) = 2 pi W_k / lambda over the bins holding over 5 % of the peak flux",
+        "fit": "static OPD W_k (a_k(lambda) = 2 pi W_k / lambda) fitted to every bin's metric through the bins' forward model under the deconvolved transmission, bins weighted by their transmission, those under 5 % of its peak left out",
+        "seeing_rad": s.seeing_rad,
         "w_nm": ids.iter().zip(&s.w_nm).map(|(id, (w, e))| serde_json::json!({"mode": id, "w_nm": w, "error_nm": e})).collect::<Vec<_>>(),
         "spectrum": s,
     });
@@ -114,26 +133,37 @@ pub fn write(red: &Reduction, p: &SpectralParams, stage: &StagedDir) -> Result<(
             markers,
         },
     )?;
+    let curve = |v: &[f64]| -> Vec<(f64, f64)> {
+        s.centres_nm
+            .iter()
+            .copied()
+            .zip(v.iter().copied())
+            .collect()
+    };
     line_plot(
         &stage.path("spectral_transmission.png"),
         &LinePlot {
-            title: "relative spectral transmission T(lambda) (copies' flux per bin)".into(),
+            title: "relative spectral transmission T(lambda)".into(),
             x_label: "wavelength (nm)".into(),
             y_label: "T (peak = 1)".into(),
             x_range: (x0, x1),
             y_range: (0.0, 1.05),
-            series: vec![Series {
-                name: None,
-                points: s
-                    .centres_nm
-                    .iter()
-                    .copied()
-                    .zip(s.transmission.iter().copied())
-                    .collect(),
-                color: RGBColor(30, 30, 30),
-                width: 2,
-                dashed: false,
-            }],
+            series: vec![
+                Series {
+                    name: Some("T: photon weight, deconvolved".into()),
+                    points: curve(&s.transmission),
+                    color: RGBColor(30, 30, 30),
+                    width: 2,
+                    dashed: false,
+                },
+                Series {
+                    name: Some("copies' flux per bin".into()),
+                    points: curve(&s.bin_flux),
+                    color: RGBColor(120, 120, 120),
+                    width: 1,
+                    dashed: true,
+                },
+            ],
             markers: Vec::new(),
         },
     )?;

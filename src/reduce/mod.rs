@@ -11,6 +11,7 @@ pub mod photometry;
 pub mod register;
 pub mod seeing;
 pub mod spectral;
+pub mod spectral_model;
 pub mod stacks;
 pub mod stage;
 pub mod stages;

@@ -1,13 +1,16 @@
 //! Broadband radial spectral binning (paper Sec. 4.3, PHYSICS.md Sec. 8). In broadband light
 //! every copy is a radial spectrum: the light of wavelength `lambda` lands at
 //! `u_k lambda / lambda0` with a core of `1.22 lambda / D`. For each wavelength bin the
-//! photometric discs follow it there, so one frame gives `I_k+-(lambda)` per bin. The bias is
-//! geometric (achromatic) and the disc scales with the core, so the design's response at
-//! lambda0 turns a bin's metric into `a_k(lambda)` in radians at that wavelength; a physical
-//! wavefront error of `W_k` nm reads `a_k(lambda) = 2 pi W_k / lambda`.
+//! photometric discs follow it there, so one frame gives `I_k+-(lambda)` per bin. A disc also
+//! collects the neighbouring wavelengths, so the bins are read through their forward model
+//! ([`super::spectral_model`]) under the measured spectrum: `a_k(lambda)` in radians at the
+//! bin's wavelength. A physical wavefront error of `W_k` nm reads `a_k(lambda) = 2 pi W_k /
+//! lambda`.
 
 use super::photometry::{copy_discs, disc_fluxes, metric};
 use super::register::Geometry;
+use super::seeing::screens;
+use super::spectral_model::{spectral_weights, BandModel};
 use super::stage::{FrameRecord, Rejection, Stage};
 use super::stages::Model;
 use std::sync::Arc;
@@ -60,16 +63,43 @@ impl Stage for SpectralBins {
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Spectrum {
     pub centres_nm: Vec<f64>,
-    /// Relative transmission: the copies' summed flux per bin over its largest value.
+    /// The copies' summed flux per bin over its largest value.
+    pub bin_flux: Vec<f64>,
+    /// Relative transmission (photon weight) at the bin centres: `bin_flux` deconvolved
+    /// with the bins' spread of monochromatic light, peak 1.
     pub transmission: Vec<f64>,
-    /// `a[bin][mode]`, radians RMS at the bin's wavelength.
+    /// `a[bin][mode]`, radians RMS at the bin's wavelength (NaN in bins where the transmission is
+    /// under 5 % of its peak, or where the fit fails).
     pub a: Vec<Vec<f64>>,
-    /// Per mode, `W_k` (nm) of the fit `a_k(lambda) = 2 pi W_k / lambda` and its 1-sigma error.
+    /// The turbulent residual (rad RMS at lambda0) the bins' model was seen through.
+    pub seeing_rad: Option<f64>,
+    /// Per mode, `W_k` (nm) of the fit `a_k(lambda) = 2 pi W_k / lambda` to every lit bin's
+    /// metric, and its 1-sigma error.
     pub w_nm: Vec<(f64, f64)>,
 }
 
-/// Sums the bins of `frames` (accepted ones) and reconstructs every bin.
-pub fn spectrum(frames: &[&FrameRecord], model: &Model, centres_nm: &[f64]) -> Option<Spectrum> {
+/// Bins where the band's transmission is under this fraction of its peak are not fitted.
+const MIN_TRANSMISSION: f64 = 0.05;
+
+/// The seeing ensemble's seed: fixed, so the same frames give the same spectrum.
+const SEEING_SEED: u64 = 0x5eed_b1b5;
+/// Turbulence below this (rad RMS) is left out of the bins' model: it moves a bin's metric
+/// by about sigma^2 / 10, under the photon noise of a night.
+const MIN_SEEING_RAD: f64 = 0.1;
+/// Passes refining the turbulent share of the Marechal error, and the change (rad) at which
+/// it has settled: a 0.02 rad change moves the fitted W by well under a per cent.
+const SEEING_PASSES: usize = 3;
+const SEEING_SETTLED_RAD: f64 = 0.02;
+
+/// Sums the bins of `frames` (accepted ones) and reconstructs every bin, through a model
+/// seen through `seeing = (the frames' Marechal error, rad RMS at lambda0; screens)`, less
+/// the fitted static part (`None`: diffraction-limited).
+pub fn spectrum(
+    frames: &[&FrameRecord],
+    model: &Model,
+    centres_nm: &[f64],
+    seeing: Option<(f64, usize)>,
+) -> Option<Spectrum> {
     let nb = centres_nm.len();
     let nm = model.sensor.basis.len();
     let mut sum = vec![vec![(0.0, 0.0); nm]; nb];
@@ -94,27 +124,57 @@ pub fn spectrum(frames: &[&FrameRecord], model: &Model, centres_nm: &[f64]) -> O
         .map(|b| b.iter().map(|(p, q)| p + q).sum())
         .collect();
     let peak = flux.iter().copied().fold(f64::MIN, f64::max);
-    let a: Vec<Vec<f64>> = sum
-        .iter()
-        .map(|b| model.rm.reconstruct(&metric(b)))
-        .collect();
-    let w_nm = (0..nm)
-        .map(|k| {
-            // least squares of a = W x with x = 2 pi / lambda, over bins with light
-            let pts: Vec<(f64, f64)> = (0..nb)
-                .filter(|&b| flux[b] > 0.05 * peak && a[b][k].is_finite())
-                .map(|b| (2.0 * std::f64::consts::PI / centres_nm[b], a[b][k]))
-                .collect();
-            let sxx: f64 = pts.iter().map(|p| p.0 * p.0).sum();
-            let w = pts.iter().map(|p| p.0 * p.1).sum::<f64>() / sxx;
-            let rss: f64 = pts.iter().map(|p| (p.1 - w * p.0).powi(2)).sum();
-            let err = (rss / (pts.len().max(2) - 1) as f64 / sxx).sqrt();
-            (w, err)
-        })
-        .collect();
+    let measured: Vec<f64> = sum.iter().flat_map(|b| metric(b)).collect();
+    let fit_under = |sigma: f64| {
+        let screens = match seeing {
+            Some((_, count)) if sigma > 0.0 => screens(&model.sensor, sigma, count, SEEING_SEED),
+            _ => Vec::new(),
+        };
+        let transmission = spectral_weights(&model.sensor, centres_nm, &flux, &screens);
+        let band = BandModel::new(&model.sensor, centres_nm, &transmission, &screens);
+        // bins weighted by their own wavelength's light; a bin where the band is under 5 %
+        // of its peak holds mostly its neighbours' light and is left out
+        let weight: Vec<f64> = transmission
+            .iter()
+            .map(|t| if *t > MIN_TRANSMISSION { *t } else { 0.0 })
+            .collect();
+        let fit = band.fit(&measured, &weight);
+        (transmission, fit)
+    };
+    // The frames' Marechal error counts the static aberration too: the screens carry the
+    // rest, sigma_turb^2 = sigma_S^2 - |c|^2 with `c` the fitted static OPD, refined until it
+    // settles.
+    let mut turbulence = 0.0;
+    let (mut transmission, mut fit) = fit_under(0.0);
+    if let Some((sigma, _)) = seeing {
+        for _ in 0..SEEING_PASSES {
+            let static_sq: f64 = fit
+                .as_ref()
+                .map_or(0.0, |f| f.c.iter().map(|c| c * c).sum());
+            let next = (sigma * sigma - static_sq).max(0.0).sqrt();
+            if next < MIN_SEEING_RAD || (next - turbulence).abs() < SEEING_SETTLED_RAD {
+                break;
+            }
+            turbulence = next;
+            (transmission, fit) = fit_under(turbulence);
+        }
+    }
+    let to_nm = model.sensor.design.wavelength_nm / (2.0 * std::f64::consts::PI);
+    let (a, w_nm) = match fit {
+        Some(f) => (
+            f.a,
+            f.c.iter()
+                .zip(&f.error)
+                .map(|(c, e)| (c * to_nm, e * to_nm))
+                .collect(),
+        ),
+        None => (vec![vec![f64::NAN; nm]; nb], vec![(f64::NAN, f64::NAN); nm]),
+    };
     Some(Spectrum {
         centres_nm: centres_nm.to_vec(),
-        transmission: flux.iter().map(|f| f / peak).collect(),
+        bin_flux: flux.iter().map(|f| f / peak).collect(),
+        transmission,
+        seeing_rad: (turbulence > 0.0).then_some(turbulence),
         a,
         w_nm,
     })

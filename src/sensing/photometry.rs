@@ -24,6 +24,7 @@ pub struct Fluxes {
 
 /// Photometric apertures at fixed focal positions, with a propagator that evaluates only
 /// their neighbourhoods.
+#[derive(Clone)]
 pub struct Photometry {
     propagator: Propagator,
     weights: Vec<Array2<f64>>,
@@ -32,25 +33,32 @@ pub struct Photometry {
 }
 
 impl Photometry {
-    /// `centres` lists `[mode 0 +, mode 0 -, mode 1 +, ...]`; the zeroth order is added last.
-    /// `make` builds the propagator for the given patches.
+    /// `centres` lists `[mode 0 +, mode 0 -, mode 1 +, ...]` with one disc radius each
+    /// (`radii_lod`); the zeroth order is added last with `zeroth_radius_lod`. `make` builds
+    /// the propagator for the given patches.
     pub fn new(
         centres: &[(f64, f64)],
-        radius_lod: f64,
+        radii_lod: &[f64],
+        zeroth_radius_lod: f64,
         q: f64,
         make: impl FnOnce(&[FocalGrid]) -> Propagator,
     ) -> Self {
         assert!(centres.len() % 2 == 0, "copies come in +/- pairs");
-        let mut all: Vec<(f64, f64)> = centres.to_vec();
-        all.push((0.0, 0.0));
+        assert_eq!(centres.len(), radii_lod.len(), "one radius per disc");
+        let mut all: Vec<((f64, f64), f64)> = centres
+            .iter()
+            .copied()
+            .zip(radii_lod.iter().copied())
+            .collect();
+        all.push(((0.0, 0.0), zeroth_radius_lod));
         let patches: Vec<FocalGrid> = all
             .iter()
-            .map(|&c| FocalGrid::patch(q, c, radius_lod))
+            .map(|&(c, r)| FocalGrid::patch(q, c, r))
             .collect();
         let weights = patches
             .iter()
             .zip(&all)
-            .map(|(g, &c)| g.disc_weights(c, radius_lod, DISC_SUBSAMPLING) * g.pixel_area())
+            .map(|(g, &(c, r))| g.disc_weights(c, r, DISC_SUBSAMPLING) * g.pixel_area())
             .collect();
         let axis = patches[centres.len()]
             .index_of(0.0, 0.0)
