@@ -191,6 +191,13 @@ pub struct AtmosphereParams {
     /// Welch segment length (frames).
     #[serde(default = "default_welch")]
     pub welch_frames: usize,
+    /// Kolmogorov screens of the sensor-modelled spectrum the D/r0 fit goes through.
+    #[serde(default = "default_atmosphere_screens")]
+    pub screens: usize,
+}
+
+fn default_atmosphere_screens() -> usize {
+    48
 }
 
 fn default_welch() -> usize {
@@ -561,6 +568,9 @@ impl PipelineConfig {
                     }
                 }
                 StageKind::Atmosphere(p) => {
+                    if p.screens < 4 {
+                        return Err(invalid(&key("screens"), &p.screens, "must be at least 4"));
+                    }
                     if p.welch_frames < 8 {
                         return Err(invalid(
                             &key("welch_frames"),

@@ -28,6 +28,9 @@ pub struct Prepared {
     pub stages: Vec<Box<dyn Stage>>,
     pub stack_by: Option<StackBy>,
     pub geometry: Geometry,
+    /// The nominal pixel scale (pixels per lambda0/D, from SAMPLING or the register stage):
+    /// the solved scale over it is `lambda_eff / lambda0`.
+    pub nominal_scale_px_per_lod: f64,
     /// Frame size `(rows, columns)`.
     pub dims: (usize, usize),
     pub infos: Vec<SourceInfo>,
@@ -321,6 +324,7 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
         stages,
         stack_by,
         geometry,
+        nominal_scale_px_per_lod: q,
         dims,
         infos,
         night_start_s: if night_start_s.is_finite() {

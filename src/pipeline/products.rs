@@ -236,14 +236,14 @@ pub fn write_all(
     ) {
         crate::products::focus_scan::write(red, p, stage)?;
     }
-    if let Some(StageKind::Spectral(p)) = cfg.stage("spectral").filter(|s| s.save).map(|s| &s.kind)
-    {
-        crate::products::spectral::write(red, p, stage)?;
-    }
+    let spectrum = match cfg.stage("spectral").filter(|s| s.save).map(|s| &s.kind) {
+        Some(StageKind::Spectral(p)) => crate::products::spectral::write(red, p, stage)?,
+        _ => None,
+    };
     if let Some(StageKind::Atmosphere(p)) =
         cfg.stage("atmosphere").filter(|s| s.save).map(|s| &s.kind)
     {
-        crate::products::atmosphere::write(red, p, stage)?;
+        crate::products::atmosphere::write(red, p, spectrum.as_ref(), stage)?;
     }
     let g = red.prepared.geometry;
     let geometry = serde_json::json!({

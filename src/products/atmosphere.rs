@@ -5,14 +5,18 @@
 //! errors), `modal_power.parquet`, `temporal_psd.parquet`, and their pictures.
 
 use super::focus_scan::PALETTE;
+use crate::design::Sensor;
 use crate::io::atomic::{self, StagedDir};
 use crate::io::table::{read_parquet, write_parquet, Table};
 use crate::optics::aperture::Telescope;
 use crate::optics::modes::ModeId;
+use crate::optics::propagate::{Band, Wavelength};
 use crate::pipeline::config::AtmosphereParams;
 use crate::pipeline::runner::Reduction;
 use crate::pipeline::PipelineError;
 use crate::reduce::atmos::{correlation, noll_variances, sensed_share, spectrum_scale, welch};
+use crate::reduce::sensed_kolmogorov::SensedKolmogorov;
+use crate::reduce::spectral::Spectrum;
 use crate::report::colormap::Colormap;
 use crate::report::plots::{image_map, line_plot, ImageMap, LinePlot, Markers, Series};
 use ndarray::Array2;
@@ -56,9 +60,52 @@ fn truth(red: &Reduction, labels: &[String]) -> Option<HashMap<(String, i64), (f
     Some(out)
 }
 
+/// The design's sensor as the frames saw it: through the spectral stage's band (or at the
+/// effective wavelength alone), with the discs where the solved geometry put them.
+fn observed_sensor(red: &Reduction, spectrum: Option<&Spectrum>) -> Sensor {
+    let sensor = red.prepared.sensor.as_ref().clone();
+    let lambda0 = sensor.design.wavelength_nm;
+    let lambda_eff =
+        lambda0 * red.prepared.geometry.scale_px_per_lod / red.prepared.nominal_scale_px_per_lod;
+    match spectrum {
+        Some(s) => {
+            let band = Band {
+                wavelengths: s
+                    .centres_nm
+                    .iter()
+                    .zip(&s.transmission)
+                    .filter(|(_, t)| **t > 1e-4)
+                    .map(|(l, t)| Wavelength {
+                        ratio: l / lambda0,
+                        weight: *t,
+                    })
+                    .collect(),
+            };
+            sensor.observed_in_bins(band, &[lambda_eff])
+        }
+        None => sensor.observed_at(lambda_eff),
+    }
+}
+
+/// The static aberration under the turbulence (rad RMS at lambda0 per sensed mode): the
+/// spectral fit's where there is one, else the frames' mean readings.
+fn static_coefficients(spectrum: Option<&Spectrum>, means: &[f64], lambda0: f64) -> Vec<f64> {
+    let from_w = spectrum.map(|s| {
+        s.w_nm
+            .iter()
+            .map(|(w, _)| w * std::f64::consts::TAU / lambda0)
+            .collect::<Vec<f64>>()
+    });
+    match from_w {
+        Some(c) if c.len() == means.len() && c.iter().all(|v| v.is_finite()) => c,
+        _ => means.to_vec(),
+    }
+}
+
 pub fn write(
     red: &Reduction,
     p: &AtmosphereParams,
+    spectrum: Option<&Spectrum>,
     stage: &StagedDir,
 ) -> Result<(), PipelineError> {
     let sensor = &red.prepared.sensor;
@@ -96,20 +143,36 @@ pub fn write(
         .collect();
     let lambda_nm = red.prepared.sensor.design.wavelength_nm;
     let diameter = pupil_diameter(red, p);
+    // D/r0 through the sensor: Noll's Kolmogorov spectrum as the reduction reads it
+    let means: Vec<f64> = (0..ids.len())
+        .map(|k| mean(&used.iter().map(|r| r.coeffs[k]).collect::<Vec<_>>()))
+        .collect();
+    let sensed = match &noll_modes {
+        Some(_) if used.len() > 2 => {
+            let observed = observed_sensor(red, spectrum);
+            let statics = static_coefficients(spectrum, &means, lambda_nm);
+            SensedKolmogorov::new(&observed, &red.prepared.model.rm, &statics, p.screens)
+                .fit(&var)
+                .map(|f| (f, statics))
+        }
+        _ => None,
+    };
+    // r0 scales as lambda^(6/5); seeing = 0.98 lambda / r0 at 500 nm
+    let r0_and_seeing = |d_over_r0: f64| {
+        let r0 = diameter.map(|d| d / d_over_r0);
+        let seeing = r0.map(|r| {
+            let r500 = r * (500.0 / lambda_nm).powf(1.2);
+            0.98 * 500e-9 / r500 * 206_264.806
+        });
+        (r0, seeing)
+    };
     let spectrum = noll_modes.as_ref().map(|modes| {
         let model = noll_variances(modes);
         let (c, log_rms) = spectrum_scale(&var, &model);
         let flat = var.iter().sum::<f64>() / var.len() as f64;
         let flat_log_rms =
             (var.iter().map(|v| (v / flat).ln().powi(2)).sum::<f64>() / var.len() as f64).sqrt();
-        let d_over_r0 = c.max(0.0).powf(0.6);
-        let r0 = diameter.map(|d| d / d_over_r0);
-        // r0 scales as lambda^(6/5); seeing = 0.98 lambda / r0 at 500 nm
-        let seeing = r0.map(|r| {
-            let r500 = r * (500.0 / lambda_nm).powf(1.2);
-            0.98 * 500e-9 / r500 * 206_264.806
-        });
-        (model, c, log_rms, flat, flat_log_rms, d_over_r0, r0, seeing)
+        (model, c, log_rms, flat, flat_log_rms)
     });
     let truth = truth(red, &labels);
     let (true_sensed, true_resid): (Vec<f64>, Vec<f64>) = match &truth {
@@ -133,12 +196,26 @@ pub fn write(
         "ratio_of_means": mean(&wfs) / mean(&s),
         "kolmogorov_share_of_sensed_modes": noll_modes.as_ref().map(|m| sensed_share(m)),
         "kolmogorov_share_definition": "sqrt(sum over the sensed Noll modes of Noll_j / Delta_3): the fraction of the tip-tilt-removed Kolmogorov RMS a perfect sensor of these modes reads",
-        "modal_spectrum": spectrum.as_ref().map(|(_, c, lr, flat, flr, dr, r0, seeing)| serde_json::json!({
-            "d_over_r0_5_3": c, "d_over_r0": dr, "log_rms_residual": lr,
-            "flat_variance_rad2": flat, "flat_log_rms_residual": flr,
-            "pupil_diameter_m": diameter, "r0_m_at_lambda0": r0, "seeing_arcsec_500nm": seeing,
-            "lambda0_nm": lambda_nm,
-        })),
+        "modal_spectrum": spectrum.as_ref().map(|(_, c, lr, flat, flr)| {
+            let linear = c.max(0.0).powf(0.6);
+            let (r0, seeing) = sensed.as_ref().map_or((None, None), |(f, _)| r0_and_seeing(f.d_over_r0));
+            serde_json::json!({
+                "d_over_r0": sensed.as_ref().map(|(f, _)| f.d_over_r0),
+                "d_over_r0_definition": "the D/r0 whose tip-tilt-free Kolmogorov screens, added to the static aberration and propagated through the band onto the reduction's discs and response, give the measured reading variances (least squares in log over the modes)",
+                "sensed_model": sensed.as_ref().map(|(f, statics)| serde_json::json!({
+                    "variances_rad2": f.variances, "log_rms_residual": f.log_rms_residual,
+                    "screens": f.screens, "static_rad": statics,
+                })),
+                "r0_m_at_lambda0": r0, "seeing_arcsec_500nm": seeing,
+                "linear_noll": {
+                    "d_over_r0_5_3": c, "d_over_r0": linear, "log_rms_residual": lr,
+                    "definition": "var_j = (D/r0)^(5/3) Noll_j fitted directly: ignores the sensor's nonlinearity, halo dilution and band averaging, so it reads low",
+                    "seeing_arcsec_500nm": r0_and_seeing(linear).1,
+                },
+                "flat_variance_rad2": flat, "flat_log_rms_residual": flr,
+                "pupil_diameter_m": diameter, "lambda0_nm": lambda_nm,
+            })
+        }),
         "truth": truth.as_ref().map(|_| serde_json::json!({
             "correlation_sigma_cmws_true_sensed": correlation(&wfs, &true_sensed),
             "correlation_sigma_cmws_true_residual": correlation(&wfs, &true_resid),
@@ -245,7 +322,7 @@ pub fn write(
     let mut series = Vec::new();
     if let Some((model, c, ..)) = &spectrum {
         series.push(Series {
-            name: Some(format!("Noll, (D/r0)^(5/3) = {c:.2}")),
+            name: Some(format!("Noll directly, (D/r0)^(5/3) = {c:.2}")),
             points: idx
                 .iter()
                 .zip(model)
@@ -255,6 +332,22 @@ pub fn write(
             width: 2,
             dashed: false,
         });
+        if let Some((f, _)) = &sensed {
+            series.push(Series {
+                name: Some(format!(
+                    "Kolmogorov through the sensor, D/r0 = {:.2}",
+                    f.d_over_r0
+                )),
+                points: idx
+                    .iter()
+                    .zip(&f.variances)
+                    .map(|(x, v)| (*x, v.log10()))
+                    .collect(),
+                color: RGBColor(200, 60, 40),
+                width: 2,
+                dashed: false,
+            });
+        }
         let flat = spectrum.as_ref().map_or(f64::NAN, |s| s.3);
         series.push(Series {
             name: Some("flat".into()),

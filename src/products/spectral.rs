@@ -9,7 +9,7 @@ use crate::io::table::{write_parquet, Table};
 use crate::pipeline::config::SpectralParams;
 use crate::pipeline::runner::Reduction;
 use crate::pipeline::PipelineError;
-use crate::reduce::spectral::{bin_centres, spectrum};
+use crate::reduce::spectral::{bin_centres, spectrum, Spectrum};
 use crate::reduce::stage::FrameRecord;
 use crate::report::plots::{line_plot, LinePlot, Markers, Series};
 use plotters::style::RGBColor;
@@ -24,7 +24,12 @@ fn rms_marechal(frames: &[&FrameRecord]) -> Option<f64> {
     (!v.is_empty()).then(|| (v.iter().sum::<f64>() / v.len() as f64).sqrt())
 }
 
-pub fn write(red: &Reduction, p: &SpectralParams, stage: &StagedDir) -> Result<(), PipelineError> {
+/// Writes the products; returns the spectrum (for the atmospheric stage's sensor model).
+pub fn write(
+    red: &Reduction,
+    p: &SpectralParams,
+    stage: &StagedDir,
+) -> Result<Option<Spectrum>, PipelineError> {
     let model = &red.prepared.model;
     let centres = bin_centres(p.from_nm, p.to_nm, p.bin_nm);
     let frames: Vec<_> = red.rows.iter().collect();
@@ -35,7 +40,7 @@ pub fn write(red: &Reduction, p: &SpectralParams, stage: &StagedDir) -> Result<(
     }
     .map(|sigma| (sigma, p.screens));
     let Some(s) = spectrum(&frames, model, &centres, seeing) else {
-        return Ok(());
+        return Ok(None);
     };
     let labels = model
         .labels
@@ -167,5 +172,5 @@ pub fn write(red: &Reduction, p: &SpectralParams, stage: &StagedDir) -> Result<(
             markers: Vec::new(),
         },
     )?;
-    Ok(())
+    Ok(Some(s))
 }

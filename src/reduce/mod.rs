@@ -10,6 +10,7 @@ pub mod jitter;
 pub mod photometry;
 pub mod register;
 pub mod seeing;
+pub mod sensed_kolmogorov;
 pub mod spectral;
 pub mod spectral_model;
 pub mod stacks;

@@ -23,9 +23,32 @@ const NOLL_DELTA_3: f64 = 0.134;
 /// random net defocus of order `0.4 / sqrt(count)` rad into the curve. Seeded, so the same
 /// arguments give the same screens.
 pub fn screens(sensor: &Sensor, sigma_rad: f64, count: usize, seed: u64) -> Vec<Array2<f64>> {
+    let d_over_r0 = (sigma_rad * sigma_rad / NOLL_DELTA_3).powf(0.6).max(0.1);
+    let mut out = kolmogorov_screens(sensor, d_over_r0, count, seed);
+    let w = &sensor.aperture;
+    let wsum = w.sum();
+    let var = out.iter().map(|p| (&(p * p) * w).sum() / wsum).sum::<f64>() / out.len() as f64;
+    let k = if var > 0.0 {
+        sigma_rad / var.sqrt()
+    } else {
+        0.0
+    };
+    for p in &mut out {
+        p.mapv_inplace(|v| v * k);
+    }
+    out
+}
+
+/// As [`screens`], but at `d_over_r0` as the Kolmogorov spectrum sets it (no rescaling to a
+/// total variance): the statistics of every mode follow the spectrum, not a sum over them.
+pub fn kolmogorov_screens(
+    sensor: &Sensor,
+    d_over_r0: f64,
+    count: usize,
+    seed: u64,
+) -> Vec<Array2<f64>> {
     let pairs = count.div_ceil(2);
     let n = sensor.grid.n();
-    let d_over_r0 = (sigma_rad * sigma_rad / NOLL_DELTA_3).powf(0.6).max(0.1);
     let side = (pairs as f64).sqrt().ceil() as usize;
     let spec = ScreenSpec {
         nx: (side * n).next_power_of_two(),
@@ -40,7 +63,7 @@ pub fn screens(sensor: &Sensor, sigma_rad: f64, count: usize, seed: u64) -> Vec<
     let w = &sensor.aperture;
     let tilt = ModeBasis::zernike(&sensor.grid, &[2, 3]).orthonormalised(w);
     let wsum = w.sum();
-    let mut out: Vec<Array2<f64>> = (0..pairs)
+    (0..pairs)
         .flat_map(|i| {
             let (x, y) = ((i % side) as f64, (i / side) as f64);
             let mut p = screen.patch(n, x, y);
@@ -50,17 +73,7 @@ pub fn screens(sensor: &Sensor, sigma_rad: f64, count: usize, seed: u64) -> Vec<
             let m = -&p;
             [p, m]
         })
-        .collect();
-    let var = out.iter().map(|p| (&(p * p) * w).sum() / wsum).sum::<f64>() / out.len() as f64;
-    let k = if var > 0.0 {
-        sigma_rad / var.sqrt()
-    } else {
-        0.0
-    };
-    for p in &mut out {
-        p.mapv_inplace(|v| v * k);
-    }
-    out
+        .collect()
 }
 
 /// The reading of mode `k` for `a` rad RMS of it under `screens`, averaged over them.

@@ -1,0 +1,207 @@
+//! Noll's Kolmogorov spectrum as the sensor reads it. A seeing-limited frame carries about
+//! 1 rad of residual phase at D/r0 ~ 4: the response is far from linear there, the unsensed
+//! modes' halo dilutes every pair, and in broadband each disc averages the copy's spectrum,
+//! so the variance of a mode's reading is well below Noll's variance of the mode. The fit
+//! of `(D/r0)` therefore goes through the sensor: Kolmogorov screens of a trial `D/r0`, added
+//! to the static aberration, are propagated through the band onto the discs the reduction
+//! used, reconstructed with its response, and the variance of each mode's reading across the
+//! screens is compared with the frames'. The reduction's mask follows the star's centroid,
+//! which moves with the gradient-average (G-) tilt, not Zernike tilt: the difference is
+//! mostly coma, and it moves the mask against the copies. So the screens lose their G-tilt.
+
+use super::photometry::metric;
+use super::seeing::kolmogorov_screens;
+use crate::design::Sensor;
+use crate::sensing::ResponseMatrix;
+use ndarray::Array2;
+use rayon::prelude::*;
+
+/// The screens' seed: fixed, so the same frames give the same fit.
+const SEED: u64 = 0xd0_5e_e1;
+/// The searched range of `D/r0` and the golden-section steps (a factor 0.62 each): the
+/// bracket of 1.6-fold left after the grid closes to under 0.2 % of `D/r0`.
+const D_OVER_R0_RANGE: (f64, f64) = (0.3, 30.0);
+const GRID_POINTS: usize = 11;
+const GOLDEN_STEPS: usize = 12;
+
+/// `phase` less the plane of its mean gradient over the aperture (pixel differences with
+/// both ends inside): what a centroid-following mask removes.
+fn without_g_tilt(mut phase: Array2<f64>, aperture: &Array2<f64>) -> Array2<f64> {
+    let (ny, nx) = phase.dim();
+    let (mut gx, mut cx, mut gy, mut cy) = (0.0, 0usize, 0.0, 0usize);
+    for j in 0..ny {
+        for i in 0..nx {
+            if aperture[[j, i]] <= 0.0 {
+                continue;
+            }
+            if i + 1 < nx && aperture[[j, i + 1]] > 0.0 {
+                gx += phase[[j, i + 1]] - phase[[j, i]];
+                cx += 1;
+            }
+            if j + 1 < ny && aperture[[j + 1, i]] > 0.0 {
+                gy += phase[[j + 1, i]] - phase[[j, i]];
+                cy += 1;
+            }
+        }
+    }
+    let (gx, gy) = (gx / cx.max(1) as f64, gy / cy.max(1) as f64);
+    for ((j, i), v) in phase.indexed_iter_mut() {
+        *v -= gx * i as f64 + gy * j as f64;
+    }
+    phase
+}
+
+/// The sensor, as the reduction observed through it, and an ensemble of unit screens.
+pub struct SensedKolmogorov<'a> {
+    sensor: &'a Sensor,
+    rm: &'a ResponseMatrix,
+    /// Screens at `D/r0 = 1` (rad at lambda0).
+    unit: Vec<Array2<f64>>,
+    static_phase: Array2<f64>,
+}
+
+/// The fitted `D/r0` and the modelled variances there.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SensedFit {
+    pub d_over_r0: f64,
+    /// The modelled reading variance per mode (rad^2) at the fitted `D/r0`.
+    pub variances: Vec<f64>,
+    /// RMS of `ln(measured / modelled)` over the modes.
+    pub log_rms_residual: f64,
+    pub screens: usize,
+}
+
+impl<'a> SensedKolmogorov<'a> {
+    /// `sensor` observed as the frames were (band, disc placement), `rm` the reduction's
+    /// response, `static_coeffs` the static aberration (rad RMS at lambda0 per sensed mode).
+    pub fn new(
+        sensor: &'a Sensor,
+        rm: &'a ResponseMatrix,
+        static_coeffs: &[f64],
+        count: usize,
+    ) -> Self {
+        Self {
+            sensor,
+            rm,
+            unit: kolmogorov_screens(sensor, 1.0, count, SEED)
+                .into_iter()
+                .map(|p| without_g_tilt(p, &sensor.aperture))
+                .collect(),
+            static_phase: sensor.modal_phase(static_coeffs),
+        }
+    }
+
+    /// The variance of every mode's reading across the screens scaled to `d_over_r0`.
+    pub fn variances(&self, d_over_r0: f64) -> Vec<f64> {
+        let k = d_over_r0.powf(5.0 / 6.0);
+        let readings: Vec<Vec<f64>> = self
+            .unit
+            .par_iter()
+            .map(|s| {
+                let phase = s * k + &self.static_phase;
+                let f = self.sensor.fluxes(Some(&phase));
+                let pairs: Vec<(f64, f64)> = f.plus.iter().copied().zip(f.minus).collect();
+                self.rm.reconstruct(&metric(&pairs))
+            })
+            .collect();
+        let n = readings.len() as f64;
+        (0..self.sensor.basis.len())
+            .map(|m| {
+                let mean = readings.iter().map(|r| r[m]).sum::<f64>() / n;
+                readings.iter().map(|r| (r[m] - mean).powi(2)).sum::<f64>() / (n - 1.0)
+            })
+            .collect()
+    }
+
+    /// RMS of `ln(measured / modelled)`.
+    fn misfit(measured: &[f64], model: &[f64]) -> f64 {
+        let n = measured.len() as f64;
+        (measured
+            .iter()
+            .zip(model)
+            .map(|(m, v)| (m / v).ln().powi(2))
+            .sum::<f64>()
+            / n)
+            .sqrt()
+    }
+
+    /// The `D/r0` whose modelled variances best match `measured` (least squares in log over
+    /// the modes): a log grid over the range, then golden sections around its best point.
+    pub fn fit(&self, measured: &[f64]) -> Option<SensedFit> {
+        if measured.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+            return None;
+        }
+        let cost = |x: f64| Self::misfit(measured, &self.variances(x));
+        let (lo, hi) = (D_OVER_R0_RANGE.0.ln(), D_OVER_R0_RANGE.1.ln());
+        let step = (hi - lo) / (GRID_POINTS - 1) as f64;
+        let grid: Vec<(f64, f64)> = (0..GRID_POINTS)
+            .map(|i| {
+                let x = lo + step * i as f64;
+                (x, cost(x.exp()))
+            })
+            .collect();
+        let best = grid
+            .iter()
+            .enumerate()
+            .min_by(|a, b| a.1 .1.total_cmp(&b.1 .1))?
+            .0;
+        let (mut a, mut b) = (
+            lo + step * best.saturating_sub(1) as f64,
+            lo + step * (best + 1).min(GRID_POINTS - 1) as f64,
+        );
+        let g = (5f64.sqrt() - 1.0) / 2.0;
+        let (mut c, mut d) = (b - g * (b - a), a + g * (b - a));
+        let (mut fc, mut fd) = (cost(c.exp()), cost(d.exp()));
+        for _ in 0..GOLDEN_STEPS {
+            if fc < fd {
+                (b, d, fd) = (d, c, fc);
+                c = b - g * (b - a);
+                fc = cost(c.exp());
+            } else {
+                (a, c, fc) = (c, d, fd);
+                d = a + g * (b - a);
+                fd = cost(d.exp());
+            }
+        }
+        let x = (0.5 * (a + b)).exp();
+        let variances = self.variances(x);
+        Some(SensedFit {
+            d_over_r0: x,
+            log_rms_residual: Self::misfit(measured, &variances),
+            variances,
+            screens: self.unit.len(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::design::Design;
+    use std::path::PathBuf;
+
+    #[test]
+    fn modelled_variances_grow_with_d_over_r0_and_the_fit_inverts_them() {
+        // the WHT design (b = 1.5 rad) of the broadband seeing run
+        let p =
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/designs/wht-hmws-zernike6.toml");
+        let s = Sensor::build(&Design::from_file(&p).unwrap()).unwrap();
+        let rm = s.calibrate();
+        let model = SensedKolmogorov::new(&s, &rm, &[0.0; 6], 16);
+        let (v2, v4) = (model.variances(2.0), model.variances(4.0));
+        for k in 0..6 {
+            // more turbulence, more variance in every mode's reading; not as Noll's 3.2x
+            // from D/r0 2 to 4 but 1.3-4x (saturation, and cross-talk of unsensed modes)
+            assert!(v4[k] > 1.1 * v2[k], "mode {k}: {} -> {}", v2[k], v4[k]);
+        }
+        // the search: the model's own variances at D/r0 = 3 come back as 3 (the golden
+        // sections close to 0.2 %)
+        let fit = model.fit(&model.variances(3.0)).unwrap();
+        assert!(
+            (fit.d_over_r0 / 3.0 - 1.0).abs() < 0.01,
+            "{}",
+            fit.d_over_r0
+        );
+        assert!(fit.log_rms_residual < 0.01, "{}", fit.log_rms_residual);
+    }
+}
