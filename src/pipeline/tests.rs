@@ -569,12 +569,8 @@ fn the_spectral_fit_recovers_the_static_defocus_in_nanometres_and_the_filter_cur
         (sxy + t * dx * (a.ln() - my), sxx + t * dx * dx)
     });
     assert!((sxy / sxx + 1.0).abs() < 0.15, "slope {}", sxy / sxx);
-    for f in [
-        "spectral.json",
-        "spectral_modes.png",
-        "spectral_transmission.png",
-    ] {
-        assert!(out.join(f).exists(), "{f}");
+    for f in ["spectral.json", "spectral.png"] {
+        assert!(std::fs::metadata(out.join(f)).unwrap().len() > 500, "{f}");
     }
 }
 

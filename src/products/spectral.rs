@@ -1,7 +1,8 @@
 //! The broadband spectral-binning products (paper Fig. 10): `spectral.parquet` (per bin the
-//! wavelength, the relative transmission and `a_k(lambda)`), `spectral.json` (the fitted
-//! `W_k` in nm with errors), `spectral_modes.png` (the chromatic response per mode with the
-//! `2 pi W_k / lambda` fits and the calibration wavelength) and `spectral_transmission.png`.
+//! wavelength, the deconvolved transmission, the raw bin flux and `a_k(lambda)`),
+//! `spectral.json` (the fitted `W_k` in nm with errors) and `spectral.png`: T(lambda) above
+//! the chromatic response of every mode with its `2 pi W_k / lambda` fit and the
+//! calibration wavelength.
 
 use super::focus_scan::PALETTE;
 use crate::io::atomic::{self, StagedDir};
@@ -11,7 +12,7 @@ use crate::pipeline::runner::Reduction;
 use crate::pipeline::PipelineError;
 use crate::reduce::spectral::{bin_centres, spectrum, Spectrum};
 use crate::reduce::stage::FrameRecord;
-use crate::report::plots::{line_plot, LinePlot, Markers, Series};
+use crate::report::plots::{stacked_line_plots, LinePlot, Markers, Series};
 use plotters::style::RGBColor;
 
 /// RMS of the accepted frames' Marechal error (rad), if the Strehl stage ran.
@@ -123,21 +124,18 @@ pub fn write(
         width: 1,
         dashed: true,
     });
-    line_plot(
-        &stage.path("spectral_modes.png"),
-        &LinePlot {
-            title: format!(
-                "{}: chromatic response, {:.0} nm bins",
-                red.prepared.sensor.design.name, p.bin_nm
-            ),
-            x_label: "wavelength (nm)".into(),
-            y_label: "a_k (rad RMS at lambda)".into(),
-            x_range: (x0, x1),
-            y_range: (lo - pad, hi + pad),
-            series,
-            markers,
-        },
-    )?;
+    let modes_plot = LinePlot {
+        title: format!(
+            "{}: chromatic response, {:.0} nm bins",
+            red.prepared.sensor.design.name, p.bin_nm
+        ),
+        x_label: "wavelength (nm)".into(),
+        y_label: "a_k (rad RMS at lambda)".into(),
+        x_range: (x0, x1),
+        y_range: (lo - pad, hi + pad),
+        series,
+        markers,
+    };
     let curve = |v: &[f64]| -> Vec<(f64, f64)> {
         s.centres_nm
             .iter()
@@ -145,32 +143,34 @@ pub fn write(
             .zip(v.iter().copied())
             .collect()
     };
-    line_plot(
-        &stage.path("spectral_transmission.png"),
-        &LinePlot {
-            title: "relative spectral transmission T(lambda)".into(),
-            x_label: "wavelength (nm)".into(),
-            y_label: "T (peak = 1)".into(),
-            x_range: (x0, x1),
-            y_range: (0.0, 1.05),
-            series: vec![
-                Series {
-                    name: Some("T: photon weight, deconvolved".into()),
-                    points: curve(&s.transmission),
-                    color: RGBColor(30, 30, 30),
-                    width: 2,
-                    dashed: false,
-                },
-                Series {
-                    name: Some("copies' flux per bin".into()),
-                    points: curve(&s.bin_flux),
-                    color: RGBColor(120, 120, 120),
-                    width: 1,
-                    dashed: true,
-                },
-            ],
-            markers: Vec::new(),
-        },
+    let transmission_plot = LinePlot {
+        title: "relative spectral transmission T(lambda)".into(),
+        x_label: "wavelength (nm)".into(),
+        y_label: "T (peak = 1)".into(),
+        x_range: (x0, x1),
+        y_range: (0.0, 1.05),
+        series: vec![
+            Series {
+                name: Some("T: photon weight, deconvolved".into()),
+                points: curve(&s.transmission),
+                color: RGBColor(30, 30, 30),
+                width: 2,
+                dashed: false,
+            },
+            Series {
+                name: Some("copies' flux per bin".into()),
+                points: curve(&s.bin_flux),
+                color: RGBColor(120, 120, 120),
+                width: 1,
+                dashed: true,
+            },
+        ],
+        markers: Vec::new(),
+    };
+    // Fig. 10: T(lambda) above the chromatic response of every mode
+    stacked_line_plots(
+        &stage.path("spectral.png"),
+        &[(&transmission_plot, 300), (&modes_plot, 600)],
     )?;
     Ok(Some(s))
 }

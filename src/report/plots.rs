@@ -185,20 +185,42 @@ pub struct LinePlot {
 
 /// Draws a line plot to `path` (`.svg` for SVG, anything else PNG), 900 x 650.
 pub fn line_plot(path: &Path, plot: &LinePlot) -> Result<(), IoError> {
+    stacked_line_plots(path, &[(plot, 650)])
+}
+
+/// Line plots stacked top to bottom in one picture, each `(plot, height in pixels)`.
+pub fn stacked_line_plots(path: &Path, panels: &[(&LinePlot, u32)]) -> Result<(), IoError> {
     register_font();
     let svg = path.extension().is_some_and(|e| e == "svg");
     let tmp = path.with_extension(if svg { "tmp.svg" } else { "tmp.png" });
+    let size = (900, panels.iter().map(|p| p.1).sum::<u32>());
     {
         let r = if svg {
-            let root = SVGBackend::new(&tmp, (900, 650)).into_drawing_area();
-            draw_lines(&root, plot).and_then(|_| root.present().map_err(Into::into))
+            let root = SVGBackend::new(&tmp, size).into_drawing_area();
+            draw_stacked(&root, panels).and_then(|_| root.present().map_err(Into::into))
         } else {
-            let root = BitMapBackend::new(&tmp, (900, 650)).into_drawing_area();
-            draw_lines(&root, plot).and_then(|_| root.present().map_err(Into::into))
+            let root = BitMapBackend::new(&tmp, size).into_drawing_area();
+            draw_stacked(&root, panels).and_then(|_| root.present().map_err(Into::into))
         };
         r.map_err(|e| plot_err(path, e))?;
     }
     std::fs::rename(&tmp, path).map_err(|e| IoError::file(path, e))
+}
+
+fn draw_stacked<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    panels: &[(&LinePlot, u32)],
+) -> Result<(), Box<dyn std::error::Error + 'static>>
+where
+    DB::ErrorType: 'static,
+{
+    let mut rest = root.clone();
+    for (plot, height) in panels {
+        let (panel, below) = rest.split_vertically(*height);
+        draw_lines(&panel, plot)?;
+        rest = below;
+    }
+    Ok(())
 }
 
 fn draw_lines<DB: DrawingBackend>(
