@@ -20,8 +20,127 @@ fn caption(name: &str) -> &'static str {
         "focus_scan_modes.png" => "The other modes against focus position with their mask-jitter errors (paper Fig. 9, bottom).",
         "geometry.png" => "The co-add the detector geometry was solved on, with the photometric apertures as placed.",
         "coefficients.png" => "Modal coefficients of the accepted frames against time.",
+        "spectral.png" => "T(lambda) from the copies' radial spectra, above the chromatic response a_k(lambda) of every mode with its 2 pi W_k / lambda fit; the dashed line marks the calibration wavelength (paper Fig. 10).",
+        "atmosphere_density.png" => "Frame density of sigma_cMWS against sigma_S with the least-squares line (paper Fig. 11).",
+        "modal_power.png" => "Variance of each mode's reading across frames against Noll's spectrum fitted directly, the Kolmogorov spectrum as the sensor reads it at the fitted D/r0, and a flat spectrum (paper Fig. 12).",
+        "temporal_psd.png" => "Temporal power spectrum of every mode's reading (Welch) at the frame cadence.",
         _ => "",
     }
+}
+
+/// A report section in both outputs: a heading, a paragraph, and a table.
+fn section(
+    html: &mut String,
+    md: &mut String,
+    title: &str,
+    text: &str,
+    head: &[&str],
+    rows: &[Vec<String>],
+) {
+    let _ = write!(html, "<h2>{}</h2><p>{}</p>", esc(title), esc(text));
+    let _ = write!(md, "## {title}\n\n{text}\n\n");
+    if head.is_empty() {
+        return;
+    }
+    html.push_str("<table><tr>");
+    for h in head {
+        let _ = write!(html, "<th>{}</th>", esc(h));
+    }
+    html.push_str("</tr>");
+    let _ = writeln!(
+        md,
+        "| {} |\n|{}",
+        head.join(" | "),
+        "---|".repeat(head.len())
+    );
+    for row in rows {
+        let cells: String = row.iter().map(|c| format!("<td>{}</td>", esc(c))).collect();
+        let _ = write!(html, "<tr>{cells}</tr>");
+        let _ = writeln!(md, "| {} |", row.join(" | "));
+    }
+    html.push_str("</table>");
+    md.push('\n');
+}
+
+/// The Noll comparison of a seeing run (`atmosphere.json`).
+fn atmosphere_section(html: &mut String, md: &mut String, a: &serde_json::Value) {
+    let num = |v: &serde_json::Value| v.as_f64().map(fmt).unwrap_or_else(|| "-".into());
+    let c = &a["correlation_sigma_cmws_sigma_s"];
+    let m = &a["modal_spectrum"];
+    let text = format!(
+        "sigma_cMWS against sigma_S over {} frames: rho = {} [{}, {}] (95 %); ratio of means {} against the Kolmogorov share of the sensed modes {}. Modal variances against Noll: D/r0 = {} through the sensor (seeing {}\" at 500 nm), {} fitted to Noll directly (ignores the sensor's response; reads low).",
+        a["frames_used"],
+        num(&c["rho"]),
+        num(&c["low"]),
+        num(&c["high"]),
+        num(&a["ratio_of_means"]),
+        num(&a["kolmogorov_share_of_sensed_modes"]),
+        num(&m["d_over_r0"]),
+        num(&m["seeing_arcsec_500nm"]),
+        num(&m["linear_noll"]["d_over_r0"]),
+    );
+    let truth = &a["truth"];
+    let rows: Vec<Vec<String>> = [
+        ("sigma_cMWS vs sigma_S", c),
+        (
+            "sigma_cMWS vs true sensed RMS",
+            &truth["correlation_sigma_cmws_true_sensed"],
+        ),
+        (
+            "sigma_cMWS vs true residual RMS",
+            &truth["correlation_sigma_cmws_true_residual"],
+        ),
+    ]
+    .iter()
+    .filter(|(_, v)| v.is_object())
+    .map(|(name, v)| {
+        vec![
+            name.to_string(),
+            num(&v["rho"]),
+            num(&v["low"]),
+            num(&v["high"]),
+            v["pairs"].to_string(),
+        ]
+    })
+    .collect();
+    section(
+        html,
+        md,
+        "Atmosphere: Noll comparison",
+        &text,
+        &["correlation", "rho", "low", "high", "pairs"],
+        &rows,
+    );
+}
+
+/// The broadband spectral fit (`spectral.json`).
+fn spectral_section(html: &mut String, md: &mut String, s: &serde_json::Value) {
+    let num = |v: &serde_json::Value| v.as_f64().map(fmt).unwrap_or_else(|| "-".into());
+    let text = format!(
+        "Static wavefront error per mode from the {} nm spectral bins, a_k(lambda) = 2 pi W_k / lambda, through the bins' forward model (turbulent residual in the model: {} rad).",
+        num(&s["bin_nm"]),
+        num(&s["seeing_rad"]),
+    );
+    let rows: Vec<Vec<String>> = s["w_nm"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|w| {
+            vec![
+                w["mode"].as_str().unwrap_or("?").to_string(),
+                num(&w["w_nm"]),
+                num(&w["error_nm"]),
+            ]
+        })
+        .collect();
+    section(
+        html,
+        md,
+        "Broadband spectral fit",
+        &text,
+        &["Noll", "W (nm)", "1-sigma (nm)"],
+        &rows,
+    );
 }
 
 fn esc(s: &str) -> String {
@@ -162,32 +281,45 @@ pub fn write(dir: &Path) -> Result<PathBuf, IoError> {
             ),
             None => "Focus scan: no fit (fewer than three usable positions).".into(),
         };
-        let _ = write!(html, "<h2>Focus scan</h2><p>{}</p><table><tr><th>focus (mm)</th><th>frames</th><th>measured (rad)</th><th>jitter 1-sigma (rad)</th><th>recovered (rad)</th></tr>", esc(&line));
-        let _ = write!(md, "## Focus scan\n\n{line}\n\n| focus (mm) | frames | measured (rad) | jitter 1-sigma (rad) | recovered (rad) |\n|---|---|---|---|---|\n");
-        for p in fit["positions"].as_array().into_iter().flatten() {
-            let g = |k: &str| {
-                p[k].as_f64()
-                    .map(fmt)
-                    .unwrap_or_else(|| "beyond turnover".into())
-            };
-            let row = [
-                g("focus_mm"),
-                p["frames"].to_string(),
-                g("measured_rad"),
-                g("jitter_rad"),
-                g("recovered_rad"),
-            ];
-            let _ = write!(
-                html,
-                "<tr>{}</tr>",
-                row.iter()
-                    .map(|c| format!("<td>{}</td>", esc(c)))
-                    .collect::<String>()
-            );
-            let _ = writeln!(md, "| {} |", row.join(" | "));
-        }
-        html.push_str("</table>");
-        md.push('\n');
+        let rows: Vec<Vec<String>> = fit["positions"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .map(|p| {
+                let g = |k: &str| {
+                    p[k].as_f64()
+                        .map(fmt)
+                        .unwrap_or_else(|| "beyond turnover".into())
+                };
+                vec![
+                    g("focus_mm"),
+                    p["frames"].to_string(),
+                    g("measured_rad"),
+                    g("jitter_rad"),
+                    g("recovered_rad"),
+                ]
+            })
+            .collect();
+        section(
+            &mut html,
+            &mut md,
+            "Focus scan",
+            &line,
+            &[
+                "focus (mm)",
+                "frames",
+                "measured (rad)",
+                "jitter 1-sigma (rad)",
+                "recovered (rad)",
+            ],
+            &rows,
+        );
+    }
+    if let Some(s) = read_json(&dir.join("spectral.json")) {
+        spectral_section(&mut html, &mut md, &s);
+    }
+    if let Some(a) = read_json(&dir.join("atmosphere.json")) {
+        atmosphere_section(&mut html, &mut md, &a);
     }
 
     let mut pngs: Vec<PathBuf> = std::fs::read_dir(dir)
