@@ -502,6 +502,9 @@ fn a_seeing_run_gets_its_atmospheric_statistics() {
     ] {
         assert!(std::fs::metadata(out.join(f)).unwrap().len() > 500, "{f}");
     }
+    crate::products::report::write(&out).unwrap();
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("## Atmosphere: Noll comparison") && md.contains("through the sensor"));
     let psd = read_parquet(&out.join("temporal_psd.parquet")).unwrap();
     // 16-frame segments: 9 frequencies (0 to Nyquist) per mode, 25 Hz at the top
     assert_eq!(psd.height(), 6 * 9);
@@ -572,6 +575,10 @@ fn the_spectral_fit_recovers_the_static_defocus_in_nanometres_and_the_filter_cur
     for f in ["spectral.json", "spectral.png"] {
         assert!(std::fs::metadata(out.join(f)).unwrap().len() > 500, "{f}");
     }
+    // the report states the fit
+    crate::products::report::write(&out).unwrap();
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("## Broadband spectral fit") && md.contains(&format!("| 4 | {:.4} |", w4)), "{md}");
 }
 
 #[test]
