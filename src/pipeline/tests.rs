@@ -578,11 +578,14 @@ fn the_spectral_fit_recovers_the_static_defocus_in_nanometres_and_the_filter_cur
     // the report states the fit
     crate::products::report::write(&out).unwrap();
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
-    assert!(md.contains("## Broadband spectral fit") && md.contains(&format!("| 4 | {:.4} |", w4)), "{md}");
+    assert!(
+        md.contains("## Broadband spectral fit") && md.contains(&format!("| 4 | {:.4} |", w4)),
+        "{md}"
+    );
 }
 
 #[test]
-fn under_seeing_the_spectral_fit_still_recovers_the_static_defocus() {
+fn under_seeing_the_spectral_fit_recovers_the_frames_mean_defocus() {
     // the shipped scenario's 1.2" seeing: 200 frames (4 s, 32 m of frozen flow) average
     // the atmosphere's own defocus down to ~0.01 rad; the bins' model is seen through
     // Kolmogorov screens of the frames' Marechal error
@@ -595,6 +598,15 @@ fn under_seeing_the_spectral_fit_still_recovers_the_static_defocus() {
         "{}",
         json["seeing_rad"]
     );
+    // the truth is the frames' mean defocus: the static 0.3 rad plus the screen's own mean
+    // over the frames (~0.005 rad here; 0.045 rad over 2,000 frames of a wider screen)
+    let truth = read_parquet(&arch.join("truth.parquet")).unwrap();
+    let a4 = f64s(&truth, "a_4");
+    let w_truth = a4.iter().sum::<f64>() / a4.len() as f64 * 633.0 / std::f64::consts::TAU;
+    assert!((w_truth / STATIC_W4_NM - 1.0).abs() < 0.05, "{w_truth}");
     let w4 = json["w_nm"][0]["w_nm"].as_f64().unwrap();
-    assert!((w4 / STATIC_W4_NM - 1.0).abs() < 0.1, "W_4 {w4} nm");
+    assert!(
+        (w4 / w_truth - 1.0).abs() < 0.1,
+        "W_4 {w4} nm, truth {w_truth}"
+    );
 }
