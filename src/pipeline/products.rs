@@ -243,7 +243,11 @@ pub fn write_all(
     if let Some(StageKind::Atmosphere(p)) =
         cfg.stage("atmosphere").filter(|s| s.save).map(|s| &s.kind)
     {
-        crate::products::atmosphere::write(red, p, spectrum.as_ref(), stage)?;
+        let window = match cfg.stage("register").map(|s| &s.kind) {
+            Some(StageKind::Register(r)) => Some(r.radius_lod),
+            _ => None,
+        };
+        crate::products::atmosphere::write(red, p, spectrum.as_ref(), window, stage)?;
     }
     let g = red.prepared.geometry;
     let geometry = serde_json::json!({

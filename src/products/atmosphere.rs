@@ -60,9 +60,10 @@ fn truth(red: &Reduction, labels: &[String]) -> Option<HashMap<(String, i64), (f
     Some(out)
 }
 
-/// The design's sensor as the frames saw it: through the spectral stage's band (or at the
-/// effective wavelength alone), with the discs where the solved geometry put them.
-fn observed_sensor(red: &Reduction, spectrum: Option<&Spectrum>) -> Sensor {
+/// The design's sensor as the frames saw it, and its band: through the spectral stage's
+/// T(lambda) (or at the effective wavelength alone), with the discs where the solved
+/// geometry put them.
+fn observed_sensor(red: &Reduction, spectrum: Option<&Spectrum>) -> (Sensor, Band) {
     let sensor = red.prepared.sensor.as_ref().clone();
     let lambda0 = sensor.design.wavelength_nm;
     let lambda_eff =
@@ -81,9 +82,17 @@ fn observed_sensor(red: &Reduction, spectrum: Option<&Spectrum>) -> Sensor {
                     })
                     .collect(),
             };
-            sensor.observed_in_bins(band, &[lambda_eff])
+            (sensor.observed_in_bins(band.clone(), &[lambda_eff]), band)
         }
-        None => sensor.observed_at(lambda_eff),
+        None => {
+            let band = Band {
+                wavelengths: vec![Wavelength {
+                    ratio: lambda_eff / lambda0,
+                    weight: 1.0,
+                }],
+            };
+            (sensor.observed_in_bins(band.clone(), &[lambda_eff]), band)
+        }
     }
 }
 
@@ -106,6 +115,7 @@ pub fn write(
     red: &Reduction,
     p: &AtmosphereParams,
     spectrum: Option<&Spectrum>,
+    window_lod: Option<f64>,
     stage: &StagedDir,
 ) -> Result<(), PipelineError> {
     let sensor = &red.prepared.sensor;
@@ -149,9 +159,14 @@ pub fn write(
         .collect();
     let sensed = match &noll_modes {
         Some(_) if used.len() > 2 => {
-            let observed = observed_sensor(red, spectrum);
+            let (observed, band) = observed_sensor(red, spectrum);
             let statics = static_coefficients(spectrum, &means, lambda_nm);
-            SensedKolmogorov::new(&observed, &red.prepared.model.rm, &statics, p.screens)
+            // the register stage's window is in units of the solved scale (lambda_eff/D)
+            let scale =
+                red.prepared.geometry.scale_px_per_lod / red.prepared.nominal_scale_px_per_lod;
+            let window = window_lod.map(|r| r * scale);
+            let rm = &red.prepared.model.rm;
+            SensedKolmogorov::new(&observed, band, rm, &statics, window, p.screens)
                 .fit(&var)
                 .map(|f| (f, statics))
         }

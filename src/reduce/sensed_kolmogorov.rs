@@ -5,13 +5,17 @@
 //! of `(D/r0)` therefore goes through the sensor: Kolmogorov screens of a trial `D/r0`, added
 //! to the static aberration, are propagated through the band onto the discs the reduction
 //! used, reconstructed with its response, and the variance of each mode's reading across the
-//! screens is compared with the frames'. The reduction's mask follows the star's centroid,
-//! which moves with the gradient-average (G-) tilt, not Zernike tilt: the difference is
-//! mostly coma, and it moves the mask against the copies. So the screens lose their G-tilt.
+//! screens is compared with the frames'. The reduction's mask follows the centroid of the
+//! zeroth order in a window (iterated, as the register stage does), which is neither the
+//! Zernike nor the gradient tilt of the phase: the difference is mostly coma, and it moves
+//! the mask against the copies. So every modelled frame is registered the same way: its
+//! zeroth order is propagated, its windowed centroid found, and that tilt taken out.
 
 use super::photometry::metric;
 use super::seeing::kolmogorov_screens;
 use crate::design::Sensor;
+use crate::optics::focal::FocalGrid;
+use crate::optics::propagate::{Band, Propagator, PupilPhase};
 use crate::sensing::ResponseMatrix;
 use ndarray::Array2;
 use rayon::prelude::*;
@@ -24,36 +28,70 @@ const D_OVER_R0_RANGE: (f64, f64) = (0.3, 30.0);
 const GRID_POINTS: usize = 11;
 const GOLDEN_STEPS: usize = 12;
 
-/// `phase` less the plane of its mean gradient over the aperture (pixel differences with
-/// both ends inside): what a centroid-following mask removes.
-fn without_g_tilt(mut phase: Array2<f64>, aperture: &Array2<f64>) -> Array2<f64> {
-    let (ny, nx) = phase.dim();
-    let (mut gx, mut cx, mut gy, mut cy) = (0.0, 0usize, 0.0, 0usize);
-    for j in 0..ny {
-        for i in 0..nx {
-            if aperture[[j, i]] <= 0.0 {
-                continue;
-            }
-            if i + 1 < nx && aperture[[j, i + 1]] > 0.0 {
-                gx += phase[[j, i + 1]] - phase[[j, i]];
-                cx += 1;
-            }
-            if j + 1 < ny && aperture[[j + 1, i]] > 0.0 {
-                gy += phase[[j + 1, i]] - phase[[j, i]];
-                cy += 1;
-            }
+/// Windowed-centroid registration of a modelled frame's zeroth order.
+struct Registration {
+    propagator: Propagator,
+    patch: FocalGrid,
+    radius_lod: f64,
+}
+
+/// Centroid iterations, as the register stage's, and the centroid patch's samples per
+/// lambda0/D.
+const CENTROID_ITERATIONS: usize = 5;
+const CENTROID_SAMPLING: f64 = 2.0;
+
+impl Registration {
+    fn new(sensor: &Sensor, band: Band, radius_lod: f64) -> Self {
+        // room for the window to follow a centroid up to 2 lambda0/D off axis, at 2 samples
+        // per lambda0/D: a seeing-limited core's centroid needs no finer
+        let patch = FocalGrid::patch(CENTROID_SAMPLING, (0.0, 0.0), radius_lod + 2.0);
+        let propagator = Propagator::new(
+            sensor.grid,
+            sensor.aperture.clone(),
+            std::slice::from_ref(&patch),
+            band,
+        );
+        Self {
+            propagator,
+            patch,
+            radius_lod,
         }
     }
-    let (gx, gy) = (gx / cx.max(1) as f64, gy / cy.max(1) as f64);
-    for ((j, i), v) in phase.indexed_iter_mut() {
-        *v -= gx * i as f64 + gy * j as f64;
+
+    /// The windowed centroid (lambda0/D) of the zeroth order through `geometric` and `opd`.
+    fn centroid(&self, geometric: &Array2<f64>, opd: &Array2<f64>) -> (f64, f64) {
+        let img = self
+            .propagator
+            .intensity(PupilPhase {
+                geometric: Some(geometric),
+                opd_rad: Some(opd),
+            })
+            .remove(0);
+        let mut c = (0.0, 0.0);
+        for _ in 0..CENTROID_ITERATIONS {
+            let (mut w, mut su, mut sv) = (0.0, 0.0, 0.0);
+            for ((j, i), v) in img.indexed_iter() {
+                let (u, vv) = (self.patch.u(i), self.patch.v(j));
+                if (u - c.0).powi(2) + (vv - c.1).powi(2) <= self.radius_lod * self.radius_lod {
+                    w += v;
+                    su += v * u;
+                    sv += v * vv;
+                }
+            }
+            if w <= 0.0 {
+                break;
+            }
+            c = (su / w, sv / w);
+        }
+        c
     }
-    phase
 }
 
 /// The sensor, as the reduction observed through it, and an ensemble of unit screens.
 pub struct SensedKolmogorov<'a> {
     sensor: &'a Sensor,
+    /// `None`: the mask stayed put (no register stage).
+    registration: Option<Registration>,
     rm: &'a ResponseMatrix,
     /// Screens at `D/r0 = 1` (rad at lambda0).
     unit: Vec<Array2<f64>>,
@@ -72,21 +110,23 @@ pub struct SensedFit {
 }
 
 impl<'a> SensedKolmogorov<'a> {
-    /// `sensor` observed as the frames were (band, disc placement), `rm` the reduction's
-    /// response, `static_coeffs` the static aberration (rad RMS at lambda0 per sensed mode).
+    /// `sensor` observed as the frames were (disc placement) through `band`, `rm` the
+    /// reduction's response, `static_coeffs` the static aberration (rad RMS at lambda0 per
+    /// sensed mode), `window_lod` the register stage's centroid window radius (lambda0/D;
+    /// `None` without one).
     pub fn new(
         sensor: &'a Sensor,
+        band: Band,
         rm: &'a ResponseMatrix,
         static_coeffs: &[f64],
+        window_lod: Option<f64>,
         count: usize,
     ) -> Self {
         Self {
             sensor,
+            registration: window_lod.map(|r| Registration::new(sensor, band, r)),
             rm,
-            unit: kolmogorov_screens(sensor, 1.0, count, SEED)
-                .into_iter()
-                .map(|p| without_g_tilt(p, &sensor.aperture))
-                .collect(),
+            unit: kolmogorov_screens(sensor, 1.0, count, SEED),
             static_phase: sensor.modal_phase(static_coeffs),
         }
     }
@@ -98,7 +138,13 @@ impl<'a> SensedKolmogorov<'a> {
             .unit
             .par_iter()
             .map(|s| {
-                let phase = s * k + &self.static_phase;
+                let mut phase = s * k + &self.static_phase;
+                // the mask follows the zeroth order's centroid: take out its tilt
+                if let Some(r) = &self.registration {
+                    let (cu, cv) = r.centroid(self.sensor.pupil_phase(), &phase);
+                    let tau = std::f64::consts::TAU;
+                    phase -= &self.sensor.grid.map(|x, y| tau * (cu * x + cv * y));
+                }
                 let f = self.sensor.fluxes(Some(&phase));
                 let pairs: Vec<(f64, f64)> = f.plus.iter().copied().zip(f.minus).collect();
                 self.rm.reconstruct(&metric(&pairs))
@@ -187,7 +233,7 @@ mod tests {
             PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/designs/wht-hmws-zernike6.toml");
         let s = Sensor::build(&Design::from_file(&p).unwrap()).unwrap();
         let rm = s.calibrate();
-        let model = SensedKolmogorov::new(&s, &rm, &[0.0; 6], 16);
+        let model = SensedKolmogorov::new(&s, Band::monochromatic(), &rm, &[0.0; 6], Some(4.0), 16);
         let (v2, v4) = (model.variances(2.0), model.variances(4.0));
         for k in 0..6 {
             // more turbulence, more variance in every mode's reading; not as Noll's 3.2x
