@@ -10,13 +10,14 @@ use crate::io::atomic::{self, StagedDir};
 use crate::io::table::{read_parquet, write_parquet, Table};
 use crate::optics::aperture::Telescope;
 use crate::optics::modes::ModeId;
-use crate::optics::propagate::{Band, Wavelength};
+use crate::optics::propagate::Band;
 use crate::pipeline::config::AtmosphereParams;
 use crate::pipeline::runner::Reduction;
 use crate::pipeline::PipelineError;
 use crate::reduce::atmos::{correlation, noll_variances, sensed_share, spectrum_scale, welch};
 use crate::reduce::sensed_kolmogorov::SensedKolmogorov;
 use crate::reduce::spectral::Spectrum;
+use crate::reduce::spectral_model::band_of;
 use crate::report::colormap::Colormap;
 use crate::report::plots::{image_map, line_plot, ImageMap, LinePlot, Markers, Series};
 use ndarray::Array2;
@@ -60,40 +61,23 @@ fn truth(red: &Reduction, labels: &[String]) -> Option<HashMap<(String, i64), (f
     Some(out)
 }
 
+/// `lambda_eff / lambda0`: the solved pixel scale over the nominal one.
+fn effective_ratio(red: &Reduction) -> f64 {
+    red.prepared.geometry.scale_px_per_lod / red.prepared.nominal_scale_px_per_lod
+}
+
 /// The design's sensor as the frames saw it, and its band: through the spectral stage's
 /// T(lambda) (or at the effective wavelength alone), with the discs where the solved
 /// geometry put them.
 fn observed_sensor(red: &Reduction, spectrum: Option<&Spectrum>) -> (Sensor, Band) {
     let sensor = red.prepared.sensor.as_ref().clone();
     let lambda0 = sensor.design.wavelength_nm;
-    let lambda_eff =
-        lambda0 * red.prepared.geometry.scale_px_per_lod / red.prepared.nominal_scale_px_per_lod;
-    match spectrum {
-        Some(s) => {
-            let band = Band {
-                wavelengths: s
-                    .centres_nm
-                    .iter()
-                    .zip(&s.transmission)
-                    .filter(|(_, t)| **t > 1e-4)
-                    .map(|(l, t)| Wavelength {
-                        ratio: l / lambda0,
-                        weight: *t,
-                    })
-                    .collect(),
-            };
-            (sensor.observed_in_bins(band.clone(), &[lambda_eff]), band)
-        }
-        None => {
-            let band = Band {
-                wavelengths: vec![Wavelength {
-                    ratio: lambda_eff / lambda0,
-                    weight: 1.0,
-                }],
-            };
-            (sensor.observed_in_bins(band.clone(), &[lambda_eff]), band)
-        }
-    }
+    let lambda_eff = lambda0 * effective_ratio(red);
+    let band = match spectrum {
+        Some(s) => band_of(&s.centres_nm, &s.transmission, lambda0),
+        None => band_of(&[lambda_eff], &[1.0], lambda0),
+    };
+    (sensor.observed_in_bins(band.clone(), &[lambda_eff]), band)
 }
 
 /// The static aberration under the turbulence (rad RMS at lambda0 per sensed mode): the
@@ -162,9 +146,7 @@ pub fn write(
             let (observed, band) = observed_sensor(red, spectrum);
             let statics = static_coefficients(spectrum, &means, lambda_nm);
             // the register stage's window is in units of the solved scale (lambda_eff/D)
-            let scale =
-                red.prepared.geometry.scale_px_per_lod / red.prepared.nominal_scale_px_per_lod;
-            let window = window_lod.map(|r| r * scale);
+            let window = window_lod.map(|r| r * effective_ratio(red));
             let rm = &red.prepared.model.rm;
             SensedKolmogorov::new(&observed, band, rm, &statics, window, p.screens)
                 .fit(&var)

@@ -146,8 +146,7 @@ impl<'a> SensedKolmogorov<'a> {
                     phase -= &self.sensor.grid.map(|x, y| tau * (cu * x + cv * y));
                 }
                 let f = self.sensor.fluxes(Some(&phase));
-                let pairs: Vec<(f64, f64)> = f.plus.iter().copied().zip(f.minus).collect();
-                self.rm.reconstruct(&metric(&pairs))
+                self.rm.reconstruct(&metric(&f.pairs()))
             })
             .collect();
         let n = readings.len() as f64;

@@ -33,6 +33,21 @@ const JACOBIAN_STEP_RAD: f64 = 0.1;
 const MAX_ITERATIONS: usize = 12;
 const CONVERGED_RAD: f64 = 1e-5;
 
+/// The band of photon weights `weights` at `centres_nm` (negligible ones left out).
+pub fn band_of(centres_nm: &[f64], weights: &[f64], lambda0_nm: f64) -> Band {
+    Band {
+        wavelengths: centres_nm
+            .iter()
+            .zip(weights)
+            .filter(|(_, &w)| w > 1e-4)
+            .map(|(&l, &w)| Wavelength {
+                ratio: l / lambda0_nm,
+                weight: w,
+            })
+            .collect(),
+    }
+}
+
 /// The sensor through `band` with every bin's discs.
 fn binned(sensor: &Sensor, band: Band, discs_nm: &[f64]) -> Sensor {
     sensor.clone().observed_in_bins(band, discs_nm)
@@ -40,15 +55,8 @@ fn binned(sensor: &Sensor, band: Band, discs_nm: &[f64]) -> Sensor {
 
 /// Per-aperture fluxes `(I+, I-)`, bin-major, summed over `screens` (none: no seeing).
 fn fluxes(sensor: &Sensor, opd: Option<&Array2<f64>>, screens: &[Array2<f64>]) -> Vec<(f64, f64)> {
-    let pairs = |f: crate::sensing::photometry::Fluxes| -> Vec<(f64, f64)> {
-        f.plus
-            .iter()
-            .copied()
-            .zip(f.minus.iter().copied())
-            .collect()
-    };
     if screens.is_empty() {
-        return pairs(sensor.fluxes(opd));
+        return sensor.fluxes(opd).pairs();
     }
     let each: Vec<Vec<(f64, f64)>> = screens
         .par_iter()
@@ -57,7 +65,7 @@ fn fluxes(sensor: &Sensor, opd: Option<&Array2<f64>>, screens: &[Array2<f64>]) -
                 Some(o) => s + o,
                 None => s.clone(),
             };
-            pairs(sensor.fluxes(Some(&phase)))
+            sensor.fluxes(Some(&phase)).pairs()
         })
         .collect();
     // summed serially in screen order: the same bytes whatever the thread count
@@ -161,18 +169,7 @@ impl<'a> BandModel<'a> {
         weights: &[f64],
         screens: &'a [Array2<f64>],
     ) -> Self {
-        let lambda0 = sensor.design.wavelength_nm;
-        let band = Band {
-            wavelengths: centres_nm
-                .iter()
-                .zip(weights)
-                .filter(|(_, &w)| w > 1e-4)
-                .map(|(&l, &w)| Wavelength {
-                    ratio: l / lambda0,
-                    weight: w,
-                })
-                .collect(),
-        };
+        let band = band_of(centres_nm, weights, sensor.design.wavelength_nm);
         let mut model = Self {
             sensor: binned(sensor, band, centres_nm),
             centres_nm: centres_nm.to_vec(),

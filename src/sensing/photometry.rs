@@ -22,6 +22,17 @@ pub struct Fluxes {
     pub zeroth_peak: f64,
 }
 
+impl Fluxes {
+    /// `(I_k+, I_k-)` per mode (or per bin and mode).
+    pub fn pairs(&self) -> Vec<(f64, f64)> {
+        self.plus
+            .iter()
+            .copied()
+            .zip(self.minus.iter().copied())
+            .collect()
+    }
+}
+
 /// Photometric apertures at fixed focal positions, with a propagator that evaluates only
 /// their neighbourhoods.
 #[derive(Clone)]
