@@ -260,5 +260,7 @@ pub fn zernike_variances(
         .collect()
 }
 
+pub mod extruded;
+
 #[cfg(test)]
 mod tests;

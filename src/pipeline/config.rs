@@ -196,8 +196,11 @@ pub struct AtmosphereParams {
     pub screens: usize,
 }
 
+/// Independent screens: the modelled variances' sampling noise moved the fitted D/r0 by
+/// +-15 % across seeds at 48 (in antithetic pairs from adjacent patches); at 256 independent
+/// ones, by +-1 % (3.81-3.89 on the demo archive).
 fn default_atmosphere_screens() -> usize {
-    48
+    256
 }
 
 fn default_welch() -> usize {

@@ -60,20 +60,83 @@ pub fn kolmogorov_screens(
     };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let screen = PhaseScreen::generate(&spec, &mut rng);
-    let w = &sensor.aperture;
-    let tilt = ModeBasis::zernike(&sensor.grid, &[2, 3]).orthonormalised(w);
-    let wsum = w.sum();
+    let clean = TiltFree::new(sensor);
     (0..pairs)
         .flat_map(|i| {
             let (x, y) = ((i % side) as f64, (i / side) as f64);
-            let mut p = screen.patch(n, x, y);
-            p -= &tilt.phase(&tilt.project(&p, w));
-            let mean = (&p * w).sum() / wsum;
-            p -= mean;
+            let p = clean.patch(&screen, x, y);
             let m = -&p;
             [p, m]
         })
         .collect()
+}
+
+/// `count` independent tip-tilt-free Kolmogorov screens at `d_over_r0`, for statistics of
+/// the readings' spread: each 8 D square screen (its own seed, drawn in parallel) yields 16
+/// patches 2 D apart, where adjacent pupils of one screen would share much of their low-order
+/// phase, and there are no antithetic twins, which repeat a screen's variance.
+pub fn independent_kolmogorov_screens(
+    sensor: &Sensor,
+    d_over_r0: f64,
+    count: usize,
+    seed: u64,
+) -> Vec<Array2<f64>> {
+    const SIDE_D: usize = 8;
+    const SPACING_D: usize = 2;
+    let per_screen = (SIDE_D / SPACING_D).pow(2);
+    let n = sensor.grid.n();
+    let spec = ScreenSpec {
+        nx: SIDE_D * n,
+        ny: SIDE_D * n,
+        dx_m: 1.0 / n as f64,
+        r0_m: 1.0 / d_over_r0,
+        outer_scale_m: f64::INFINITY,
+        subharmonic_levels: 3,
+    };
+    let clean = TiltFree::new(sensor);
+    let per: Vec<Vec<Array2<f64>>> = (0..count.div_ceil(per_screen))
+        .into_par_iter()
+        .map(|k| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed.wrapping_add(k as u64));
+            let screen = PhaseScreen::generate(&spec, &mut rng);
+            (0..per_screen)
+                .map(|i| {
+                    let side = SIDE_D / SPACING_D;
+                    let (x, y) = ((i % side * SPACING_D) as f64, (i / side * SPACING_D) as f64);
+                    clean.patch(&screen, x, y)
+                })
+                .collect()
+        })
+        .collect();
+    per.into_iter().flatten().take(count).collect()
+}
+
+/// Cuts a pupil from a screen and takes out its tip, tilt and piston over the aperture.
+struct TiltFree<'a> {
+    n: usize,
+    aperture: &'a Array2<f64>,
+    tilt: ModeBasis,
+}
+
+impl<'a> TiltFree<'a> {
+    fn new(sensor: &'a Sensor) -> Self {
+        let w = &sensor.aperture;
+        Self {
+            n: sensor.grid.n(),
+            aperture: w,
+            tilt: ModeBasis::zernike(&sensor.grid, &[2, 3]).orthonormalised(w),
+        }
+    }
+
+    /// The patch whose corner sits `(x, y)` pupil diameters into `screen`.
+    fn patch(&self, screen: &PhaseScreen, x: f64, y: f64) -> Array2<f64> {
+        let w = self.aperture;
+        let mut p = screen.patch(self.n, x, y);
+        p -= &self.tilt.phase(&self.tilt.project(&p, w));
+        let mean = (&p * w).sum() / w.sum();
+        p -= mean;
+        p
+    }
 }
 
 /// The reading of mode `k` for `a` rad RMS of it under `screens`, averaged over them.

@@ -12,7 +12,7 @@
 //! zeroth order is propagated, its windowed centroid found, and that tilt taken out.
 
 use super::photometry::metric;
-use super::seeing::kolmogorov_screens;
+use super::seeing::independent_kolmogorov_screens;
 use crate::design::Sensor;
 use crate::optics::focal::FocalGrid;
 use crate::optics::propagate::{Band, Propagator, PupilPhase};
@@ -22,11 +22,13 @@ use rayon::prelude::*;
 
 /// The screens' seed: fixed, so the same frames give the same fit.
 const SEED: u64 = 0xd0_5e_e1;
-/// The searched range of `D/r0` and the golden-section steps (a factor 0.62 each): the
-/// bracket of 1.6-fold left after the grid closes to under 0.2 % of `D/r0`.
+/// The searched range of `D/r0`, the coarse log grid over it (a factor 1.93 a step), and the
+/// fine grid across the two coarse steps around the best point (a factor 1.18 a step).
 const D_OVER_R0_RANGE: (f64, f64) = (0.3, 30.0);
-const GRID_POINTS: usize = 11;
-const GOLDEN_STEPS: usize = 12;
+const COARSE_POINTS: usize = 8;
+const FINE_PER_COARSE: usize = 4;
+/// Samples of the interpolated misfit across the fine grid.
+const DENSE_SAMPLES: usize = 801;
 
 /// Windowed-centroid registration of a modelled frame's zeroth order.
 struct Registration {
@@ -126,7 +128,7 @@ impl<'a> SensedKolmogorov<'a> {
             sensor,
             registration: window_lod.map(|r| Registration::new(sensor, band, r)),
             rm,
-            unit: kolmogorov_screens(sensor, 1.0, count, SEED),
+            unit: independent_kolmogorov_screens(sensor, 1.0, count, SEED),
             static_phase: sensor.modal_phase(static_coeffs),
         }
     }
@@ -158,65 +160,87 @@ impl<'a> SensedKolmogorov<'a> {
             .collect()
     }
 
-    /// RMS of `ln(measured / modelled)`.
-    fn misfit(measured: &[f64], model: &[f64]) -> f64 {
-        let n = measured.len() as f64;
-        (measured
-            .iter()
-            .zip(model)
-            .map(|(m, v)| (m / v).ln().powi(2))
-            .sum::<f64>()
-            / n)
-            .sqrt()
-    }
-
     /// The `D/r0` whose modelled variances best match `measured` (least squares in log over
-    /// the modes): a log grid over the range, then golden sections around its best point.
+    /// the modes). Every modelled point costs a pass over the screens, so the search is a
+    /// coarse log grid over the range, then a fine one across the two coarse steps around its
+    /// best point, where each mode's `ln var` is interpolated (cubic in `ln D/r0`, through the
+    /// four nearest fine points) and the misfit minimised densely. The fine steps of 18 % keep
+    /// the interpolation's error far below the screens' sampling noise.
     pub fn fit(&self, measured: &[f64]) -> Option<SensedFit> {
         if measured.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
             return None;
         }
-        let cost = |x: f64| Self::misfit(measured, &self.variances(x));
+        let log_var =
+            |x: f64| -> Vec<f64> { self.variances(x.exp()).iter().map(|v| v.ln()).collect() };
+        let log_measured: Vec<f64> = measured.iter().map(|v| v.ln()).collect();
+        let misfit = |model: &[f64]| -> f64 {
+            let n = model.len() as f64;
+            (log_measured
+                .iter()
+                .zip(model)
+                .map(|(m, v)| (m - v).powi(2))
+                .sum::<f64>()
+                / n)
+                .sqrt()
+        };
         let (lo, hi) = (D_OVER_R0_RANGE.0.ln(), D_OVER_R0_RANGE.1.ln());
-        let step = (hi - lo) / (GRID_POINTS - 1) as f64;
-        let grid: Vec<(f64, f64)> = (0..GRID_POINTS)
+        let step = (hi - lo) / (COARSE_POINTS - 1) as f64;
+        let coarse: Vec<Vec<f64>> = (0..COARSE_POINTS)
+            .map(|i| log_var(lo + step * i as f64))
+            .collect();
+        let best = (0..COARSE_POINTS)
+            .min_by(|&a, &b| misfit(&coarse[a]).total_cmp(&misfit(&coarse[b])))?;
+        let (first, last) = (best.saturating_sub(1), (best + 1).min(COARSE_POINTS - 1));
+        let fine_step = step / FINE_PER_COARSE as f64;
+        let nodes: Vec<(f64, Vec<f64>)> = (0..=(last - first) * FINE_PER_COARSE)
             .map(|i| {
-                let x = lo + step * i as f64;
-                (x, cost(x.exp()))
+                let x = lo + step * first as f64 + fine_step * i as f64;
+                let v = if i % FINE_PER_COARSE == 0 {
+                    coarse[first + i / FINE_PER_COARSE].clone()
+                } else {
+                    log_var(x)
+                };
+                (x, v)
             })
             .collect();
-        let best = grid
-            .iter()
-            .enumerate()
-            .min_by(|a, b| a.1 .1.total_cmp(&b.1 .1))?
-            .0;
-        let (mut a, mut b) = (
-            lo + step * best.saturating_sub(1) as f64,
-            lo + step * (best + 1).min(GRID_POINTS - 1) as f64,
-        );
-        let g = (5f64.sqrt() - 1.0) / 2.0;
-        let (mut c, mut d) = (b - g * (b - a), a + g * (b - a));
-        let (mut fc, mut fd) = (cost(c.exp()), cost(d.exp()));
-        for _ in 0..GOLDEN_STEPS {
-            if fc < fd {
-                (b, d, fd) = (d, c, fc);
-                c = b - g * (b - a);
-                fc = cost(c.exp());
-            } else {
-                (a, c, fc) = (c, d, fd);
-                d = a + g * (b - a);
-                fd = cost(d.exp());
-            }
-        }
-        let x = (0.5 * (a + b)).exp();
-        let variances = self.variances(x);
+        let (x0, x1) = (nodes[0].0, nodes[nodes.len() - 1].0);
+        let (x, model) = (0..DENSE_SAMPLES)
+            .map(|i| {
+                let x = x0 + (x1 - x0) * i as f64 / (DENSE_SAMPLES - 1) as f64;
+                (x, cubic_through_nearest(&nodes, x))
+            })
+            .min_by(|a, b| misfit(&a.1).total_cmp(&misfit(&b.1)))?;
         Some(SensedFit {
-            d_over_r0: x,
-            log_rms_residual: Self::misfit(measured, &variances),
-            variances,
+            d_over_r0: x.exp(),
+            log_rms_residual: misfit(&model),
+            variances: model.iter().map(|v| v.exp()).collect(),
             screens: self.unit.len(),
         })
     }
+}
+
+/// Lagrange's cubic through the four nodes nearest `x` (fewer where there are fewer), per
+/// component.
+fn cubic_through_nearest(nodes: &[(f64, Vec<f64>)], x: f64) -> Vec<f64> {
+    let k = nodes.len().min(4);
+    let near = nodes
+        .iter()
+        .position(|n| n.0 >= x)
+        .unwrap_or(nodes.len())
+        .saturating_sub(k / 2)
+        .min(nodes.len() - k);
+    let used = &nodes[near..near + k];
+    let mut out = vec![0.0; used[0].1.len()];
+    for (i, (xi, vi)) in used.iter().enumerate() {
+        let w: f64 = used
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| *j != i)
+            .map(|(_, (xj, _))| (x - xj) / (xi - xj))
+            .product();
+        out.iter_mut().zip(vi).for_each(|(o, v)| *o += w * v);
+    }
+    out
 }
 
 #[cfg(test)]
