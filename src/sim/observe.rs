@@ -8,9 +8,9 @@
 //! on any number of threads with the same bytes.
 
 use super::detector::{ExposureEvents, PixelMap};
-use super::scenario::{Scenario, Segment};
+use super::scenario::{Scenario, ScreenKind, Segment};
 use crate::design::{ConfigError, Sensor};
-use crate::optics::atmosphere::{PhaseScreen, ScreenSpec};
+use crate::optics::atmosphere::{extruded::extruded, PhaseScreen, ScreenSpec};
 use crate::optics::focal::FocalGrid;
 use crate::optics::modes::ModeBasis;
 use crate::optics::propagate::{Band, Propagator, PupilPhase, Wavelength};
@@ -95,7 +95,7 @@ impl Observer {
         let tip_tilt = ModeBasis::zernike(&sensor.grid, &[2, 3]).orthonormalised(&sensor.aperture);
         let lambda0 = scenario.design.wavelength_nm;
         let screen = scenario.turbulence.as_ref().map(|t| {
-            let spec = ScreenSpec {
+            let mut spec = ScreenSpec {
                 nx: t.screen_length_px,
                 ny: 4 * n,
                 dx_m: scenario.pupil_diameter_m / n as f64,
@@ -103,7 +103,16 @@ impl Observer {
                 outer_scale_m: t.outer_scale_m,
                 subharmonic_levels: 3,
             };
-            let mut s = PhaseScreen::generate(&spec, &mut seeded(scenario.seed, u64::MAX));
+            let mut rng = seeded(scenario.seed, u64::MAX);
+            let mut s = match t.screen {
+                ScreenKind::Periodic => PhaseScreen::generate(&spec, &mut rng),
+                ScreenKind::Extruded => {
+                    // the pupil is sampled rotated into the wind, so its disc spans one
+                    // diameter across the screen; a few samples spare for the interpolation
+                    spec.ny = n + 4;
+                    extruded(&spec, &mut rng)
+                }
+            };
             // radians at 500 nm -> radians at lambda0
             s.phase.mapv_inplace(|p| p * 500.0 / lambda0);
             s
@@ -144,7 +153,7 @@ impl Observer {
         if let (Some(screen), Some(turb)) = (&self.screen, &self.scenario.turbulence) {
             let travel = turb.wind_speed_m_s * t;
             let pitch = self.scenario.pupil_diameter_m / n as f64;
-            let centre = (travel, 2.0 * self.scenario.pupil_diameter_m);
+            let centre = (travel, 0.5 * screen.phase.nrows() as f64 * pitch);
             phase += &screen.sample(n, pitch, centre, -turb.wind_direction_deg.to_radians());
         }
         if segment.extra.is_empty() {

@@ -72,6 +72,14 @@ struct RawAtmosphere {
     /// Screen samples along the wind (the screen repeats after this length).
     #[serde(default = "screen_len")]
     screen_length_px: usize,
+    /// "extruded" (non-periodic, isotropic von Karman; the default) or "periodic" (one FFT
+    /// screen four pupils across, anisotropic: kept to reproduce older archives).
+    #[serde(default = "extruded")]
+    screen: String,
+}
+
+fn extruded() -> String {
+    "extruded".into()
 }
 
 fn inf() -> f64 {
@@ -226,7 +234,20 @@ pub struct Turbulence {
     pub wind_speed_m_s: f64,
     pub wind_direction_deg: f64,
     pub screen_length_px: usize,
+    pub screen: ScreenKind,
 }
+
+/// How the frozen-flow screen is made.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ScreenKind {
+    /// Column extrusion ([`crate::optics::atmosphere::extruded`]), one pupil across.
+    Extruded,
+    /// One periodic FFT screen four pupils across.
+    Periodic,
+}
+
+/// The longest screen (samples): 2.2e5 columns of a 128-sample pupil hold 240 MB.
+const MAX_SCREEN_LENGTH_PX: usize = 1 << 18;
 
 /// A validated scenario.
 #[derive(Debug, Clone)]
@@ -345,11 +366,29 @@ impl Scenario {
                         "must be positive (inf for Kolmogorov)",
                     ));
                 }
-                if !(256..=65536).contains(&a.screen_length_px) {
+                let screen = match a.screen.as_str() {
+                    "extruded" => ScreenKind::Extruded,
+                    "periodic" => ScreenKind::Periodic,
+                    other => {
+                        return Err(c.invalid(
+                            "atmosphere.screen",
+                            other,
+                            "must be \"extruded\" or \"periodic\"",
+                        ))
+                    }
+                };
+                let max_len = match screen {
+                    ScreenKind::Extruded => MAX_SCREEN_LENGTH_PX,
+                    ScreenKind::Periodic => 65536,
+                };
+                if !(256..=max_len).contains(&a.screen_length_px) {
                     return Err(c.invalid(
                         "atmosphere.screen_length_px",
                         a.screen_length_px,
-                        "must be between 256 and 65536",
+                        &format!(
+                            "must be between 256 and {max_len} for a {} screen",
+                            a.screen
+                        ),
                     ));
                 }
                 Some(Turbulence {
@@ -360,6 +399,7 @@ impl Scenario {
                         .non_negative("atmosphere.wind_speed_m_s", a.wind_speed_m_s)?,
                     wind_direction_deg: a.wind_direction_deg,
                     screen_length_px: a.screen_length_px,
+                    screen,
                 })
             }
         };
