@@ -268,7 +268,7 @@ mod tests {
     fn bessel_k_matches_closed_forms() {
         // K_(1/2)(x) = sqrt(pi / 2x) e^-x
         for x in [0.01, 0.5, 3.0] {
-            let exact = (PI / (2.0 * x)).sqrt() * (-x as f64).exp();
+            let exact = (PI / (2.0 * x)).sqrt() * (-x).exp();
             assert!((bessel_k(0.5, x) / exact - 1.0).abs() < 1e-9, "x = {x}");
         }
     }
