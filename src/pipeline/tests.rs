@@ -636,6 +636,14 @@ fn a_kolmogorov_seeing_archive_gives_back_its_defocus_in_nanometres_and_its_d_ov
         (fitted / scenario - 1.0).abs() < 0.15,
         "D/r0 {fitted}, scenario {scenario}"
     );
+    // the product states the archive's own strength too (Noll fitted linearly: 3.73)
+    let own = a["truth"]["d_over_r0_of_true_coefficients"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        (fitted / own - 1.0).abs() < 0.15,
+        "D/r0 {fitted}, the truth's {own}"
+    );
     // and the archive itself is Kolmogorov: the true coefficients' variances against Noll
     let noll = crate::optics::noll::Noll::new(crate::optics::noll::PSD_CONSTANT);
     let log_mean = (4..=9)

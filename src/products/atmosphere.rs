@@ -34,9 +34,19 @@ fn pupil_diameter(red: &Reduction, p: &AtmosphereParams) -> Option<f64> {
         })
 }
 
-/// The true per-frame errors beside the inputs (a simulated archive's `truth.parquet`):
-/// `(file, frame) -> (sqrt(sum of sensed a_j^2), residual RMS)`.
-fn truth(red: &Reduction, labels: &[String]) -> Option<HashMap<(String, i64), (f64, f64)>> {
+/// One frame of a simulated archive's `truth.parquet`.
+#[derive(Debug, Clone)]
+struct TrueFrame {
+    /// `sqrt(sum of sensed a_j^2)` (rad RMS).
+    sensed_rms: f64,
+    /// Tip-tilt-removed residual RMS (rad).
+    residual_rms: f64,
+    /// The sensed modes' true coefficients (rad RMS).
+    coeffs: Vec<f64>,
+}
+
+/// The truth beside the inputs (a simulated archive's `truth.parquet`), by `(file, frame)`.
+fn truth(red: &Reduction, labels: &[String]) -> Option<HashMap<(String, i64), TrueFrame>> {
     let dir = red.sources.first()?.path.parent()?;
     let df = read_parquet(&dir.join("truth.parquet")).ok()?;
     let files = df.column("file").ok()?.str().ok()?.clone();
@@ -48,14 +58,14 @@ fn truth(red: &Reduction, labels: &[String]) -> Option<HashMap<(String, i64), (f
         .collect::<Option<_>>()?;
     let mut out = HashMap::new();
     for i in 0..df.height() {
-        let sensed = modes
-            .iter()
-            .map(|m| m.get(i).unwrap_or(f64::NAN).powi(2))
-            .sum::<f64>()
-            .sqrt();
+        let coeffs: Vec<f64> = modes.iter().map(|m| m.get(i).unwrap_or(f64::NAN)).collect();
         out.insert(
             (files.get(i)?.to_string(), frames.get(i)?),
-            (sensed, resid.get(i).unwrap_or(f64::NAN)),
+            TrueFrame {
+                sensed_rms: coeffs.iter().map(|a| a * a).sum::<f64>().sqrt(),
+                residual_rms: resid.get(i).unwrap_or(f64::NAN),
+                coeffs,
+            },
         );
     }
     Some(out)
@@ -172,17 +182,37 @@ pub fn write(
         (model, c, log_rms, flat, flat_log_rms)
     });
     let truth = truth(red, &labels);
-    let (true_sensed, true_resid): (Vec<f64>, Vec<f64>) = match &truth {
+    let true_frames: Vec<Option<&TrueFrame>> = match &truth {
         Some(t) => used
             .iter()
-            .map(|r| {
-                t.get(&(r.origin.file.clone(), r.origin.frame as i64))
-                    .copied()
-                    .unwrap_or((f64::NAN, f64::NAN))
-            })
-            .unzip(),
-        None => (Vec::new(), Vec::new()),
+            .map(|r| t.get(&(r.origin.file.clone(), r.origin.frame as i64)))
+            .collect(),
+        None => Vec::new(),
     };
+    let true_of = |f: &dyn Fn(&TrueFrame) -> f64| -> Vec<f64> {
+        true_frames.iter().map(|t| t.map_or(f64::NAN, f)).collect()
+    };
+    let (true_sensed, true_resid) = (true_of(&|t| t.sensed_rms), true_of(&|t| t.residual_rms));
+    // the archive's own Kolmogorov strength: Noll fitted to the true coefficients' variances
+    let true_d_over_r0 = noll_modes
+        .as_ref()
+        .filter(|_| truth.is_some())
+        .map(|modes| {
+            let var: Vec<f64> = (0..labels.len())
+                .map(|k| {
+                    let v: Vec<f64> = true_of(&|t| t.coeffs[k])
+                        .into_iter()
+                        .filter(|x| x.is_finite())
+                        .collect();
+                    let m = v.iter().sum::<f64>() / v.len().max(1) as f64;
+                    v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len().max(2) - 1) as f64
+                })
+                .collect();
+            spectrum_scale(&var, &noll_variances(modes))
+                .0
+                .max(0.0)
+                .powf(0.6)
+        });
     let json = serde_json::json!({
         "frames_used": used.len(),
         "sigma_cmws_definition": "sqrt(sum_k a_k^2) over the sensed modes, per accepted frame (rad RMS)",
@@ -217,6 +247,8 @@ pub fn write(
             "correlation_sigma_cmws_true_sensed": correlation(&wfs, &true_sensed),
             "correlation_sigma_cmws_true_residual": correlation(&wfs, &true_resid),
             "mean_true_sensed_rad": mean(&true_sensed),
+            "d_over_r0_of_true_coefficients": true_d_over_r0,
+            "d_over_r0_of_true_coefficients_definition": "Noll's spectrum fitted (as linear_noll) to the variances of the sensed modes' true coefficients over the accepted frames: the archive's own Kolmogorov strength, realisation included",
         })),
     });
     let text = serde_json::to_string_pretty(&json).expect("JSON values serialise");

@@ -68,7 +68,7 @@ fn atmosphere_section(html: &mut String, md: &mut String, a: &serde_json::Value)
     let c = &a["correlation_sigma_cmws_sigma_s"];
     let m = &a["modal_spectrum"];
     let text = format!(
-        "sigma_cMWS against sigma_S over {} frames: rho = {} [{}, {}] (95 %); ratio of means {} against the Kolmogorov share of the sensed modes {}. Modal variances against Noll: D/r0 = {} through the sensor (seeing {}\" at 500 nm), {} fitted to Noll directly (ignores the sensor's response; reads low).",
+        "sigma_cMWS against sigma_S over {} frames: rho = {} [{}, {}] (95 %); ratio of means {} against the Kolmogorov share of the sensed modes {}. Modal variances against Noll: D/r0 = {} through the sensor (seeing {}\" at 500 nm), {} fitted to Noll directly (ignores the sensor's response; reads low){}.",
         a["frames_used"],
         num(&c["rho"]),
         num(&c["low"]),
@@ -78,6 +78,10 @@ fn atmosphere_section(html: &mut String, md: &mut String, a: &serde_json::Value)
         num(&m["d_over_r0"]),
         num(&m["seeing_arcsec_500nm"]),
         num(&m["linear_noll"]["d_over_r0"]),
+        a["truth"]["d_over_r0_of_true_coefficients"]
+            .as_f64()
+            .map(|d| format!("; the archive's true coefficients give D/r0 = {}", fmt(d)))
+            .unwrap_or_default(),
     );
     let truth = &a["truth"];
     let rows: Vec<Vec<String>> = [
