@@ -246,7 +246,8 @@ pub enum ScreenKind {
     Periodic,
 }
 
-/// The longest screen (samples): 2.2e5 columns of a 128-sample pupil hold 240 MB.
+/// The longest screen (samples): 262,144 columns of a 128-sample pupil (132 rows) hold
+/// 277 MB.
 const MAX_SCREEN_LENGTH_PX: usize = 1 << 18;
 
 /// A validated scenario.

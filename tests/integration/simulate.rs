@@ -100,21 +100,41 @@ fn the_same_seed_gives_the_same_bytes_whatever_the_thread_count() {
 #[test]
 fn a_malformed_scenario_names_key_and_value_and_writes_nothing() {
     let dir = tempfile::tempdir().unwrap();
-    let text = std::fs::read_to_string(scenario("lab-calibration.toml")).unwrap();
     let cases = [
         (
+            "lab-calibration.toml",
             "gain_e_per_adu = 4.0",
             "gain_e_per_adu = -4.0",
             "detector.gain_e_per_adu",
         ),
-        ("kind = \"laser\"", "kind = \"lazer\"", "band.kind"),
         (
+            "lab-calibration.toml",
+            "kind = \"laser\"",
+            "kind = \"lazer\"",
+            "band.kind",
+        ),
+        (
+            "lab-calibration.toml",
             "bit_depth = 12",
             "bit_depth = 12\nbit_dept = 12",
             "bit_dept",
         ),
+        (
+            "defocus-scan.toml",
+            "screen_length_px = 9216",
+            "screen_length_px = 9216\nscreen = \"fft\"",
+            "atmosphere.screen",
+        ),
+        (
+            "defocus-scan.toml",
+            "screen_length_px = 9216",
+            "screen_length_px = 9216000",
+            "atmosphere.screen_length_px",
+        ),
     ];
-    for (from, to, key) in cases {
+    for (name, from, to, key) in cases {
+        let text = std::fs::read_to_string(scenario(name)).unwrap();
+        assert!(text.contains(from), "fixture text `{from}` not in {name}");
         let bad = dir.path().join("bad.toml");
         // the design path is relative to the scenario: point it at the shipped design
         let fixed = text.replace(from, to).replace(
