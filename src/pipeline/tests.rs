@@ -22,6 +22,11 @@ fn archive(scenario: &str, frames: usize, out: &Path, edit: impl FnOnce(&mut Sce
     simulate(sc, out, Format::Fits, &|_| {}).unwrap();
 }
 
+/// A JSON product.
+fn read_json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
 fn pipeline(name: &str) -> PipelineConfig {
     PipelineConfig::from_file(&root().join("pipelines").join(name), &Overrides::default()).unwrap()
 }
@@ -92,9 +97,7 @@ fn a_seeing_free_focus_scan_gives_back_its_defocus_and_its_scale() {
         reduce(&cfg, &options(&arch, &out, false)).unwrap(),
         Outcome::Reduced { .. }
     ));
-    let fit: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("focus_fit.json")).unwrap())
-            .unwrap();
+    let fit: serde_json::Value = read_json(&out.join("focus_fit.json"));
     let s = fit["fit"]["rad_per_mm"].as_f64().unwrap();
     // the scenario's 2.0 rad/mm; measured 1.994 (photon noise over 20 frames, the static
     // astigmatism's cross-talk, the model's residual-aberration ensemble)
@@ -382,9 +385,7 @@ fn the_focus_scan_under_seeing_needs_the_seeing_curve() {
     archive("defocus-scan.toml", 20, &arch, |_| {});
     let out = dir.path().join("reduced");
     reduce(&pipeline("defocus-scan.toml"), &options(&arch, &out, false)).unwrap();
-    let fit: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("focus_fit.json")).unwrap())
-            .unwrap();
+    let fit: serde_json::Value = read_json(&out.join("focus_fit.json"));
     let s = fit["fit"]["rad_per_mm"].as_f64().unwrap();
     let clean = fit["fit_diffraction_limited_curve"]["rad_per_mm"]
         .as_f64()
@@ -462,9 +463,7 @@ fn a_seeing_run_gets_its_atmospheric_statistics() {
     });
     let out = dir.path().join("reduced");
     reduce(&cfg, &options(&arch, &out, false)).unwrap();
-    let a: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("atmosphere.json")).unwrap())
-            .unwrap();
+    let a: serde_json::Value = read_json(&out.join("atmosphere.json"));
     let c = &a["correlation_sigma_cmws_sigma_s"];
     let (rho, lo, hi) = (
         c["rho"].as_f64().unwrap(),
@@ -524,7 +523,7 @@ fn spectral_run(arch: &Path, out: &Path) -> serde_json::Value {
         &options(arch, out, false),
     )
     .unwrap();
-    serde_json::from_str(&std::fs::read_to_string(out.join("spectral.json")).unwrap()).unwrap()
+    read_json(&out.join("spectral.json"))
 }
 
 /// `W_4` (nm) of the scenario's static 0.3 rad of defocus at lambda0 = 633 nm.
@@ -622,9 +621,7 @@ fn a_kolmogorov_seeing_archive_gives_back_its_defocus_in_nanometres_and_its_d_ov
     // own Noll 4-9 variances imply 3.85. The tolerance is the 15 %: the readings'
     // variances are known to ~5 % from ~200 independent pupils and the sensor's saturated
     // response (d ln var / d ln(D/r0) ~ 0.8 instead of 5/3) magnifies that about twofold
-    let a: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("atmosphere.json")).unwrap())
-            .unwrap();
+    let a: serde_json::Value = read_json(&out.join("atmosphere.json"));
     let fitted = a["modal_spectrum"]["d_over_r0"].as_f64().unwrap();
     let r0 = crate::optics::atmosphere::r0_at(
         crate::optics::atmosphere::r0_from_seeing(1.2, 500e-9),
@@ -649,9 +646,9 @@ fn a_kolmogorov_seeing_archive_gives_back_its_defocus_in_nanometres_and_its_d_ov
     let log_mean = (4..=9)
         .map(|j| {
             let v = f64s(&truth, &format!("a_{j}"));
-            let m = v.iter().sum::<f64>() / v.len() as f64;
-            let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64;
-            (var / noll.variance(j)).powf(0.6).ln()
+            (crate::reduce::atmos::sample_variance(&v) / noll.variance(j))
+                .powf(0.6)
+                .ln()
         })
         .sum::<f64>()
         / 6.0;

@@ -14,7 +14,9 @@ use crate::optics::propagate::Band;
 use crate::pipeline::config::AtmosphereParams;
 use crate::pipeline::runner::Reduction;
 use crate::pipeline::PipelineError;
-use crate::reduce::atmos::{correlation, noll_variances, sensed_share, spectrum_scale, welch};
+use crate::reduce::atmos::{
+    correlation, noll_variances, sample_variance, sensed_share, spectrum_scale, welch,
+};
 use crate::reduce::sensed_kolmogorov::SensedKolmogorov;
 use crate::reduce::spectral::Spectrum;
 use crate::reduce::spectral_model::band_of;
@@ -139,11 +141,7 @@ pub fn write(
         .collect();
     // modal variances against Noll's spectrum
     let var: Vec<f64> = (0..ids.len())
-        .map(|k| {
-            let v: Vec<f64> = used.iter().map(|r| r.coeffs[k]).collect();
-            let m = mean(&v);
-            v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len().max(2) - 1) as f64
-        })
+        .map(|k| sample_variance(&used.iter().map(|r| r.coeffs[k]).collect::<Vec<_>>()))
         .collect();
     let lambda_nm = red.prepared.sensor.design.wavelength_nm;
     let diameter = pupil_diameter(red, p);
@@ -204,8 +202,7 @@ pub fn write(
                         .into_iter()
                         .filter(|x| x.is_finite())
                         .collect();
-                    let m = v.iter().sum::<f64>() / v.len().max(1) as f64;
-                    v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len().max(2) - 1) as f64
+                    sample_variance(&v)
                 })
                 .collect();
             spectrum_scale(&var, &noll_variances(modes))

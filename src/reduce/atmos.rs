@@ -59,6 +59,12 @@ pub fn correlation(x: &[f64], y: &[f64]) -> Option<Correlation> {
     })
 }
 
+/// Unbiased sample variance (`n - 1` in the denominator, at least 1).
+pub fn sample_variance(v: &[f64]) -> f64 {
+    let m = v.iter().sum::<f64>() / v.len().max(1) as f64;
+    v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len().max(2) - 1) as f64
+}
+
 /// The Kolmogorov variance (in (D/r0)^(5/3) rad^2) of each Noll mode in `modes` (`j >= 2`).
 pub fn noll_variances(modes: &[usize]) -> Vec<f64> {
     let noll = Noll::new(crate::optics::noll::NOLL_TABLE_CONSTANT);

@@ -11,6 +11,7 @@
 //! the mask against the copies. So every modelled frame is registered the same way: its
 //! zeroth order is propagated, its windowed centroid found, and that tilt taken out.
 
+use super::atmos::sample_variance;
 use super::photometry::metric;
 use super::seeing::independent_kolmogorov_screens;
 use crate::design::Sensor;
@@ -151,12 +152,8 @@ impl<'a> SensedKolmogorov<'a> {
                 self.rm.reconstruct(&metric(&f.pairs()))
             })
             .collect();
-        let n = readings.len() as f64;
         (0..self.sensor.basis.len())
-            .map(|m| {
-                let mean = readings.iter().map(|r| r[m]).sum::<f64>() / n;
-                readings.iter().map(|r| (r[m] - mean).powi(2)).sum::<f64>() / (n - 1.0)
-            })
+            .map(|m| sample_variance(&readings.iter().map(|r| r[m]).collect::<Vec<_>>()))
             .collect()
     }
 
