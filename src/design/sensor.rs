@@ -287,6 +287,11 @@ impl Sensor {
         .run(|c| self.metric_for_modes(c))
     }
 
+    /// A propagator of this sensor's aperture, in its band, onto `patches` (Strehl units).
+    pub fn propagator(&self, patches: &[FocalGrid]) -> Propagator {
+        Propagator::new(self.grid, self.aperture.clone(), patches, self.band.clone())
+    }
+
     /// The focal-plane intensity (Strehl units) on `focal` through the chosen pupil optics.
     pub fn psf(
         &self,
@@ -294,12 +299,7 @@ impl Sensor {
         focal: &FocalGrid,
         optics: Optics,
     ) -> Array2<f64> {
-        let p = Propagator::new(
-            self.grid,
-            self.aperture.clone(),
-            std::slice::from_ref(focal),
-            self.band.clone(),
-        );
+        let p = self.propagator(std::slice::from_ref(focal));
         let geometric = match optics {
             Optics::Full => Some(&self.geometric),
             Optics::Coronagraph => self.coronagraph.as_ref(),

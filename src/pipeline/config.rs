@@ -135,7 +135,7 @@ fn default_seeing() -> String {
     "measured".into()
 }
 fn default_screens() -> usize {
-    24
+    256
 }
 
 fn default_focus_mode() -> String {

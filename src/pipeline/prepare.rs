@@ -39,6 +39,9 @@ pub struct Prepared {
     /// The offset-subtracted co-add the geometry was solved on.
     pub stacked: Array2<f64>,
     pub stacked_frames: usize,
+    /// The Strehl stage's reference, if the pipeline has one (the focus fit models the
+    /// stage's estimate with it).
+    pub strehl: Option<Arc<ReferenceTable>>,
     /// `"simulated"` or the empirical response file used.
     pub response: String,
 }
@@ -267,6 +270,7 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
     };
     let model = Arc::new(Model::new(sensor.clone(), Arc::new(rm), geometry));
     let mut stages: Vec<Box<dyn Stage>> = vec![Box::new(detrend)];
+    let mut strehl = None;
     for spec in cfg.stages.iter().filter(|s| !s.skip) {
         let label = spec.label.clone();
         match &spec.kind {
@@ -302,12 +306,19 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
             })),
             StageKind::Strehl(p) => {
                 let k = geometry.scale_px_per_lod;
-                let table =
-                    ReferenceTable::new(&sensor, k, dims, geometry.offset_px, p.radius_lod * k, 8);
+                let table = Arc::new(ReferenceTable::new(
+                    &sensor,
+                    k,
+                    dims,
+                    geometry.offset_px,
+                    p.radius_lod * k,
+                    8,
+                ));
+                strehl = Some(table.clone());
                 stages.push(Box::new(Strehl {
                     label,
                     geometry,
-                    table: Arc::new(table),
+                    table,
                 }));
             }
             _ => {}
@@ -319,6 +330,7 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
         .filter_map(|i| i.start_s)
         .fold(f64::INFINITY, f64::min);
     Ok(Prepared {
+        strehl,
         sensor,
         model,
         stages,

@@ -25,6 +25,34 @@ pub const PALETTE: [RGBColor; 8] = [
     RGBColor(90, 90, 90),
 ];
 
+/// The residual turbulence (rad RMS, tip and tilt removed) the seeing curve is drawn under:
+/// the one whose modelled Strehl estimates, with the best-focused stack's own sensed
+/// aberration, give that stack's RMS Marechal error. The stage's peak-pixel Strehl of a
+/// speckled core reads high, so the Marechal error itself would understate the seeing.
+fn measured_turbulence(
+    red: &Reduction,
+    table: &crate::reduce::strehl::ReferenceTable,
+    best: &crate::reduce::stacks::Stack,
+    unit: &[ndarray::Array2<f64>],
+) -> f64 {
+    let sensor = &red.prepared.sensor;
+    let model = crate::reduce::strehl::ModelledStrehl::new(sensor, table);
+    let coeffs: Vec<f64> = best
+        .mean
+        .iter()
+        .map(|c| if c.is_finite() { *c } else { 0.0 })
+        .collect();
+    let static_opd = sensor.modal_phase(&coeffs);
+    // the stars' sub-pixel positions spread evenly over the pixel (the R2 sequence)
+    let sub = |i: usize| {
+        let f = |g: f64| (0.5 + i as f64 * g).fract();
+        (f(0.754_877_666_2), f(0.569_840_291_0))
+    };
+    crate::reduce::seeing::turbulence_for_marechal(unit, &static_opd, best.sigma_s_rms, |opd, i| {
+        model.estimate(opd, sub(i)).1
+    })
+}
+
 /// Writes `focus_fit.json`, `focus_scan.png`/`.svg` and `focus_scan_modes.png`.
 pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(), PipelineError> {
     let sensor = &red.prepared.sensor;
@@ -53,19 +81,31 @@ pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(
         .filter(|s| s.mean[k].is_finite())
         .collect();
     let points: Vec<(f64, f64)> = stacks.iter().map(|s| (s.key, s.mean[k])).collect();
-    // the seeing the frames show: the best-focused stack's RMS Marechal error
-    let sigma = stacks
+    let best = stacks
         .iter()
-        .map(|s| s.sigma_s_rms)
-        .filter(|v| v.is_finite())
-        .fold(f64::INFINITY, f64::min);
-    let sigma = p.seeing.parse::<f64>().unwrap_or(sigma);
-    let seeing = (p.seeing != "none" && sigma.is_finite()).then(|| {
-        let screens = crate::reduce::seeing::screens(sensor, sigma, p.screens, 20_161_013);
+        .filter(|s| s.sigma_s_rms.is_finite())
+        .min_by(|a, b| a.sigma_s_rms.total_cmp(&b.sigma_s_rms));
+    let unit = || crate::reduce::seeing::unit_screens(sensor, p.screens, 20_161_013);
+    let (sigma, unit) = match p.seeing.as_str() {
+        "none" => (None, Vec::new()),
+        v => match v.parse::<f64>() {
+            Ok(sigma) => (Some(sigma), unit()),
+            Err(_) => {
+                let unit = unit();
+                let sigma = best
+                    .zip(red.prepared.strehl.as_deref())
+                    .map(|(b, table)| measured_turbulence(red, table, b, &unit));
+                (sigma, unit)
+            }
+        },
+    };
+    let seeing = sigma.map(|sigma| {
+        let screens: Vec<_> = unit.iter().map(|u| u * sigma).collect();
         ResponseCurve::tabulate(p.reach_rad, 81, |a| {
             crate::reduce::seeing::mean_reading(sensor, rm, k, a, &screens)
         })
     });
+    let sigma = sigma.unwrap_or(f64::NAN);
     if p.seeing == "measured" && seeing.is_none() {
         log::warn!("focus-fit: no Strehl stage ran, so the diffraction-limited curve is used");
     }
@@ -93,6 +133,7 @@ pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(
         "mode": p.mode,
         "curve_used": if seeing.is_some() { "seeing" } else { "diffraction-limited" },
         "seeing_sigma_rad": seeing.as_ref().map(|_| sigma),
+        "best_stack_marechal_rad": best.map(|b| b.sigma_s_rms),
         "fit": fitted,
         "fit_diffraction_limited_curve": fitted_clean,
         "note": if fitted.is_none() { "fewer than three usable focus positions" } else { "" },

@@ -25,18 +25,75 @@ const NOLL_DELTA_3: f64 = 0.134;
 pub fn screens(sensor: &Sensor, sigma_rad: f64, count: usize, seed: u64) -> Vec<Array2<f64>> {
     let d_over_r0 = (sigma_rad * sigma_rad / NOLL_DELTA_3).powf(0.6).max(0.1);
     let mut out = kolmogorov_screens(sensor, d_over_r0, count, seed);
+    scale_to_rms(sensor, &mut out, sigma_rad);
+    out
+}
+
+/// `count` (rounded up to even) tip-tilt-free Kolmogorov screens of unit mean variance over
+/// the aperture, for curves to be scaled to any seeing: half of them independent
+/// ([`independent_kolmogorov_screens`], so the ensemble's statistics are well sampled), the
+/// other half their negatives (so its mean coefficient of every mode is exactly zero).
+pub fn unit_screens(sensor: &Sensor, count: usize, seed: u64) -> Vec<Array2<f64>> {
+    let half = independent_kolmogorov_screens(sensor, 1.0, count.div_ceil(2), seed);
+    let mut out: Vec<Array2<f64>> = half.iter().flat_map(|p| [p.clone(), -p]).collect();
+    scale_to_rms(sensor, &mut out, 1.0);
+    out
+}
+
+/// Scales `screens` together so that their mean variance over the aperture is `sigma_rad^2`.
+fn scale_to_rms(sensor: &Sensor, screens: &mut [Array2<f64>], sigma_rad: f64) {
     let w = &sensor.aperture;
     let wsum = w.sum();
-    let var = out.iter().map(|p| (&(p * p) * w).sum() / wsum).sum::<f64>() / out.len() as f64;
+    let var = screens
+        .iter()
+        .map(|p| (&(p * p) * w).sum() / wsum)
+        .sum::<f64>()
+        / screens.len() as f64;
     let k = if var > 0.0 {
         sigma_rad / var.sqrt()
     } else {
         0.0
     };
-    for p in &mut out {
+    for p in screens {
         p.mapv_inplace(|v| v * k);
     }
-    out
+}
+
+/// The residual turbulence RMS (rad) under which `unit` screens, scaled and added to the
+/// `static_opd` the frames carry, give back the frames' RMS Marechal error `measured_rad` as
+/// the Strehl stage measures it (`sigma_s(opd, i)` models the stage for screen `i`). Zero
+/// when the static aberration alone already accounts for it. Bisection to 1e-4 rad: the
+/// modelled error grows monotonically with the turbulence.
+pub fn turbulence_for_marechal(
+    unit: &[Array2<f64>],
+    static_opd: &Array2<f64>,
+    measured_rad: f64,
+    sigma_s: impl Fn(&Array2<f64>, usize) -> f64 + Sync,
+) -> f64 {
+    let modelled = |sigma: f64| {
+        let sq: Vec<f64> = unit
+            .par_iter()
+            .enumerate()
+            .map(|(i, u)| sigma_s(&(u * sigma + static_opd), i).powi(2))
+            .collect();
+        (sq.iter().sum::<f64>() / sq.len() as f64).sqrt()
+    };
+    if !measured_rad.is_finite() || modelled(0.0) >= measured_rad {
+        return 0.0;
+    }
+    let (mut lo, mut hi) = (0.0, 2.0 * measured_rad);
+    while modelled(hi) < measured_rad && hi < 16.0 * measured_rad {
+        (lo, hi) = (hi, 2.0 * hi);
+    }
+    while hi - lo > 1e-4 {
+        let mid = 0.5 * (lo + hi);
+        if modelled(mid) < measured_rad {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
 }
 
 /// As [`screens`], but at `d_over_r0` as the Kolmogorov spectrum sets it (no rescaling to a
@@ -185,5 +242,52 @@ mod tests {
         let seeing = mean_reading(&s, &rm, 0, 0.3, &sc);
         assert!((clean / 0.3 - 1.0).abs() < 0.05, "{clean}");
         assert!(seeing < 0.9 * clean && seeing > 0.0, "{seeing} vs {clean}");
+    }
+
+    #[test]
+    fn the_turbulence_behind_a_marechal_error_is_found_by_modelling_the_strehl_stage() {
+        use crate::reduce::strehl::{ModelledStrehl, ReferenceTable};
+        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/designs/hmws-zernike6.toml");
+        let s = Sensor::build(&Design::from_file(&p).unwrap()).unwrap();
+        let table = ReferenceTable::new(&s, 4.0, (129, 129), (64.0, 64.0), 6.0, 4);
+        let model = ModelledStrehl::new(&s, &table);
+        let unit = unit_screens(&s, 32, 7);
+        assert_eq!(unit.len(), 32);
+        let w = &s.aperture;
+        let mean_var = unit
+            .iter()
+            .map(|u| (&(u * u) * w).sum() / w.sum())
+            .sum::<f64>()
+            / 32.0;
+        // unit mean variance, and antithetic: the ensemble's mean phase is exactly zero
+        assert!((mean_var - 1.0).abs() < 1e-9, "{mean_var}");
+        let total: Array2<f64> = unit.iter().fold(Array2::zeros(w.dim()), |a, u| a + u);
+        assert!(total.iter().all(|v| v.abs() < 1e-9));
+        let flat = Array2::zeros(w.dim());
+        let rms = |sigma: f64| {
+            let sq: f64 = unit
+                .iter()
+                .map(|u| model.estimate(&(u * sigma), (0.25, 0.6)).1.powi(2))
+                .sum();
+            (sq / unit.len() as f64).sqrt()
+        };
+        // Marechal's sqrt(-ln S) follows the RMS phase to ~10 % up to 1 rad; the peak pixel
+        // of a speckled core, not its on-axis value, is what the stage reads
+        let measured = rms(0.8);
+        assert!((measured / 0.8 - 1.0).abs() < 0.1, "{measured}");
+        assert!(rms(0.4) < measured && measured < rms(1.0));
+        let found = turbulence_for_marechal(&unit, &flat, measured, |opd, _| {
+            model.estimate(opd, (0.25, 0.6)).1
+        });
+        // bisection to 1e-4 on the same screens: the inversion is exact to that
+        assert!((found - 0.8).abs() < 1e-3, "{found}");
+        // 0.3 rad of static defocus alone reads more than a 0.1 rad measurement: no seeing
+        let mut c = vec![0.0; s.basis.len()];
+        c[0] = 0.3;
+        let defocus = s.modal_phase(&c);
+        let none = turbulence_for_marechal(&unit, &defocus, 0.1, |opd, _| {
+            model.estimate(opd, (0.25, 0.6)).1
+        });
+        assert_eq!(none, 0.0);
     }
 }

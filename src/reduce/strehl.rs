@@ -66,6 +66,10 @@ pub struct ReferenceTable {
     n: usize,
     ratios: Vec<f64>,
     pub radius_px: f64,
+    /// The reference's total flux on the detector (Strehl units).
+    pub total: f64,
+    /// Pixels per lambda0/D.
+    pub q: f64,
 }
 
 impl ReferenceTable {
@@ -108,6 +112,8 @@ impl ReferenceTable {
             n,
             ratios,
             radius_px,
+            total,
+            q,
         }
     }
 
@@ -120,6 +126,60 @@ impl ReferenceTable {
         let v = |x: usize, y: usize| self.ratios[(y % self.n) * self.n + x % self.n];
         (1.0 - ty) * ((1.0 - tx) * v(ix, iy) + tx * v(ix + 1, iy))
             + ty * ((1.0 - tx) * v(ix, iy + 1) + tx * v(ix + 1, iy + 1))
+    }
+}
+
+/// The Strehl stage's estimate modelled for a pupil phase: the zeroth order propagated onto
+/// a patch of detector pixels around the star, its brightest pixel within the stage's radius
+/// over the reference's total, against the reference at the same sub-pixel position. The
+/// brightest pixel of a speckled core is brighter than the tip-tilt-free on-axis intensity,
+/// so under seeing the estimate runs above the true Strehl; modelling it lets the frames'
+/// measured Marechal error be turned into the turbulence that gives it.
+pub struct ModelledStrehl<'a> {
+    sensor: &'a Sensor,
+    table: &'a ReferenceTable,
+    grid: FocalGrid,
+    half: f64,
+    propagator: crate::optics::propagate::Propagator,
+    tilt: ModeBasis,
+}
+
+impl<'a> ModelledStrehl<'a> {
+    pub fn new(sensor: &'a Sensor, table: &'a ReferenceTable) -> Self {
+        let r = table.radius_px.ceil() as i64 + 2;
+        let grid = FocalGrid {
+            q: table.q,
+            x0: -r,
+            y0: -r,
+            nx: (2 * r + 1) as usize,
+            ny: (2 * r + 1) as usize,
+        };
+        Self {
+            sensor,
+            table,
+            propagator: sensor.propagator(std::slice::from_ref(&grid)),
+            grid,
+            half: r as f64,
+            tilt: ModeBasis::zernike(&sensor.grid, &[2, 3]).orthonormalised(&sensor.aperture),
+        }
+    }
+
+    /// `(S, sigma_S)` as the stage would measure them for pupil phase `opd` (rad), the star
+    /// `sub` pixels into its pixel.
+    pub fn estimate(&self, opd: &Array2<f64>, sub: (f64, f64)) -> (f64, f64) {
+        use crate::optics::propagate::PupilPhase;
+        let k = std::f64::consts::FRAC_PI_2 / self.grid.q;
+        let phase = opd + &self.tilt.phase(&[sub.0 * k, sub.1 * k]);
+        let psf = self
+            .propagator
+            .intensity(PupilPhase {
+                geometric: Some(self.sensor.pupil_phase()),
+                opd_rad: Some(&phase),
+            })
+            .remove(0);
+        let at = (self.half + sub.0, self.half + sub.1);
+        let ratio = peak(&psf, at, self.table.radius_px, 0.0) / self.table.total;
+        marechal(ratio / self.table.ratio(sub))
     }
 }
 
