@@ -151,8 +151,14 @@ impl Observer {
         let n = self.sensor.grid.n();
         let mut phase = self.static_phase.clone();
         if let (Some(screen), Some(turb)) = (&self.screen, &self.scenario.turbulence) {
-            let travel = turb.wind_speed_m_s * t;
             let pitch = self.scenario.pupil_diameter_m / n as f64;
+            // an extruded screen is not periodic: the pupil starts wholly inside it (half a
+            // diameter and two samples in), not straddling the join of its two ends
+            let start = match turb.screen {
+                ScreenKind::Extruded => 0.5 * self.scenario.pupil_diameter_m + 2.0 * pitch,
+                ScreenKind::Periodic => 0.0,
+            };
+            let travel = start + turb.wind_speed_m_s * t;
             let centre = (travel, 0.5 * screen.phase.nrows() as f64 * pitch);
             phase += &screen.sample(n, pitch, centre, -turb.wind_direction_deg.to_radians());
         }
@@ -281,4 +287,48 @@ fn add_shifted(dst: &mut Array2<f64>, src: &Array2<f64>, (dx, dy): (i64, i64), r
     ]);
     let mut to = dst.slice_mut(s![y0 as usize..y1 as usize, x0 as usize..x1 as usize]);
     to.scaled_add(ratio, &from);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::PathBuf;
+
+    #[test]
+    fn the_first_frames_of_an_extruded_screen_are_seeing_like_the_rest() {
+        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/scenarios/defocus-scan.toml");
+        let mut scenario = Scenario::from_file(&p, false).unwrap();
+        scenario.static_aberrations.clear();
+        // a long screen, whose two ends have drifted far apart
+        scenario.turbulence.as_mut().unwrap().screen_length_px = 65_536;
+        let obs = Observer::new(scenario).unwrap();
+        let seg = Segment {
+            stem: "t".into(),
+            frames: 1,
+            extra: Vec::new(),
+            focus_mm: None,
+            on_slm: false,
+        };
+        let ap = &obs.sensor.aperture;
+        let high_order_rms = |k: usize| {
+            let (phase, _) = obs.phase(&seg, k as f64 / obs.scenario.cadence_hz);
+            let tt = obs.tip_tilt.project(&phase, ap);
+            let r = &phase - &obs.tip_tilt.phase(&tt);
+            let mean = (&r * ap).sum() / ap.sum();
+            ((r.mapv(|v| (v - mean).powi(2)) * ap).sum() / ap.sum()).sqrt()
+        };
+        let mut later: Vec<f64> = (40..140).map(high_order_rms).collect();
+        later.sort_by(f64::total_cmp);
+        let (median, top) = (later[50], later[99]);
+        // a pupil straddling the screen's two (unrelated) ends has a step across it and reads
+        // many times the seeing's RMS (16 rad against 0.9 before the start was moved in);
+        // the first frames must look like any others
+        for k in 0..4 {
+            let r = high_order_rms(k);
+            assert!(
+                r < top.max(2.0 * median),
+                "frame {k}: {r} rad (median {median})"
+            );
+        }
+    }
 }
