@@ -40,15 +40,19 @@ pub fn unit_screens(sensor: &Sensor, count: usize, seed: u64) -> Vec<Array2<f64>
     out
 }
 
-/// Scales `screens` together so that their mean variance over the aperture is `sigma_rad^2`.
-fn scale_to_rms(sensor: &Sensor, screens: &mut [Array2<f64>], sigma_rad: f64) {
-    let w = &sensor.aperture;
+/// The screens' mean variance over the aperture `w` (rad^2).
+fn mean_variance(w: &Array2<f64>, screens: &[Array2<f64>]) -> f64 {
     let wsum = w.sum();
-    let var = screens
+    screens
         .iter()
         .map(|p| (&(p * p) * w).sum() / wsum)
         .sum::<f64>()
-        / screens.len() as f64;
+        / screens.len() as f64
+}
+
+/// Scales `screens` together so that their mean variance over the aperture is `sigma_rad^2`.
+fn scale_to_rms(sensor: &Sensor, screens: &mut [Array2<f64>], sigma_rad: f64) {
+    let var = mean_variance(&sensor.aperture, screens);
     let k = if var > 0.0 {
         sigma_rad / var.sqrt()
     } else {
@@ -229,11 +233,7 @@ mod tests {
         let rm = s.calibrate();
         let sc = screens(&s, 0.8, 16, 3);
         let w = &s.aperture;
-        let var = sc
-            .iter()
-            .map(|p| (&(p * p) * w).sum() / w.sum())
-            .sum::<f64>()
-            / 16.0;
+        let var = mean_variance(w, &sc);
         assert!((var.sqrt() - 0.8).abs() < 1e-9, "{}", var.sqrt());
         assert_eq!(sc, screens(&s, 0.8, 16, 3), "seeded");
         // 0.3 rad of defocus: read 1:1 without seeing (within 5 %), clearly less under
@@ -254,11 +254,7 @@ mod tests {
         let unit = unit_screens(&s, 32, 7);
         assert_eq!(unit.len(), 32);
         let w = &s.aperture;
-        let mean_var = unit
-            .iter()
-            .map(|u| (&(u * u) * w).sum() / w.sum())
-            .sum::<f64>()
-            / 32.0;
+        let mean_var = mean_variance(w, &unit);
         // unit mean variance, and antithetic: the ensemble's mean phase is exactly zero
         assert!((mean_var - 1.0).abs() < 1e-9, "{mean_var}");
         let total: Array2<f64> = unit.iter().fold(Array2::zeros(w.dim()), |a, u| a + u);

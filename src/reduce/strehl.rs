@@ -31,10 +31,18 @@ pub fn peak(img: &Array2<f64>, centre: (f64, f64), radius_px: f64, background: f
 /// reference falls on the pixels exactly as a shifted star would).
 pub fn reference_psf(sensor: &Sensor, grid: &FocalGrid, shift_px: (f64, f64)) -> Array2<f64> {
     let tilt = ModeBasis::zernike(&sensor.grid, &[2, 3]).orthonormalised(&sensor.aperture);
-    // Noll tip of 1 rad RMS moves the image by 2/pi lambda/D
-    let k = std::f64::consts::FRAC_PI_2 / grid.q;
-    let phase = tilt.phase(&[shift_px.0 * k, shift_px.1 * k]);
-    sensor.psf(Some(&phase), grid, Optics::Full)
+    sensor.psf(
+        Some(&shift_phase(&tilt, grid.q, shift_px)),
+        grid,
+        Optics::Full,
+    )
+}
+
+/// The pupil tilt (over the orthonormal Noll tip and tilt `tilt`) that moves the image by
+/// `shift_px` pixels at `q` pixels per lambda/D: 1 rad RMS of Noll tip moves it 2/pi lambda/D.
+fn shift_phase(tilt: &ModeBasis, q: f64, shift_px: (f64, f64)) -> Array2<f64> {
+    let k = std::f64::consts::FRAC_PI_2 / q;
+    tilt.phase(&[shift_px.0 * k, shift_px.1 * k])
 }
 
 /// Strehl of `frame` against `reference` (same grid, same star position `centre`): peak
@@ -168,8 +176,7 @@ impl<'a> ModelledStrehl<'a> {
     /// `sub` pixels into its pixel.
     pub fn estimate(&self, opd: &Array2<f64>, sub: (f64, f64)) -> (f64, f64) {
         use crate::optics::propagate::PupilPhase;
-        let k = std::f64::consts::FRAC_PI_2 / self.grid.q;
-        let phase = opd + &self.tilt.phase(&[sub.0 * k, sub.1 * k]);
+        let phase = opd + &shift_phase(&self.tilt, self.grid.q, sub);
         let psf = self
             .propagator
             .intensity(PupilPhase {
