@@ -63,6 +63,13 @@ pub struct RegisterParams {
     pub pixels_per_lod: Option<f64>,
     #[serde(default = "default_max_shift")]
     pub max_shift_px: f64,
+    /// Focal offsets (lambda0/D) of light fixed beside the star that the centroid window
+    /// leaves out, with their mirror images: ghosts such as the SLM cover-plate reflection.
+    #[serde(default)]
+    pub exclude_lod: Vec<[f64; 2]>,
+    /// Radius (lambda0/D) of the discs left out at `exclude_lod`.
+    #[serde(default = "default_radius")]
+    pub exclude_radius_lod: f64,
 }
 
 fn default_method() -> String {
@@ -511,6 +518,7 @@ impl PipelineConfig {
                     for (k, v) in [
                         ("radius_lod", p.radius_lod),
                         ("max_shift_px", p.max_shift_px),
+                        ("exclude_radius_lod", p.exclude_radius_lod),
                     ] {
                         if !(v.is_finite() && v > 0.0) {
                             return Err(invalid(&key(k), &v, "must be a positive number"));
@@ -518,6 +526,16 @@ impl PipelineConfig {
                     }
                     if p.geometry_frames == 0 {
                         return Err(invalid(&key("geometry_frames"), &0, "must be at least 1"));
+                    }
+                    if let Some(h) = p.exclude_lod.iter().find(|h| {
+                        let r = h[0].hypot(h[1]);
+                        !(r.is_finite() && r > p.exclude_radius_lod)
+                    }) {
+                        return Err(invalid(
+                            &key("exclude_lod"),
+                            &format!("[{}, {}]", h[0], h[1]),
+                            "must lie further from the star than exclude_radius_lod",
+                        ));
                     }
                     if let Some(q) = p.pixels_per_lod.filter(|q| !(q.is_finite() && *q > 0.0)) {
                         return Err(invalid(

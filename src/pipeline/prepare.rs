@@ -8,7 +8,7 @@ use super::inputs::{Reader, Source, SourceInfo};
 use super::PipelineError;
 use crate::design::{Design, Sensor};
 use crate::io::frames::FitsCube;
-use crate::reduce::register::{frame_shift, reference_centroids, solve_geometry, Geometry};
+use crate::reduce::register::{frame_shift, reference_centroids, solve_geometry, Geometry, Window};
 use crate::reduce::spectral::{bin_centres, SpectralBins};
 use crate::reduce::stacks::{add_shifted, StackBy};
 use crate::reduce::stage::{FrameRecord, Origin, Stage};
@@ -98,6 +98,7 @@ fn detrend_stage(label: &str, p: &super::config::DetrendParams) -> Result<Detren
         dark,
         bad_pixels,
         saturation_adu: p.saturation_adu,
+        halo_per_flux: 0.0,
     })
 }
 
@@ -145,6 +146,25 @@ pub fn read_response(path: &Path, sensor: &Sensor) -> Result<ResponseMatrix, Pip
             format!("needs `g` ({n} x {n}) and `reference_metric` ({n})"),
         )),
     }
+}
+
+/// The share of the flux the design model puts on each pixel of a `width`-pixel frame border
+/// at `geometry` (the diffracted light a border offset would otherwise count as offset).
+fn border_halo_per_flux(
+    sensor: &Sensor,
+    geometry: &Geometry,
+    dims: (usize, usize),
+    width: usize,
+) -> f64 {
+    let frame = crate::optics::focal::FocalGrid {
+        q: geometry.scale_px_per_lod,
+        x0: -(geometry.offset_px.0.round() as i64),
+        y0: -(geometry.offset_px.1.round() as i64),
+        nx: dims.1,
+        ny: dims.0,
+    };
+    let psf = sensor.psf(None, &frame, crate::design::Optics::Full);
+    crate::reduce::detrend::border_level(&psf, width) / psf.sum()
 }
 
 /// Builds the run: design, calibration, geometry and stages.
@@ -269,23 +289,33 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
         _ => (sensor.calibrate(), "simulated".to_string()),
     };
     let model = Arc::new(Model::new(sensor.clone(), Arc::new(rm), geometry));
+    let mut detrend = detrend;
+    if let Offset::Border(w) = detrend.offset {
+        detrend.halo_per_flux = border_halo_per_flux(&sensor, &geometry, dims, w);
+    }
     let mut stages: Vec<Box<dyn Stage>> = vec![Box::new(detrend)];
     let mut strehl = None;
     for spec in cfg.stages.iter().filter(|s| !s.skip) {
         let label = spec.label.clone();
         match &spec.kind {
-            StageKind::Register(p) => stages.push(Box::new(Register {
-                label,
-                geometry,
-                method: match p.method.as_str() {
-                    "fixed" => ShiftMethod::Fixed,
-                    "xcorr" => ShiftMethod::Xcorr,
-                    _ => ShiftMethod::Centroid,
-                },
-                radius_lod: p.radius_lod,
-                reference: Some(Arc::new(stacked.clone())),
-                max_shift_px: p.max_shift_px,
-            })),
+            StageKind::Register(p) => {
+                let holes: Vec<(f64, f64)> = p.exclude_lod.iter().map(|h| (h[0], h[1])).collect();
+                let window =
+                    Window::about_star(&geometry, p.radius_lod, &holes, p.exclude_radius_lod);
+                stages.push(Box::new(Register {
+                    label,
+                    geometry,
+                    method: match p.method.as_str() {
+                        "fixed" => ShiftMethod::Fixed,
+                        "xcorr" => ShiftMethod::Xcorr,
+                        _ => ShiftMethod::Centroid,
+                    },
+                    radius_lod: p.radius_lod,
+                    reference: Some(Arc::new(stacked.clone())),
+                    max_shift_px: p.max_shift_px,
+                    window,
+                }));
+            }
             StageKind::Photometry(_) => stages.push(Box::new(Photometry {
                 label,
                 model: model.clone(),

@@ -99,16 +99,15 @@ fn a_seeing_free_focus_scan_gives_back_its_defocus_and_its_scale() {
     ));
     let fit: serde_json::Value = read_json(&out.join("focus_fit.json"));
     let s = fit["fit"]["rad_per_mm"].as_f64().unwrap();
-    // the scenario's 2.0 rad/mm; measured 1.970 (photon noise over 20 frames, the static
-    // astigmatism's cross-talk, the ghosts' dilution and the border-median offset, which
-    // partly cancel: pipelines/README.md)
+    // the scenario's 2.0 rad/mm; measured 1.972 (photon noise over 20 frames, the static
+    // astigmatism's cross-talk and the ghosts' dilution: pipelines/README.md)
     assert!((s / 2.0 - 1.0).abs() < 0.03, "fitted {s} rad/mm");
     let truth = truth_by_file(&arch, "a_4");
     for (p, (file, a)) in fit["positions"].as_array().unwrap().iter().zip(&truth) {
         let rec = p["recovered_rad"].as_f64();
         if a.abs() <= 0.5 + 1e-9 {
             // the linear range of the b = 1.5 design; at |a| = 1 the curve's slope is 0.1 and
-            // a 0.01 reading error is 0.1 rad (measured -0.898 for -1.0, 0.989 for 1.0)
+            // a 0.01 reading error is 0.1 rad (measured -0.897 for -1.0, 1.003 for 1.0)
             let rec = rec.unwrap();
             assert!(
                 (rec - a).abs() < 0.05,
@@ -152,7 +151,7 @@ fn the_lab_archive_gives_an_empirical_g_that_matches_the_model() {
     assert_eq!(e.settings.len(), 12, "+-0.5 rad of six modes");
     for (m, d) in e.modes.iter().zip(&e.diagonal_difference) {
         // against the model fitted at the same +-0.5 rad settings: photon and read noise over
-        // 6 frames, the ghosts; measured within 1.5 %
+        // 6 frames, the ghosts; measured within 3 % but Z8, +8.9 %
         assert!(d.abs() < 0.1, "Z{m}: {d:+.3}");
     }
     // the design's own G (+-0.1 rad) is steeper: b = 1.5 rad bends the response within
@@ -400,8 +399,8 @@ fn the_focus_scan_under_seeing_needs_the_seeing_curve() {
     // The 3 % is not reached under seeing at this size: 20 frames (0.4 s, 7.6 D of
     // frozen flow) leave each position's own mean defocus 0.1-0.2 rad off the commanded
     // one, and the ensemble curve is not the one realisation the frames see. Measured
-    // 1.75 rad/mm on the shipped seed (whose true means over the five |a| <= 1 rad
-    // positions have a slope of 1.78 themselves) and 1.83-2.11 on four other seeds; the
+    // 1.73 rad/mm on the shipped seed (whose true means over the five |a| <= 1 rad
+    // positions have a slope of 1.78 themselves) and 1.83-2.08 on four other seeds; the
     // bound is that spread, not the target (see pipelines/README.md)
     assert!((s / 2.0 - 1.0).abs() < 0.25, "fitted {s} rad/mm");
 }
@@ -550,12 +549,13 @@ fn the_spectral_fit_recovers_the_static_defocus_in_nanometres_and_the_filter_cur
         / l.len() as f64)
         .sqrt();
     assert!(rms < 0.1, "T {tr:?}: {rms} RMS from Bessel R");
-    // W_4 within 10 % of the truth (the bound; measured 4.8 % high)
+    // W_4 within 10 % of the truth (the bound; measured 2.3 % high)
     let w4 = json["w_nm"][0]["w_nm"].as_f64().unwrap();
     assert!((w4 / STATIC_W4_NM - 1.0).abs() < 0.1, "W_4 {w4} nm");
-    // every fitted bin's own a_4 follows 2 pi W / lambda: within 0.04 rad (the 5 % model
+    // every fitted bin's own a_4 follows 2 pi W / lambda: within 0.04 rad (the 4 % model
     // bias seen at mid-band plus 40 frames' photon noise), and the log-log slope, bins
-    // weighted by T as in the fit (a bin's own light goes as T), is -1
+    // weighted by T as in the fit (a bin's own light goes as T), is -1 (measured -1.08; a
+    // mask 0.08 px off moves it by 0.2, pipelines/README.md)
     let a4 = f64s(&t, "a_4");
     let pts: Vec<(f64, f64, f64)> = l
         .iter()
@@ -606,20 +606,20 @@ fn a_kolmogorov_seeing_archive_gives_back_its_defocus_in_nanometres_and_its_d_ov
         json["seeing_rad"]
     );
     // the truth is the frames' mean defocus: the static 0.3 rad (30.2 nm) plus the screen's
-    // own mean over the path (-0.019 rad here, about the 0.03 rad expected of ~200
+    // own mean over the path (-0.021 rad here, about the 0.03 rad expected of ~200
     // independent pupils)
     let truth = read_parquet(&arch.join("truth.parquet")).unwrap();
     let a4 = f64s(&truth, "a_4");
     let w_truth = a4.iter().sum::<f64>() / a4.len() as f64 * 633.0 / std::f64::consts::TAU;
     let w4 = json["w_nm"][0]["w_nm"].as_f64().unwrap();
-    // measured 26.0 nm for 28.4 (the red bins, mostly their neighbours' light, read high
+    // measured 27.3 nm for 28.2 (the red bins, mostly their neighbours' light, read high
     // under seeing and the fit's weighting leans on the blue half)
     assert!(
         (w4 / w_truth - 1.0).abs() < 0.1,
         "W_4 {w4} nm, truth {w_truth}"
     );
-    // D/r0 through the sensor against the scenario's: measured 3.94 for 3.78; the truth's
-    // own Noll 4-9 variances imply 3.85. The tolerance is the 15 %: the readings'
+    // D/r0 through the sensor against the scenario's: measured 3.62 for 3.78; the truth's
+    // own Noll 4-9 variances imply 3.68. The tolerance is the 15 %: the readings'
     // variances are known to ~5 % from ~200 independent pupils and the sensor's saturated
     // response (d ln var / d ln(D/r0) ~ 0.8 instead of 5/3) magnifies that about twofold
     let a: serde_json::Value = read_json(&out.join("atmosphere.json"));
@@ -634,7 +634,7 @@ fn a_kolmogorov_seeing_archive_gives_back_its_defocus_in_nanometres_and_its_d_ov
         (fitted / scenario - 1.0).abs() < 0.15,
         "D/r0 {fitted}, scenario {scenario}"
     );
-    // the product states the archive's own strength too (Noll fitted linearly: 3.73)
+    // the product states the archive's own strength too (Noll fitted linearly: 3.67)
     let own = a["truth"]["d_over_r0_of_true_coefficients"]
         .as_f64()
         .unwrap();

@@ -85,8 +85,15 @@ pub fn unusable(image: &Array2<f64>) -> Option<String> {
     survey(image, f64::INFINITY).unusable()
 }
 
-/// Median of the pixels within `width` of the frame's edges: the electronic offset where the
-/// PSF's light has fallen to nothing (the corners of a 64 lambda/D frame).
+/// Fraction of the border's pixels dropped at each end before averaging: hot pixels and
+/// cosmic rays above, dead pixels below.
+const BORDER_TRIM: f64 = 0.1;
+
+/// The electronic offset from the pixels within `width` of the frame's edges (the corners of
+/// a 64 lambda/D frame, where the PSF's light has fallen to almost nothing): their mean with
+/// the top and bottom tenth dropped. Not the median: a frame of whole ADUs has a whole-ADU
+/// median, which flips between neighbouring values from frame to frame, and one ADU over a
+/// 256 x 256 frame is a third of a bright star's flux.
 pub fn border_level(image: &Array2<f64>, width: usize) -> f64 {
     let (ny, nx) = image.dim();
     let w = width.min(ny / 2).min(nx / 2);
@@ -102,9 +109,22 @@ pub fn border_level(image: &Array2<f64>, width: usize) -> f64 {
     if v.is_empty() {
         return 0.0;
     }
-    let mid = v.len() / 2;
-    v.select_nth_unstable_by(mid, f64::total_cmp);
-    v[mid]
+    v.sort_unstable_by(f64::total_cmp);
+    let cut = (BORDER_TRIM * v.len() as f64) as usize;
+    let kept = &v[cut..v.len() - cut];
+    kept.iter().sum::<f64>() / kept.len() as f64
+}
+
+/// The offset under a border `level` that also holds the star's diffracted light, `h` of the
+/// frame's flux per pixel: `level = offset + h (sum - offset n)` for a frame of `n` pixels
+/// summing to `sum`. The border level itself when `h` is zero (or implausibly large).
+pub fn offset_below_halo(level: f64, sum: f64, n: usize, h: f64) -> f64 {
+    let d = 1.0 - h * n as f64;
+    if h > 0.0 && d > 0.1 {
+        (level - h * sum) / d
+    } else {
+        level
+    }
 }
 
 /// Replaces every pixel flagged in `bad` by the median of its good 8-neighbours (left as is
@@ -175,6 +195,25 @@ mod tests {
         let mut img = Array2::from_elem((32, 32), 64.0);
         img.slice_mut(ndarray::s![4..28, 4..28]).fill(5000.0);
         assert_eq!(border_level(&img, 4), 64.0);
+        // whole-ADU readout noise about 64.4: the level keeps its fraction (a median would
+        // say 64), and a few hot pixels in the border do not move it
+        let mut noisy = img.clone();
+        for (i, v) in noisy.iter_mut().enumerate() {
+            if *v == 64.0 {
+                *v = [63.0, 64.0, 64.0, 65.0, 66.0][i % 5];
+            }
+        }
+        noisy[[0, 0]] = 4095.0;
+        noisy[[31, 5]] = 4095.0;
+        let level = border_level(&noisy, 4);
+        assert!((level - 64.4).abs() < 0.05, "{level}");
+        // a star of 10,000 ADU over 1,024 pixels putting 1e-5 of its flux on each border pixel
+        // lifts an offset of 64 to 64.1 there; the offset under that halo is 64 again
+        let (n, flux, h) = (1024, 10_000.0, 1e-5);
+        let sum = flux + 64.0 * n as f64;
+        let offset = offset_below_halo(64.0 + h * flux, sum, n, h);
+        assert!((offset - 64.0).abs() < 1e-9, "{offset}");
+        assert_eq!(offset_below_halo(64.1, sum, n, 0.0), 64.1);
         let mut mask = Array2::from_elem((32, 32), false);
         img[[10, 10]] = 4095.0;
         img[[11, 10]] = 0.0;

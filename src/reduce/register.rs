@@ -185,24 +185,128 @@ pub fn solve_geometry(
             .unzip();
         g = fit_similarity(&us, &ps)?;
     }
-    Some(g)
+    Some(anchored_on_zeroth_order(img, g, positions, bg))
+}
+
+/// `g` with its offset moved so that the zeroth order's centroid in `img` (the last of
+/// `positions`, measured with the same window and re-centring) falls where the design puts
+/// it. The copies' fit sets the scale and rotation, but its offset is the mean of the
+/// copies' centroids, which a static aberration moves away from their design places by
+/// reshaping the biased copies (0.08 px on the broadband scenario's 0.3 rad of defocus and
+/// 0.2 rad of astigmatism); the zeroth order is the star itself, and the reference that
+/// the response model's apertures are placed about. Unchanged if the zeroth order is not
+/// found.
+fn anchored_on_zeroth_order(
+    img: &Array2<f64>,
+    g: Geometry,
+    positions: &[(f64, f64)],
+    bg: f64,
+) -> Geometry {
+    let Some(&zeroth) = positions.last() else {
+        return g;
+    };
+    let expected = g.to_pixel(zeroth);
+    let radius_px = CENTROID_RADIUS_LOD * g.scale_px_per_lod;
+    let mut c = expected;
+    for _ in 0..5 {
+        match centroid_subpixel(img, c, radius_px, bg) {
+            Some(next) => c = next,
+            None => return g,
+        }
+    }
+    Geometry {
+        offset_px: (
+            g.offset_px.0 + c.0 - expected.0,
+            g.offset_px.1 + c.1 - expected.1,
+        ),
+        ..g
+    }
+}
+
+/// A centroid window about the star: a disc of `radius_px`, less discs of `hole_radius_px` at
+/// the offsets `holes_px` from its centre and at their mirror images. Light that sits at a
+/// fixed place beside the star (the SLM cover-plate reflection at 3 lambda/D) is left out,
+/// and the window stays point-symmetric, so a symmetric PSF's centroid is still its centre.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Window {
+    pub radius_px: f64,
+    pub holes_px: Vec<(f64, f64)>,
+    pub hole_radius_px: f64,
+}
+
+impl Window {
+    /// A plain disc.
+    pub fn disc(radius_px: f64) -> Self {
+        Self {
+            radius_px,
+            holes_px: Vec::new(),
+            hole_radius_px: 0.0,
+        }
+    }
+
+    /// A disc of `radius_lod` with holes of `hole_radius_lod` at the focal offsets
+    /// `holes_lod` (lambda0/D), placed on the detector by `geometry`.
+    pub fn about_star(
+        geometry: &Geometry,
+        radius_lod: f64,
+        holes_lod: &[(f64, f64)],
+        hole_radius_lod: f64,
+    ) -> Self {
+        let origin = geometry.to_pixel((0.0, 0.0));
+        let q = geometry.scale_px_per_lod;
+        Self {
+            radius_px: radius_lod * q,
+            holes_px: holes_lod
+                .iter()
+                .map(|&h| {
+                    let p = geometry.to_pixel(h);
+                    (p.0 - origin.0, p.1 - origin.1)
+                })
+                .collect(),
+            hole_radius_px: hole_radius_lod * q,
+        }
+    }
+
+    /// The share of the pixel `(dx, dy)` from the centre that the window holds.
+    fn coverage(&self, dx: f64, dy: f64) -> f64 {
+        const SUB: usize = 4;
+        let mut w = pixel_coverage(dx, dy, self.radius_px, SUB);
+        for &(hx, hy) in &self.holes_px {
+            for s in [1.0, -1.0] {
+                if w > 0.0 {
+                    w *= 1.0 - pixel_coverage(dx - s * hx, dy - s * hy, self.hole_radius_px, SUB);
+                }
+            }
+        }
+        w
+    }
 }
 
 /// A frame's tip-tilt shift (pixels) from its zeroth-order centroid relative to `geometry`,
-/// above `background` per pixel.
-/// The window is re-centred on the estimate a few times so that truncating the PSF's wings
-/// does not pull the centroid back towards the reference.
+/// above `background` per pixel, in a disc of `radius_lod`.
 pub fn frame_shift(
     frame: &Array2<f64>,
     geometry: &Geometry,
     radius_lod: f64,
     background: f64,
 ) -> Option<(f64, f64)> {
+    let window = Window::disc(radius_lod * geometry.scale_px_per_lod);
+    frame_shift_in(frame, geometry, &window, background)
+}
+
+/// [`frame_shift`] in any [`Window`]. The window is re-centred on the estimate a few times
+/// so that truncating the PSF's wings does not pull the centroid back towards the
+/// reference.
+pub fn frame_shift_in(
+    frame: &Array2<f64>,
+    geometry: &Geometry,
+    window: &Window,
+    background: f64,
+) -> Option<(f64, f64)> {
     let centre = geometry.offset_px;
-    let bg = background;
     let mut c = centre;
     for _ in 0..5 {
-        c = centroid_subpixel(frame, c, radius_lod * geometry.scale_px_per_lod, bg)?;
+        c = centroid_in(frame, c, window, background)?;
     }
     Some((c.0 - centre.0, c.1 - centre.1))
 }
@@ -275,7 +379,7 @@ pub fn xcorr_shift(
     ))
 }
 
-/// Centroid with a window centred exactly on `guess` (fractional pixel weights at the edge),
+/// Centroid with a disc centred exactly on `guess` (fractional pixel weights at the edge),
 /// so that re-centring converges smoothly.
 fn centroid_subpixel(
     img: &Array2<f64>,
@@ -283,14 +387,24 @@ fn centroid_subpixel(
     radius_px: f64,
     background: f64,
 ) -> Option<(f64, f64)> {
-    const SUB: usize = 4;
+    centroid_in(img, guess, &Window::disc(radius_px), background)
+}
+
+/// Centroid of the positive, background-subtracted light in `window` centred exactly on
+/// `guess`.
+fn centroid_in(
+    img: &Array2<f64>,
+    guess: (f64, f64),
+    window: &Window,
+    background: f64,
+) -> Option<(f64, f64)> {
     let (ny, nx) = img.dim();
-    let r = radius_px.ceil() as i64 + 1;
+    let r = window.radius_px.ceil() as i64 + 1;
     let (gx, gy) = (guess.0.round() as i64, guess.1.round() as i64);
     let (mut sw, mut sx, mut sy) = (0.0, 0.0, 0.0);
     for y in (gy - r).max(0)..=(gy + r).min(ny as i64 - 1) {
         for x in (gx - r).max(0)..=(gx + r).min(nx as i64 - 1) {
-            let cover = pixel_coverage(x as f64 - guess.0, y as f64 - guess.1, radius_px, SUB);
+            let cover = window.coverage(x as f64 - guess.0, y as f64 - guess.1);
             let w = (img[[y as usize, x as usize]] - background).max(0.0) * cover;
             sw += w;
             sx += w * x as f64;

@@ -4,7 +4,7 @@
 use super::detrend;
 use super::jitter;
 use super::photometry::{copy_discs, disc_fluxes, metric};
-use super::register::{frame_shift, xcorr_shift, Geometry};
+use super::register::{frame_shift_in, xcorr_shift, Geometry, Window};
 use super::stage::{FrameRecord, Rejection, Stage};
 use super::strehl::{marechal, peak, ReferenceTable};
 use crate::design::Sensor;
@@ -35,6 +35,10 @@ pub struct Detrend {
     pub dark: Option<Arc<Array2<f64>>>,
     pub bad_pixels: Option<Arc<BadPixels>>,
     pub saturation_adu: f64,
+    /// The share of a frame's flux that the design model puts on each border pixel (its
+    /// diffracted light there): taken out of a border offset, which would otherwise count
+    /// the star's own light as offset and take it out of every pixel.
+    pub halo_per_flux: f64,
 }
 
 impl Stage for Detrend {
@@ -60,7 +64,12 @@ impl Stage for Detrend {
         }
         f.background = match self.offset {
             Offset::Fixed(v) => v,
-            Offset::Border(w) => detrend::border_level(&f.image, w),
+            Offset::Border(w) => detrend::offset_below_halo(
+                detrend::border_level(&f.image, w),
+                sum,
+                f.image.len(),
+                self.halo_per_flux,
+            ),
         };
         f.flux = sum - f.background * f.image.len() as f64;
         if f.flux <= 0.0 {
@@ -91,6 +100,8 @@ pub struct Register {
     pub reference: Option<Arc<Array2<f64>>>,
     /// Frames that moved further than this are rejected (the star left the mask).
     pub max_shift_px: f64,
+    /// The centroid window (radius `radius_lod`, less any ghosts' discs).
+    pub window: Window,
 }
 
 impl Stage for Register {
@@ -103,7 +114,7 @@ impl Stage for Register {
             f.shift_px = (0.0, 0.0);
             return Ok(());
         }
-        let c = frame_shift(&f.image, &self.geometry, self.radius_lod, f.background)
+        let c = frame_shift_in(&f.image, &self.geometry, &self.window, f.background)
             .ok_or_else(|| Rejection("no zeroth order near the expected position".into()))?;
         f.shift_px = match (&self.reference, self.method) {
             (Some(r), ShiftMethod::Xcorr) => {

@@ -46,7 +46,8 @@ pub struct Observer {
     pub sensor: Sensor,
     pub grid: FocalGrid,
     propagator: Propagator,
-    cover_plate: Option<(FocalGrid, Propagator)>,
+    /// The cover-plate reflection's patch, its propagator and its offset (lambda0/D).
+    cover_plate: Option<(FocalGrid, Propagator, (f64, f64))>,
     tip_tilt: ModeBasis,
     screen: Option<PhaseScreen>,
     static_phase: Array2<f64>,
@@ -80,7 +81,8 @@ impl Observer {
             scenario.band.clone(),
         );
         let cover_plate = scenario.ghosts.cover_plate_offset_lod.map(|off| {
-            let g = FocalGrid::patch(q, off, 6.0);
+            // the reflection's own PSF about its star, 6 lambda0/D around, placed at `off`
+            let g = FocalGrid::patch(q, (0.0, 0.0), 6.0);
             let centre = central(&scenario.band);
             let p = Propagator::new(
                 sensor.grid,
@@ -90,7 +92,7 @@ impl Observer {
                     wavelengths: vec![centre],
                 },
             );
-            (g, p)
+            (g, p, off)
         });
         let tip_tilt = ModeBasis::zernike(&sensor.grid, &[2, 3]).orthonormalised(&sensor.aperture);
         let lambda0 = scenario.design.wavelength_nm;
@@ -210,31 +212,38 @@ impl Observer {
     /// Filter ghosts and the cover-plate reflection; `upstream` is the phase before the SLM
     /// (the reflection sees the turbulence and the telescope, not the SLM).
     fn add_ghosts(&self, img: &mut Array2<f64>, upstream: &Array2<f64>) {
+        let ghost = self.ghosts(img, upstream);
+        *img += &ghost;
+    }
+
+    /// The ghosts' light on the detector for the image `img` and the upstream phase: the
+    /// cover-plate reflection (a bare-aperture PSF at its offset from the star), then the
+    /// filter ghosts (shifted copies of the image and of that reflection).
+    fn ghosts(&self, img: &Array2<f64>, upstream: &Array2<f64>) -> Array2<f64> {
         let g = &self.scenario.ghosts;
         let q = self.grid.q;
         let pix = |(u, v): (f64, f64)| ((u * q).round() as i64, (v * q).round() as i64);
         let mut ghost = Array2::<f64>::zeros(img.raw_dim());
-        if let Some((pg, p)) = &self.cover_plate {
+        if let Some((pg, p, off)) = &self.cover_plate {
             let cp = p
                 .intensity(PupilPhase {
                     geometric: None,
                     opd_rad: Some(upstream),
                 })
                 .remove(0);
-            let mut placed = Array2::<f64>::zeros(img.raw_dim());
+            let (dx, dy) = pix(*off);
             add_shifted(
-                &mut placed,
+                &mut ghost,
                 &cp,
-                (pg.x0 - self.grid.x0, pg.y0 - self.grid.y0),
+                (pg.x0 - self.grid.x0 + dx, pg.y0 - self.grid.y0 + dy),
                 g.cover_plate_ratio,
             );
-            ghost += &placed;
         }
-        let base = &*img + &ghost;
+        let base = img + &ghost;
         for &off in &g.filter_offsets_lod {
             add_shifted(&mut ghost, &base, pix(off), g.filter_ratio);
         }
-        *img += &ghost;
+        ghost
     }
 
     fn truth(&self, phase: &Array2<f64>, t: f64, events: ExposureEvents) -> Truth {
@@ -330,5 +339,33 @@ mod tests {
                 "frame {k}: {r} rad (median {median})"
             );
         }
+    }
+
+    #[test]
+    fn the_cover_plate_reflection_lands_at_its_offset_from_the_star() {
+        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/scenarios/defocus-scan.toml");
+        let mut scenario = Scenario::from_file(&p, false).unwrap();
+        scenario.turbulence = None;
+        scenario.ghosts.filter_ratio = 0.0;
+        let off = scenario.ghosts.cover_plate_offset_lod.unwrap();
+        let obs = Observer::new(scenario).unwrap();
+        let img = Array2::zeros((obs.grid.ny, obs.grid.nx));
+        let flat = Array2::zeros(obs.sensor.aperture.dim());
+        let ghost = obs.ghosts(&img, &flat);
+        let (mut best, mut at) = (f64::MIN, (0, 0));
+        for ((y, x), &v) in ghost.indexed_iter() {
+            if v > best {
+                (best, at) = (v, (x as i64, y as i64));
+            }
+        }
+        // the star is at focal (0, 0), pixel (-x0, -y0); an unaberrated bare-aperture core
+        // peaks on the pixel nearest its centre
+        let q = obs.grid.q;
+        let want = (
+            -obs.grid.x0 + (off.0 * q).round() as i64,
+            -obs.grid.y0 + (off.1 * q).round() as i64,
+        );
+        assert_eq!(at, want, "offset {off:?} at {q} px per lambda0/D");
+        assert!(best > 0.0);
     }
 }

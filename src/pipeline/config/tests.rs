@@ -112,3 +112,34 @@ fn unknown_stages_keys_and_bad_orders_are_named() {
         .to_string();
     assert!(e.contains("unknown key `colour`"), "{e}");
 }
+
+#[test]
+fn a_ghost_to_leave_out_must_lie_beside_the_star() {
+    let with = |extra: &str| {
+        parse(
+            &GOOD.replace(
+                "method = \"centroid\"",
+                &format!("method = \"centroid\"\n{extra}"),
+            ),
+            &Overrides::default(),
+        )
+    };
+    let c = with("exclude_lod = [[3.0, 0.0]]").unwrap();
+    let StageKind::Register(r) = &c.stage("register").unwrap().kind else {
+        panic!()
+    };
+    assert_eq!(
+        (r.exclude_lod.clone(), r.exclude_radius_lod),
+        (vec![[3.0, 0.0]], 1.5)
+    );
+    // a hole over the star itself would take the star out of its own centroid
+    let e = with("exclude_lod = [[1.0, 0.5]]").unwrap_err().to_string();
+    assert!(
+        e.contains("register.exclude_lod") && e.contains("[1, 0.5]") && e.contains("further"),
+        "{e}"
+    );
+    let e = with("exclude_lod = [[3.0, 0.0]]\nexclude_radius_lod = -1")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("register.exclude_radius_lod"), "{e}");
+}

@@ -156,3 +156,41 @@ fn injected_shifts_in_noisy_frames_come_back_to_a_twentieth_of_a_pixel() {
     assert!(rms_c < 0.05, "centroid RMS error {rms_c:.4} px");
     assert!(rms_x < 0.05, "cross-correlation RMS error {rms_x:.4} px");
 }
+
+#[test]
+fn a_ghost_beside_the_star_is_left_out_of_the_centroid() {
+    let q = 4.0;
+    let star = image(&design(), q);
+    // a reflection of a tenth of the light, 3 lambda/D (12 px) to the right of the star,
+    // inside a 4 lambda/D window
+    let mut frame = star.clone();
+    let shifted = &star.slice(ndarray::s![.., ..180]) * 0.1;
+    frame
+        .slice_mut(ndarray::s![.., 12..])
+        .zip_mut_with(&shifted, |f, g| *f += g);
+    let geometry = Geometry {
+        scale_px_per_lod: q,
+        rotation_rad: 0.0,
+        offset_px: (96.0, 96.0),
+    };
+    let plain = |img| frame_shift(img, &geometry, 4.0, 0.0).unwrap();
+    let window = Window::about_star(&geometry, 4.0, &[(3.0, 0.0)], 1.5);
+    let holed = |img| frame_shift_in(img, &geometry, &window, 0.0).unwrap();
+    let (alone, ghosted) = (plain(&star), plain(&frame));
+    // about a tenth of 12 px: measured 1.04 px
+    assert!(ghosted.0 - alone.0 > 0.5, "{ghosted:?} against {alone:?}");
+    // with the ghost's disc and its mirror image left out, what is left is the ghost's own
+    // rings beyond 1.5 lambda/D of it (about 1 % of the star's light): measured 0.04 px
+    let (alone_holed, ghosted_holed) = (holed(&star), holed(&frame));
+    assert!(
+        (ghosted_holed.0 - alone_holed.0).abs() < 0.1
+            && (ghosted_holed.1 - alone_holed.1).abs() < 0.01,
+        "{ghosted_holed:?} against {alone_holed:?}"
+    );
+    // the holes come in point-symmetric pairs, so the star alone hardly moves (its core is
+    // not quite symmetric on the pixels: measured 0.01 px)
+    assert!(
+        (alone_holed.0 - alone.0).hypot(alone_holed.1 - alone.1) < 0.05,
+        "{alone_holed:?} against {alone:?}"
+    );
+}
