@@ -136,8 +136,16 @@ pub struct FocusFitParams {
     /// Phase screens averaged for the seeing curve.
     #[serde(default = "default_screens")]
     pub screens: usize,
+    /// `"sensed"`: the theory curve on top of the static aberration the best-focused stack
+    /// reads in the other modes (inverted through the same seeing); `"none"`: pure defocus,
+    /// as the paper's curve.
+    #[serde(default = "default_static")]
+    pub static_aberration: String,
 }
 
+fn default_static() -> String {
+    "sensed".into()
+}
 fn default_seeing() -> String {
     "measured".into()
 }
@@ -570,6 +578,13 @@ impl PipelineConfig {
                 },
                 StageKind::FocusFit(p) => {
                     Self::check_seeing(&p.seeing, p.screens, &key, invalid)?;
+                    if !["sensed", "none"].contains(&p.static_aberration.as_str()) {
+                        return Err(invalid(
+                            &key("static_aberration"),
+                            &p.static_aberration,
+                            "must be \"sensed\" or \"none\"",
+                        ));
+                    }
                     if !(p.reach_rad.is_finite() && p.reach_rad > 0.1) {
                         return Err(invalid(
                             &key("reach_rad"),

@@ -99,15 +99,25 @@ fn a_seeing_free_focus_scan_gives_back_its_defocus_and_its_scale() {
     ));
     let fit: serde_json::Value = read_json(&out.join("focus_fit.json"));
     let s = fit["fit"]["rad_per_mm"].as_f64().unwrap();
-    // the scenario's 2.0 rad/mm; measured 1.972 (photon noise over 20 frames, the static
-    // astigmatism's cross-talk and the ghosts' dilution: pipelines/README.md)
+    // the scenario's 2.0 rad/mm; measured 2.011 (photon noise over 20 frames and the ghosts'
+    // dilution: pipelines/README.md)
     assert!((s / 2.0 - 1.0).abs() < 0.03, "fitted {s} rad/mm");
+    // the curve is drawn on the static aberration the best-focused stack senses: the
+    // scenario's 0.2 rad of astigmatism (Noll 5), within the photon noise of 20 frames and
+    // the cross-talk of that stack's own small defocus (measured 0.204)
+    let astigmatism = fit["static_rad"]["5"].as_f64().unwrap();
+    assert!((astigmatism - 0.2).abs() < 0.02, "static Z5 {astigmatism}");
+    assert_eq!(
+        fit["static_rad"]["4"].as_f64(),
+        Some(0.0),
+        "not the scanned mode"
+    );
     let truth = truth_by_file(&arch, "a_4");
     for (p, (file, a)) in fit["positions"].as_array().unwrap().iter().zip(&truth) {
         let rec = p["recovered_rad"].as_f64();
         if a.abs() <= 0.5 + 1e-9 {
             // the linear range of the b = 1.5 design; at |a| = 1 the curve's slope is 0.1 and
-            // a 0.01 reading error is 0.1 rad (measured -0.897 for -1.0, 1.003 for 1.0)
+            // a 0.01 reading error is 0.1 rad (measured -0.928 for -1.0, 1.028 for 1.0)
             let rec = rec.unwrap();
             assert!(
                 (rec - a).abs() < 0.05,
@@ -399,8 +409,8 @@ fn the_focus_scan_under_seeing_needs_the_seeing_curve() {
     // The 3 % is not reached under seeing at this size: 20 frames (0.4 s, 7.6 D of
     // frozen flow) leave each position's own mean defocus 0.1-0.2 rad off the commanded
     // one, and the ensemble curve is not the one realisation the frames see. Measured
-    // 1.73 rad/mm on the shipped seed (whose true means over the five |a| <= 1 rad
-    // positions have a slope of 1.78 themselves) and 1.83-2.08 on four other seeds; the
+    // 1.80 rad/mm on the shipped seed (whose true means over the five |a| <= 1 rad
+    // positions have a slope of 1.78 themselves) and 1.87-2.11 on four other seeds; the
     // bound is that spread, not the target (see pipelines/README.md)
     assert!((s / 2.0 - 1.0).abs() < 0.25, "fitted {s} rad/mm");
 }

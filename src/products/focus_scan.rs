@@ -37,12 +37,7 @@ fn measured_turbulence(
 ) -> f64 {
     let sensor = &red.prepared.sensor;
     let model = crate::reduce::strehl::ModelledStrehl::new(sensor, table);
-    let coeffs: Vec<f64> = best
-        .mean
-        .iter()
-        .map(|c| if c.is_finite() { *c } else { 0.0 })
-        .collect();
-    let static_opd = sensor.modal_phase(&coeffs);
+    let static_opd = sensor.modal_phase(&readings(best));
     // the stars' sub-pixel positions spread evenly over the pixel (the R2 sequence)
     let sub = |i: usize| {
         let f = |g: f64| (0.5 + i as f64 * g).fract();
@@ -53,10 +48,90 @@ fn measured_turbulence(
     })
 }
 
+/// A stack's mean reading of every mode, zero where it has none.
+fn readings(stack: &crate::reduce::stacks::Stack) -> Vec<f64> {
+    stack
+        .mean
+        .iter()
+        .map(|c| if c.is_finite() { *c } else { 0.0 })
+        .collect()
+}
+
+/// The curves a focus scan is fitted with.
+struct TheoryCurves {
+    /// The paper's (its Fig. 2c): pure defocus, diffraction-limited.
+    clean: ResponseCurve,
+    /// The one fitted: on the sensed static aberration, under the seeing when there is one.
+    curve: ResponseCurve,
+    /// The seeing curve's turbulence (rad RMS, tip-tilt removed); NaN without one.
+    sigma: f64,
+    /// The static aberration it is drawn on (rad RMS per mode, the scanned one zero).
+    static_c: Vec<f64>,
+}
+
+/// The theory curves of mode `k` for the reduction, with the best-focused stack `best`.
+fn theory_curves(
+    red: &Reduction,
+    p: &FocusFitParams,
+    k: usize,
+    best: Option<&crate::reduce::stacks::Stack>,
+) -> TheoryCurves {
+    let sensor = &red.prepared.sensor;
+    let rm = &red.prepared.model.rm;
+    let n = sensor.basis.len();
+    let reading_on = |base: &[f64], a: f64| {
+        let mut c = base.to_vec();
+        c[k] = a;
+        rm.reconstruct(&sensor.metric_for_modes(&c))[k]
+    };
+    // the paper's curve (its Fig. 2c): pure defocus, diffraction-limited
+    let clean = ResponseCurve::tabulate(p.reach_rad, 201, |a| reading_on(&vec![0.0; n], a));
+    let unit = match p.seeing.as_str() {
+        "none" => Vec::new(),
+        _ => crate::reduce::seeing::unit_screens(sensor, p.screens, 20_161_013),
+    };
+    // "none", a turbulence in rad, or "measured"
+    let sigma = match p.seeing.as_str() {
+        "none" => None,
+        v => v.parse::<f64>().ok().or_else(|| {
+            best.zip(red.prepared.strehl.as_deref())
+                .map(|(b, table)| measured_turbulence(red, table, b, &unit))
+        }),
+    };
+    if p.seeing == "measured" && sigma.is_none() {
+        log::warn!("focus-fit: no Strehl stage ran, so the diffraction-limited curve is used");
+    }
+    let screens: Vec<_> = sigma.map_or(Vec::new(), |s| unit.iter().map(|u| u * s).collect());
+    // the instrument's static aberration in the other modes, from what the best-focused
+    // stack reads (through the same seeing): the scanned mode mixes with it, so the theory
+    // curve is drawn on top of it
+    let sensed = best.filter(|_| p.static_aberration == "sensed");
+    let static_c = sensed.map_or(vec![0.0; n], |b| {
+        let mut c = crate::reduce::seeing::static_for_readings(sensor, rm, &readings(b), &screens);
+        c[k] = 0.0;
+        c
+    });
+    let curve = match sigma {
+        Some(_) => {
+            let static_opd = sensor.modal_phase(&static_c);
+            let on_static: Vec<_> = screens.iter().map(|s| s + &static_opd).collect();
+            ResponseCurve::tabulate(p.reach_rad, 81, |a| {
+                crate::reduce::seeing::mean_reading(sensor, rm, k, a, &on_static)
+            })
+        }
+        None => ResponseCurve::tabulate(p.reach_rad, 201, |a| reading_on(&static_c, a)),
+    };
+    TheoryCurves {
+        clean,
+        curve,
+        sigma: sigma.unwrap_or(f64::NAN),
+        static_c,
+    }
+}
+
 /// Writes `focus_fit.json`, `focus_scan.png`/`.svg` and `focus_scan_modes.png`.
 pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(), PipelineError> {
     let sensor = &red.prepared.sensor;
-    let rm = &red.prepared.model.rm;
     let ids: Vec<String> = sensor.basis.ids().iter().map(|i| i.label()).collect();
     let k = ids
         .iter()
@@ -70,11 +145,6 @@ pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(
             ),
         })?;
     let n = ids.len();
-    let clean = ResponseCurve::tabulate(p.reach_rad, 201, |a| {
-        let mut c = vec![0.0; n];
-        c[k] = a;
-        rm.reconstruct(&sensor.metric_for_modes(&c))[k]
-    });
     let stacks: Vec<_> = red
         .stacks
         .iter()
@@ -85,32 +155,19 @@ pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(
         .iter()
         .filter(|s| s.sigma_s_rms.is_finite())
         .min_by(|a, b| a.sigma_s_rms.total_cmp(&b.sigma_s_rms));
-    let unit = || crate::reduce::seeing::unit_screens(sensor, p.screens, 20_161_013);
-    let (sigma, unit) = match p.seeing.as_str() {
-        "none" => (None, Vec::new()),
-        v => match v.parse::<f64>() {
-            Ok(sigma) => (Some(sigma), unit()),
-            Err(_) => {
-                let unit = unit();
-                let sigma = best
-                    .zip(red.prepared.strehl.as_deref())
-                    .map(|(b, table)| measured_turbulence(red, table, b, &unit));
-                (sigma, unit)
-            }
-        },
-    };
-    let seeing = sigma.map(|sigma| {
-        let screens: Vec<_> = unit.iter().map(|u| u * sigma).collect();
-        ResponseCurve::tabulate(p.reach_rad, 81, |a| {
-            crate::reduce::seeing::mean_reading(sensor, rm, k, a, &screens)
-        })
-    });
-    let sigma = sigma.unwrap_or(f64::NAN);
-    if p.seeing == "measured" && seeing.is_none() {
-        log::warn!("focus-fit: no Strehl stage ran, so the diffraction-limited curve is used");
-    }
-    let curve = seeing.as_ref().unwrap_or(&clean);
-    let fitted = fit(curve, &points);
+    let TheoryCurves {
+        clean,
+        curve,
+        sigma,
+        static_c,
+    } = theory_curves(red, p, k, best.copied());
+    let seeing = sigma.is_finite();
+    let static_rad: serde_json::Map<_, _> = ids
+        .iter()
+        .cloned()
+        .zip(static_c.iter().map(|c| serde_json::json!(c)))
+        .collect();
+    let fitted = fit(&curve, &points);
     let fitted_clean = fit(&clean, &points);
     let rows: Vec<serde_json::Value> = stacks
         .iter()
@@ -131,8 +188,9 @@ pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(
         .collect();
     let json = serde_json::json!({
         "mode": p.mode,
-        "curve_used": if seeing.is_some() { "seeing" } else { "diffraction-limited" },
-        "seeing_sigma_rad": seeing.as_ref().map(|_| sigma),
+        "curve_used": if seeing { "seeing" } else { "diffraction-limited" },
+        "static_rad": static_rad,
+        "seeing_sigma_rad": seeing.then_some(sigma),
         "best_stack_marechal_rad": best.map(|b| b.sigma_s_rms),
         "fit": fitted,
         "fit_diffraction_limited_curve": fitted_clean,
@@ -161,7 +219,7 @@ pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(
         series.push(Series {
             name: Some(format!(
                 "theory ({}), s = {:.3} rad/mm",
-                if seeing.is_some() {
+                if seeing {
                     format!("seeing, {sigma:.2} rad")
                 } else {
                     "no seeing".into()

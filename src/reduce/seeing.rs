@@ -210,14 +210,55 @@ pub fn mean_reading(
 ) -> f64 {
     let mut c = vec![0.0; sensor.basis.len()];
     c[k] = a;
-    let mode = sensor.modal_phase(&c);
-    // collected in order and summed serially: a parallel float sum's order (and so its last
-    // bits) would depend on the thread count
-    let readings: Vec<f64> = screens
+    mean_readings(sensor, rm, &sensor.modal_phase(&c), screens)[k]
+}
+
+/// Every mode's reading for the static OPD `opd` under `screens`, averaged over them (the
+/// design model's own reading when there are none).
+pub fn mean_readings(
+    sensor: &Sensor,
+    rm: &ResponseMatrix,
+    opd: &Array2<f64>,
+    screens: &[Array2<f64>],
+) -> Vec<f64> {
+    if screens.is_empty() {
+        return rm.reconstruct(&sensor.metric(Some(opd)));
+    }
+    let each: Vec<Vec<f64>> = screens
         .par_iter()
-        .map(|s| rm.reconstruct(&sensor.metric(Some(&(s + &mode))))[k])
+        .map(|s| rm.reconstruct(&sensor.metric(Some(&(s + opd)))))
         .collect();
-    readings.iter().sum::<f64>() / screens.len() as f64
+    // summed serially in screen order: a parallel float sum's order (and so its last bits)
+    // would depend on the thread count
+    let mut sum = vec![0.0; each[0].len()];
+    for e in &each {
+        sum.iter_mut().zip(e).for_each(|(s, v)| *s += v);
+    }
+    sum.iter().map(|s| s / screens.len() as f64).collect()
+}
+
+/// Fixed-point steps of [`static_for_readings`]: each leaves `1 - slope` of the error, and
+/// seeing's dilution puts the slope near 0.6, so eight leave under 0.1 % of it.
+const STATIC_STEPS: usize = 8;
+
+/// The static aberration (rad RMS per mode) whose mean reading under `screens` is
+/// `readings`. Seeing dilutes every reading (the focus scan's 0.2 rad of astigmatism reads
+/// 0.12 under its 1" seeing), so the readings themselves understate it. Steps
+/// `c += readings - reading(c)`, which converge while the diluted slope is between 0 and 2.
+pub fn static_for_readings(
+    sensor: &Sensor,
+    rm: &ResponseMatrix,
+    readings: &[f64],
+    screens: &[Array2<f64>],
+) -> Vec<f64> {
+    let mut c = readings.to_vec();
+    for _ in 0..STATIC_STEPS {
+        let now = mean_readings(sensor, rm, &sensor.modal_phase(&c), screens);
+        c.iter_mut()
+            .zip(readings.iter().zip(&now))
+            .for_each(|(c, (want, got))| *c += want - got);
+    }
+    c
 }
 
 #[cfg(test)]

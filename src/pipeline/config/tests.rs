@@ -143,3 +143,19 @@ fn a_ghost_to_leave_out_must_lie_beside_the_star() {
         .to_string();
     assert!(e.contains("register.exclude_radius_lod"), "{e}");
 }
+
+#[test]
+fn the_focus_fit_static_aberration_is_sensed_or_none() {
+    let with = |v: &str| {
+        parse(
+            &format!("{GOOD}\n[[stage]]\nkind = \"focus-fit\"\nstatic_aberration = \"{v}\"\n"),
+            &Overrides::default(),
+        )
+    };
+    assert!(with("none").is_ok() && with("sensed").is_ok());
+    let e = with("guess").unwrap_err().to_string();
+    assert!(
+        e.contains("static_aberration") && e.contains("guess") && e.contains("sensed"),
+        "{e}"
+    );
+}
