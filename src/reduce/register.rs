@@ -109,10 +109,9 @@ pub fn reference_centroids(sensor: &crate::design::Sensor, q: f64) -> Vec<(f64, 
     carriers
         .iter()
         .map(|&u| {
-            let mut c = pix.to_pixel(u);
-            for _ in 0..5 {
-                c = centroid_subpixel(&psf, c, CENTROID_RADIUS_LOD * q, 0.0).unwrap_or(c);
-            }
+            let start = pix.to_pixel(u);
+            let window = Window::disc(CENTROID_RADIUS_LOD * q);
+            let c = recentred(&psf, start, &window, 0.0).unwrap_or(start);
             ((c.0 - pix.offset_px.0) / q, (c.1 - pix.offset_px.1) / q)
         })
         .collect()
@@ -174,11 +173,7 @@ pub fn solve_geometry(
                     centroid(img, g.to_pixel(u), radius_px, bg)
                 } else {
                     // re-centred like the reference centroids
-                    let mut c = g.to_pixel(u);
-                    for _ in 0..5 {
-                        c = centroid_subpixel(img, c, radius_px, bg)?;
-                    }
-                    Some(c)
+                    recentred(img, g.to_pixel(u), &Window::disc(radius_px), bg)
                 };
                 p.map(|p| (u, p))
             })
@@ -206,14 +201,10 @@ fn anchored_on_zeroth_order(
         return g;
     };
     let expected = g.to_pixel(zeroth);
-    let radius_px = CENTROID_RADIUS_LOD * g.scale_px_per_lod;
-    let mut c = expected;
-    for _ in 0..5 {
-        match centroid_subpixel(img, c, radius_px, bg) {
-            Some(next) => c = next,
-            None => return g,
-        }
-    }
+    let window = Window::disc(CENTROID_RADIUS_LOD * g.scale_px_per_lod);
+    let Some(c) = recentred(img, expected, &window, bg) else {
+        return g;
+    };
     Geometry {
         offset_px: (
             g.offset_px.0 + c.0 - expected.0,
@@ -294,9 +285,7 @@ pub fn frame_shift(
     frame_shift_in(frame, geometry, &window, background)
 }
 
-/// [`frame_shift`] in any [`Window`]. The window is re-centred on the estimate a few times
-/// so that truncating the PSF's wings does not pull the centroid back towards the
-/// reference.
+/// [`frame_shift`] in any [`Window`].
 pub fn frame_shift_in(
     frame: &Array2<f64>,
     geometry: &Geometry,
@@ -304,11 +293,27 @@ pub fn frame_shift_in(
     background: f64,
 ) -> Option<(f64, f64)> {
     let centre = geometry.offset_px;
-    let mut c = centre;
-    for _ in 0..5 {
-        c = centroid_in(frame, c, window, background)?;
-    }
+    let c = recentred(frame, centre, window, background)?;
     Some((c.0 - centre.0, c.1 - centre.1))
+}
+
+/// Re-centrings of a centroid window on its own estimate: enough that truncating the PSF's
+/// wings does not pull the centroid back towards where the window started.
+const RECENTRINGS: usize = 5;
+
+/// The centroid of `window` re-centred [`RECENTRINGS`] times from `start`; `None` if the
+/// window holds no light.
+fn recentred(
+    img: &Array2<f64>,
+    start: (f64, f64),
+    window: &Window,
+    background: f64,
+) -> Option<(f64, f64)> {
+    let mut c = start;
+    for _ in 0..RECENTRINGS {
+        c = centroid_in(img, c, window, background)?;
+    }
+    Some(c)
 }
 
 /// Sub-pixel shift of `frame` against `reference` (same pixel grid) by cross-correlating the
@@ -379,19 +384,8 @@ pub fn xcorr_shift(
     ))
 }
 
-/// Centroid with a disc centred exactly on `guess` (fractional pixel weights at the edge),
-/// so that re-centring converges smoothly.
-fn centroid_subpixel(
-    img: &Array2<f64>,
-    guess: (f64, f64),
-    radius_px: f64,
-    background: f64,
-) -> Option<(f64, f64)> {
-    centroid_in(img, guess, &Window::disc(radius_px), background)
-}
-
 /// Centroid of the positive, background-subtracted light in `window` centred exactly on
-/// `guess`.
+/// `guess` (fractional pixel weights at the edges), so that re-centring converges smoothly.
 fn centroid_in(
     img: &Array2<f64>,
     guess: (f64, f64),
