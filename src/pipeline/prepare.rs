@@ -310,7 +310,6 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
                         "xcorr" => ShiftMethod::Xcorr,
                         _ => ShiftMethod::Centroid,
                     },
-                    radius_lod: p.radius_lod,
                     reference: Some(Arc::new(stacked.clone())),
                     max_shift_px: p.max_shift_px,
                     window,

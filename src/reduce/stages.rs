@@ -95,12 +95,12 @@ pub struct Register {
     pub label: String,
     pub geometry: Geometry,
     pub method: ShiftMethod,
-    pub radius_lod: f64,
     /// Offset-subtracted stacked image the cross-correlation compares with.
     pub reference: Option<Arc<Array2<f64>>>,
     /// Frames that moved further than this are rejected (the star left the mask).
     pub max_shift_px: f64,
-    /// The centroid window (radius `radius_lod`, less any ghosts' discs).
+    /// The centroid window (a disc less any ghosts' discs); its radius also sets the
+    /// cross-correlation's patch.
     pub window: Window,
 }
 
@@ -118,7 +118,7 @@ impl Stage for Register {
             .ok_or_else(|| Rejection("no zeroth order near the expected position".into()))?;
         f.shift_px = match (&self.reference, self.method) {
             (Some(r), ShiftMethod::Xcorr) => {
-                let half = (self.radius_lod * self.geometry.scale_px_per_lod).ceil() as usize;
+                let half = self.window.radius_px.ceil() as usize;
                 let centre = self.geometry.offset_px;
                 xcorr_shift(&f.image, r, centre, half, c, 2, f.background).unwrap_or(c)
             }
