@@ -62,6 +62,10 @@ pub struct Sensor {
     band: Band,
     unbiased_scale: f64,
     app: Option<App>,
+    /// The wavelength the photometric apertures are placed for (the first of
+    /// [`Sensor::observed_in_bins`]' discs) over the design's: copies land `ratio` times
+    /// further out, and are `ratio` times wider, than at lambda0.
+    observed_ratio: f64,
 }
 
 impl Sensor {
@@ -142,6 +146,7 @@ impl Sensor {
             band,
             unbiased_scale: 1.0,
             app: None,
+            observed_ratio: 1.0,
         };
         sensor.update_unbiased_scale();
         if let Some(spec) = &design.app {
@@ -214,7 +219,8 @@ impl Sensor {
                 radii.push(self.design.aperture_radius_lod * ratio);
             }
         }
-        let zeroth = self.design.aperture_radius_lod * discs_nm[0] / lambda0;
+        self.observed_ratio = discs_nm[0] / lambda0;
+        let zeroth = self.design.aperture_radius_lod * self.observed_ratio;
         self.band = band;
         let (grid, ap, band) = (self.grid, self.aperture.clone(), self.band.clone());
         self.photometry = Photometry::new(
@@ -233,6 +239,32 @@ impl Sensor {
         let mean_copy =
             (f.plus.iter().sum::<f64>() + f.minus.iter().sum::<f64>()) / (2 * f.plus.len()) as f64;
         self.unbiased_scale = mean_copy / f.zeroth;
+    }
+
+    /// Where `copy`'s photometric aperture is centred (lambda0/D): its carrier position,
+    /// scaled to the wavelength the sensor is observed at.
+    pub fn aperture_centre_lod(&self, copy: &Copy) -> (f64, f64) {
+        let r = self.observed_ratio;
+        (copy.position_lod.0 * r, copy.position_lod.1 * r)
+    }
+
+    /// Every copy's aperture centre ([`Sensor::aperture_centre_lod`]), in copy order.
+    pub fn aperture_centres_lod(&self) -> Vec<(f64, f64)> {
+        self.copies
+            .iter()
+            .map(|c| self.aperture_centre_lod(c))
+            .collect()
+    }
+
+    /// The wavelength the sensor is observed at over the design's (1 unless
+    /// [`Sensor::observed_at`] or [`Sensor::observed_in_bins`] moved it).
+    pub fn observed_ratio(&self) -> f64 {
+        self.observed_ratio
+    }
+
+    /// The photometric apertures' radius (lambda0/D) at the wavelength observed.
+    pub fn aperture_radius_lod(&self) -> f64 {
+        self.design.aperture_radius_lod * self.observed_ratio
     }
 
     /// `"Z4+"`-style label of a copy.

@@ -70,6 +70,22 @@ pub struct RegisterParams {
     /// Radius (lambda0/D) of the discs left out at `exclude_lod`.
     #[serde(default = "default_radius")]
     pub exclude_radius_lod: f64,
+    /// A detector geometry known beforehand (a lab measurement), used instead of solving
+    /// one on the co-add.
+    pub geometry: Option<KnownGeometry>,
+}
+
+/// The detector geometry as a pipeline file gives it.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct KnownGeometry {
+    /// Pixels per lambda0/D.
+    pub scale_px_per_lod: f64,
+    /// Counter-clockwise, degrees.
+    #[serde(default)]
+    pub rotation_deg: f64,
+    /// The star's pixel (x, y), zero-based.
+    pub offset_px: [f64; 2],
 }
 
 fn default_method() -> String {
@@ -544,6 +560,25 @@ impl PipelineConfig {
                             &format!("[{}, {}]", h[0], h[1]),
                             "must lie further from the star than exclude_radius_lod",
                         ));
+                    }
+                    if let Some(g) = &p.geometry {
+                        let scale = g.scale_px_per_lod;
+                        if !(scale.is_finite() && scale > 0.0) {
+                            return Err(invalid(
+                                &key("geometry.scale_px_per_lod"),
+                                &scale,
+                                "must be a positive number",
+                            ));
+                        }
+                        for (k, v) in [
+                            ("geometry.rotation_deg", g.rotation_deg),
+                            ("geometry.offset_px", g.offset_px[0]),
+                            ("geometry.offset_px", g.offset_px[1]),
+                        ] {
+                            if !v.is_finite() {
+                                return Err(invalid(&key(k), &v, "must be a finite number"));
+                            }
+                        }
                     }
                     if let Some(q) = p.pixels_per_lod.filter(|q| !(q.is_finite() && *q > 0.0)) {
                         return Err(invalid(

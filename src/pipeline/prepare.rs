@@ -1,7 +1,8 @@
 //! Before the frames stream: the design and its calibration (simulated, or an empirical G
-//! from `cmws calibrate`), the detector geometry solved on a co-add of the first frames of
-//! every input, and the configured per-frame stages built around them. Frames too small for
-//! the design, or a geometry that cannot be found, stop the run here.
+//! from `cmws calibrate`), the detector geometry (given in the pipeline file, or solved on a
+//! co-add of the first frames of the inputs whose zeroth order is sharpest), and the
+//! configured per-frame stages built around them. Frames too small for the design, or a
+//! geometry that cannot be found, stop the run here.
 
 use super::config::{kind_name, PipelineConfig, StageKind};
 use super::inputs::{Reader, Source, SourceInfo};
@@ -167,6 +168,75 @@ fn border_halo_per_flux(
     crate::reduce::detrend::border_level(&psf, width) / psf.sum()
 }
 
+/// Files whose co-add the geometry is solved on, at most this many.
+const GEOMETRY_FILES: usize = 4;
+
+/// A file's zeroth-order peak over its total light may fall this far below the sharpest
+/// file's and still join the geometry's co-add.
+const GEOMETRY_SHARPNESS: f64 = 0.9;
+
+/// The sharpest files' co-adds, for the geometry. The geometry is fitted to the design's
+/// unaberrated copy centroids, and an aberration moves a biased copy's centroid (defocus
+/// walks a coma-biased copy sideways), so a focus scan's co-add of every position solves a
+/// rotation of half a degree where there is none: only the files whose zeroth order is
+/// nearly as sharp as the sharpest's are co-added. Files of the same seeing and aberration
+/// all qualify, up to [`GEOMETRY_FILES`] of them (memory stays a few frames).
+#[derive(Default)]
+struct SharpestFiles {
+    /// `(sharpness, co-add, frames)`, sharpest first.
+    kept: Vec<(f64, Array2<f64>, usize)>,
+}
+
+impl SharpestFiles {
+    /// Offers a file's co-add of `frames` frames; `q` is its nominal pixels per lambda0/D
+    /// (the peak is sought within 1.5 lambda0/D of the frame's centre, where the co-add
+    /// put the zeroth order).
+    fn offer(&mut self, coadd: Array2<f64>, frames: usize, q: Option<f64>) {
+        let s = zeroth_order_sharpness(&coadd, q.unwrap_or(4.0));
+        let at = self.kept.partition_point(|k| k.0 >= s);
+        self.kept.insert(at, (s, coadd, frames));
+        self.kept.truncate(GEOMETRY_FILES);
+    }
+
+    /// The co-add of the kept files within [`GEOMETRY_SHARPNESS`] of the sharpest, and its
+    /// frame count; `None` without any file.
+    fn coadd(self) -> Option<(Array2<f64>, usize)> {
+        let best = self.kept.first()?.0;
+        let mut out: Option<(Array2<f64>, usize)> = None;
+        for (s, c, n) in self.kept {
+            if s < GEOMETRY_SHARPNESS * best {
+                break;
+            }
+            match &mut out {
+                Some((acc, m)) => {
+                    *acc += &c;
+                    *m += n;
+                }
+                None => out = Some((c, n)),
+            }
+        }
+        out
+    }
+}
+
+/// The brightest pixel within 1.5 lambda0/D of the image's centre over the image's sum
+/// (a non-positive sum scores nothing).
+fn zeroth_order_sharpness(img: &Array2<f64>, q: f64) -> f64 {
+    let (ny, nx) = img.dim();
+    let (cx, cy) = ((nx / 2) as f64, (ny / 2) as f64);
+    let r = 1.5 * q;
+    let total = img.sum();
+    if total.is_nan() || total <= 0.0 {
+        return f64::NEG_INFINITY;
+    }
+    let peak = img
+        .indexed_iter()
+        .filter(|((y, x), _)| (*x as f64 - cx).hypot(*y as f64 - cy) <= r)
+        .map(|(_, &v)| v)
+        .fold(f64::NEG_INFINITY, f64::max);
+    peak / total
+}
+
 /// Builds the run: design, calibration, geometry and stages.
 pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, PipelineError> {
     let design = Design::from_file(&cfg.design)?;
@@ -200,10 +270,11 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
 
     // open every input: headers, and the first frames for the geometry co-add
     let mut infos = Vec::new();
-    let mut stacked: Option<Array2<f64>> = None;
-    let mut stacked_frames = 0;
+    let mut sharpest = SharpestFiles::default();
+    let mut frame_dims: Option<(usize, usize)> = None;
     for s in sources {
         let (mut reader, info) = Reader::open(s, group_key)?;
+        let mut file: Option<(Array2<f64>, usize)> = None;
         for raw in reader.chunk(per_file)? {
             let origin = Origin {
                 file: s.name.clone(),
@@ -212,19 +283,18 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
                 group: None,
             };
             let mut f = FrameRecord::new(origin, raw.image);
-            if let Some(acc) = &stacked {
-                if acc.dim() != f.image.dim() {
-                    return Err(input_err(
-                        &s.path,
-                        format!(
-                            "frames of {} x {} px, but the first input's are {} x {}",
-                            f.image.ncols(),
-                            f.image.nrows(),
-                            acc.ncols(),
-                            acc.nrows()
-                        ),
-                    ));
-                }
+            let dims = *frame_dims.get_or_insert(f.image.dim());
+            if dims != f.image.dim() {
+                return Err(input_err(
+                    &s.path,
+                    format!(
+                        "frames of {} x {} px, but the first input's are {} x {}",
+                        f.image.ncols(),
+                        f.image.nrows(),
+                        dims.1,
+                        dims.0
+                    ),
+                ));
             }
             if detrend.run(&mut f).is_err() {
                 continue;
@@ -240,12 +310,21 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
             };
             let reach = (ny.min(nx) / 16).max(2) as f64;
             let (dx, dy) = frame_shift(&img, &centre, reach, 0.0).unwrap_or((0.0, 0.0));
-            let acc = stacked.get_or_insert_with(|| Array2::zeros(img.dim()));
+            let (acc, n) = file.get_or_insert_with(|| (Array2::zeros(img.dim()), 0));
             add_shifted(acc, &img, -(dx.round() as i64), -(dy.round() as i64), 0.0);
-            stacked_frames += 1;
+            *n += 1;
+        }
+        let q_file = register
+            .as_ref()
+            .and_then(|r| r.1.pixels_per_lod)
+            .or(info.sampling);
+        if let Some((coadd, n)) = file {
+            sharpest.offer(coadd, n, q_file);
         }
         infos.push(info);
     }
+    let (stacked, stacked_frames) = sharpest.coadd().unzip();
+    let stacked_frames = stacked_frames.unwrap_or(0);
     let first = &sources[0].path;
     let stacked = stacked.ok_or_else(|| input_err(first, "no usable frame in any input"))?;
     let dims = stacked.dim();
@@ -267,9 +346,17 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
     };
     check_fits(&sensor, &nominal, dims, first)?;
     let geometry = match &register {
+        Some((_, p)) if p.geometry.is_some() => {
+            let g = p.geometry.expect("matched");
+            Geometry {
+                scale_px_per_lod: g.scale_px_per_lod,
+                rotation_rad: g.rotation_deg.to_radians(),
+                offset_px: (g.offset_px[0], g.offset_px[1]),
+            }
+        }
         Some(_) => {
-            let positions = reference_centroids(&sensor, q);
-            solve_geometry(&stacked, &positions, q, None).ok_or_else(|| {
+            let copies = reference_centroids(&sensor, q);
+            solve_geometry(&stacked, &copies, q, None).ok_or_else(|| {
                 input_err(
                     first,
                     format!(
@@ -386,9 +473,9 @@ fn check_fits(
     dims: (usize, usize),
     path: &Path,
 ) -> Result<(), PipelineError> {
-    let r = sensor.design.aperture_radius_lod * g.scale_px_per_lod;
+    let r = sensor.aperture_radius_lod() * g.scale_px_per_lod;
     for c in &sensor.copies {
-        let (x, y) = g.to_pixel(c.position_lod);
+        let (x, y) = g.to_pixel(sensor.aperture_centre_lod(c));
         if x - r < 0.0 || y - r < 0.0 || x + r > dims.1 as f64 - 1.0 || y + r > dims.0 as f64 - 1.0
         {
             return Err(input_err(

@@ -88,8 +88,8 @@ fn a_seeing_free_focus_scan_gives_back_its_defocus_and_its_scale() {
     let dir = tempfile::tempdir().unwrap();
     let arch = dir.path().join("scan");
     // the shipped scan at its default size (20 frames per focus position), without the
-    // atmosphere (under the scenario's 1" seeing the scale still comes back, the next test,
-    // but single positions do not to 0.05 rad: see pipelines/README.md)
+    // atmosphere (under the scenario's 1" seeing the scale comes back, the next test, but
+    // single positions do not to 0.05 rad in 0.4 s of frames: see pipelines/README.md)
     archive("defocus-scan.toml", 20, &arch, |s| s.turbulence = None);
     let out = dir.path().join("reduced");
     let cfg = pipeline("defocus-scan.toml");
@@ -99,9 +99,19 @@ fn a_seeing_free_focus_scan_gives_back_its_defocus_and_its_scale() {
     ));
     let fit: serde_json::Value = read_json(&out.join("focus_fit.json"));
     let s = fit["fit"]["rad_per_mm"].as_f64().unwrap();
-    // the scenario's 2.0 rad/mm; measured 2.011 (photon noise over 20 frames and the ghosts'
-    // dilution: pipelines/README.md)
+    // the scenario's 2.0 rad/mm; measured 2.043 (photon noise over 20 frames and the
+    // ghosts: 2.007 from 300 frames per position without them, pipelines/README.md)
     assert!((s / 2.0 - 1.0).abs() < 0.03, "fitted {s} rad/mm");
+    // the geometry is solved on the sharpest file alone (the best-focused position): 4 px
+    // per lambda0/D unrotated; measured 3.9954 and -0.0006 deg. A co-add of every position
+    // read -0.5 deg, the copies' centroids walking with the scanned defocus. Bounds: the
+    // centroids of 8 frames' photon noise, well inside the 0.4 px an outer copy's aperture
+    // moved then
+    let g = read_json(&out.join("geometry.json"));
+    let scale = g["scale_px_per_lod"].as_f64().unwrap();
+    let rotation = g["rotation_deg"].as_f64().unwrap();
+    assert!((scale / 4.0 - 1.0).abs() < 0.003, "scale {scale}");
+    assert!(rotation.abs() < 0.1, "rotation {rotation} deg");
     // the curve is drawn on the static aberration the best-focused stack senses: the
     // scenario's 0.2 rad of astigmatism (Noll 5), within the photon noise of 20 frames and
     // the cross-talk of that stack's own small defocus (measured 0.204)
@@ -115,9 +125,10 @@ fn a_seeing_free_focus_scan_gives_back_its_defocus_and_its_scale() {
     let truth = truth_by_file(&arch, "a_4");
     for (p, (file, a)) in fit["positions"].as_array().unwrap().iter().zip(&truth) {
         let rec = p["recovered_rad"].as_f64();
-        if a.abs() <= 0.5 + 1e-9 {
-            // the linear range of the b = 1.5 design; at |a| = 1 the curve's slope is 0.1 and
-            // a 0.01 reading error is 0.1 rad (measured -0.928 for -1.0, 1.028 for 1.0)
+        if a.abs() <= 1.0 + 1e-9 {
+            // the issue's 0.05 rad for |a| <= 1: at |a| = 1 the b = 1.5 design's curve has a
+            // slope of 0.1, so this asks the readings for 0.005 (measured within 0.018,
+            // -1.018 for -1.0 and 0.992 for 1.0; 0.010 from 300 frames per position)
             let rec = rec.unwrap();
             assert!(
                 (rec - a).abs() < 0.05,
@@ -172,6 +183,31 @@ fn the_lab_archive_gives_an_empirical_g_that_matches_the_model() {
         "{:?}",
         e.diagonal_difference_design
     );
+}
+
+#[test]
+fn a_known_geometry_is_used_as_given() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = dir.path().join("scan");
+    archive("defocus-scan.toml", 2, &arch, |_| {});
+    let known =
+        "geometry = { scale_px_per_lod = 4.0, rotation_deg = 0.25, offset_px = [128.0, 128.0] }";
+    let cfg = edited("defocus-scan.toml", |t| {
+        t.replace(
+            "geometry_frames = 8",
+            &format!("geometry_frames = 8\n{known}"),
+        )
+    });
+    let out = dir.path().join("reduced");
+    reduce(&cfg, &options(&arch, &out, false)).unwrap();
+    let g = read_json(&out.join("geometry.json"));
+    assert_eq!(g["scale_px_per_lod"].as_f64(), Some(4.0));
+    // degrees to radians and back
+    assert!(
+        (g["rotation_deg"].as_f64().unwrap() - 0.25).abs() < 1e-12,
+        "{g}"
+    );
+    assert_eq!(g["offset_px"], serde_json::json!([128.0, 128.0]));
 }
 
 #[test]

@@ -73,8 +73,15 @@ fn truth(red: &Reduction, labels: &[String]) -> Option<HashMap<(String, i64), Tr
     Some(out)
 }
 
-/// `lambda_eff / lambda0`: the solved pixel scale over the nominal one.
+/// `lambda_eff / lambda0`: the wavelength the pipeline observes at (the design's unless
+/// `wavelength_nm` is set), times the solved pixel scale over the nominal one (the copies of
+/// a broadband run land where its effective wavelength puts them).
 fn effective_ratio(red: &Reduction) -> f64 {
+    red.prepared.sensor.observed_ratio() * solved_scale_ratio(red)
+}
+
+/// The solved pixel scale over the nominal one.
+fn solved_scale_ratio(red: &Reduction) -> f64 {
     red.prepared.geometry.scale_px_per_lod / red.prepared.nominal_scale_px_per_lod
 }
 
@@ -153,8 +160,8 @@ pub fn write(
         Some(_) if used.len() > 2 => {
             let (observed, band) = observed_sensor(red, spectrum);
             let statics = static_coefficients(spectrum, &means, lambda_nm);
-            // the register stage's window is in units of the solved scale (lambda_eff/D)
-            let window = window_lod.map(|r| r * effective_ratio(red));
+            // the register stage's window is in units of the solved scale
+            let window = window_lod.map(|r| r * solved_scale_ratio(red));
             let rm = &red.prepared.model.rm;
             SensedKolmogorov::new(&observed, band, rm, &statics, window, p.screens)
                 .fit(&var)

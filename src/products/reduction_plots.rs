@@ -22,7 +22,7 @@ pub fn write(red: &Reduction, stage: &StagedDir) -> Result<(), PipelineError> {
         .stacked
         .mapv(|v| (v / peak).max(10f64.powf(floor)).log10());
     let (ny, nx) = p.dims;
-    let r = p.sensor.design.aperture_radius_lod * p.geometry.scale_px_per_lod;
+    let r = p.model.radius_lod * p.geometry.scale_px_per_lod;
     let mut annotations = Vec::new();
     for (u, label) in p.model.positions.iter().zip(&p.model.labels) {
         let (x, y) = p.geometry.to_pixel(*u);

@@ -11,9 +11,9 @@ use ndarray::Array2;
 /// The 11 perturbed mask placements: 9 translations and 2 rotations.
 pub fn perturbations(sensor: &Sensor, geometry: &Geometry) -> Vec<(Geometry, (f64, f64))> {
     let reach_px = sensor
-        .copies
+        .aperture_centres_lod()
         .iter()
-        .map(|c| c.position_lod.0.hypot(c.position_lod.1))
+        .map(|c| c.0.hypot(c.1))
         .fold(0.0, f64::max)
         * geometry.scale_px_per_lod;
     let dtheta = 1.0 / reach_px;
@@ -44,12 +44,11 @@ pub fn spread(
     shift_px: (f64, f64),
     background: f64,
 ) -> Vec<f64> {
-    let positions: Vec<(f64, f64)> = sensor.copies.iter().map(|c| c.position_lod).collect();
     let base = copy_discs(
-        &positions,
+        &sensor.aperture_centres_lod(),
         geometry,
         shift_px,
-        sensor.design.aperture_radius_lod,
+        sensor.aperture_radius_lod(),
     );
     spread_from(img, &base, sensor, rm, geometry, shift_px, background)
 }
@@ -64,8 +63,8 @@ pub fn spread_from(
     shift_px: (f64, f64),
     background: f64,
 ) -> Vec<f64> {
-    let positions: Vec<(f64, f64)> = sensor.copies.iter().map(|c| c.position_lod).collect();
-    let r = sensor.design.aperture_radius_lod;
+    let positions = sensor.aperture_centres_lod();
+    let r = sensor.aperture_radius_lod();
     let estimate = |discs: &[Disc], dx: i64, dy: i64| {
         rm.reconstruct(&metric(&disc_fluxes(img, discs, dx, dy, background)))
     };

@@ -139,13 +139,12 @@ pub fn reconstruct(
     shift_px: (f64, f64),
     background: f64,
 ) -> Vec<f64> {
-    let positions: Vec<(f64, f64)> = sensor.copies.iter().map(|c| c.position_lod).collect();
     let f = copy_fluxes(
         img,
-        &positions,
+        &sensor.aperture_centres_lod(),
         geometry,
         shift_px,
-        sensor.design.aperture_radius_lod,
+        sensor.aperture_radius_lod(),
         background,
     );
     rm.reconstruct(&metric(&f))

@@ -91,11 +91,21 @@ pub fn fit_similarity(u: &[(f64, f64)], p: &[(f64, f64)]) -> Option<Geometry> {
 /// Window radius (lambda0/D) of the centroids the geometry is fitted to.
 pub const CENTROID_RADIUS_LOD: f64 = 1.5;
 
-/// Where the centroids of the design's copies (and the zeroth order, last) fall in its own
-/// simulated PSF, in lambda0/D, measured with the same window as on the sky. A biased copy's
-/// centroid is not its carrier position (a coma bias moves it), so the geometry is fitted to
-/// these rather than to the carriers.
-pub fn reference_centroids(sensor: &crate::design::Sensor, q: f64) -> Vec<(f64, f64)> {
+/// A copy (or the zeroth order) as the geometry is fitted to it, in lambda0/D: where its
+/// carrier puts it, and where its centroid falls in the design's own simulated PSF when
+/// re-centred from there with the sky's window. A biased copy's centroid is not its carrier
+/// position (a coma bias moves it, and five re-centrings do not converge on a copy whose
+/// light is spread), so the sky's copies are re-centred from their carriers too, by the same
+/// steps, and compared with these centroids.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReferenceCopy {
+    pub carrier_lod: (f64, f64),
+    pub centroid_lod: (f64, f64),
+}
+
+/// The design's copies, then the zeroth order (last), as [`ReferenceCopy`]s at `q` pixels
+/// per lambda0/D.
+pub fn reference_centroids(sensor: &crate::design::Sensor, q: f64) -> Vec<ReferenceCopy> {
     let grid = sensor.picture_grid();
     let grid = crate::optics::focal::FocalGrid::centred(q, grid.u(grid.nx - 1));
     let psf = sensor.psf(None, &grid, crate::design::Optics::Full);
@@ -104,7 +114,7 @@ pub fn reference_centroids(sensor: &crate::design::Sensor, q: f64) -> Vec<(f64, 
         rotation_rad: 0.0,
         offset_px: (-grid.x0 as f64, -grid.y0 as f64),
     };
-    let mut carriers: Vec<(f64, f64)> = sensor.copies.iter().map(|c| c.position_lod).collect();
+    let mut carriers = sensor.aperture_centres_lod();
     carriers.push((0.0, 0.0));
     carriers
         .iter()
@@ -112,7 +122,10 @@ pub fn reference_centroids(sensor: &crate::design::Sensor, q: f64) -> Vec<(f64, 
             let start = pix.to_pixel(u);
             let window = Window::disc(CENTROID_RADIUS_LOD * q);
             let c = recentred(&psf, start, &window, 0.0).unwrap_or(start);
-            ((c.0 - pix.offset_px.0) / q, (c.1 - pix.offset_px.1) / q)
+            ReferenceCopy {
+                carrier_lod: u,
+                centroid_lod: ((c.0 - pix.offset_px.0) / q, (c.1 - pix.offset_px.1) / q),
+            }
         })
         .collect()
 }
@@ -149,12 +162,11 @@ fn zeroth_order_guess(img: &Array2<f64>, background: f64, radius_px: f64) -> (f6
 
 /// Solves the geometry from a stacked image: starts from `guess` (nominal scale, no
 /// rotation, [`zeroth_order_guess`] when `guess` is `None`), then
-/// alternates centroiding every copy near its predicted place and refitting. `positions`
-/// are where the copies' centroids fall in lambda0/D ([`reference_centroids`], or the
-/// carriers for a rough solution), the zeroth order included.
+/// alternates centroiding every copy near its predicted place and refitting, the zeroth
+/// order included (last of `copies`, from [`reference_centroids`]).
 pub fn solve_geometry(
     img: &Array2<f64>,
-    positions: &[(f64, f64)],
+    copies: &[ReferenceCopy],
     nominal_scale: f64,
     guess: Option<Geometry>,
 ) -> Option<Geometry> {
@@ -166,25 +178,25 @@ pub fn solve_geometry(
     });
     for capture in [true, false, false, false] {
         let radius_px = if capture { 2.5 } else { CENTROID_RADIUS_LOD } * g.scale_px_per_lod;
-        let (us, ps): (Vec<_>, Vec<_>) = positions
+        let (us, ps): (Vec<_>, Vec<_>) = copies
             .iter()
-            .filter_map(|&u| {
+            .filter_map(|r| {
                 let p = if capture {
-                    centroid(img, g.to_pixel(u), radius_px, bg)
+                    centroid(img, g.to_pixel(r.centroid_lod), radius_px, bg)
                 } else {
-                    // re-centred like the reference centroids
-                    recentred(img, g.to_pixel(u), &Window::disc(radius_px), bg)
+                    // from the carrier, by the reference centroids' own steps
+                    recentred(img, g.to_pixel(r.carrier_lod), &Window::disc(radius_px), bg)
                 };
-                p.map(|p| (u, p))
+                p.map(|p| (r.centroid_lod, p))
             })
             .unzip();
         g = fit_similarity(&us, &ps)?;
     }
-    Some(anchored_on_zeroth_order(img, g, positions, bg))
+    Some(anchored_on_zeroth_order(img, g, copies, bg))
 }
 
 /// `g` with its offset moved so that the zeroth order's centroid in `img` (the last of
-/// `positions`, measured with the same window and re-centring) falls where the design puts
+/// `copies`, measured with the same window and re-centring) falls where the design puts
 /// it. The copies' fit sets the scale and rotation, but its offset is the mean of the
 /// copies' centroids, which a static aberration moves away from their design places by
 /// reshaping the biased copies (0.08 px on the broadband scenario's 0.3 rad of defocus and
@@ -194,15 +206,15 @@ pub fn solve_geometry(
 fn anchored_on_zeroth_order(
     img: &Array2<f64>,
     g: Geometry,
-    positions: &[(f64, f64)],
+    copies: &[ReferenceCopy],
     bg: f64,
 ) -> Geometry {
-    let Some(&zeroth) = positions.last() else {
+    let Some(zeroth) = copies.last() else {
         return g;
     };
-    let expected = g.to_pixel(zeroth);
+    let expected = g.to_pixel(zeroth.centroid_lod);
     let window = Window::disc(CENTROID_RADIUS_LOD * g.scale_px_per_lod);
-    let Some(c) = recentred(img, expected, &window, bg) else {
+    let Some(c) = recentred(img, g.to_pixel(zeroth.carrier_lod), &window, bg) else {
         return g;
     };
     Geometry {

@@ -149,9 +149,9 @@ pub struct Model {
 
 impl Model {
     pub fn new(sensor: Arc<Sensor>, rm: Arc<ResponseMatrix>, geometry: Geometry) -> Self {
-        let positions = sensor.copies.iter().map(|c| c.position_lod).collect();
+        let positions = sensor.aperture_centres_lod();
         let labels = sensor.copies.iter().map(|c| sensor.copy_label(c)).collect();
-        let radius_lod = sensor.design.aperture_radius_lod;
+        let radius_lod = sensor.aperture_radius_lod();
         Self {
             sensor,
             rm,

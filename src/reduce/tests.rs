@@ -23,8 +23,8 @@ fn injected_slm_aberrations_come_back_from_detector_frames() {
     for k in 0..flat.frames {
         stack += &to_f64(&obs.frame(&flat, k).image);
     }
-    let positions = reference_centroids(&obs.sensor, obs.scenario.pixels_per_lod);
-    let g = solve_geometry(&stack, &positions, obs.scenario.pixels_per_lod, None).unwrap();
+    let copies = reference_centroids(&obs.sensor, obs.scenario.pixels_per_lod);
+    let g = solve_geometry(&stack, &copies, obs.scenario.pixels_per_lod, None).unwrap();
     // 10 stacked noisy frames with ghosts (the cover-plate reflection 3 lambda/D from the
     // zeroth order, filter ghosts below it): measured 0.15 % in scale and 0.2 deg; the
     // noiseless geometry test holds the tight bounds
@@ -85,5 +85,38 @@ fn injected_slm_aberrations_come_back_from_detector_frames() {
                 seg.stem
             );
         }
+    }
+}
+
+#[test]
+fn a_frame_seen_off_the_design_wavelength_reads_what_the_model_reads() {
+    use super::register::Geometry;
+    use crate::design::{Design, Optics, Sensor};
+    use crate::optics::focal::FocalGrid;
+    // the WHT design of the 633 nm calibration, seen through the 650 nm filter: its copies
+    // land 2.7 % further out (0.9 px at 8 lambda0/D and 4 px per lambda0/D), their
+    // apertures 2.7 % wider
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/designs/wht-hmws-zernike6.toml");
+    let sensor = Sensor::build(&Design::from_file(&p).unwrap())
+        .unwrap()
+        .observed_at(650.0);
+    let rm = sensor.calibrate();
+    let q = 4.0;
+    let grid = FocalGrid::centred(q, sensor.picture_grid().u(sensor.picture_grid().nx - 1));
+    let g = Geometry {
+        scale_px_per_lod: q,
+        rotation_rad: 0.0,
+        offset_px: (-grid.x0 as f64, -grid.y0 as f64),
+    };
+    // 1 rad of defocus on 0.2 rad of astigmatism, where the focus scan found the frames'
+    // apertures misplaced (b = 1.5 rad: the readings there are flat, 0.1 per rad)
+    let c = [1.0, 0.2, 0.0, 0.0, 0.0, 0.0];
+    let frame = sensor.psf(Some(&sensor.modal_phase(&c)), &grid, Optics::Full);
+    let read = reconstruct(&frame, &sensor, &rm, &g, (0.0, 0.0), 0.0);
+    let model = rm.reconstruct(&sensor.metric_for_modes(&c));
+    for (k, (r, m)) in read.iter().zip(&model).enumerate() {
+        // the same fractional discs on the detector's pixels and on the model's patches;
+        // apertures left at the 633 nm places read defocus 0.0039 off (0.04 rad of input)
+        assert!((r - m).abs() < 1e-3, "mode {k}: frame {r:.5}, model {m:.5}");
     }
 }

@@ -113,18 +113,53 @@ fn unknown_stages_keys_and_bad_orders_are_named() {
     assert!(e.contains("unknown key `colour`"), "{e}");
 }
 
+/// [`GOOD`] with `extra` added to its register stage.
+fn with_register(extra: &str) -> Result<PipelineConfig, PipelineError> {
+    parse(
+        &GOOD.replace(
+            "method = \"centroid\"",
+            &format!("method = \"centroid\"\n{extra}"),
+        ),
+        &Overrides::default(),
+    )
+}
+
+#[test]
+fn a_known_geometry_is_read_and_checked() {
+    let c =
+        with_register("geometry = { scale_px_per_lod = 4.1, offset_px = [127.5, 128.0] }").unwrap();
+    let StageKind::Register(r) = &c.stage("register").unwrap().kind else {
+        panic!()
+    };
+    assert_eq!(
+        r.geometry,
+        Some(KnownGeometry {
+            scale_px_per_lod: 4.1,
+            rotation_deg: 0.0,
+            offset_px: [127.5, 128.0]
+        })
+    );
+    let e = with_register("geometry = { scale_px_per_lod = -4.0, offset_px = [128.0, 128.0] }")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("register.geometry.scale_px_per_lod") && e.contains("-4"),
+        "{e}"
+    );
+    let e = with_register("geometry = { scale_px_per_lod = 4.0, offset_px = [128.0, nan] }")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("register.geometry.offset_px"), "{e}");
+    // a misspelt key is named, not ignored
+    let e = with_register("geometry = { scale = 4.0, offset_px = [128.0, 128.0] }")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("scale"), "{e}");
+}
+
 #[test]
 fn a_ghost_to_leave_out_must_lie_beside_the_star() {
-    let with = |extra: &str| {
-        parse(
-            &GOOD.replace(
-                "method = \"centroid\"",
-                &format!("method = \"centroid\"\n{extra}"),
-            ),
-            &Overrides::default(),
-        )
-    };
-    let c = with("exclude_lod = [[3.0, 0.0]]").unwrap();
+    let c = with_register("exclude_lod = [[3.0, 0.0]]").unwrap();
     let StageKind::Register(r) = &c.stage("register").unwrap().kind else {
         panic!()
     };
@@ -133,12 +168,14 @@ fn a_ghost_to_leave_out_must_lie_beside_the_star() {
         (vec![[3.0, 0.0]], 1.5)
     );
     // a hole over the star itself would take the star out of its own centroid
-    let e = with("exclude_lod = [[1.0, 0.5]]").unwrap_err().to_string();
+    let e = with_register("exclude_lod = [[1.0, 0.5]]")
+        .unwrap_err()
+        .to_string();
     assert!(
         e.contains("register.exclude_lod") && e.contains("[1, 0.5]") && e.contains("further"),
         "{e}"
     );
-    let e = with("exclude_lod = [[3.0, 0.0]]\nexclude_radius_lod = -1")
+    let e = with_register("exclude_lod = [[3.0, 0.0]]\nexclude_radius_lod = -1")
         .unwrap_err()
         .to_string();
     assert!(e.contains("register.exclude_radius_lod"), "{e}");

@@ -43,8 +43,8 @@ fn the_geometry_solution_recovers_an_injected_rotation_and_scale() {
     };
     let img = image(&rotated, 4.3);
     let s = Sensor::build(&nominal).unwrap();
-    let positions = reference_centroids(&s, 4.0);
-    let g = solve_geometry(&img, &positions, 4.0, None).unwrap();
+    let copies = reference_centroids(&s, 4.0);
+    let g = solve_geometry(&img, &copies, 4.0, None).unwrap();
     // fitted to the design's own copy centroids: left are the pixelation of the centroid
     // windows and the small differences between the rotated and nominal holograms
     assert!(
