@@ -436,7 +436,7 @@ fn the_focus_scan_under_seeing_needs_the_seeing_curve() {
     let clean = fit["fit_diffraction_limited_curve"]["rad_per_mm"]
         .as_f64()
         .unwrap();
-    // the halo's dilution: the diffraction-limited curve reads the scale ~half (1.01)
+    // the halo's dilution: the diffraction-limited curve reads the scale ~half (0.98)
     assert!(
         clean < 0.8 * s,
         "seeing makes the difference: {clean} vs {s}"
@@ -445,8 +445,8 @@ fn the_focus_scan_under_seeing_needs_the_seeing_curve() {
     // The 3 % is not reached under seeing at this size: 20 frames (0.4 s, 7.6 D of
     // frozen flow) leave each position's own mean defocus 0.1-0.2 rad off the commanded
     // one, and the ensemble curve is not the one realisation the frames see. Measured
-    // 1.80 rad/mm on the shipped seed (whose true means over the five |a| <= 1 rad
-    // positions have a slope of 1.78 themselves) and 1.87-2.11 on four other seeds; the
+    // 1.77 rad/mm on the shipped seed (whose true means over the five |a| <= 1 rad
+    // positions have a slope of 1.78 themselves) and 1.93-2.08 on four other seeds; the
     // bound is that spread, not the target (see pipelines/README.md)
     assert!((s / 2.0 - 1.0).abs() < 0.25, "fitted {s} rad/mm");
 }
