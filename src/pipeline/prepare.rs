@@ -492,3 +492,52 @@ fn check_fits(
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 64 x 64 co-add of total light 100 whose zeroth order (at the centre) peaks at
+    /// `peak`, and a copy 20 px out peaking at `copy`.
+    fn coadd(peak: f64, copy: f64) -> Array2<f64> {
+        let mut img = Array2::from_elem((64, 64), 0.0);
+        img[[32, 32]] = peak;
+        img[[32, 52]] = copy;
+        img[[0, 0]] = 100.0 - peak - copy;
+        img
+    }
+
+    #[test]
+    fn the_geometry_coadds_the_sharpest_files_only() {
+        let mut s = SharpestFiles::default();
+        // peaks (of 100) and frames: the four sharpest are within 90 % of the best
+        for (i, peak) in [50.0, 46.0, 45.5, 10.0, 45.2, 45.1].into_iter().enumerate() {
+            s.offer(coadd(peak, 0.0), i + 1, Some(4.0));
+        }
+        let (img, frames) = s.coadd().unwrap();
+        // at most four files: 50 (1 frame), 46 (2), 45.5 (3) and 45.2 (5); 45.1 is the fifth
+        assert_eq!(frames, 1 + 2 + 3 + 5);
+        assert!((img[[32, 32]] - (50.0 + 46.0 + 45.5 + 45.2)).abs() < 1e-9);
+
+        // one under 90 % of the best (45 of 50) is left out
+        let mut s = SharpestFiles::default();
+        s.offer(coadd(50.0, 0.0), 1, Some(4.0));
+        s.offer(coadd(44.0, 0.0), 1, Some(4.0));
+        assert_eq!(s.coadd().unwrap().1, 1);
+
+        // a defocused file whose bias-cancelling copy outshines every zeroth order is not
+        // taken for sharp: only the light about the centre counts
+        let mut s = SharpestFiles::default();
+        s.offer(coadd(30.0, 0.0), 20, Some(4.0));
+        s.offer(coadd(10.0, 60.0), 20, Some(4.0));
+        s.offer(coadd(26.0, 0.0), 20, Some(4.0));
+        let (img, frames) = s.coadd().unwrap();
+        assert_eq!(
+            (frames, img[[32, 32]]),
+            (20, 30.0),
+            "26 is under 90 % of 30"
+        );
+
+        assert!(SharpestFiles::default().coadd().is_none());
+    }
+}
