@@ -73,6 +73,10 @@ pub struct RegisterParams {
     /// A detector geometry known beforehand (a lab measurement), used instead of solving
     /// one on the co-add.
     pub geometry: Option<KnownGeometry>,
+    /// A previous reduction's `geometry.json` (a lab calibration's, say): its scale and
+    /// rotation become [`RegisterParams::geometry`], and the offset is measured on this
+    /// run's co-add, since the star sits elsewhere on the detector from run to run.
+    pub geometry_from: Option<PathBuf>,
 }
 
 /// The detector geometry as a pipeline file gives it.
@@ -84,8 +88,32 @@ pub struct KnownGeometry {
     /// Counter-clockwise, degrees.
     #[serde(default)]
     pub rotation_deg: f64,
-    /// The star's pixel (x, y), zero-based.
-    pub offset_px: [f64; 2],
+    /// The star's pixel (x, y), zero-based; without it, the zeroth order's centroid in the
+    /// co-add.
+    pub offset_px: Option<[f64; 2]>,
+}
+
+impl KnownGeometry {
+    /// The scale and rotation of a reduction's `geometry.json` at `path`, without its offset.
+    pub fn read_scale_and_rotation(path: &Path) -> Result<Self, PipelineError> {
+        let input = |message: String| PipelineError::Input {
+            path: path.display().to_string(),
+            message,
+        };
+        let text = std::fs::read_to_string(path).map_err(|e| input(format!("cannot read: {e}")))?;
+        let json: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| input(format!("not JSON: {e}")))?;
+        let number = |k: &str| {
+            json.get(k)
+                .and_then(serde_json::Value::as_f64)
+                .ok_or_else(|| input(format!("key `{k}`: missing, or not a number")))
+        };
+        Ok(Self {
+            scale_px_per_lod: number("scale_px_per_lod")?,
+            rotation_deg: number("rotation_deg")?,
+            offset_px: None,
+        })
+    }
 }
 
 fn default_method() -> String {
@@ -403,7 +431,7 @@ impl PipelineConfig {
                     ))
                 }
             };
-            let kind = resolve_paths(kind, base);
+            let kind = geometry_read_from(resolve_paths(kind, base), &label, &invalid)?;
             if stages.iter().any(|s: &StageSpec| s.label == label) {
                 return Err(invalid(
                     &format!("{at}label"),
@@ -570,10 +598,11 @@ impl PipelineConfig {
                                 "must be a positive number",
                             ));
                         }
+                        let offset = g.offset_px.unwrap_or_default();
                         for (k, v) in [
                             ("geometry.rotation_deg", g.rotation_deg),
-                            ("geometry.offset_px", g.offset_px[0]),
-                            ("geometry.offset_px", g.offset_px[1]),
+                            ("geometry.offset_px", offset[0]),
+                            ("geometry.offset_px", offset[1]),
                         ] {
                             if !v.is_finite() {
                                 return Err(invalid(&key(k), &v, "must be a finite number"));
@@ -690,7 +719,35 @@ fn resolve_paths(kind: StageKind, base: &Path) -> StageKind {
             p.response = base.join(&p.response).display().to_string();
             StageKind::Photometry(p)
         }
+        StageKind::Register(mut p) => {
+            p.geometry_from = p.geometry_from.map(|g| base.join(g));
+            StageKind::Register(p)
+        }
         other => other,
+    }
+}
+
+/// A register stage's `geometry_from` read into its `geometry` (scale and rotation); `label`
+/// names the stage in the error when both are given.
+fn geometry_read_from(
+    kind: StageKind,
+    label: &str,
+    invalid: &dyn Fn(&str, &dyn std::fmt::Display, &str) -> PipelineError,
+) -> Result<StageKind, PipelineError> {
+    match kind {
+        StageKind::Register(mut p) if p.geometry_from.is_some() => {
+            let from = p.geometry_from.as_deref().expect("matched");
+            if p.geometry.is_some() {
+                return Err(invalid(
+                    &format!("{label}.geometry_from"),
+                    &from.display(),
+                    "give either geometry or geometry_from, not both",
+                ));
+            }
+            p.geometry = Some(KnownGeometry::read_scale_and_rotation(from)?);
+            Ok(StageKind::Register(p))
+        }
+        other => Ok(other),
     }
 }
 

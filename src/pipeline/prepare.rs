@@ -9,7 +9,9 @@ use super::inputs::{Reader, Source, SourceInfo};
 use super::PipelineError;
 use crate::design::{Design, Sensor};
 use crate::io::frames::FitsCube;
-use crate::reduce::register::{frame_shift, reference_centroids, solve_geometry, Geometry, Window};
+use crate::reduce::register::{
+    frame_shift, placed_on_zeroth_order, reference_centroids, solve_geometry, Geometry, Window,
+};
 use crate::reduce::spectral::{bin_centres, SpectralBins};
 use crate::reduce::stacks::{add_shifted, StackBy};
 use crate::reduce::stage::{FrameRecord, Origin, Stage};
@@ -348,10 +350,19 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
     let geometry = match &register {
         Some((_, p)) if p.geometry.is_some() => {
             let g = p.geometry.expect("matched");
-            Geometry {
-                scale_px_per_lod: g.scale_px_per_lod,
-                rotation_rad: g.rotation_deg.to_radians(),
-                offset_px: (g.offset_px[0], g.offset_px[1]),
+            let rotation_rad = g.rotation_deg.to_radians();
+            match g.offset_px {
+                Some([x, y]) => Geometry {
+                    scale_px_per_lod: g.scale_px_per_lod,
+                    rotation_rad,
+                    offset_px: (x, y),
+                },
+                None => placed_on_zeroth_order(
+                    &stacked,
+                    g.scale_px_per_lod,
+                    rotation_rad,
+                    &reference_centroids(&sensor, g.scale_px_per_lod),
+                ),
             }
         }
         Some(_) => {

@@ -211,6 +211,54 @@ fn a_known_geometry_is_used_as_given() {
 }
 
 #[test]
+fn a_geometry_from_an_earlier_run_is_placed_on_this_runs_star() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = dir.path().join("scan");
+    archive("defocus-scan.toml", 2, &arch, |_| {});
+    let first = dir.path().join("first");
+    reduce(
+        &pipeline("defocus-scan.toml"),
+        &options(&arch, &first, false),
+    )
+    .unwrap();
+    let solved = read_json(&first.join("geometry.json"));
+    // an earlier run's geometry, turned, whose star sat elsewhere: its offset is not used
+    let scale = solved["scale_px_per_lod"].as_f64().unwrap();
+    let earlier = dir.path().join("earlier.json");
+    let json = serde_json::json!({"scale_px_per_lod": scale, "rotation_deg": 0.25, "offset_px": [0.0, 0.0]});
+    std::fs::write(&earlier, json.to_string()).unwrap();
+    let cfg = edited("defocus-scan.toml", |t| {
+        t.replace(
+            "geometry_frames = 8",
+            &format!(
+                "geometry_frames = 8\ngeometry_from = {:?}",
+                earlier.display().to_string()
+            ),
+        )
+    });
+    let out = dir.path().join("reduced");
+    reduce(&cfg, &options(&arch, &out, false)).unwrap();
+    let g = read_json(&out.join("geometry.json"));
+    assert_eq!(g["scale_px_per_lod"].as_f64(), Some(scale));
+    assert!(
+        (g["rotation_deg"].as_f64().unwrap() - 0.25).abs() < 1e-12,
+        "{g}"
+    );
+    // the star is found where the solved geometry anchored it: the same zeroth-order
+    // centroid, re-centred from another start (five steps converge to well under 0.05 px)
+    for i in 0..2 {
+        let (a, b) = (
+            g["offset_px"][i].as_f64().unwrap(),
+            solved["offset_px"][i].as_f64().unwrap(),
+        );
+        assert!(
+            (a - b).abs() < 0.05,
+            "offset {i}: {a} against the solved {b}"
+        );
+    }
+}
+
+#[test]
 fn one_and_two_threads_give_identical_frame_tables() {
     let dir = tempfile::tempdir().unwrap();
     let arch = dir.path().join("scan");

@@ -195,6 +195,23 @@ pub fn solve_geometry(
     Some(anchored_on_zeroth_order(img, g, copies, bg))
 }
 
+/// A geometry of known scale and rotation placed on `img`: its offset is where the zeroth
+/// order (the last of `copies`) is found, as [`solve_geometry`] anchors its own.
+pub fn placed_on_zeroth_order(
+    img: &Array2<f64>,
+    scale_px_per_lod: f64,
+    rotation_rad: f64,
+    copies: &[ReferenceCopy],
+) -> Geometry {
+    let bg = median(img);
+    let g = Geometry {
+        scale_px_per_lod,
+        rotation_rad,
+        offset_px: zeroth_order_guess(img, bg, 3.0 * scale_px_per_lod),
+    };
+    anchored_on_zeroth_order(img, g, copies, bg)
+}
+
 /// `g` with its offset moved so that the zeroth order's centroid in `img` (the last of
 /// `copies`, measured with the same window and re-centring) falls where the design puts
 /// it. The copies' fit sets the scale and rotation, but its offset is the mean of the

@@ -136,7 +136,7 @@ fn a_known_geometry_is_read_and_checked() {
         Some(KnownGeometry {
             scale_px_per_lod: 4.1,
             rotation_deg: 0.0,
-            offset_px: [127.5, 128.0]
+            offset_px: Some([127.5, 128.0])
         })
     );
     let e = with_register("geometry = { scale_px_per_lod = -4.0, offset_px = [128.0, 128.0] }")
@@ -155,6 +155,55 @@ fn a_known_geometry_is_read_and_checked() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("scale"), "{e}");
+}
+
+#[test]
+fn a_geometry_is_taken_from_an_earlier_reduction() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = dir.path().join("geometry.json");
+    std::fs::write(
+        &good,
+        r#"{"scale_px_per_lod": 4.01, "rotation_deg": 0.09, "offset_px": [127.2, 128.0]}"#,
+    )
+    .unwrap();
+    let c = with_register(&format!("geometry_from = {:?}", good.display().to_string())).unwrap();
+    let StageKind::Register(r) = &c.stage("register").unwrap().kind else {
+        panic!()
+    };
+    // the earlier run's offset is not this run's: it is left to the co-add
+    assert_eq!(
+        r.geometry,
+        Some(KnownGeometry {
+            scale_px_per_lod: 4.01,
+            rotation_deg: 0.09,
+            offset_px: None
+        })
+    );
+    // a file without the scale is named, with the key
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, r#"{"rotation_deg": 0.0}"#).unwrap();
+    let e = with_register(&format!("geometry_from = {:?}", bad.display().to_string()))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("bad.json") && e.contains("scale_px_per_lod"),
+        "{e}"
+    );
+    let e = with_register("geometry_from = \"missing.json\"")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("/x/pipelines/missing.json") && e.contains("cannot read"),
+        "{e}"
+    );
+    // a geometry given twice is refused
+    let e = with_register(&format!(
+        "geometry_from = {:?}\ngeometry = {{ scale_px_per_lod = 4.0 }}",
+        good.display().to_string()
+    ))
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("not both"), "{e}");
 }
 
 #[test]
