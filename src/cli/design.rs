@@ -28,11 +28,19 @@ pub fn run(args: DesignArgs, ctx: &Context) -> anyhow::Result<()> {
     match args.command {
         DesignCommand::Build { design, out } => {
             let d = Design::from_file(&design)?;
-            let total = d.app.as_ref().map_or(0, |a| a.iterations) as u64;
+            let total =
+                d.app
+                    .as_ref()
+                    .map_or(0, |a| a.iterations + a.compensate_iterations) as u64;
             let pb = progress::bar(total, "APP design", ctx.progress && total > 0);
             let (summary, dir) = design_build::build(&d, &out, &mut |it| {
                 pb.set_position(it.iteration as u64 + 1);
-                pb.set_message(format!("APP {:.1e}", it.mean_contrast));
+                let stage = if it.through_hologram {
+                    "through hologram "
+                } else {
+                    ""
+                };
+                pb.set_message(format!("APP {stage}{:.1e}", it.mean_contrast));
                 log::debug!(
                     "APP iteration {}: mean contrast {:.3e}",
                     it.iteration,
@@ -46,6 +54,12 @@ pub fn run(args: DesignArgs, ctx: &Context) -> anyhow::Result<()> {
             ) {
                 println!(
                     "{}: mean dark-hole contrast {a:.2e} (APP alone), {c:.2e} (with hologram)",
+                    summary.design
+                );
+            }
+            if let Some(k) = summary.dark_hole_mean_contrast_cmws_compensated {
+                println!(
+                    "{}: mean dark-hole contrast {k:.2e} with the APP re-optimised through the hologram",
                     summary.design
                 );
             }

@@ -5,6 +5,11 @@
 //! Fourier transform), takes the field inside the dark hole, removes `(1 + beta)` times it
 //! through the adjoint transform, and keeps only the phase on the aperture. Contrast is the
 //! intensity relative to the PSF's own peak.
+//!
+//! The binary hologram multiplexed with the APP scatters light into the dark hole (its
+//! intermodulation halo). The paper (Sec. 2.2) suggests re-optimising the APP in its
+//! presence: the same loop, started from the APP alone, run on the multiplexed pupil
+//! `A exp(i (phi_c + phi_h))` with `phi_h` held fixed (`compensate_iterations`).
 
 use crate::optics::focal::FocalGrid;
 use crate::optics::grid::PupilGrid;
@@ -25,6 +30,9 @@ pub struct AppSpec {
     /// Over-relaxation `beta`: the dark-hole field is removed `1 + beta` times.
     pub relaxation: f64,
     pub sampling_px_per_lod: f64,
+    /// Further iterations through the hologram, compensating its scattered light in the
+    /// dark hole (0: the APP alone is used as designed).
+    pub compensate_iterations: usize,
 }
 
 impl AppSpec {
@@ -56,6 +64,8 @@ impl AppSpec {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AppIteration {
     pub iteration: usize,
+    /// Whether this iteration optimised through the hologram (compensation).
+    pub through_hologram: bool,
     pub mean_contrast: f64,
     pub std_contrast: f64,
     pub peak: f64,
@@ -66,6 +76,8 @@ pub struct AppIteration {
 pub struct App {
     pub phase: Array2<f64>,
     pub history: Vec<AppIteration>,
+    /// The APP alone as first designed, when `phase` was then compensated for a hologram.
+    pub uncompensated: Option<Array2<f64>>,
 }
 
 impl App {
@@ -74,13 +86,67 @@ impl App {
     }
 }
 
-/// Optimises the APP phase on `aperture`; `report` sees every iteration.
+/// Optimises the APP phase on `aperture` alone; then, with `spec.compensate_iterations`
+/// and a `hologram` phase, further through the hologram. `report` sees every iteration.
 pub fn design(
     grid: &PupilGrid,
     aperture: &Array2<f64>,
     spec: &AppSpec,
+    hologram: Option<&Array2<f64>>,
     report: &mut dyn FnMut(&AppIteration),
 ) -> App {
+    let zero = Array2::<f64>::zeros(aperture.raw_dim());
+    let alone = optimise(
+        grid,
+        aperture,
+        spec,
+        spec.iterations,
+        &zero,
+        &zero,
+        0,
+        report,
+    );
+    match hologram.filter(|_| spec.compensate_iterations > 0) {
+        None => App {
+            phase: alone.0,
+            history: alone.1,
+            uncompensated: None,
+        },
+        Some(h) => {
+            let first = alone.1.len();
+            let (phase, more) = optimise(
+                grid,
+                aperture,
+                spec,
+                spec.compensate_iterations,
+                h,
+                &alone.0,
+                first,
+                report,
+            );
+            App {
+                phase,
+                history: alone.1.into_iter().chain(more).collect(),
+                uncompensated: Some(alone.0),
+            }
+        }
+    }
+}
+
+/// `iterations` steps of the loop on the phase `start` seen through the fixed phase
+/// `through`, numbered from `first`: the phase reached and the contrast per step.
+#[allow(clippy::too_many_arguments)]
+fn optimise(
+    grid: &PupilGrid,
+    aperture: &Array2<f64>,
+    spec: &AppSpec,
+    iterations: usize,
+    through: &Array2<f64>,
+    start: &Array2<f64>,
+    first: usize,
+    report: &mut dyn FnMut(&AppIteration),
+) -> (Array2<f64>, Vec<AppIteration>) {
+    let through_hologram = first > 0;
     let focal = FocalGrid::centred(spec.sampling_px_per_lod, spec.outer_lod + 1.0);
     let mask = Array2::from_shape_fn((focal.ny, focal.nx), |(j, i)| {
         spec.in_dark_hole(focal.u(i), focal.v(j))
@@ -90,15 +156,18 @@ pub fn design(
     let n2 = (grid.n() * grid.n()) as f64;
     let q2 = spec.sampling_px_per_lod * spec.sampling_px_per_lod;
     let sum_a = aperture.sum();
-    let mut phase = Array2::<f64>::zeros(aperture.raw_dim());
-    let mut history = Vec::with_capacity(spec.iterations);
-    let mut field = pupil_field(aperture, &phase);
-    for iteration in 0..spec.iterations.max(1) {
+    let mut phase = start.clone();
+    let mut history = Vec::with_capacity(iterations);
+    let mut field = pupil_field(aperture, &(&phase + through));
+    for step in 0..iterations.max(1) {
         let mut e = mft.forward(&field).remove(0);
-        let state = contrast(&e, &mask, centre, sum_a, iteration);
+        let state = AppIteration {
+            through_hologram,
+            ..contrast(&e, &mask, centre, sum_a, first + step)
+        };
         report(&state);
         history.push(state);
-        if state.mean_contrast <= spec.target_contrast || iteration + 1 == spec.iterations.max(1) {
+        if state.mean_contrast <= spec.target_contrast || step + 1 == iterations.max(1) {
             break;
         }
         // the dark-hole field, (1 + beta) times, through the continuous inverse transform:
@@ -116,14 +185,15 @@ pub fn design(
             .and(&field)
             .and(&correction)
             .and(aperture)
-            .for_each(|p, &f, &c, &a| {
+            .and(through)
+            .for_each(|p, &f, &c, &a, &h| {
                 if a > 0.0 {
-                    *p = (f - c).arg();
+                    *p = (f - c).arg() - h;
                 }
             });
-        field = pupil_field(aperture, &phase);
+        field = pupil_field(aperture, &(&phase + through));
     }
-    App { phase, history }
+    (phase, history)
 }
 
 fn pupil_field(aperture: &Array2<f64>, phase: &Array2<f64>) -> Array2<Complex64> {
@@ -159,6 +229,7 @@ fn contrast(
     let mean = s / n as f64;
     AppIteration {
         iteration,
+        through_hologram: false,
         mean_contrast: mean,
         std_contrast: (s2 / n as f64 - mean * mean).max(0.0).sqrt(),
         peak,
@@ -180,6 +251,7 @@ mod tests {
             iterations: 400,
             relaxation: 0.5,
             sampling_px_per_lod: 3.0,
+            compensate_iterations: 0,
         }
     }
 
@@ -197,7 +269,7 @@ mod tests {
     fn gerchberg_saxton_digs_a_deep_dark_hole_quickly() {
         let grid = PupilGrid::new(64);
         let ap = aperture::circular(&grid);
-        let app = design(&grid, &ap, &spec(180.0), &mut |_| {});
+        let app = design(&grid, &ap, &spec(180.0), None, &mut |_| {});
         let first = app.history[0];
         let last = app.final_state();
         // the Airy halo at 2.7-6 lambda/D is ~1e-3 of the peak; the optimiser must gain at

@@ -70,6 +70,8 @@ struct RawApp {
     relaxation: f64,
     #[serde(default = "default_app_q")]
     sampling_px_per_lod: f64,
+    #[serde(default)]
+    compensate_iterations: usize,
 }
 
 fn default_orientation() -> f64 {
@@ -553,6 +555,13 @@ impl Design {
         if !(a.relaxation.is_finite() && (0.0..2.0).contains(&a.relaxation)) {
             return Err(c.invalid("app.relaxation", a.relaxation, "must be in [0, 2)"));
         }
+        if a.compensate_iterations > 100_000 {
+            return Err(c.invalid(
+                "app.compensate_iterations",
+                a.compensate_iterations,
+                "must be at most 100000",
+            ));
+        }
         let q = c.positive("app.sampling_px_per_lod", a.sampling_px_per_lod)?;
         if q > 32.0 {
             return Err(c.invalid("app.sampling_px_per_lod", q, "must be at most 32"));
@@ -569,6 +578,7 @@ impl Design {
             iterations: a.iterations,
             relaxation: a.relaxation,
             sampling_px_per_lod: q,
+            compensate_iterations: a.compensate_iterations,
         })
     }
 

@@ -150,7 +150,13 @@ impl Sensor {
         };
         sensor.update_unbiased_scale();
         if let Some(spec) = &design.app {
-            let app = app::design(&grid, &sensor.aperture, spec, report);
+            let app = app::design(
+                &grid,
+                &sensor.aperture,
+                spec,
+                Some(&sensor.hologram),
+                report,
+            );
             sensor = sensor.with_coronagraph(app.phase.clone());
             sensor.app = Some(app);
         }

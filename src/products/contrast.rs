@@ -70,28 +70,52 @@ pub fn dark_hole_mean(psf: &Array2<f64>, grid: &FocalGrid, spec: &AppSpec) -> f6
 }
 
 /// `radius_lod, app_mean, app_std, cmws_mean, cmws_std`.
-pub fn write_table(c: &Contrast, path: &Path) -> Result<(), IoError> {
+/// The curves as a table; with `compensated` (the same design with its APP re-optimised
+/// through the hologram), its cMWS curve too.
+pub fn write_table(
+    c: &Contrast,
+    compensated: Option<&Contrast>,
+    path: &Path,
+) -> Result<(), IoError> {
     let col =
         |bins: &[RadialBin], f: fn(&RadialBin) -> f64| bins.iter().map(f).collect::<Vec<f64>>();
-    let mut df = Table::new()
+    let mut t = Table::new()
         .f64("radius_lod", col(&c.app, |b| b.radius_lod))
         .f64("app_mean", col(&c.app, |b| b.mean))
         .f64("app_std", col(&c.app, |b| b.std))
         .f64("cmws_mean", col(&c.cmws, |b| b.mean))
-        .f64("cmws_std", col(&c.cmws, |b| b.std))
-        .frame();
-    write_csv(&mut df, path)
+        .f64("cmws_std", col(&c.cmws, |b| b.std));
+    if let Some(k) = compensated {
+        t = t
+            .f64("cmws_compensated_mean", col(&k.cmws, |b| b.mean))
+            .f64("cmws_compensated_std", col(&k.cmws, |b| b.std));
+    }
+    write_csv(&mut t.frame(), path)
 }
 
-/// Mean (thick) and mean + 1 sigma (thin, dashed) in log10, APP alone and with hologram.
-pub fn write_plot(c: &Contrast, title: &str, path: &Path) -> Result<(), IoError> {
+/// Mean (thick) and mean + 1 sigma (thin, dashed) in log10, APP alone and with hologram,
+/// and with `compensated`'s cMWS where given.
+pub fn write_plot(
+    c: &Contrast,
+    compensated: Option<&Contrast>,
+    title: &str,
+    path: &Path,
+) -> Result<(), IoError> {
     let lg = |v: f64| v.max(1e-12).log10();
     let mut series = Vec::new();
     let mut lo = f64::INFINITY;
-    for (bins, name, color) in [
+    let mut curves = vec![
         (&c.app, "APP alone", RGBColor(40, 160, 60)),
         (&c.cmws, "APP + hologram (cMWS)", RGBColor(30, 90, 200)),
-    ] {
+    ];
+    if let Some(k) = compensated {
+        curves.push((
+            &k.cmws,
+            "cMWS, APP re-optimised through the hologram",
+            RGBColor(200, 60, 30),
+        ));
+    }
+    for (bins, name, color) in curves {
         let mean: Vec<(f64, f64)> = bins.iter().map(|b| (b.radius_lod, lg(b.mean))).collect();
         lo = mean.iter().map(|p| p.1).fold(lo, f64::min);
         series.push(Series {
@@ -158,6 +182,39 @@ mod tests {
                 .iter()
                 .all(|b| b.radius_lod >= 2.7 && b.radius_lod <= 6.0)
                 && c.app.len() >= 10
+        );
+    }
+
+    #[test]
+    fn an_app_reoptimised_through_the_hologram_clears_its_scattered_light() {
+        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("data/designs/cmws-zernike6-app180.toml");
+        let mut d = Design::from_file(&p).unwrap();
+        d.app.as_mut().unwrap().compensate_iterations = 100;
+        let spec = d.app.clone().unwrap();
+        let s = Sensor::build(&d).unwrap();
+        let app = s.app().unwrap();
+        let first = app.uncompensated.clone().expect("compensated");
+        assert!(app.history.iter().any(|i| i.through_hologram));
+        let plain = s.clone().with_coronagraph(first);
+        let (before, after) = (measure(&plain, &spec, None), measure(&s, &spec, None));
+        // the intermodulation halo (3e-4 here) is coherent with the pupil, so a phase-only
+        // APP can cancel it in the dark hole: measured 2.7e-6 after 100 iterations; the
+        // bound is the 1e-5, and at least a decade below the uncompensated floor
+        assert!(
+            after.mean_cmws < 1e-5 && after.mean_cmws < 0.1 * before.mean_cmws,
+            "{:.2e} from {:.2e}",
+            after.mean_cmws,
+            before.mean_cmws
+        );
+        // and the science PSF keeps its light: the dark hole held ~1e-4 of it
+        let axis = FocalGrid::centred(4.0, 0.0);
+        let peak = |s: &Sensor| s.psf(None, &axis, Optics::Full)[[0, 0]];
+        assert!(
+            (peak(&s) / peak(&plain) - 1.0).abs() < 0.05,
+            "{} vs {}",
+            peak(&s),
+            peak(&plain)
         );
     }
 }

@@ -63,6 +63,10 @@ pub struct Summary {
     /// The same with the hologram multiplexed.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub dark_hole_mean_contrast_cmws: Option<f64>,
+    /// The sensor as built, its APP re-optimised through the hologram
+    /// (`app.compensate_iterations`; the two above are the APP as first designed).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dark_hole_mean_contrast_cmws_compensated: Option<f64>,
     /// `G+ I_ref - a_c`: what the projection reference reads with no aberration (designs
     /// with an APP); the offset reference reads zero there by construction.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -100,9 +104,19 @@ pub fn build(
     warn_nearby(&nearby, design.min_separation_lod);
     let mut summary = summarise(&sensor, &rm, &psf, &grid, nearby);
     if let (Some(spec), Some(app)) = (&design.app, sensor.app()) {
-        let c = contrast::measure(&sensor, spec, None);
+        let built = contrast::measure(&sensor, spec, None);
+        // a compensated APP is judged against the APP as first designed
+        let (c, compensated) = match &app.uncompensated {
+            Some(first) => {
+                let plain = sensor.clone().with_coronagraph(first.clone());
+                (contrast::measure(&plain, spec, None), Some(built))
+            }
+            None => (built, None),
+        };
         summary.dark_hole_mean_contrast_app = Some(c.mean_app);
         summary.dark_hole_mean_contrast_cmws = Some(c.mean_cmws);
+        summary.dark_hole_mean_contrast_cmws_compensated =
+            compensated.as_ref().map(|k| k.mean_cmws);
         summary.app_iterations = Some(app.history.len());
         summary.projection_zero_point_rad = Some(rm.projection_zero_point(&sensor.a_c()));
         fits::write_image(
@@ -110,9 +124,10 @@ pub fn build(
             &app.phase,
             &design_keys(&sensor),
         )?;
-        contrast::write_table(&c, &stage.path("contrast.csv"))?;
+        contrast::write_table(&c, compensated.as_ref(), &stage.path("contrast.csv"))?;
         contrast::write_plot(
             &c,
+            compensated.as_ref(),
             &format!("{}: dark-hole contrast", design.name),
             &stage.path("contrast.png"),
         )?;
@@ -202,6 +217,7 @@ fn summarise(
         psf_sampling_px_per_lod: grid.q,
         dark_hole_mean_contrast_app: None,
         dark_hole_mean_contrast_cmws: None,
+        dark_hole_mean_contrast_cmws_compensated: None,
         app_iterations: None,
         projection_zero_point_rad: None,
         nearby_terms: nearby,
@@ -299,6 +315,10 @@ fn write_app_history(app: &App, path: &Path) -> Result<(), IoError> {
         .f64("mean_contrast", h.iter().map(|s| s.mean_contrast).collect())
         .f64("std_contrast", h.iter().map(|s| s.std_contrast).collect())
         .f64("peak", h.iter().map(|s| s.peak).collect())
+        .bool(
+            "through_hologram",
+            h.iter().map(|s| s.through_hologram).collect(),
+        )
         .frame();
     write_csv(&mut df, path)
 }

@@ -10,6 +10,9 @@ use crate::sim::convergence::Cell;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+/// Iterations of the Fig. 4 remedy: sensor A's APP re-optimised through its hologram.
+const COMPENSATE_ITERATIONS: usize = 200;
+
 fn design(dir: &Path, name: &str) -> Result<Design, BuildError> {
     Ok(Design::from_file(&dir.join(format!("{name}.toml")))?)
 }
@@ -88,10 +91,21 @@ pub fn run(
         &stage.path("fig4_cmws-zernike6-app180"),
         &mut |_| {},
     )?;
+    // the paper's suggested remedy for the floor (its Sec. 2.2): the APP re-optimised in
+    // the hologram's presence
+    let mut compensated = design(designs, "cmws-zernike6-app180")?;
+    if let Some(app) = compensated.app.as_mut() {
+        app.compensate_iterations = COMPENSATE_ITERATIONS;
+    }
+    let (sa_c, _) = design_build::build(
+        &compensated,
+        &stage.path("fig4_cmws-zernike6-app180-compensated"),
+        &mut |_| {},
+    )?;
     let copy_dex =
         (s14.mean_copy_peak / (s14.zeroth_order_transmission * s14.hologram_free_peak)).log10();
     let _ = writeln!(md, "## Fig. 3: 14-mode cMWS pupil and PSF (cmws-zernike14-app180)\n\n| | paper | cmws |\n|---|---|---|\n| zeroth-order transmission, s = pi/2, relative to the APP alone | 50 % | {:.1} % |\n| APP Strehl (APP peak relative to the bare pupil) | | {:.2} |\n| copy peak vs zeroth-order peak | -1.8 dex | {:.2} dex |\n\nProducts: `fig3_cmws-zernike14-app180/` (`pupil.png`, `psf.png`, `summary.json`, FITS).\n", 100.0 * s14.zeroth_order_transmission, s14.hologram_free_peak, copy_dex);
-    let _ = writeln!(md, "## Fig. 4: dark hole with and without the hologram\n\n| design | paper: APP | cmws: APP alone | paper: with hologram | cmws: with hologram |\n|---|---|---|---|---|\n{}\n{}\n\nMean over the whole designed dark hole (2.7-6 lambda/D, full opening), each PSF normalised to its own on-axis peak. Products: `contrast.{{csv,png}}` in each design folder.\n\nThe APP alone meets the 1e-5 requirement but not the 1e-6 goal. With the hologram cmws measures a floor above the paper's ~1e-5. The floor is the intermodulation halo of the binary multiplexed grating: sign(H) of a sum of N cosines puts between 8/pi^2 (one mode) and 2/pi (many modes) of its diffracted power in the first orders, so a fifth to a third lands in cross terms spread over a disc a few copy radii R across, so the halo's mean level scales as 1/R^2. The two designs bear that out: R = 12 and 24 lambda/D give {:.1e} and {:.1e}, a ratio of {:.1} against (24/12)^2 = 4. The paper's layouts (a sawtooth, radii not given) and normalisation may differ; cmws reports what its shipped designs give.\n", contrast_row(&s14), contrast_row(&sa), sa.dark_hole_mean_contrast_cmws.unwrap_or(f64::NAN), s14.dark_hole_mean_contrast_cmws.unwrap_or(f64::NAN), sa.dark_hole_mean_contrast_cmws.unwrap_or(f64::NAN) / s14.dark_hole_mean_contrast_cmws.unwrap_or(f64::NAN));
+    let _ = writeln!(md, "## Fig. 4: dark hole with and without the hologram\n\n| design | paper: APP | cmws: APP alone | paper: with hologram | cmws: with hologram |\n|---|---|---|---|---|\n{}\n{}\n\nMean over the whole designed dark hole (2.7-6 lambda/D, full opening), each PSF normalised to its own on-axis peak. Products: `contrast.{{csv,png}}` in each design folder.\n\nThe APP alone meets the 1e-5 requirement but not the 1e-6 goal. With the hologram cmws measures a floor above the paper's ~1e-5. The floor is the intermodulation halo of the binary multiplexed grating: sign(H) of a sum of N cosines puts between 8/pi^2 (one mode) and 2/pi (many modes) of its diffracted power in the first orders, so a fifth to a third lands in cross terms spread over a disc a few copy radii R across, so the halo's mean level scales as 1/R^2. The two designs bear that out: R = 12 and 24 lambda/D give {:.1e} and {:.1e}, a ratio of {:.1} against (24/12)^2 = 4. The paper's layouts (a sawtooth, radii not given) and normalisation may differ; cmws reports what its shipped designs give.\n\nThe paper suggests compensating the floor by re-optimising the APP in the presence of the scattered background. The halo is coherent with the pupil, so a phase-only APP can cancel it: sensor A's APP, optimised {} iterations more through its hologram (`app.compensate_iterations`), brings the cMWS dark hole from {:.1e} to {:.1e}, against {:.1e} for the APP alone as first designed, with zeroth-order transmission {:.3} (was {:.3}). Products: `fig4_cmws-zernike6-app180-compensated/`; the shipped designs keep the plain APP.\n", contrast_row(&s14), contrast_row(&sa), sa.dark_hole_mean_contrast_cmws.unwrap_or(f64::NAN), s14.dark_hole_mean_contrast_cmws.unwrap_or(f64::NAN), sa.dark_hole_mean_contrast_cmws.unwrap_or(f64::NAN) / s14.dark_hole_mean_contrast_cmws.unwrap_or(f64::NAN), COMPENSATE_ITERATIONS, sa_c.dark_hole_mean_contrast_cmws.unwrap_or(f64::NAN), sa_c.dark_hole_mean_contrast_cmws_compensated.unwrap_or(f64::NAN), sa_c.dark_hole_mean_contrast_app.unwrap_or(f64::NAN), sa_c.zeroth_order_transmission, sa.zeroth_order_transmission);
 
     tick("Fig. 5: closed loops");
     let sensor_a = Sensor::build(&design(designs, "cmws-zernike6-app180")?)?;

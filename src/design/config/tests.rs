@@ -45,6 +45,13 @@ fn typos_negative_radii_and_unknown_modes_name_key_and_value() {
         e.contains("hologram.grating_amplitude_pi") && e.contains("1.5"),
         "{e}"
     );
+    let app = "\n[app]\ninner_lod = 2.7\nouter_lod = 6.0\nopening_deg = 180.0\n";
+    assert!(Design::from_toml(&format!("{ok}{app}compensate_iterations = 50\n"), "x.toml").is_ok());
+    let e = err(&format!("{ok}{app}compensate_iterations = 1000000\n"));
+    assert!(
+        e.contains("app.compensate_iterations") && e.contains("1000000"),
+        "{e}"
+    );
 }
 
 #[test]
