@@ -15,22 +15,24 @@ build:
 	$(CARGO) build --release
 
 ## The main job on the embedded default: generate the default synthetic archives (FITS and
-## MCAP with truth) under reports/demo/archives/, reduce the focus scan, the broadband seeing
-## run and the lab calibration (with reports), build every shipped design and write its
-## products, pictures and response curve under reports/demo/.
+## MCAP with truth) under reports/demo/archives/, reduce the lab calibration, the focus scan
+## (on the lab's scale and rotation: no seeing pulls the copies' centroids there; see
+## pipelines/README.md) and the broadband seeing run (with reports), build every shipped
+## design and write its products, pictures and response curve under reports/demo/.
 demo: build
 	@mkdir -p $(DEMO)/archives
 	@for s in $(SCENARIOS); do \
 	  $(CMWS) simulate data/scenarios/$$s.toml --format both --out $(DEMO)/archives/$$s || exit $$?; \
 	done
+	$(CMWS) calibrate pipelines/lab-calibration.toml --input $(DEMO)/archives/lab-calibration \
+	  --out $(DEMO)/lab-calibration-reduced
 	$(CMWS) reduce pipelines/defocus-scan.toml --input $(DEMO)/archives/defocus-scan \
-	  --out $(DEMO)/defocus-scan-reduced
+	  --out $(DEMO)/defocus-scan-reduced \
+	  --set register.geometry_from=$(abspath $(DEMO))/lab-calibration-reduced/geometry.json
 	$(CMWS) report $(DEMO)/defocus-scan-reduced
 	$(CMWS) reduce pipelines/broadband-seeing.toml --input $(DEMO)/archives/broadband-seeing \
 	  --out $(DEMO)/broadband-seeing-reduced
 	$(CMWS) report $(DEMO)/broadband-seeing-reduced
-	$(CMWS) calibrate pipelines/lab-calibration.toml --input $(DEMO)/archives/lab-calibration \
-	  --out $(DEMO)/lab-calibration-reduced
 	@for d in $(DESIGNS); do \
 	  $(CMWS) design build data/designs/$$d.toml --out $(DEMO)/$$d || exit $$?; \
 	  mode=$$(case $$d in *fourier*) echo f1s;; *) echo 4;; esac); \

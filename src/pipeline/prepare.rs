@@ -47,6 +47,32 @@ pub struct Prepared {
     pub strehl: Option<Arc<ReferenceTable>>,
     /// `"simulated"` or the empirical response file used.
     pub response: String,
+    pub geometry_source: GeometrySource,
+}
+
+/// Where a run's detector geometry came from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum GeometrySource {
+    /// No register stage: the nominal scale on the frame's centre.
+    Nominal,
+    /// Solved on the co-add.
+    Solved,
+    /// `register.geometry`, the star found on the co-add where no offset was given.
+    Given,
+    /// `register.geometry_from`'s scale and rotation, the star found on the co-add.
+    ScaleAndRotationFrom(std::path::PathBuf),
+}
+
+impl GeometrySource {
+    /// A few words for pictures and tables.
+    pub fn describe(&self) -> String {
+        match self {
+            Self::Nominal => "nominal".into(),
+            Self::Solved => "solved on the co-add".into(),
+            Self::Given => "as given".into(),
+            Self::ScaleAndRotationFrom(p) => format!("scale and rotation from {}", p.display()),
+        }
+    }
 }
 
 fn input_err(path: &Path, message: impl Into<String>) -> PipelineError {
@@ -347,6 +373,14 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
         offset_px: centre,
     };
     check_fits(&sensor, &nominal, dims, first)?;
+    let geometry_source = match &register {
+        None => GeometrySource::Nominal,
+        Some((_, p)) => match (&p.geometry_from, &p.geometry) {
+            (Some(from), _) => GeometrySource::ScaleAndRotationFrom(from.clone()),
+            (None, Some(_)) => GeometrySource::Given,
+            (None, None) => GeometrySource::Solved,
+        },
+    };
     let geometry = match &register {
         Some((_, p)) if p.geometry.is_some() => {
             let g = p.geometry.expect("matched");
@@ -457,6 +491,7 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
         .filter_map(|i| i.start_s)
         .fold(f64::INFINITY, f64::min);
     Ok(Prepared {
+        geometry_source,
         strehl,
         sensor,
         model,

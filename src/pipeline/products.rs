@@ -255,6 +255,7 @@ pub fn write_all(
         "rotation_deg": g.rotation_rad.to_degrees(),
         "offset_px": [g.offset_px.0, g.offset_px.1],
         "frames_coadded": red.prepared.stacked_frames,
+        "source": red.prepared.geometry_source.describe(),
         "frame_px": [red.prepared.dims.1, red.prepared.dims.0],
     });
     write_json(stage, "geometry.json", &geometry)?;

@@ -208,6 +208,7 @@ fn a_known_geometry_is_used_as_given() {
         "{g}"
     );
     assert_eq!(g["offset_px"], serde_json::json!([128.0, 128.0]));
+    assert_eq!(g["source"], "as given");
 }
 
 #[test]
@@ -244,6 +245,11 @@ fn a_geometry_from_an_earlier_run_is_placed_on_this_runs_star() {
         (g["rotation_deg"].as_f64().unwrap() - 0.25).abs() < 1e-12,
         "{g}"
     );
+    assert!(
+        g["source"].as_str().unwrap().ends_with("earlier.json"),
+        "{g}"
+    );
+    assert_eq!(solved["source"], "solved on the co-add");
     // the star is found where the solved geometry anchored it: the same zeroth-order
     // centroid, re-centred from another start (five steps converge to well under 0.05 px)
     for i in 0..2 {

@@ -4,6 +4,7 @@
 
 use super::focus_scan::PALETTE;
 use crate::io::atomic::StagedDir;
+use crate::pipeline::prepare::GeometrySource;
 use crate::pipeline::runner::Reduction;
 use crate::pipeline::PipelineError;
 use crate::report::colormap::Colormap;
@@ -42,10 +43,19 @@ pub fn write(red: &Reduction, stage: &StagedDir) -> Result<(), PipelineError> {
             range: (floor, 0.0),
             colormap: Colormap::Viridis,
             title: format!(
-                "co-add of {} frames: {:.3} px per lambda/D, rotation {:.2} deg",
+                "{} frames: {:.3} px/(lambda/D), {:.2} deg ({})",
                 p.stacked_frames,
                 g.scale_px_per_lod,
-                g.rotation_rad.to_degrees()
+                g.rotation_rad.to_degrees(),
+                match &p.geometry_source {
+                    // the folder of the reduction it came from
+                    GeometrySource::ScaleAndRotationFrom(f) => f
+                        .parent()
+                        .and_then(|d| d.file_name())
+                        .map_or_else(|| f.display().to_string(), |d| d.to_string_lossy().into()),
+                    GeometrySource::Solved => "solved".into(),
+                    other => other.describe(),
+                }
             ),
             x_label: "column (px)".into(),
             y_label: "row (px)".into(),
