@@ -166,6 +166,17 @@ fn bad_pipelines_and_inputs_exit_2_and_write_nothing() {
         (
             vec![
                 repo("pipelines/defocus-scan.toml").display().to_string(),
+                "--set".into(),
+                format!(
+                    "register.geometry_from={}",
+                    dir.path().join("no-lab/geometry.json").display()
+                ),
+            ],
+            "no-lab/geometry.json",
+        ),
+        (
+            vec![
+                repo("pipelines/defocus-scan.toml").display().to_string(),
                 "--input".into(),
                 dir.path().join("nothing-here").display().to_string(),
             ],
