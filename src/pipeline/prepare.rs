@@ -219,8 +219,8 @@ impl SharpestFiles {
     /// Offers a file's co-add of `frames` frames; `q` is its nominal pixels per lambda0/D
     /// (the peak is sought within 1.5 lambda0/D of the frame's centre, where the co-add
     /// put the zeroth order).
-    fn offer(&mut self, coadd: Array2<f64>, frames: usize, q: Option<f64>) {
-        let s = zeroth_order_sharpness(&coadd, q.unwrap_or(4.0));
+    fn offer(&mut self, coadd: Array2<f64>, frames: usize, q: f64) {
+        let s = zeroth_order_sharpness(&coadd, q);
         let at = self.kept.partition_point(|k| k.0 >= s);
         self.kept.insert(at, (s, coadd, frames));
         self.kept.truncate(GEOMETRY_FILES);
@@ -265,6 +265,10 @@ fn zeroth_order_sharpness(img: &Array2<f64>, q: f64) -> f64 {
     peak / total
 }
 
+/// Why a run without a pixel scale cannot go on.
+const NO_SCALE: &str =
+    "no pixel scale: the frames have no SAMPLING keyword; set register.pixels_per_lod";
+
 /// Builds the run: design, calibration, geometry and stages.
 pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, PipelineError> {
     let design = Design::from_file(&cfg.design)?;
@@ -299,6 +303,7 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
     // open every input: headers, and the first frames for the geometry co-add
     let mut infos = Vec::new();
     let mut sharpest = SharpestFiles::default();
+    let mut seen_sampling: Option<f64> = None;
     let mut frame_dims: Option<(usize, usize)> = None;
     for s in sources {
         let (mut reader, info) = Reader::open(s, group_key)?;
@@ -342,11 +347,15 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
             add_shifted(acc, &img, -(dx.round() as i64), -(dy.round() as i64), 0.0);
             *n += 1;
         }
-        let q_file = register
-            .as_ref()
-            .and_then(|r| r.1.pixels_per_lod)
-            .or(info.sampling);
+        // a file without SAMPLING (an MCAP stream) takes an earlier file's
+        seen_sampling = seen_sampling.or(info.sampling);
         if let Some((coadd, n)) = file {
+            let q_file = register
+                .as_ref()
+                .and_then(|r| r.1.pixels_per_lod)
+                .or(info.sampling)
+                .or(seen_sampling)
+                .ok_or_else(|| input_err(&s.path, NO_SCALE))?;
             sharpest.offer(coadd, n, q_file);
         }
         infos.push(info);
@@ -360,12 +369,7 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
         .as_ref()
         .and_then(|r| r.1.pixels_per_lod)
         .or_else(|| infos.iter().find_map(|i| i.sampling))
-        .ok_or_else(|| {
-            input_err(
-                first,
-                "no pixel scale: the frames have no SAMPLING keyword; set register.pixels_per_lod",
-            )
-        })?;
+        .ok_or_else(|| input_err(first, NO_SCALE))?;
     let centre = ((dims.1 / 2) as f64, (dims.0 / 2) as f64);
     let nominal = Geometry {
         scale_px_per_lod: q,
@@ -558,7 +562,7 @@ mod tests {
         let mut s = SharpestFiles::default();
         // peaks (of 100) and frames: the four sharpest are within 90 % of the best
         for (i, peak) in [50.0, 46.0, 45.5, 10.0, 45.2, 45.1].into_iter().enumerate() {
-            s.offer(coadd(peak, 0.0), i + 1, Some(4.0));
+            s.offer(coadd(peak, 0.0), i + 1, 4.0);
         }
         let (img, frames) = s.coadd().unwrap();
         // at most four files: 50 (1 frame), 46 (2), 45.5 (3) and 45.2 (5); 45.1 is the fifth
@@ -567,16 +571,16 @@ mod tests {
 
         // one under 90 % of the best (45 of 50) is left out
         let mut s = SharpestFiles::default();
-        s.offer(coadd(50.0, 0.0), 1, Some(4.0));
-        s.offer(coadd(44.0, 0.0), 1, Some(4.0));
+        s.offer(coadd(50.0, 0.0), 1, 4.0);
+        s.offer(coadd(44.0, 0.0), 1, 4.0);
         assert_eq!(s.coadd().unwrap().1, 1);
 
         // a defocused file whose bias-cancelling copy outshines every zeroth order is not
         // taken for sharp: only the light about the centre counts
         let mut s = SharpestFiles::default();
-        s.offer(coadd(30.0, 0.0), 20, Some(4.0));
-        s.offer(coadd(10.0, 60.0), 20, Some(4.0));
-        s.offer(coadd(26.0, 0.0), 20, Some(4.0));
+        s.offer(coadd(30.0, 0.0), 20, 4.0);
+        s.offer(coadd(10.0, 60.0), 20, 4.0);
+        s.offer(coadd(26.0, 0.0), 20, 4.0);
         let (img, frames) = s.coadd().unwrap();
         assert_eq!(
             (frames, img[[32, 32]]),
