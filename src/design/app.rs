@@ -100,10 +100,13 @@ pub fn design(
         grid,
         aperture,
         spec,
-        spec.iterations,
-        &zero,
-        &zero,
-        0,
+        Run {
+            iterations: spec.iterations,
+            through: &zero,
+            start: &zero,
+            first: 0,
+            through_hologram: false,
+        },
         report,
     );
     match hologram.filter(|_| spec.compensate_iterations > 0) {
@@ -118,10 +121,13 @@ pub fn design(
                 grid,
                 aperture,
                 spec,
-                spec.compensate_iterations,
-                h,
-                &alone.0,
-                first,
+                Run {
+                    iterations: spec.compensate_iterations,
+                    through: h,
+                    start: &alone.0,
+                    first,
+                    through_hologram: true,
+                },
                 report,
             );
             App {
@@ -133,20 +139,31 @@ pub fn design(
     }
 }
 
-/// `iterations` steps of the loop on the phase `start` seen through the fixed phase
-/// `through`, numbered from `first`: the phase reached and the contrast per step.
-#[allow(clippy::too_many_arguments)]
+/// One run of the loop: `iterations` steps from the phase `start`, seen through the fixed
+/// phase `through` (the hologram, or zeros for the APP alone), numbered from `first`.
+struct Run<'a> {
+    iterations: usize,
+    through: &'a Array2<f64>,
+    start: &'a Array2<f64>,
+    first: usize,
+    through_hologram: bool,
+}
+
+/// Runs `run`: the phase reached and the contrast per step.
 fn optimise(
     grid: &PupilGrid,
     aperture: &Array2<f64>,
     spec: &AppSpec,
-    iterations: usize,
-    through: &Array2<f64>,
-    start: &Array2<f64>,
-    first: usize,
+    run: Run<'_>,
     report: &mut dyn FnMut(&AppIteration),
 ) -> (Array2<f64>, Vec<AppIteration>) {
-    let through_hologram = first > 0;
+    let Run {
+        iterations,
+        through,
+        start,
+        first,
+        through_hologram,
+    } = run;
     let focal = FocalGrid::centred(spec.sampling_px_per_lod, spec.outer_lod + 1.0);
     let mask = Array2::from_shape_fn((focal.ny, focal.nx), |(j, i)| {
         spec.in_dark_hole(focal.u(i), focal.v(j))
