@@ -64,13 +64,26 @@ pub enum GeometrySource {
 }
 
 impl GeometrySource {
-    /// A few words for pictures and tables.
+    /// A few words for tables.
     pub fn describe(&self) -> String {
         match self {
             Self::Nominal => "nominal".into(),
             Self::Solved => "solved on the co-add".into(),
             Self::Given => "as given".into(),
             Self::ScaleAndRotationFrom(p) => format!("scale and rotation from {}", p.display()),
+        }
+    }
+
+    /// A word or two for a picture's title: a file is named by the folder of the reduction
+    /// it came from.
+    pub fn label(&self) -> String {
+        match self {
+            Self::Solved => "solved".into(),
+            Self::ScaleAndRotationFrom(f) => f
+                .parent()
+                .and_then(|d| d.file_name())
+                .map_or_else(|| f.display().to_string(), |d| d.to_string_lossy().into()),
+            other => other.describe(),
         }
     }
 }
@@ -303,6 +316,8 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
     // open every input: headers, and the first frames for the geometry co-add
     let mut infos = Vec::new();
     let mut sharpest = SharpestFiles::default();
+    let given_scale = register.as_ref().and_then(|r| r.1.pixels_per_lod);
+    // the first SAMPLING keyword seen: a file without one (an MCAP stream) takes it
     let mut seen_sampling: Option<f64> = None;
     let mut frame_dims: Option<(usize, usize)> = None;
     for s in sources {
@@ -347,12 +362,9 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
             add_shifted(acc, &img, -(dx.round() as i64), -(dy.round() as i64), 0.0);
             *n += 1;
         }
-        // a file without SAMPLING (an MCAP stream) takes an earlier file's
         seen_sampling = seen_sampling.or(info.sampling);
         if let Some((coadd, n)) = file {
-            let q_file = register
-                .as_ref()
-                .and_then(|r| r.1.pixels_per_lod)
+            let q_file = given_scale
                 .or(info.sampling)
                 .or(seen_sampling)
                 .ok_or_else(|| input_err(&s.path, NO_SCALE))?;
@@ -365,10 +377,8 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
     let first = &sources[0].path;
     let stacked = stacked.ok_or_else(|| input_err(first, "no usable frame in any input"))?;
     let dims = stacked.dim();
-    let q = register
-        .as_ref()
-        .and_then(|r| r.1.pixels_per_lod)
-        .or_else(|| infos.iter().find_map(|i| i.sampling))
+    let q = given_scale
+        .or(seen_sampling)
         .ok_or_else(|| input_err(first, NO_SCALE))?;
     let centre = ((dims.1 / 2) as f64, (dims.0 / 2) as f64);
     let nominal = Geometry {

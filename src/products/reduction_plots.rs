@@ -4,7 +4,6 @@
 
 use super::focus_scan::PALETTE;
 use crate::io::atomic::StagedDir;
-use crate::pipeline::prepare::GeometrySource;
 use crate::pipeline::runner::Reduction;
 use crate::pipeline::PipelineError;
 use crate::report::colormap::Colormap;
@@ -47,15 +46,7 @@ pub fn write(red: &Reduction, stage: &StagedDir) -> Result<(), PipelineError> {
                 p.stacked_frames,
                 g.scale_px_per_lod,
                 g.rotation_rad.to_degrees(),
-                match &p.geometry_source {
-                    // the folder of the reduction it came from
-                    GeometrySource::ScaleAndRotationFrom(f) => f
-                        .parent()
-                        .and_then(|d| d.file_name())
-                        .map_or_else(|| f.display().to_string(), |d| d.to_string_lossy().into()),
-                    GeometrySource::Solved => "solved".into(),
-                    other => other.describe(),
-                }
+                p.geometry_source.label()
             ),
             x_label: "column (px)".into(),
             y_label: "row (px)".into(),
