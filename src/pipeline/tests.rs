@@ -503,6 +503,33 @@ fn the_focus_scan_under_seeing_needs_the_seeing_curve() {
     // positions have a slope of 1.78 themselves) and 1.93-2.08 on four other seeds; the
     // bound is that spread, not the target (see pipelines/README.md)
     assert!((s / 2.0 - 1.0).abs() < 0.25, "fitted {s} rad/mm");
+    // Each position's recovered defocus carries its statistical error (the stack's standard
+    // error, allowing for consecutive frames' correlation, and the curve's own Monte-Carlo
+    // error, through the curve's slope), and the simulation's truth beside it. Twenty
+    // frames' readings scatter by 0.2-0.3 around their mean, so the errors are 0.11-0.27
+    // rad at |a| <= 1 (measured): a bound of 0.05 rad there is below the stacks' own noise.
+    // The recovered values sit within 2.5 of their errors of the truth (measured at most
+    // 0.48 of them on this seed, 0.77 over five seeds), and the curve's points within 0.01
+    // of their ensemble's (256 screens: 0.001 at focus, 0.004 at |a| = 1). An error over
+    // 0.4 rad would say nothing
+    let curve_errors = fit["curve"]["reading_error_rad"].as_array().unwrap();
+    assert!(curve_errors
+        .iter()
+        .all(|e| (1e-5..0.01).contains(&e.as_f64().unwrap())));
+    for p in fit["positions"].as_array().unwrap() {
+        let t = p["true_rad"].as_f64().unwrap();
+        let (Some(rec), true) = (p["recovered_rad"].as_f64(), t.abs() <= 1.0) else {
+            continue;
+        };
+        let e = p["recovered_error_rad"].as_f64().unwrap();
+        assert!((0.02..0.4).contains(&e), "error {e} at {t:.3}");
+        assert!(
+            (rec - t).abs() < 2.5 * e,
+            "recovered {rec:.3} +- {e:.3} for {t:.3}"
+        );
+        let diff = p["recovered_minus_true_rad"].as_f64().unwrap();
+        assert!((diff - (rec - t)).abs() < 1e-12);
+    }
 }
 
 #[test]

@@ -5,9 +5,10 @@
 //! errors), `modal_power.parquet`, `temporal_psd.parquet`, and their pictures.
 
 use super::focus_scan::PALETTE;
+use super::truth::{truth, TrueFrame};
 use crate::design::Sensor;
 use crate::io::atomic::{self, StagedDir};
-use crate::io::table::{read_parquet, write_parquet, Table};
+use crate::io::table::{write_parquet, Table};
 use crate::optics::aperture::Telescope;
 use crate::optics::modes::ModeId;
 use crate::optics::propagate::Band;
@@ -24,7 +25,6 @@ use crate::report::colormap::Colormap;
 use crate::report::plots::{image_map, line_plot, ImageMap, LinePlot, Markers, Series};
 use ndarray::Array2;
 use plotters::style::RGBColor;
-use std::collections::HashMap;
 
 fn pupil_diameter(red: &Reduction, p: &AtmosphereParams) -> Option<f64> {
     use crate::design::config::ApertureSpec;
@@ -34,43 +34,6 @@ fn pupil_diameter(red: &Reduction, p: &AtmosphereParams) -> Option<f64> {
             ApertureSpec::Telescope(Telescope { diameter_m, .. }) => Some(*diameter_m),
             ApertureSpec::Circular => None,
         })
-}
-
-/// One frame of a simulated archive's `truth.parquet`.
-#[derive(Debug, Clone)]
-struct TrueFrame {
-    /// `sqrt(sum of sensed a_j^2)` (rad RMS).
-    sensed_rms: f64,
-    /// Tip-tilt-removed residual RMS (rad).
-    residual_rms: f64,
-    /// The sensed modes' true coefficients (rad RMS).
-    coeffs: Vec<f64>,
-}
-
-/// The truth beside the inputs (a simulated archive's `truth.parquet`), by `(file, frame)`.
-fn truth(red: &Reduction, labels: &[String]) -> Option<HashMap<(String, i64), TrueFrame>> {
-    let dir = red.sources.first()?.path.parent()?;
-    let df = read_parquet(&dir.join("truth.parquet")).ok()?;
-    let files = df.column("file").ok()?.str().ok()?.clone();
-    let frames = df.column("frame").ok()?.i64().ok()?.clone();
-    let resid = df.column("residual_rms").ok()?.f64().ok()?.clone();
-    let modes: Vec<_> = labels
-        .iter()
-        .map(|l| df.column(&format!("a_{l}")).ok()?.f64().ok().cloned())
-        .collect::<Option<_>>()?;
-    let mut out = HashMap::new();
-    for i in 0..df.height() {
-        let coeffs: Vec<f64> = modes.iter().map(|m| m.get(i).unwrap_or(f64::NAN)).collect();
-        out.insert(
-            (files.get(i)?.to_string(), frames.get(i)?),
-            TrueFrame {
-                sensed_rms: coeffs.iter().map(|a| a * a).sum::<f64>().sqrt(),
-                residual_rms: resid.get(i).unwrap_or(f64::NAN),
-                coeffs,
-            },
-        );
-    }
-    Some(out)
 }
 
 /// `lambda_eff / lambda0`: the wavelength the pipeline observes at (the design's unless

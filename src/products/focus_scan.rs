@@ -48,6 +48,29 @@ fn measured_turbulence(
     })
 }
 
+/// Each stack's true mean of mode `k` over its accepted frames, in the stacks' order, when
+/// the archive holds simulation truth for every one of them.
+fn true_means(red: &Reduction, labels: &[String], k: usize) -> Option<Vec<f64>> {
+    let truth = crate::products::truth::truth(red, labels)?;
+    let by = red.prepared.stack_by.as_ref()?;
+    // (key, sum, count) per stack: frames stack while their key stays the same
+    let mut runs: Vec<(f64, f64, usize)> = Vec::new();
+    for r in &red.rows {
+        let Some(key) = by.key(r) else { continue };
+        if runs.last().is_none_or(|run| run.0 != key) {
+            runs.push((key, 0.0, 0));
+        }
+        if r.rejection.is_some() || r.coeffs.len() != labels.len() {
+            continue;
+        }
+        let t = truth.get(&(r.origin.file.clone(), r.origin.frame as i64))?;
+        let run = runs.last_mut()?;
+        run.1 += t.coeffs[k];
+        run.2 += 1;
+    }
+    (runs.len() == red.stacks.len()).then(|| runs.iter().map(|r| r.1 / r.2 as f64).collect())
+}
+
 /// A stack's mean reading of every mode, zero where it has none.
 fn readings(stack: &crate::reduce::stacks::Stack) -> Vec<f64> {
     stack
@@ -101,7 +124,12 @@ fn theory_curves(
     if p.seeing == "measured" && sigma.is_none() {
         log::warn!("focus-fit: no Strehl stage ran, so the diffraction-limited curve is used");
     }
-    let screens: Vec<_> = sigma.map_or(Vec::new(), |s| unit.iter().map(|u| u * s).collect());
+    // the ensemble is rescaled and then offset in place, never copied: a few hundred pupils
+    // of screens are most of a reduction's memory
+    let screens: Vec<_> = match sigma {
+        Some(s) => unit.into_iter().map(|u| u * s).collect(),
+        None => Vec::new(),
+    };
     // the instrument's static aberration in the other modes, from what the best-focused
     // stack reads (through the same seeing): the scanned mode mixes with it, so the theory
     // curve is drawn on top of it
@@ -114,9 +142,9 @@ fn theory_curves(
     let curve = match sigma {
         Some(_) => {
             let static_opd = sensor.modal_phase(&static_c);
-            let on_static: Vec<_> = screens.iter().map(|s| s + &static_opd).collect();
-            ResponseCurve::tabulate(p.reach_rad, 81, |a| {
-                crate::reduce::seeing::mean_reading(sensor, rm, k, a, &on_static)
+            let on_static: Vec<_> = screens.into_iter().map(|s| s + &static_opd).collect();
+            ResponseCurve::tabulate_with_errors(p.reach_rad, 81, |a| {
+                crate::reduce::seeing::mean_reading_and_error(sensor, rm, k, a, &on_static)
             })
         }
         None => ResponseCurve::tabulate(p.reach_rad, 201, |a| reading_on(&static_c, a)),
@@ -169,9 +197,13 @@ pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(
         .collect();
     let fitted = fit(&curve, &points);
     let fitted_clean = fit(&clean, &points);
+    let truth = true_means(red, &ids, k);
     let rows: Vec<serde_json::Value> = stacks
         .iter()
         .map(|s| {
+            let recovered = curve.invert_with_error(s.mean[k], s.sem[k]);
+            let true_rad = truth.as_ref().map(|t| t[s.index]);
+            let theory = fitted.as_ref().map(|f| f.rad_per_mm * (s.key - f.zero_mm));
             serde_json::json!({
                 "focus_mm": s.key,
                 "frames": s.frames,
@@ -180,9 +212,15 @@ pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(
                 "sem_rad": s.sem[k],
                 "jitter_rad": s.jitter[k],
                 "sigma_s_rms_rad": s.sigma_s_rms,
-                "recovered_rad": curve.invert(s.mean[k]),
+                "recovered_rad": recovered.map(|r| r.0),
+                "recovered_error_rad": recovered.map(|r| r.1),
+                "true_rad": true_rad,
+                "recovered_minus_true_rad": recovered.zip(true_rad).map(|(r, t)| r.0 - t),
                 "recovered_diffraction_limited_rad": clean.invert(s.mean[k]),
-                "theory_rad": fitted.as_ref().map(|f| f.rad_per_mm * (s.key - f.zero_mm)),
+                "theory_rad": theory,
+                // where the fit puts the position past the curve's turnover, its reading is
+                // inverted onto the wrong side of it
+                "beyond_turnover": theory.map(|a| !curve.covers(a)),
             })
         })
         .collect();
@@ -196,7 +234,11 @@ pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(
         "fit_diffraction_limited_curve": fitted_clean,
         "note": if fitted.is_none() { "fewer than three usable focus positions" } else { "" },
         "positions": rows,
-        "curve": {"input_rad": curve.inputs, "reading_rad": curve.readings},
+        "curve": {
+            "input_rad": curve.inputs,
+            "reading_rad": curve.readings,
+            "reading_error_rad": curve.errors,
+        },
         "curve_diffraction_limited": {"input_rad": clean.inputs, "reading_rad": clean.readings},
     });
     let text = serde_json::to_string_pretty(&json).expect("JSON values serialise");

@@ -13,3 +13,4 @@ pub mod reduction_plots;
 pub mod report;
 pub mod response_curve;
 pub mod spectral;
+pub mod truth;

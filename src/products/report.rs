@@ -285,39 +285,45 @@ pub fn write(dir: &Path) -> Result<PathBuf, IoError> {
             ),
             None => "Focus scan: no fit (fewer than three usable positions).".into(),
         };
-        let rows: Vec<Vec<String>> = fit["positions"]
-            .as_array()
-            .into_iter()
-            .flatten()
+        let positions: Vec<&serde_json::Value> =
+            fit["positions"].as_array().into_iter().flatten().collect();
+        let simulated = positions.iter().any(|p| p["true_rad"].is_f64());
+        let rows: Vec<Vec<String>> = positions
+            .iter()
             .map(|p| {
                 let g = |k: &str| {
                     p[k].as_f64()
                         .map(fmt)
                         .unwrap_or_else(|| "beyond turnover".into())
                 };
-                vec![
+                let recovered = match p["recovered_error_rad"].as_f64() {
+                    Some(e) => format!("{} +- {}", g("recovered_rad"), fmt(e)),
+                    None => g("recovered_rad"),
+                };
+                let mut row = vec![
                     g("focus_mm"),
                     p["frames"].to_string(),
                     g("measured_rad"),
                     g("jitter_rad"),
-                    g("recovered_rad"),
-                ]
+                    recovered,
+                ];
+                if simulated {
+                    row.push(g("true_rad"));
+                }
+                row
             })
             .collect();
-        section(
-            &mut html,
-            &mut md,
-            "Focus scan",
-            &line,
-            &[
-                "focus (mm)",
-                "frames",
-                "measured (rad)",
-                "jitter 1-sigma (rad)",
-                "recovered (rad)",
-            ],
-            &rows,
-        );
+        let mut header = vec![
+            "focus (mm)",
+            "frames",
+            "measured (rad)",
+            "jitter 1-sigma (rad)",
+            "recovered (rad, 1-sigma)",
+        ];
+        if simulated {
+            header.push("simulation truth (rad)");
+        }
+        section(&mut html, &mut md, "Focus scan", &line, &header, &rows);
     }
     if let Some(s) = read_json(&dir.join("spectral.json")) {
         spectral_section(&mut html, &mut md, &s);

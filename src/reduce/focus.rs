@@ -12,32 +12,68 @@ use serde::Serialize;
 pub struct ResponseCurve {
     pub inputs: Vec<f64>,
     pub readings: Vec<f64>,
+    /// Each reading's standard error: zero for a deterministic model, a Monte-Carlo error
+    /// for one averaged over a finite ensemble of turbulence.
+    pub errors: Vec<f64>,
 }
 
 impl ResponseCurve {
     /// `reading(a)` sampled at `n` points over `[-reach, reach]`, cut to the monotonic
     /// branch around zero.
     pub fn tabulate(reach: f64, n: usize, reading: impl Fn(f64) -> f64 + Sync) -> Self {
+        Self::tabulate_with_errors(reach, n, |a| (reading(a), 0.0))
+    }
+
+    /// As [`ResponseCurve::tabulate`], for `reading(a) = (reading, its standard error)`.
+    /// The grid is evaluated outward from zero, a few points a side at a time, and each
+    /// side stops at its turnover: a costly reading (an ensemble of turbulence) is not
+    /// paid for where the curve is cut anyway.
+    pub fn tabulate_with_errors(
+        reach: f64,
+        n: usize,
+        reading: impl Fn(f64) -> (f64, f64) + Sync,
+    ) -> Self {
         use rayon::prelude::*;
-        let inputs: Vec<f64> = (0..n)
-            .map(|i| -reach + 2.0 * reach * i as f64 / (n - 1) as f64)
-            .collect();
-        let readings: Vec<f64> = inputs.par_iter().map(|&a| reading(a)).collect();
+        const BATCH: usize = 4;
+        let input = |i: usize| -reach + 2.0 * reach * i as f64 / (n - 1) as f64;
+        let mut values: Vec<Option<(f64, f64)>> = vec![None; n];
+        let evaluate = |idx: Vec<usize>, values: &mut [Option<(f64, f64)>]| {
+            let got: Vec<(usize, (f64, f64))> =
+                idx.par_iter().map(|&i| (i, reading(input(i)))).collect();
+            for (i, v) in got {
+                values[i] = Some(v);
+            }
+        };
         let centre = n / 2;
-        let rising = readings[centre + 1] > readings[centre - 1];
-        let up = |i: usize| (readings[i + 1] > readings[i]) == rising;
-        let mut hi = centre;
-        while hi + 1 < n && up(hi) {
-            hi += 1;
-        }
-        let mut lo = centre;
-        while lo > 0 && up(lo - 1) {
-            lo -= 1;
-        }
+        evaluate(vec![centre - 1, centre, centre + 1], &mut values);
+        let (lo, hi) = loop {
+            let r: Vec<Option<f64>> = values.iter().map(|v| v.map(|v| v.0)).collect();
+            let rising = r[centre + 1] > r[centre - 1];
+            let (hi, hi_done) = branch_end(&r, centre, true, rising);
+            let (lo, lo_done) = branch_end(&r, centre, false, rising);
+            if hi_done && lo_done {
+                break (lo, hi);
+            }
+            let mut todo = Vec::new();
+            if !hi_done {
+                todo.extend((hi + 1..n).take(BATCH));
+            }
+            if !lo_done {
+                todo.extend((0..lo).rev().take(BATCH));
+            }
+            evaluate(todo, &mut values);
+        };
+        let branch: Vec<(f64, f64)> = (lo..=hi).map(|i| values[i].expect("evaluated")).collect();
         Self {
-            inputs: inputs[lo..=hi].to_vec(),
-            readings: readings[lo..=hi].to_vec(),
+            inputs: (lo..=hi).map(input).collect(),
+            readings: branch.iter().map(|v| v.0).collect(),
+            errors: branch.iter().map(|v| v.1).collect(),
         }
+    }
+
+    /// Whether input `a` lies on the tabulated branch.
+    pub fn covers(&self, a: f64) -> bool {
+        (self.inputs[0]..=self.inputs[self.inputs.len() - 1]).contains(&a)
     }
 
     /// The reading for input `a` (linear interpolation; `None` outside the branch).
@@ -54,6 +90,46 @@ impl ResponseCurve {
             let i: Vec<f64> = self.inputs.iter().rev().copied().collect();
             interpolate(&r, &i, y)
         }
+    }
+}
+
+impl ResponseCurve {
+    /// The input that reads `y`, and its standard error for a reading known to `y_error`:
+    /// both that and the curve's own error at the point, through the curve's local slope.
+    /// (Near the turnover the slope vanishes and the error grows without bound, as it
+    /// should.)
+    pub fn invert_with_error(&self, y: f64, y_error: f64) -> Option<(f64, f64)> {
+        let a = self.invert(y)?;
+        let i = self
+            .inputs
+            .partition_point(|&v| v <= a)
+            .clamp(1, self.inputs.len() - 1);
+        let slope =
+            (self.readings[i] - self.readings[i - 1]) / (self.inputs[i] - self.inputs[i - 1]);
+        let curve_error = interpolate(&self.inputs, &self.errors, a)?;
+        Some((a, y_error.hypot(curve_error) / slope.abs()))
+    }
+}
+
+/// How far the monotonic branch reaches from `from` over the readings evaluated so far
+/// (upward in input, or downward), and whether it ends there: at its turnover, or at the
+/// grid's end. `rising`: whether the reading grows with the input on the branch.
+fn branch_end(r: &[Option<f64>], from: usize, upward: bool, rising: bool) -> (usize, bool) {
+    let mut at = from;
+    loop {
+        let next = if upward { at + 1 } else { at.wrapping_sub(1) };
+        if next >= r.len() {
+            return (at, true);
+        }
+        let (Some(a), Some(b)) = (r[at], r[next]) else {
+            return (at, false);
+        };
+        // the higher input's reading above the lower's, as on a rising branch
+        let (low, high) = if upward { (a, b) } else { (b, a) };
+        if (high > low) != rising {
+            return (at, true);
+        }
+        at = next;
     }
 }
 
@@ -177,6 +253,26 @@ mod tests {
         // linear interpolation on 0.01 steps of a smooth curve: error ~ h^2 f''/8
         assert!((a - 0.5).abs() < 1e-4, "{a}");
         assert!(c.invert(1.2).is_none());
+    }
+
+    #[test]
+    fn an_inverted_reading_carries_its_own_and_the_curves_error_through_the_slope() {
+        // a curve reading a / 2, known to 0.01 everywhere
+        let c = ResponseCurve::tabulate_with_errors(1.0, 21, |a| (0.5 * a, 0.01));
+        let (a, e) = c.invert_with_error(0.2, 0.03).unwrap();
+        // linear: exact to rounding
+        assert!((a - 0.4).abs() < 1e-12, "{a}");
+        assert!((e - 0.03f64.hypot(0.01) / 0.5).abs() < 1e-12, "{e}");
+        // a deterministic curve adds nothing, and the slope of sin sets the error: at 1.005,
+        // mid-way along a 0.01 step, the chord's slope is cos(1.005) to ~h^2/24 and the
+        // interpolated input is off by ~h^2 f''/(8 f') = 2e-5
+        let (a, e) = curve().invert_with_error(1.005f64.sin(), 0.01).unwrap();
+        assert!((a - 1.005).abs() < 1e-4, "{a}");
+        assert!((e * 1.005f64.cos() / 0.01 - 1.0).abs() < 1e-3, "{e}");
+        assert!(
+            curve().invert_with_error(1.2, 0.01).is_none(),
+            "beyond the turnover"
+        );
     }
 
     #[test]

@@ -4,6 +4,7 @@
 //! in-memory frames and rows; reading and writing belong to [`crate::pipeline`].
 
 pub mod atmos;
+pub mod autocorr;
 pub mod detrend;
 pub mod focus;
 pub mod jitter;

@@ -224,10 +224,7 @@ pub fn mean_readings(
     if screens.is_empty() {
         return rm.reconstruct(&sensor.metric(Some(opd)));
     }
-    let each: Vec<Vec<f64>> = screens
-        .par_iter()
-        .map(|s| rm.reconstruct(&sensor.metric(Some(&(s + opd)))))
-        .collect();
+    let each = readings_per_screen(sensor, rm, opd, screens);
     // summed serially in screen order: a parallel float sum's order (and so its last bits)
     // would depend on the thread count
     let mut sum = vec![0.0; each[0].len()];
@@ -235,6 +232,80 @@ pub fn mean_readings(
         sum.iter_mut().zip(e).for_each(|(s, v)| *s += v);
     }
     sum.iter().map(|s| s / screens.len() as f64).collect()
+}
+
+/// Every mode's reading for `opd` under each of `screens`, in their order.
+fn readings_per_screen(
+    sensor: &Sensor,
+    rm: &ResponseMatrix,
+    opd: &Array2<f64>,
+    screens: &[Array2<f64>],
+) -> Vec<Vec<f64>> {
+    screens
+        .par_iter()
+        .map(|s| rm.reconstruct(&sensor.metric(Some(&(s + opd)))))
+        .collect()
+}
+
+/// [`mean_reading`] with its Monte-Carlo standard error. The screens are taken as
+/// consecutive antithetic pairs `(p, -p)`, as [`unit_screens`] makes them (a static
+/// aberration added to both alike), each pair's mean one independent sample; and since
+/// the ensemble is scaled to an exact mean variance ([`unit_screens`], [`screens`]), which
+/// takes out the readings' dependence on how strong each pair happens to be, the error is
+/// that of the pairs' readings less their regression on the pairs' variance (a control
+/// variate: without it the error is overstated some threefold). A curve drawn from a few
+/// hundred screens carries this much of its own ensemble's realisation at every point.
+/// The error is zero without screens, and NaN with fewer than three pairs.
+pub fn mean_reading_and_error(
+    sensor: &Sensor,
+    rm: &ResponseMatrix,
+    k: usize,
+    a: f64,
+    screens: &[Array2<f64>],
+) -> (f64, f64) {
+    let mut c = vec![0.0; sensor.basis.len()];
+    c[k] = a;
+    let opd = sensor.modal_phase(&c);
+    if screens.is_empty() {
+        return (rm.reconstruct(&sensor.metric(Some(&opd)))[k], 0.0);
+    }
+    let each = readings_per_screen(sensor, rm, &opd, screens);
+    let mean = each.iter().map(|r| r[k]).sum::<f64>() / each.len() as f64;
+    let w = &sensor.aperture;
+    let wsum = w.sum();
+    let pairs: Vec<(f64, f64)> = each
+        .chunks(2)
+        .zip(screens.chunks(2))
+        .map(|(r, s)| {
+            let reading = r.iter().map(|r| r[k]).sum::<f64>() / r.len() as f64;
+            let variance =
+                s.iter().map(|p| (&(p * p) * w).sum() / wsum).sum::<f64>() / s.len() as f64;
+            (reading, variance)
+        })
+        .collect();
+    (mean, control_variate_error(&pairs))
+}
+
+/// The standard error of the mean of `y` over samples `(y, x)` whose mean `x` is held
+/// fixed: the spread of `y` less its least-squares line on `x`, over `n - 2` degrees of
+/// freedom. NaN under three samples.
+fn control_variate_error(samples: &[(f64, f64)]) -> f64 {
+    let n = samples.len() as f64;
+    if samples.len() < 3 {
+        return f64::NAN;
+    }
+    let (my, mx) = (
+        samples.iter().map(|s| s.0).sum::<f64>() / n,
+        samples.iter().map(|s| s.1).sum::<f64>() / n,
+    );
+    let sxx: f64 = samples.iter().map(|s| (s.1 - mx).powi(2)).sum();
+    let sxy: f64 = samples.iter().map(|s| (s.1 - mx) * (s.0 - my)).sum();
+    let beta = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+    let rss: f64 = samples
+        .iter()
+        .map(|s| (s.0 - my - beta * (s.1 - mx)).powi(2))
+        .sum();
+    (rss / (n - 2.0) / n).sqrt()
 }
 
 /// Fixed-point steps of [`static_for_readings`]: each leaves `1 - slope` of the error, and
@@ -283,6 +354,25 @@ mod tests {
         let seeing = mean_reading(&s, &rm, 0, 0.3, &sc);
         assert!((clean / 0.3 - 1.0).abs() < 0.05, "{clean}");
         assert!(seeing < 0.9 * clean && seeing > 0.0, "{seeing} vs {clean}");
+    }
+
+    #[test]
+    fn the_mean_of_readings_tied_to_a_fixed_variance_has_the_error_of_their_residuals() {
+        // readings wholly explained by their pair's variance: the fixed mean variance
+        // leaves no error
+        let tied: Vec<(f64, f64)> = (0..10).map(|i| (0.3 - 0.2 * i as f64, i as f64)).collect();
+        assert!(control_variate_error(&tied) < 1e-12);
+        // readings of +-1 whatever the variance: their standard error, sqrt(n / (n - 2)) / sqrt(n)
+        // with the line's two degrees of freedom (a line through alternating signs is flat)
+        let free: Vec<(f64, f64)> = (0..10)
+            .map(|i| (if i % 2 == 0 { 1.0 } else { -1.0 }, (i / 2) as f64))
+            .collect();
+        let e = control_variate_error(&free);
+        assert!(
+            (e - (10.0f64 / 8.0).sqrt() / 10.0f64.sqrt()).abs() < 1e-12,
+            "{e}"
+        );
+        assert!(control_variate_error(&free[..2]).is_nan());
     }
 
     #[test]

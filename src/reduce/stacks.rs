@@ -1,9 +1,11 @@
 //! Stacking: consecutive frames that share a header key's value (a focus position), or fall
 //! in the same time window, form a stack. A stack keeps the mean, spread and standard error
-//! of the accepted frames' coefficients, and a shift-and-add image (each frame moved by its
+//! of the accepted frames' coefficients (the error allowing for consecutive frames'
+//! correlation, [`super::autocorr`]), and a shift-and-add image (each frame moved by its
 //! whole-pixel shift) whose mask-jitter error gives the stack's error bar (paper Fig. 9).
 //! Only the open stack holds an image, so memory does not grow with the archive.
 
+use super::autocorr::LaggedMoments;
 use super::jitter;
 use super::photometry::{copy_fluxes, metric};
 use super::stage::FrameRecord;
@@ -20,7 +22,8 @@ pub enum StackBy {
 }
 
 impl StackBy {
-    fn key(&self, f: &FrameRecord) -> Option<f64> {
+    /// The stack a frame belongs to (frames without the key belong to none).
+    pub fn key(&self, f: &FrameRecord) -> Option<f64> {
         match self {
             Self::Key(_) => f.origin.group,
             Self::Window(w) => Some((f.origin.time_s / w).floor() * w),
@@ -39,6 +42,8 @@ pub struct Stack {
     pub time_s: f64,
     pub mean: Vec<f64>,
     pub std: Vec<f64>,
+    /// Standard error of the mean: `std sqrt(tau / N)`, `tau` the readings' integrated
+    /// autocorrelation time in frames.
     pub sem: Vec<f64>,
     /// Coefficients of the shift-and-add image.
     pub coadded: Vec<f64>,
@@ -53,8 +58,7 @@ struct Open {
     frames: usize,
     rejected: usize,
     time_sum: f64,
-    sum: Vec<f64>,
-    sum_sq: Vec<f64>,
+    coeffs: LaggedMoments,
     image: Option<Array2<f64>>,
     background: f64,
     residual: (f64, f64),
@@ -91,8 +95,7 @@ impl Stacker {
             frames: 0,
             rejected: 0,
             time_sum: 0.0,
-            sum: vec![0.0; n],
-            sum_sq: vec![0.0; n],
+            coeffs: LaggedMoments::new(n),
             image: None,
             background: 0.0,
             residual: (0.0, 0.0),
@@ -104,10 +107,7 @@ impl Stacker {
             o.rejected += 1;
             return;
         }
-        for (k, a) in f.coeffs.iter().enumerate() {
-            o.sum[k] += a;
-            o.sum_sq[k] += a * a;
-        }
+        o.coeffs.push(&f.coeffs);
         let s = whole_shift(f);
         let (ix, iy) = (s.0.round(), s.1.round());
         let img = o.image.get_or_insert_with(|| Array2::zeros(f.image.dim()));
@@ -128,17 +128,10 @@ impl Stacker {
         let nan = vec![f64::NAN; n];
         let (mean, std, sem, coadded, jit) = match &o.image {
             Some(img) if used > 0.0 => {
-                let mean: Vec<f64> = o.sum.iter().map(|s| s / used).collect();
-                let std: Vec<f64> = (0..n)
-                    .map(|k| {
-                        if used < 2.0 {
-                            return f64::NAN;
-                        }
-                        let var = (o.sum_sq[k] - used * mean[k] * mean[k]) / (used - 1.0);
-                        var.max(0.0).sqrt()
-                    })
-                    .collect();
-                let sem = std.iter().map(|s| s / used.sqrt()).collect();
+                let c = &o.coeffs;
+                let mean: Vec<f64> = (0..n).map(|k| c.mean(k)).collect();
+                let std: Vec<f64> = (0..n).map(|k| c.std(k)).collect();
+                let sem = (0..n).map(|k| c.standard_error(k)).collect();
                 let shift = (o.residual.0 / used, o.residual.1 / used);
                 let f = copy_fluxes(
                     img,
