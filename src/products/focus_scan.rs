@@ -157,7 +157,95 @@ fn theory_curves(
     }
 }
 
-/// Writes `focus_fit.json`, `focus_scan.png`/`.svg` and `focus_scan_modes.png`.
+/// The range of `values` with a tenth of it (at least 0.01) spare at either end; (-1, 1)
+/// when there are none.
+fn padded_span(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| {
+        (a.min(y), b.max(y))
+    });
+    if lo > hi {
+        return (-1.0, 1.0);
+    }
+    let pad = 0.1 * (hi - lo).max(0.1);
+    (lo - pad, hi + pad)
+}
+
+/// A focus position's recovered amplitude with its 1-sigma error (none beyond the curve's
+/// turnover), and the simulation's true mean there if the archive has one.
+struct Recovered {
+    key: f64,
+    value: Option<(f64, f64)>,
+    truth: Option<f64>,
+}
+
+/// `focus_recovered.png`: each position's recovered amplitude with its 1-sigma error against
+/// focus, the fitted line `s (x - x0)` through them, and the simulation's truth when the
+/// archive holds one.
+fn recovered_picture(
+    path: &std::path::Path,
+    title: &str,
+    recovered: &[Recovered],
+    fitted: Option<&crate::reduce::focus::FocusFit>,
+    x_range: (f64, f64),
+) -> Result<(), IoError> {
+    let mut markers = vec![Markers {
+        name: Some("recovered (1-sigma: the stack's and the curve's errors)".into()),
+        points: recovered
+            .iter()
+            .filter_map(|r| r.value.map(|(a, e)| (r.key, a, e)))
+            .collect(),
+        color: PALETTE[0],
+    }];
+    if recovered.iter().any(|r| r.truth.is_some()) {
+        markers.push(Markers {
+            name: Some("simulation truth (the frames' mean)".into()),
+            points: recovered
+                .iter()
+                .filter_map(|r| r.truth.map(|t| (r.key, t, 0.0)))
+                .collect(),
+            color: PALETTE[2],
+        });
+    }
+    let series = fitted
+        .map(|f| Series {
+            name: Some(format!(
+                "fit: {:.3} rad/mm (x {} {:.3} mm)",
+                f.rad_per_mm,
+                if f.zero_mm < 0.0 { "+" } else { "-" },
+                f.zero_mm.abs()
+            )),
+            points: [x_range.0, x_range.1]
+                .iter()
+                .map(|&x| (x, f.rad_per_mm * (x - f.zero_mm)))
+                .collect(),
+            color: RGBColor(120, 120, 120),
+            width: 1,
+            dashed: true,
+        })
+        .into_iter()
+        .collect();
+    let y_range = padded_span(
+        markers
+            .iter()
+            .flat_map(|m| m.points.iter().flat_map(|p| [p.1 - p.2, p.1 + p.2]))
+            .filter(|v| v.is_finite()),
+    );
+    line_plot(
+        path,
+        &LinePlot {
+            title: title.into(),
+            x_label: "focus position (mm)".into(),
+            y_label: "recovered amplitude (rad RMS)".into(),
+            x_range,
+            y_range,
+            series,
+            markers,
+        },
+    )
+}
+
+/// Writes `focus_fit.json`, `focus_scan.png`/`.svg`, `focus_recovered.png` and
+/// `focus_scan_modes.png`.
 pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(), PipelineError> {
     let sensor = &red.prepared.sensor;
     let ids: Vec<String> = sensor.basis.ids().iter().map(|i| i.label()).collect();
@@ -198,11 +286,19 @@ pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(
     let fitted = fit(&curve, &points);
     let fitted_clean = fit(&clean, &points);
     let truth = true_means(red, &ids, k);
+    let recovered: Vec<Recovered> = stacks
+        .iter()
+        .map(|s| Recovered {
+            key: s.key,
+            value: curve.invert_with_error(s.mean[k], s.sem[k]),
+            truth: truth.as_ref().map(|t| t[s.index]),
+        })
+        .collect();
     let rows: Vec<serde_json::Value> = stacks
         .iter()
-        .map(|s| {
-            let recovered = curve.invert_with_error(s.mean[k], s.sem[k]);
-            let true_rad = truth.as_ref().map(|t| t[s.index]);
+        .zip(&recovered)
+        .map(|(s, r)| {
+            let (recovered, true_rad) = (r.value, r.truth);
             let theory = fitted.as_ref().map(|f| f.rad_per_mm * (s.key - f.zero_mm));
             serde_json::json!({
                 "focus_mm": s.key,
@@ -299,15 +395,8 @@ pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(
             .collect(),
         color: PALETTE[0],
     };
-    let span = |v: &mut dyn Iterator<Item = f64>| {
-        let (lo, hi) = v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| {
-            (a.min(y), b.max(y))
-        });
-        let pad = 0.1 * (hi - lo).max(0.1);
-        (lo - pad, hi + pad)
-    };
-    let y_range = span(
-        &mut sensed
+    let y_range = padded_span(
+        sensed
             .points
             .iter()
             .flat_map(|p| [p.1 - p.2.max(0.0), p.1 + p.2.max(0.0)])
@@ -330,6 +419,16 @@ pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(
     for name in ["focus_scan.png", "focus_scan.svg"] {
         line_plot(&stage.path(name), &sensed_plot)?;
     }
+    recovered_picture(
+        &stage.path("focus_recovered.png"),
+        &format!(
+            "{}: recovered Z{} per focus position",
+            sensor.design.name, p.mode
+        ),
+        &recovered,
+        fitted.as_ref(),
+        (x0, x1),
+    )?;
     let others: Vec<Markers> = (0..n)
         .filter(|&j| j != k)
         .enumerate()
@@ -342,8 +441,8 @@ pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(
             color: PALETTE[(c + 1) % PALETTE.len()],
         })
         .collect();
-    let y_range = span(
-        &mut others
+    let y_range = padded_span(
+        others
             .iter()
             .flat_map(|m| {
                 m.points

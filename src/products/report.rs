@@ -17,6 +17,7 @@ use std::path::{Path, PathBuf};
 fn caption(name: &str) -> &'static str {
     match name {
         "focus_scan.png" => "The sensed mode against focus position with the theory curve (paper Fig. 9, top); error bars: the mask-jitter 1-sigma.",
+        "focus_recovered.png" => "Each position's reading inverted through the theory curve, with its 1-sigma error (the stack's standard error and the curve's Monte-Carlo error, through the curve's slope), the fitted line, and the simulation's truth when the archive has one.",
         "focus_scan_modes.png" => "The other modes against focus position with their mask-jitter errors (paper Fig. 9, bottom).",
         "geometry.png" => "The co-add the detector geometry was solved on, with the photometric apertures as placed.",
         "coefficients.png" => "Modal coefficients of the accepted frames against time.",

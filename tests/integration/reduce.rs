@@ -47,6 +47,7 @@ fn a_focus_scan_reduces_to_tables_plots_and_a_fit_and_is_skipped_when_complete()
         "focus_scan.png",
         "focus_scan.svg",
         "focus_scan_modes.png",
+        "focus_recovered.png",
         "geometry.png",
         "coefficients.png",
         "geometry.json",
