@@ -509,9 +509,9 @@ fn the_focus_scan_under_seeing_needs_the_seeing_curve() {
     // frames' readings scatter by 0.2-0.3 around their mean, so the errors are 0.11-0.27
     // rad at |a| <= 1 (measured): a bound of 0.05 rad there is below the stacks' own noise.
     // The recovered values sit within 2.5 of their errors of the truth (measured at most
-    // 0.48 of them on this seed, 0.77 over five seeds), and the curve's points within 0.01
-    // of their ensemble's (256 screens: 0.001 at focus, 0.004 at |a| = 1). An error over
-    // 0.4 rad would say nothing
+    // 0.45 of them on this seed, 0.75 over five seeds), and the curve's points within 0.01
+    // of their ensemble's (256 screens with matched low orders: 0.0012 at focus, 0.0025 at
+    // |a| = 1). An error over 0.4 rad would say nothing
     let curve_errors = fit["curve"]["reading_error_rad"].as_array().unwrap();
     assert!(curve_errors
         .iter()

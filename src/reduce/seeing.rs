@@ -32,12 +32,73 @@ pub fn screens(sensor: &Sensor, sigma_rad: f64, count: usize, seed: u64) -> Vec<
 /// `count` (rounded up to even) tip-tilt-free Kolmogorov screens of unit mean variance over
 /// the aperture, for curves to be scaled to any seeing: half of them independent
 /// ([`independent_kolmogorov_screens`], so the ensemble's statistics are well sampled), the
-/// other half their negatives (so its mean coefficient of every mode is exactly zero).
+/// other half their negatives (so its mean coefficient of every mode is exactly zero); and
+/// the ensemble's mean square of each of the low orders [`MATCHED_NOLL`] set to Noll's
+/// share of the unit variance, the rest of it to the remainder ([`match_low_orders`]).
 pub fn unit_screens(sensor: &Sensor, count: usize, seed: u64) -> Vec<Array2<f64>> {
     let half = independent_kolmogorov_screens(sensor, 1.0, count.div_ceil(2), seed);
     let mut out: Vec<Array2<f64>> = half.iter().flat_map(|p| [p.clone(), -p]).collect();
-    scale_to_rms(sensor, &mut out, 1.0);
+    match_low_orders(sensor, &mut out);
     out
+}
+
+/// The Noll modes whose ensemble mean squares [`unit_screens`] sets exactly: defocus to
+/// spherical, 72 % of a tip-tilt-free Kolmogorov phase's variance. A few hundred
+/// screens otherwise carry their own realisation of how strong these are, and the
+/// readings of a curve drawn through them follow it (at 1 rad of defocus under 0.9 rad of
+/// turbulence, 256 screens' curves spread by 0.0035 from seed to seed; matched, 0.0017).
+pub const MATCHED_NOLL: std::ops::RangeInclusive<usize> = 4..=11;
+
+/// Sets the ensemble mean square of each mode in [`MATCHED_NOLL`] to its Kolmogorov share
+/// `Noll_j / Delta_3` of a unit tip-tilt-free variance, and that of the rest of the phase to
+/// the remaining share, by scaling each part across all screens alike (antithetic pairs
+/// stay pairs, and every mode's mean stays zero). The mean variance is then exactly one.
+fn match_low_orders(sensor: &Sensor, screens: &mut [Array2<f64>]) {
+    if screens.is_empty() {
+        return;
+    }
+    let w = &sensor.aperture;
+    let (basis, targets) = matched_modes(sensor);
+    let coeffs: Vec<Vec<f64>> = screens.iter().map(|p| basis.project(p, w)).collect();
+    let n = screens.len() as f64;
+    let mean_square = |i: usize| coeffs.iter().map(|c| c[i] * c[i]).sum::<f64>() / n;
+    let gains: Vec<f64> = (0..targets.len())
+        .map(|i| match mean_square(i) {
+            m if m > 0.0 => (targets[i] / m).sqrt(),
+            _ => 1.0,
+        })
+        .collect();
+    // the rest is orthogonal to the matched modes, so its mean square is what they leave
+    let total = mean_variance(w, screens);
+    let rest_var = total - (0..targets.len()).map(mean_square).sum::<f64>();
+    let rest_target = (1.0 - targets.iter().sum::<f64>()).max(0.0);
+    let rest_gain = if rest_var > 0.0 {
+        (rest_target / rest_var).sqrt()
+    } else {
+        0.0
+    };
+    // p = low + rest becomes g low + q rest = q p + (g - q) low, in place
+    for (p, c) in screens.iter_mut().zip(&coeffs) {
+        let shift: Vec<f64> = c
+            .iter()
+            .zip(&gains)
+            .map(|(c, g)| c * (g - rest_gain))
+            .collect();
+        p.mapv_inplace(|v| v * rest_gain);
+        *p += &basis.phase(&shift);
+    }
+}
+
+/// The [`MATCHED_NOLL`] modes orthonormal over the sensor's aperture, and Kolmogorov's share
+/// `Noll_j / Delta_3` of a unit tip-tilt-free variance in each.
+fn matched_modes(sensor: &Sensor) -> (ModeBasis, Vec<f64>) {
+    use crate::optics::noll::{Noll, NOLL_TABLE_CONSTANT};
+    let ids: Vec<usize> = MATCHED_NOLL.collect();
+    let basis = ModeBasis::zernike(&sensor.grid, &ids).orthonormalised(&sensor.aperture);
+    let noll = Noll::new(NOLL_TABLE_CONSTANT);
+    let delta_3 = noll.residuals(3)[2];
+    let shares = ids.iter().map(|&j| noll.variance(j) / delta_3).collect();
+    (basis, shares)
 }
 
 /// The screens' mean variance over the aperture `w` (rad^2).
@@ -249,13 +310,12 @@ fn readings_per_screen(
 
 /// [`mean_reading`] with its Monte-Carlo standard error. The screens are taken as
 /// consecutive antithetic pairs `(p, -p)`, as [`unit_screens`] makes them (a static
-/// aberration added to both alike), each pair's mean one independent sample; and since
-/// the ensemble is scaled to an exact mean variance ([`unit_screens`], [`screens`]), which
-/// takes out the readings' dependence on how strong each pair happens to be, the error is
-/// that of the pairs' readings less their regression on the pairs' variance (a control
-/// variate: without it the error is overstated some threefold). A curve drawn from a few
-/// hundred screens carries this much of its own ensemble's realisation at every point.
-/// The error is zero without screens, and NaN with fewer than three pairs.
+/// aberration added to both alike), each pair's mean one independent sample; and since the
+/// ensemble's mean squares of the [`MATCHED_NOLL`] modes and of the whole phase are held
+/// fixed, the error is that of the pairs' readings less their regression on those mean
+/// squares (control variates: without them the error would be overstated). A curve drawn
+/// from a few hundred screens carries this much of its own ensemble's realisation at every
+/// point. The error is zero without screens, and NaN with too few pairs.
 pub fn mean_reading_and_error(
     sensor: &Sensor,
     rm: &ResponseMatrix,
@@ -272,40 +332,47 @@ pub fn mean_reading_and_error(
     let each = readings_per_screen(sensor, rm, &opd, screens);
     let mean = each.iter().map(|r| r[k]).sum::<f64>() / each.len() as f64;
     let w = &sensor.aperture;
+    let (basis, _) = matched_modes(sensor);
+    let matched = basis.len();
     let wsum = w.sum();
-    let pairs: Vec<(f64, f64)> = each
+    // per pair: its mean reading, and the mean squares the ensemble holds fixed (each
+    // matched mode's, and the whole phase's)
+    let (readings, held): (Vec<f64>, Vec<Vec<f64>>) = each
         .chunks(2)
         .zip(screens.chunks(2))
         .map(|(r, s)| {
             let reading = r.iter().map(|r| r[k]).sum::<f64>() / r.len() as f64;
-            let variance =
-                s.iter().map(|p| (&(p * p) * w).sum() / wsum).sum::<f64>() / s.len() as f64;
-            (reading, variance)
+            let mut squares = vec![0.0; matched + 1];
+            for p in s {
+                let c = basis.project(p, w);
+                for (q, c) in squares.iter_mut().zip(&c) {
+                    *q += c * c / s.len() as f64;
+                }
+                squares[matched] += (&(p * p) * w).sum() / wsum / s.len() as f64;
+            }
+            (reading, squares)
         })
-        .collect();
-    (mean, control_variate_error(&pairs))
+        .unzip();
+    (mean, control_variate_error(&readings, &held))
 }
 
-/// The standard error of the mean of `y` over samples `(y, x)` whose mean `x` is held
-/// fixed: the spread of `y` less its least-squares line on `x`, over `n - 2` degrees of
-/// freedom. NaN under three samples.
-fn control_variate_error(samples: &[(f64, f64)]) -> f64 {
-    let n = samples.len() as f64;
-    if samples.len() < 3 {
+/// The standard error of the mean of `y` over samples whose means of the regressors `x`
+/// are held fixed: the spread of `y` less its least-squares fit on `x` (with a constant),
+/// over `n - p - 1` degrees of freedom for `p` regressors. NaN without a degree of freedom
+/// left or when the fit fails.
+fn control_variate_error(y: &[f64], x: &[Vec<f64>]) -> f64 {
+    let n = y.len();
+    let p = x.first().map_or(0, Vec::len);
+    if n < p + 2 {
         return f64::NAN;
     }
-    let (my, mx) = (
-        samples.iter().map(|s| s.0).sum::<f64>() / n,
-        samples.iter().map(|s| s.1).sum::<f64>() / n,
-    );
-    let sxx: f64 = samples.iter().map(|s| (s.1 - mx).powi(2)).sum();
-    let sxy: f64 = samples.iter().map(|s| (s.1 - mx) * (s.0 - my)).sum();
-    let beta = if sxx > 0.0 { sxy / sxx } else { 0.0 };
-    let rss: f64 = samples
-        .iter()
-        .map(|s| (s.0 - my - beta * (s.1 - mx)).powi(2))
-        .sum();
-    (rss / (n - 2.0) / n).sqrt()
+    let a = nalgebra::DMatrix::from_fn(n, p + 1, |i, j| if j == 0 { 1.0 } else { x[i][j - 1] });
+    let b = nalgebra::DVector::from_column_slice(y);
+    let Ok(beta) = a.clone().svd(true, true).solve(&b, 1e-12) else {
+        return f64::NAN;
+    };
+    let rss = (&b - &a * beta).norm_squared();
+    (rss / (n - p - 1) as f64 / n as f64).sqrt()
 }
 
 /// Fixed-point steps of [`static_for_readings`]: each leaves `1 - slope` of the error, and
@@ -357,22 +424,51 @@ mod tests {
     }
 
     #[test]
-    fn the_mean_of_readings_tied_to_a_fixed_variance_has_the_error_of_their_residuals() {
-        // readings wholly explained by their pair's variance: the fixed mean variance
-        // leaves no error
-        let tied: Vec<(f64, f64)> = (0..10).map(|i| (0.3 - 0.2 * i as f64, i as f64)).collect();
-        assert!(control_variate_error(&tied) < 1e-12);
-        // readings of +-1 whatever the variance: their standard error, sqrt(n / (n - 2)) / sqrt(n)
-        // with the line's two degrees of freedom (a line through alternating signs is flat)
-        let free: Vec<(f64, f64)> = (0..10)
-            .map(|i| (if i % 2 == 0 { 1.0 } else { -1.0 }, (i / 2) as f64))
+    fn the_mean_of_readings_tied_to_fixed_mean_squares_has_the_error_of_their_residuals() {
+        // readings wholly explained by two held regressors: no error is left
+        let x: Vec<Vec<f64>> = (0..12)
+            .map(|i| vec![i as f64, ((i * 7) % 5) as f64])
             .collect();
-        let e = control_variate_error(&free);
+        let tied: Vec<f64> = x.iter().map(|x| 0.3 - 0.2 * x[0] + 0.05 * x[1]).collect();
+        assert!(control_variate_error(&tied, &x) < 1e-12);
+        // readings of +-1 whatever one regressor does (a line through alternating signs at
+        // each of its values is flat): their standard error over n - 2 degrees of freedom,
+        // sqrt(n / (n - 2)) / sqrt(n)
+        let x: Vec<Vec<f64>> = (0..10).map(|i| vec![(i / 2) as f64]).collect();
+        let free: Vec<f64> = (0..10)
+            .map(|i| if i % 2 == 0 { 1.0 } else { -1.0 })
+            .collect();
+        let e = control_variate_error(&free, &x);
         assert!(
             (e - (10.0f64 / 8.0).sqrt() / 10.0f64.sqrt()).abs() < 1e-12,
             "{e}"
         );
-        assert!(control_variate_error(&free[..2]).is_nan());
+        assert!(control_variate_error(&free[..2], &x[..2]).is_nan());
+    }
+
+    #[test]
+    fn unit_screens_hold_noll_shares_of_the_low_orders_exactly() {
+        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/designs/hmws-zernike6.toml");
+        let s = Sensor::build(&Design::from_file(&p).unwrap()).unwrap();
+        let unit = unit_screens(&s, 64, 5);
+        let w = &s.aperture;
+        let (basis, shares) = matched_modes(&s);
+        assert_eq!(shares.len(), MATCHED_NOLL.count());
+        // Noll's table IV: (Delta_3 - Delta_11) / Delta_3 = (0.134 - 0.0377) / 0.134 = 0.719
+        // in Noll 4-11, to the table's three figures
+        let total: f64 = shares.iter().sum();
+        assert!((total - 0.719).abs() < 0.003, "{total} {shares:?}");
+        let coeffs: Vec<Vec<f64>> = unit.iter().map(|p| basis.project(p, w)).collect();
+        for (i, want) in shares.iter().enumerate() {
+            let m = coeffs.iter().map(|c| c[i] * c[i]).sum::<f64>() / coeffs.len() as f64;
+            // set exactly: rounding only
+            assert!((m / want - 1.0).abs() < 1e-9, "mode {i}: {m} for {want}");
+        }
+        assert!((mean_variance(w, &unit) - 1.0).abs() < 1e-9);
+        // still antithetic pairs
+        assert!(unit
+            .chunks(2)
+            .all(|p| (&p[0] + &p[1]).iter().all(|v| v.abs() < 1e-12)));
     }
 
     #[test]
