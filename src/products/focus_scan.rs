@@ -143,8 +143,9 @@ fn theory_curves(
         Some(_) => {
             let static_opd = sensor.modal_phase(&static_c);
             let on_static: Vec<_> = screens.into_iter().map(|s| s + &static_opd).collect();
+            let ensemble = crate::reduce::seeing::PairedEnsemble::new(sensor, on_static);
             ResponseCurve::tabulate_with_errors(p.reach_rad, 81, |a| {
-                crate::reduce::seeing::mean_reading_and_error(sensor, rm, k, a, &on_static)
+                ensemble.reading_and_error(sensor, rm, k, a)
             })
         }
         None => ResponseCurve::tabulate(p.reach_rad, 201, |a| reading_on(&static_c, a)),

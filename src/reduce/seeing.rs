@@ -308,52 +308,66 @@ fn readings_per_screen(
         .collect()
 }
 
-/// [`mean_reading`] with its Monte-Carlo standard error. The screens are taken as
-/// consecutive antithetic pairs `(p, -p)`, as [`unit_screens`] makes them (a static
-/// aberration added to both alike), each pair's mean one independent sample; and since the
-/// ensemble's mean squares of the [`MATCHED_NOLL`] modes and of the whole phase are held
-/// fixed, the error is that of the pairs' readings less their regression on those mean
-/// squares (control variates: without them the error would be overstated). A curve drawn
-/// from a few hundred screens carries this much of its own ensemble's realisation at every
-/// point. The error is zero without screens, and NaN with too few pairs.
-pub fn mean_reading_and_error(
-    sensor: &Sensor,
-    rm: &ResponseMatrix,
-    k: usize,
-    a: f64,
-    screens: &[Array2<f64>],
-) -> (f64, f64) {
-    let mut c = vec![0.0; sensor.basis.len()];
-    c[k] = a;
-    let opd = sensor.modal_phase(&c);
-    if screens.is_empty() {
-        return (rm.reconstruct(&sensor.metric(Some(&opd)))[k], 0.0);
-    }
-    let each = readings_per_screen(sensor, rm, &opd, screens);
-    let mean = each.iter().map(|r| r[k]).sum::<f64>() / each.len() as f64;
-    let w = &sensor.aperture;
-    let (basis, _) = matched_modes(sensor);
-    let matched = basis.len();
-    let wsum = w.sum();
-    // per pair: its mean reading, and the mean squares the ensemble holds fixed (each
-    // matched mode's, and the whole phase's)
-    let (readings, held): (Vec<f64>, Vec<Vec<f64>>) = each
-        .chunks(2)
-        .zip(screens.chunks(2))
-        .map(|(r, s)| {
-            let reading = r.iter().map(|r| r[k]).sum::<f64>() / r.len() as f64;
-            let mut squares = vec![0.0; matched + 1];
-            for p in s {
-                let c = basis.project(p, w);
-                for (q, c) in squares.iter_mut().zip(&c) {
-                    *q += c * c / s.len() as f64;
+/// Screens in consecutive antithetic pairs `(p, -p)`, as [`unit_screens`] makes them (a
+/// static aberration added to both alike), with the mean squares the ensemble holds fixed
+/// in each pair (each [`MATCHED_NOLL`] mode's, and the whole phase's), for readings with
+/// their Monte-Carlo errors. The held mean squares do not depend on the reading asked for,
+/// so they are found once.
+pub struct PairedEnsemble {
+    screens: Vec<Array2<f64>>,
+    held: Vec<Vec<f64>>,
+}
+
+impl PairedEnsemble {
+    pub fn new(sensor: &Sensor, screens: Vec<Array2<f64>>) -> Self {
+        let w = &sensor.aperture;
+        let (basis, _) = matched_modes(sensor);
+        let matched = basis.len();
+        let wsum = w.sum();
+        let held = screens
+            .chunks(2)
+            .map(|pair| {
+                let mut squares = vec![0.0; matched + 1];
+                for p in pair {
+                    let c = basis.project(p, w);
+                    for (q, c) in squares.iter_mut().zip(&c) {
+                        *q += c * c / pair.len() as f64;
+                    }
+                    squares[matched] += (&(p * p) * w).sum() / wsum / pair.len() as f64;
                 }
-                squares[matched] += (&(p * p) * w).sum() / wsum / s.len() as f64;
-            }
-            (reading, squares)
-        })
-        .unzip();
-    (mean, control_variate_error(&readings, &held))
+                squares
+            })
+            .collect();
+        Self { screens, held }
+    }
+
+    /// [`mean_reading`] over the ensemble, with its Monte-Carlo standard error: each pair's
+    /// mean one independent sample, and the error that of the pairs' readings less their
+    /// regression on the held mean squares (control variates: without them the error would
+    /// be overstated). A curve drawn from a few hundred screens carries this much of its
+    /// own ensemble's realisation at every point. The error is zero without screens, and
+    /// NaN with too few pairs.
+    pub fn reading_and_error(
+        &self,
+        sensor: &Sensor,
+        rm: &ResponseMatrix,
+        k: usize,
+        a: f64,
+    ) -> (f64, f64) {
+        let mut c = vec![0.0; sensor.basis.len()];
+        c[k] = a;
+        let opd = sensor.modal_phase(&c);
+        if self.screens.is_empty() {
+            return (rm.reconstruct(&sensor.metric(Some(&opd)))[k], 0.0);
+        }
+        let each = readings_per_screen(sensor, rm, &opd, &self.screens);
+        let mean = each.iter().map(|r| r[k]).sum::<f64>() / each.len() as f64;
+        let pairs: Vec<f64> = each
+            .chunks(2)
+            .map(|r| r.iter().map(|r| r[k]).sum::<f64>() / r.len() as f64)
+            .collect();
+        (mean, control_variate_error(&pairs, &self.held))
+    }
 }
 
 /// The standard error of the mean of `y` over samples whose means of the regressors `x`
