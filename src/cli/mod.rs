@@ -124,12 +124,19 @@ fn exit_code(e: &anyhow::Error) -> i32 {
     let bad_input = e.chain().any(|c| {
         c.is::<UsageError>()
             || c.is::<crate::design::ConfigError>()
+            || c.downcast_ref::<crate::io::IoError>()
+                .is_some_and(|e| e.is_bad_input())
             || matches!(c.downcast_ref::<BuildError>(), Some(BuildError::Design(_)))
+            || matches!(c.downcast_ref::<BuildError>(), Some(BuildError::Io(e)) if e.is_bad_input())
             || c.downcast_ref::<crate::pipeline::PipelineError>()
                 .is_some_and(|p| p.is_bad_input())
             || matches!(
                 c.downcast_ref::<crate::products::archive::ArchiveError>(),
                 Some(crate::products::archive::ArchiveError::Scenario(_))
+            )
+            || matches!(
+                c.downcast_ref::<crate::products::archive::ArchiveError>(),
+                Some(crate::products::archive::ArchiveError::Io(e)) if e.is_bad_input()
             )
     });
     if bad_input {

@@ -3,9 +3,10 @@
 //! `cmws merge SHARD_DIR... --out DIR`.
 
 use super::{progress, Context, UsageError};
+use crate::io::atomic::{ProductKind, StagedDir};
 use crate::pipeline::calibrate::empirical;
 use crate::pipeline::inputs::resolve;
-use crate::pipeline::runner::run_frames;
+use crate::pipeline::runner::{input_paths, run_frames};
 use crate::pipeline::{reduce, Outcome, Overrides, PipelineConfig, RunOptions};
 use clap::Args;
 use std::path::PathBuf;
@@ -117,11 +118,15 @@ pub fn calibrate(a: CalibrateArgs, ctx: &Context) -> anyhow::Result<()> {
         a.reduce.input.clone()
     };
     let sources = resolve(&inputs)?;
+    let stage = StagedDir::new(
+        &a.reduce.out,
+        ProductKind::Reduction,
+        &input_paths(&cfg, &sources),
+    )?;
     let pb = progress::bar(0, "frames", ctx.progress);
     let red = run_frames(&cfg, sources, &|n| pb.inc(n as u64))?;
     pb.finish_and_clear();
     let e = empirical(&red, a.max_amplitude)?;
-    let stage = crate::io::atomic::StagedDir::new(&a.reduce.out)?;
     let text = serde_json::to_string_pretty(&serde_json::json!({
         "cmws_version": crate::VERSION,
         "design": red.prepared.sensor.design.name,

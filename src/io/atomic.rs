@@ -1,8 +1,25 @@
 //! Atomic products. A file is written to a hidden sibling and renamed into place; an output
-//! directory is filled in a hidden sibling and renamed into place on [`StagedDir::commit`],
+//! directory is filled in a hidden sibling and swapped into place on [`StagedDir::commit`],
 //! so a failed run leaves no partial product and an earlier complete one stays untouched.
+//!
+//! Every product directory holds a `manifest.json` naming its [`ProductKind`]. `--out` may
+//! replace only a product of the same kind (or an empty folder): an existing file, a
+//! symbolic link, a folder that is not a cmws product, and a folder that is or holds one of
+//! the run's inputs are refused before anything is written ([`IoError::Refused`]).
+//!
+//! Replacement is crash-safe. The new directory and the old one are exchanged in one
+//! `renameat2(RENAME_EXCHANGE)`, so at every instant one complete product is at `--out`;
+//! the old one, now under the staging name, is then removed. Where the file system cannot
+//! exchange, the old product is first renamed to `.NAME.old-PID`; a run killed between the
+//! two renames leaves it there and the next run puts it back. Staging folders and old
+//! products left by killed runs (their process gone) are cleaned up by the next run.
+//!
+//! Testing hook: `CMWS_FAULT_AT=<step>` aborts the process at that step, as `kill -9`
+//! would: `staged` (staging folder made), `commit` (product complete, before the swap),
+//! `swapped` (new product in place, old one not yet removed), `moved-old` (fallback only).
 
 use super::IoError;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// Writes `bytes` to `path` through a temporary sibling and a rename.
@@ -15,6 +32,144 @@ pub fn write_file(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
     })
 }
 
+/// What a product directory is; recorded as `"product"` in its `manifest.json`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ProductKind {
+    /// `reduce`, `calibrate`, `merge`.
+    Reduction,
+    /// `simulate`.
+    Archive,
+    /// `design build`.
+    Design,
+    /// `closed-loop`.
+    ClosedLoop,
+    /// `convergence-map`.
+    ConvergenceMap,
+    /// `paper`.
+    Paper,
+}
+
+impl ProductKind {
+    const ALL: [Self; 6] = [
+        Self::Reduction,
+        Self::Archive,
+        Self::Design,
+        Self::ClosedLoop,
+        Self::ConvergenceMap,
+        Self::Paper,
+    ];
+
+    /// The name written to `manifest.json`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Reduction => "reduction",
+            Self::Archive => "archive",
+            Self::Design => "design",
+            Self::ClosedLoop => "closed-loop",
+            Self::ConvergenceMap => "convergence-map",
+            Self::Paper => "paper",
+        }
+    }
+
+    fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
+}
+
+/// The kind of product in `dir`, read from its `manifest.json`. A reduction written before
+/// manifests named their kind is recognised by its fingerprint and product list.
+pub fn product_kind(dir: &Path) -> Option<ProductKind> {
+    let text = std::fs::read_to_string(dir.join("manifest.json")).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    match v.get("product") {
+        Some(p) => ProductKind::from_name(p.as_str()?),
+        None => (v["fingerprint"].is_string() && v["products"].is_object())
+            .then_some(ProductKind::Reduction),
+    }
+}
+
+fn refused(path: &Path, reason: impl Into<String>) -> IoError {
+    IoError::Refused {
+        path: path.display().to_string(),
+        reason: reason.into(),
+    }
+}
+
+/// Refuses `target` as the output of a `kind` product unless it is absent, an empty folder
+/// or a product of that kind.
+pub fn check_out(target: &Path, kind: ProductKind) -> Result<(), IoError> {
+    let meta = match std::fs::symlink_metadata(target) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(IoError::file(target, e)),
+        Ok(m) => m,
+    };
+    let kind_name = kind.name();
+    if meta.file_type().is_symlink() {
+        return Err(refused(
+            target,
+            "is a symbolic link; give the folder it points to, or another path",
+        ));
+    }
+    if !meta.is_dir() {
+        return Err(refused(
+            target,
+            format!("is an existing file, not a cmws {kind_name} folder; nothing was written"),
+        ));
+    }
+    let mut entries = std::fs::read_dir(target).map_err(|e| IoError::file(target, e))?;
+    if entries.next().is_none() {
+        return Ok(());
+    }
+    match product_kind(target) {
+        Some(k) if k == kind => Ok(()),
+        Some(k) => Err(refused(
+            target,
+            format!(
+                "holds a cmws {} product, not a {kind_name}; nothing was written: choose another --out",
+                k.name()
+            ),
+        )),
+        None => Err(refused(
+            target,
+            format!(
+                "exists and is not a cmws {kind_name} product (no manifest.json naming one); \
+                 nothing was written: choose another --out or remove the folder yourself"
+            ),
+        )),
+    }
+}
+
+/// Refuses `target` if it is one of `inputs` or a folder that holds one (glob patterns are
+/// judged by their folder).
+pub fn check_inputs(target: &Path, inputs: &[&Path]) -> Result<(), IoError> {
+    let Ok(out) = target.canonicalize() else {
+        return Ok(());
+    };
+    for input in inputs {
+        let resolved = input.canonicalize().or_else(|_| {
+            input
+                .parent()
+                .filter(|p| !p.as_os_str().is_empty())
+                .unwrap_or(Path::new("."))
+                .canonicalize()
+        });
+        let Ok(resolved) = resolved else { continue };
+        if resolved == out {
+            return Err(refused(
+                target,
+                format!("is the input {}; nothing was written", input.display()),
+            ));
+        }
+        if resolved.starts_with(&out) {
+            return Err(refused(
+                target,
+                format!("holds the input {}; nothing was written", input.display()),
+            ));
+        }
+    }
+    Ok(())
+}
+
 fn sibling(path: &Path, tag: &str) -> PathBuf {
     let name = path
         .file_name()
@@ -23,9 +178,18 @@ fn sibling(path: &Path, tag: &str) -> PathBuf {
     path.with_file_name(format!(".{name}.{tag}-{}", std::process::id()))
 }
 
-/// Removes staging directories of `target` left by runs that were killed (their process is
-/// gone), so a rerun starts clean.
-fn remove_abandoned(target: &Path) {
+fn process_alive(pid: u32) -> bool {
+    pid == std::process::id() || Path::new(&format!("/proc/{pid}")).exists()
+}
+
+fn exists(path: &Path) -> bool {
+    std::fs::symlink_metadata(path).is_ok()
+}
+
+/// Cleans up after runs on `target` that were killed (their process is gone): staging
+/// folders are removed; an old product moved aside by the two-rename fallback is put back
+/// if nothing took its place, else removed.
+fn recover_abandoned(target: &Path) {
     let (Some(parent), Some(name)) = (target.parent(), target.file_name()) else {
         return;
     };
@@ -34,43 +198,119 @@ fn remove_abandoned(target: &Path) {
     } else {
         parent
     };
-    let prefix = format!(".{}.partial-", name.to_string_lossy());
+    let name = name.to_string_lossy();
+    let (partial, old) = (format!(".{name}.partial-"), format!(".{name}.old-"));
     let Ok(entries) = std::fs::read_dir(parent) else {
         return;
     };
-    for e in entries.flatten() {
-        let n = e.file_name().to_string_lossy().into_owned();
-        let Some(pid) = n.strip_prefix(&prefix).and_then(|p| p.parse::<u32>().ok()) else {
+    let mut leftovers: Vec<_> = entries.flatten().map(|e| e.path()).collect();
+    leftovers.sort();
+    for path in leftovers {
+        let n = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let (is_old, pid) = match (n.strip_prefix(&partial), n.strip_prefix(&old)) {
+            (Some(p), _) => (false, p),
+            (_, Some(p)) => (true, p),
+            _ => continue,
+        };
+        let Ok(pid) = pid.parse::<u32>() else {
             continue;
         };
-        if pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists() {
-            let _ = std::fs::remove_dir_all(e.path());
+        if process_alive(pid) {
+            continue;
+        }
+        if is_old && !exists(target) {
+            log::warn!(
+                "{}: restoring the product an interrupted run had moved aside",
+                target.display()
+            );
+            let _ = std::fs::rename(&path, target);
+        } else {
+            let _ = std::fs::remove_dir_all(&path);
         }
     }
+}
+
+/// Test hook: aborts the process at `step` when `CMWS_FAULT_AT` names it.
+fn fault_point(step: &str) {
+    if std::env::var_os("CMWS_FAULT_AT").is_some_and(|v| v == step) {
+        std::process::abort();
+    }
+}
+
+/// Swaps the two paths in one step (Linux `renameat2` with `RENAME_EXCHANGE`).
+#[cfg(target_os = "linux")]
+fn exchange(a: &Path, b: &Path) -> std::io::Result<()> {
+    use std::os::unix::ffi::OsStrExt;
+    let ca = std::ffi::CString::new(a.as_os_str().as_bytes())?;
+    let cb = std::ffi::CString::new(b.as_os_str().as_bytes())?;
+    // SAFETY: both pointers are valid NUL-terminated paths that outlive the call.
+    let r = unsafe {
+        libc::syscall(
+            libc::SYS_renameat2,
+            libc::AT_FDCWD,
+            ca.as_ptr(),
+            libc::AT_FDCWD,
+            cb.as_ptr(),
+            libc::RENAME_EXCHANGE,
+        )
+    };
+    if r == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn exchange(_: &Path, _: &Path) -> std::io::Result<()> {
+    Err(std::io::ErrorKind::Unsupported.into())
+}
+
+/// Replaces `target` by `staging` with two renames, the old product parked at
+/// `.NAME.old-PID` in between (where [`recover_abandoned`] finds it after a kill).
+fn replace_by_renames(staging: &Path, target: &Path) -> Result<(), IoError> {
+    let old = sibling(target, "old");
+    std::fs::rename(target, &old).map_err(|e| IoError::file(target, e))?;
+    fault_point("moved-old");
+    if let Err(e) = std::fs::rename(staging, target) {
+        let _ = std::fs::rename(&old, target);
+        return Err(IoError::file(target, e));
+    }
+    let _ = std::fs::remove_dir_all(&old);
+    Ok(())
 }
 
 /// An output directory under construction; removed unless committed.
 pub struct StagedDir {
     target: PathBuf,
     staging: PathBuf,
+    kind: ProductKind,
     committed: bool,
 }
 
 impl StagedDir {
-    /// Starts staging `target` (its parent must exist or be creatable).
-    pub fn new(target: &Path) -> Result<Self, IoError> {
+    /// Starts staging a `kind` product at `target` (its parent must exist or be creatable),
+    /// after checking that `target` may be replaced and holds none of `inputs`.
+    pub fn new(target: &Path, kind: ProductKind, inputs: &[&Path]) -> Result<Self, IoError> {
+        check_inputs(target, inputs)?;
+        recover_abandoned(target);
+        check_out(target, kind)?;
         if let Some(parent) = target.parent().filter(|p| !p.as_os_str().is_empty()) {
             std::fs::create_dir_all(parent).map_err(|e| IoError::file(parent, e))?;
         }
-        remove_abandoned(target);
         let staging = sibling(target, "partial");
         if staging.exists() {
             std::fs::remove_dir_all(&staging).map_err(|e| IoError::file(&staging, e))?;
         }
         std::fs::create_dir(&staging).map_err(|e| IoError::file(&staging, e))?;
+        fault_point("staged");
         Ok(Self {
             target: target.to_path_buf(),
             staging,
+            kind,
             committed: false,
         })
     }
@@ -80,17 +320,54 @@ impl StagedDir {
         self.staging.join(name)
     }
 
-    /// Moves the finished directory into place, replacing an earlier one.
+    /// The files staged so far (top level, sorted; folders left out) with their sizes in bytes.
+    pub fn files(&self) -> Result<BTreeMap<String, u64>, IoError> {
+        let mut files = BTreeMap::new();
+        let entries =
+            std::fs::read_dir(&self.staging).map_err(|e| IoError::file(&self.staging, e))?;
+        for e in entries.flatten() {
+            let meta = e.metadata().map_err(|x| IoError::file(&e.path(), x))?;
+            if meta.is_file() {
+                files.insert(e.file_name().to_string_lossy().into_owned(), meta.len());
+            }
+        }
+        Ok(files)
+    }
+
+    /// Writes the generic `manifest.json` (kind, version, files and sizes) unless the
+    /// writer wrote its own.
+    fn ensure_manifest(&self) -> Result<(), IoError> {
+        let path = self.path("manifest.json");
+        if path.exists() {
+            return Ok(());
+        }
+        let manifest = serde_json::json!({
+            "product": self.kind.name(),
+            "cmws_version": crate::VERSION,
+            "files": self.files()?,
+        });
+        let text = serde_json::to_string_pretty(&manifest).expect("JSON values serialise");
+        write_file(&path, text.as_bytes())
+    }
+
+    /// Moves the finished directory into place, replacing an earlier product of its kind.
     pub fn commit(mut self) -> Result<PathBuf, IoError> {
-        if self.target.exists() {
-            let old = sibling(&self.target, "old");
-            std::fs::rename(&self.target, &old).map_err(|e| IoError::file(&self.target, e))?;
+        self.ensure_manifest()?;
+        fault_point("commit");
+        check_out(&self.target, self.kind)?;
+        if !exists(&self.target) {
             std::fs::rename(&self.staging, &self.target)
                 .map_err(|e| IoError::file(&self.target, e))?;
-            std::fs::remove_dir_all(&old).map_err(|e| IoError::file(&old, e))?;
         } else {
-            std::fs::rename(&self.staging, &self.target)
-                .map_err(|e| IoError::file(&self.target, e))?;
+            match exchange(&self.staging, &self.target) {
+                Ok(()) => {
+                    fault_point("swapped");
+                    if let Err(e) = std::fs::remove_dir_all(&self.staging) {
+                        log::warn!("{}: old product left behind: {e}", self.staging.display());
+                    }
+                }
+                Err(_) => replace_by_renames(&self.staging, &self.target)?,
+            }
         }
         self.committed = true;
         Ok(self.target.clone())
@@ -106,25 +383,4 @@ impl Drop for StagedDir {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn uncommitted_directories_vanish_and_committed_ones_replace() {
-        let root = tempfile::tempdir().unwrap();
-        let target = root.path().join("out");
-        {
-            let d = StagedDir::new(&target).unwrap();
-            std::fs::write(d.path("a.txt"), "x").unwrap();
-        }
-        assert!(!target.exists());
-        assert_eq!(std::fs::read_dir(root.path()).unwrap().count(), 0);
-        let d = StagedDir::new(&target).unwrap();
-        std::fs::write(d.path("b.txt"), "y").unwrap();
-        d.commit().unwrap();
-        let d = StagedDir::new(&target).unwrap();
-        std::fs::write(d.path("c.txt"), "z").unwrap();
-        d.commit().unwrap();
-        assert!(target.join("c.txt").exists() && !target.join("b.txt").exists());
-    }
-}
+mod tests;

@@ -19,9 +19,18 @@ pub enum IoError {
     Fits { path: String, message: String },
     #[error("table {path}: {message}")]
     Table { path: String, message: String },
+    /// An output path that must not be replaced (a file, a folder that is not a cmws
+    /// product of the right kind, an input): bad input, nothing written.
+    #[error("--out {path}: {reason}")]
+    Refused { path: String, reason: String },
 }
 
 impl IoError {
+    /// Bad input (exit code 2) rather than a failure while writing.
+    pub fn is_bad_input(&self) -> bool {
+        matches!(self, Self::Refused { .. })
+    }
+
     pub fn file(path: &std::path::Path, source: std::io::Error) -> Self {
         Self::File {
             path: path.display().to_string(),

@@ -321,6 +321,26 @@ pub struct Overrides {
 }
 
 impl PipelineConfig {
+    /// The files the stages read besides the frames: darks, bad-pixel maps, responses and
+    /// geometries.
+    pub fn auxiliary_files(&self) -> Vec<&Path> {
+        let mut files = Vec::new();
+        for s in &self.stages {
+            match &s.kind {
+                StageKind::Detrend(p) => {
+                    files.extend(p.dark.as_deref());
+                    files.extend(p.bad_pixels.as_deref());
+                }
+                StageKind::Photometry(p) if p.response != "simulated" => {
+                    files.push(Path::new(&p.response));
+                }
+                StageKind::Register(p) => files.extend(p.geometry_from.as_deref()),
+                _ => {}
+            }
+        }
+        files
+    }
+
     pub fn from_file(path: &Path, overrides: &Overrides) -> Result<Self, PipelineError> {
         let file = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|e| PipelineError::Config {

@@ -4,7 +4,7 @@
 //! stack rows. The shards must share configuration, inputs and shard count, and all be there.
 
 use super::PipelineError;
-use crate::io::atomic::{self, StagedDir};
+use crate::io::atomic::{self, ProductKind, StagedDir};
 use crate::io::table::{read_parquet, write_parquet};
 use crate::io::IoError;
 use polars::prelude::*;
@@ -103,7 +103,8 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<usize, PipelineError> {
             format!("{} of {count} shards given", shards.len()),
         ));
     }
-    let stage = StagedDir::new(out)?;
+    let shard_dirs: Vec<&Path> = shards.iter().map(|s| s.dir.as_path()).collect();
+    let stage = StagedDir::new(out, ProductKind::Reduction, &shard_dirs)?;
     let read = |name: &str| -> Result<Option<Vec<DataFrame>>, PipelineError> {
         let paths: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(name)).collect();
         if !paths.iter().any(|p| p.exists()) {
@@ -153,9 +154,11 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<usize, PipelineError> {
         }
     }
     let manifest = serde_json::json!({
+        "product": ProductKind::Reduction.name(),
         "fingerprint": base,
         "frames": n_frames,
         "merged_from": shards.iter().map(|s| s.dir.display().to_string()).collect::<Vec<_>>(),
+        "products": stage.files()?,
     });
     let text = serde_json::to_string_pretty(&manifest).expect("JSON values serialise");
     atomic::write_file(&stage.path("manifest.json"), text.as_bytes())?;

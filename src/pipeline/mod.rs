@@ -41,6 +41,9 @@ pub enum PipelineError {
 impl PipelineError {
     /// Bad input (exit code 2) rather than a failure while writing.
     pub fn is_bad_input(&self) -> bool {
-        !matches!(self, Self::Io(_))
+        match self {
+            Self::Io(e) => e.is_bad_input(),
+            _ => true,
+        }
     }
 }

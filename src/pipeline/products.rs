@@ -10,7 +10,7 @@ use super::config::{PipelineConfig, StageKind};
 use super::inputs::Source;
 use super::runner::Reduction;
 use super::PipelineError;
-use crate::io::atomic::{self, StagedDir};
+use crate::io::atomic::{self, ProductKind, StagedDir};
 use crate::io::table::{write_csv, write_parquet, Table};
 use crate::io::IoError;
 use crate::reduce::stage::FrameRecord;
@@ -274,18 +274,10 @@ pub fn write_all(
         "inputs": sources,
     });
     write_json(stage, "config.json", &config)?;
-    let mut products = serde_json::Map::new();
-    let mut entries: Vec<_> = std::fs::read_dir(stage.path(""))
-        .map_err(|e| IoError::file(&stage.path(""), e))?
-        .filter_map(|e| e.ok())
-        .collect();
-    entries.sort_by_key(|e| e.file_name());
-    for e in entries {
-        let len = e.metadata().map_err(|x| IoError::file(&e.path(), x))?.len();
-        products.insert(e.file_name().to_string_lossy().into_owned(), len.into());
-    }
+    let products = stage.files()?;
     let rejected = red.rows.iter().filter(|r| r.rejection.is_some()).count();
     let manifest = serde_json::json!({
+        "product": ProductKind::Reduction.name(),
         "fingerprint": fingerprint,
         "frames": red.rows.len(),
         "rejected": rejected,

@@ -11,12 +11,12 @@ use super::prepare::{prepare, Prepared};
 use super::products;
 use super::shard::{plan, Shard};
 use super::PipelineError;
-use crate::io::atomic::StagedDir;
+use crate::io::atomic::{ProductKind, StagedDir};
 use crate::reduce::stacks::{Stack, Stacker};
 use crate::reduce::stage::{run_all, FrameRecord, Origin};
 use ndarray::Array2;
 use rayon::prelude::*;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// How to run.
 pub struct RunOptions<'a> {
@@ -213,7 +213,11 @@ pub fn reduce(cfg: &PipelineConfig, opts: &RunOptions) -> Result<Outcome, Pipeli
     }
     let expected = expected_frames(&sources).filter(|_| opts.shard.is_none());
     (opts.on_start)(expected);
-    let stage = StagedDir::new(&opts.out)?;
+    let stage = StagedDir::new(
+        &opts.out,
+        ProductKind::Reduction,
+        &input_paths(cfg, &sources),
+    )?;
     let red = run_shard(cfg, sources, opts.shard, opts.on_chunk)?;
     products::write_all(cfg, &red, &fingerprint, &stage)?;
     let rejected = red.rows.iter().filter(|r| r.rejection.is_some()).count();
@@ -225,6 +229,15 @@ pub fn reduce(cfg: &PipelineConfig, opts: &RunOptions) -> Result<Outcome, Pipeli
         rejected,
         stacks,
     })
+}
+
+/// Every file a reduction reads: the pipeline file, its design and the frame sources
+/// (an output folder must hold none of them).
+pub fn input_paths<'a>(cfg: &'a PipelineConfig, sources: &'a [Source]) -> Vec<&'a Path> {
+    let mut paths = vec![Path::new(&cfg.file), cfg.design.as_path()];
+    paths.extend(cfg.auxiliary_files());
+    paths.extend(sources.iter().map(|s| s.path.as_path()));
+    paths
 }
 
 /// Frames in the FITS inputs (MCAP streams do not say up front).

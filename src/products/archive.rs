@@ -5,7 +5,7 @@
 //! staged and appears only once complete.
 
 use crate::design::ConfigError;
-use crate::io::atomic::{self, StagedDir};
+use crate::io::atomic::{self, ProductKind, StagedDir};
 use crate::io::fits::{CubeWriter, Key};
 use crate::io::mcap::FrameStream;
 use crate::io::table::{write_parquet, Table};
@@ -136,8 +136,8 @@ pub fn simulate(
     format: Format,
     tick: &(dyn Fn(usize) + Sync),
 ) -> Result<(PathBuf, usize), ArchiveError> {
+    let stage = StagedDir::new(out, ProductKind::Archive, &[scenario.source.as_path()])?;
     let observer = Observer::new(scenario)?;
-    let stage = StagedDir::new(out)?;
     let sc = &observer.scenario;
     let mut mcap = match format {
         Format::Mcap | Format::Both => Some(FrameStream::create(&stage.path("archive.mcap"))?),

@@ -3,7 +3,7 @@
 use super::pictures::psf_picture;
 use crate::design::{Optics, Sensor};
 use crate::io::atomic;
-use crate::io::atomic::StagedDir;
+use crate::io::atomic::{ProductKind, StagedDir};
 use crate::io::table::{write_csv, Table};
 use crate::io::IoError;
 use crate::optics::focal::FocalGrid;
@@ -24,6 +24,8 @@ pub fn loop_product(
     setup: &LoopSetup,
     out: &Path,
 ) -> Result<(LoopRun, PathBuf), IoError> {
+    let design_file = Path::new(&sensor.design.source);
+    let stage = StagedDir::new(out, ProductKind::ClosedLoop, &[design_file])?;
     let run = sim::run(
         sensor,
         rm,
@@ -31,7 +33,6 @@ pub fn loop_product(
         setup.gain,
         setup.iterations,
     );
-    let stage = StagedDir::new(out)?;
     write_loop_table(sensor, &run, &stage)?;
     write_loop_pictures(sensor, &run, &stage)?;
     let summary = serde_json::json!({
@@ -90,6 +91,8 @@ pub fn map_product(
     out: &Path,
     tick: &(dyn Fn() + Sync),
 ) -> Result<(Vec<Cell>, PathBuf), IoError> {
+    let design_file = Path::new(&sensor.design.source);
+    let stage = StagedDir::new(out, ProductKind::ConvergenceMap, &[design_file])?;
     let cells = convergence::map(
         sensor,
         rm,
@@ -99,7 +102,6 @@ pub fn map_product(
         setup.iterations,
         tick,
     );
-    let stage = StagedDir::new(out)?;
     write_map_table(&cells, &stage)?;
     write_map_pictures(
         &sensor.design.name,

@@ -84,8 +84,12 @@ pub fn build(
     out: &Path,
     app_progress: &mut dyn FnMut(&AppIteration),
 ) -> Result<(Summary, PathBuf), BuildError> {
+    let stage = atomic::StagedDir::new(
+        out,
+        atomic::ProductKind::Design,
+        &[Path::new(&design.source)],
+    )?;
     let sensor = Sensor::build_reporting(design, app_progress)?;
-    let stage = atomic::StagedDir::new(out)?;
     log::info!(
         "calibrating {} modes ({} propagations)",
         sensor.basis.len(),

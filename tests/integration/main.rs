@@ -2,6 +2,7 @@
 
 mod bad_input;
 mod design_build;
+mod out_safety;
 mod reduce;
 mod response_curve;
 mod simulate;

@@ -1,0 +1,184 @@
+use super::*;
+
+fn stage_with(target: &Path, kind: ProductKind, file: &str) -> Result<PathBuf, IoError> {
+    let d = StagedDir::new(target, kind, &[])?;
+    std::fs::write(d.path(file), file).unwrap();
+    d.commit()
+}
+
+/// A process id that has just exited (the recovery treats its leftovers as abandoned).
+fn dead_pid() -> u32 {
+    let mut child = std::process::Command::new("true").spawn().unwrap();
+    let pid = child.id();
+    child.wait().unwrap();
+    pid
+}
+
+fn names(dir: &Path) -> Vec<String> {
+    let mut n: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    n.sort();
+    n
+}
+
+#[test]
+fn uncommitted_directories_vanish_and_committed_ones_replace() {
+    let root = tempfile::tempdir().unwrap();
+    let target = root.path().join("out");
+    {
+        let d = StagedDir::new(&target, ProductKind::Design, &[]).unwrap();
+        std::fs::write(d.path("a.txt"), "x").unwrap();
+    }
+    assert!(!target.exists());
+    assert_eq!(std::fs::read_dir(root.path()).unwrap().count(), 0);
+    stage_with(&target, ProductKind::Design, "b.txt").unwrap();
+    stage_with(&target, ProductKind::Design, "c.txt").unwrap();
+    assert_eq!(names(&target), ["c.txt", "manifest.json"]);
+    assert_eq!(
+        names(root.path()),
+        ["out"],
+        "no old product or staging left"
+    );
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(target.join("manifest.json")).unwrap())
+            .unwrap();
+    assert_eq!(manifest["product"], "design");
+    assert_eq!(manifest["files"]["c.txt"], 5);
+    assert_eq!(product_kind(&target), Some(ProductKind::Design));
+}
+
+#[test]
+fn a_folder_that_is_not_a_product_is_refused_and_left_whole() {
+    let root = tempfile::tempdir().unwrap();
+    let target = root.path().join("v");
+    std::fs::create_dir(&target).unwrap();
+    std::fs::write(target.join("notes.txt"), "x").unwrap();
+    let e = StagedDir::new(&target, ProductKind::Reduction, &[])
+        .err()
+        .unwrap();
+    assert!(matches!(e, IoError::Refused { .. }), "{e}");
+    assert!(e.to_string().contains("not a cmws reduction"), "{e}");
+    assert_eq!(names(&target), ["notes.txt"]);
+    assert_eq!(names(root.path()), ["v"], "no staging folder left");
+    // a manifest.json that names no kind is not a product either
+    std::fs::write(target.join("manifest.json"), "{\"x\": 1}").unwrap();
+    assert!(StagedDir::new(&target, ProductKind::Reduction, &[]).is_err());
+    assert_eq!(names(&target), ["manifest.json", "notes.txt"]);
+}
+
+#[test]
+fn a_product_of_another_kind_a_file_and_a_link_are_refused() {
+    let root = tempfile::tempdir().unwrap();
+    let design = root.path().join("design");
+    stage_with(&design, ProductKind::Design, "summary.json").unwrap();
+    let e = StagedDir::new(&design, ProductKind::Archive, &[])
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("holds a cmws design product"), "{e}");
+    let file = root.path().join("f.txt");
+    std::fs::write(&file, "keep").unwrap();
+    let e = StagedDir::new(&file, ProductKind::Design, &[])
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("is an existing file"), "{e}");
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep");
+    let link = root.path().join("link");
+    std::os::unix::fs::symlink(&design, &link).unwrap();
+    let e = StagedDir::new(&link, ProductKind::Design, &[])
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("symbolic link"), "{e}");
+    assert_eq!(names(root.path()), ["design", "f.txt", "link"]);
+}
+
+#[test]
+fn an_empty_folder_and_an_older_reduction_may_be_replaced() {
+    let root = tempfile::tempdir().unwrap();
+    let target = root.path().join("out");
+    std::fs::create_dir(&target).unwrap();
+    stage_with(&target, ProductKind::Archive, "a.fits").unwrap();
+    let old = root.path().join("old-reduction");
+    std::fs::create_dir(&old).unwrap();
+    std::fs::write(
+        old.join("manifest.json"),
+        r#"{"fingerprint": "abc", "products": {"frames.parquet": 3}}"#,
+    )
+    .unwrap();
+    assert_eq!(product_kind(&old), Some(ProductKind::Reduction));
+    stage_with(&old, ProductKind::Reduction, "frames.parquet").unwrap();
+}
+
+#[test]
+fn the_input_or_a_folder_holding_it_is_refused() {
+    let root = tempfile::tempdir().unwrap();
+    let v = root.path().join("v");
+    stage_with(&v, ProductKind::Reduction, "focus_04.fits").unwrap();
+    let input = v.join("focus_04.fits");
+    for (inputs, says) in [
+        (vec![input.clone()], "holds the input"),
+        (vec![v.clone()], "is the input"),
+        (vec![v.join("*.fits")], "is the input"),
+    ] {
+        let refs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
+        let e = StagedDir::new(&v, ProductKind::Reduction, &refs)
+            .err()
+            .unwrap();
+        assert!(e.to_string().contains(says), "{e}");
+    }
+    assert!(input.exists());
+    // a folder beside the input is fine
+    let refs = [input.as_path()];
+    stage_with(&root.path().join("w"), ProductKind::Reduction, "x")
+        .and_then(|_| StagedDir::new(&root.path().join("w"), ProductKind::Reduction, &refs))
+        .unwrap();
+}
+
+#[test]
+fn the_rename_fallback_replaces_and_a_kill_between_its_renames_is_undone() {
+    let root = tempfile::tempdir().unwrap();
+    let target = root.path().join("out");
+    stage_with(&target, ProductKind::Design, "one.txt").unwrap();
+    let staging = root.path().join("new");
+    std::fs::create_dir(&staging).unwrap();
+    std::fs::write(staging.join("two.txt"), "2").unwrap();
+    replace_by_renames(&staging, &target).unwrap();
+    assert_eq!(names(&target), ["two.txt"]);
+    assert_eq!(names(root.path()), ["out"]);
+
+    // a run killed after moving the old product aside: no product at `out`
+    let pid = dead_pid();
+    let parked = root.path().join(format!(".out.old-{pid}"));
+    std::fs::rename(&target, &parked).unwrap();
+    std::fs::create_dir(root.path().join(format!(".out.partial-{pid}"))).unwrap();
+    recover_abandoned(&target);
+    assert_eq!(names(&target), ["two.txt"], "the old product is back");
+    assert_eq!(names(root.path()), ["out"], "the staging folder is gone");
+
+    // killed after the second rename: the new product stays, the parked one goes
+    std::fs::create_dir(&parked).unwrap();
+    recover_abandoned(&target);
+    assert_eq!(names(root.path()), ["out"]);
+}
+
+#[test]
+fn leftovers_of_a_live_run_are_left_alone() {
+    let root = tempfile::tempdir().unwrap();
+    let target = root.path().join("out");
+    let mut live = std::process::Command::new("sleep")
+        .arg("30")
+        .spawn()
+        .unwrap();
+    let busy = root.path().join(format!(".out.partial-{}", live.id()));
+    std::fs::create_dir(&busy).unwrap();
+    recover_abandoned(&target);
+    assert!(
+        busy.exists(),
+        "another run's staging folder is not ours to remove"
+    );
+    live.kill().unwrap();
+    live.wait().unwrap();
+    recover_abandoned(&target);
+    assert!(!busy.exists());
+}
