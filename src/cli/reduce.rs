@@ -83,6 +83,7 @@ pub fn run(a: ReduceArgs, ctx: &Context) -> anyhow::Result<()> {
             frames,
             rejected,
             stacks,
+            ..
         } => println!(
             "{}: {frames} frames ({rejected} rejected), {stacks} stacks -> {}",
             cfg.name,

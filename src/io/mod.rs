@@ -23,6 +23,8 @@ pub enum IoError {
     /// product of the right kind, an input): bad input, nothing written.
     #[error("--out {path}: {reason}")]
     Refused { path: String, reason: String },
+    #[error("cannot start the worker threads: {0}")]
+    Threads(String),
 }
 
 impl IoError {

@@ -40,6 +40,8 @@ pub enum Outcome {
         frames: usize,
         rejected: usize,
         stacks: usize,
+        /// Threads the frame loop ran on.
+        workers: usize,
     },
 }
 
@@ -51,6 +53,8 @@ pub struct Reduction {
     pub rows: Vec<FrameRecord>,
     pub stacks: Vec<Stack>,
     pub sources: Vec<Source>,
+    /// Threads the frame loop's stages ran on.
+    pub workers: usize,
 }
 
 /// Streams `sources` through the prepared stages.
@@ -89,6 +93,13 @@ pub fn run_shard(
         prepared.geometry.rotation_rad.to_degrees()
     );
     let started = std::time::Instant::now();
+    // the stages run on a scoped thread (this one reads and files meanwhile), outside any
+    // pool the caller installed: give them a pool of the caller's size
+    let workers = rayon::ThreadPoolBuilder::new()
+        .num_threads(rayon::current_num_threads())
+        .thread_name(|i| format!("cmws-frames-{i}"))
+        .build()
+        .map_err(|e| PipelineError::Io(crate::io::IoError::Threads(e.to_string())))?;
     let group_key = match &prepared.stack_by {
         Some(crate::reduce::stacks::StackBy::Key(k)) => Some(k.clone()),
         _ => None,
@@ -169,7 +180,9 @@ pub fn run_shard(
             let stages = &prepared.stages;
             let previous = finished.take();
             let next = std::thread::scope(|scope| {
-                let work = scope.spawn(|| chunk.par_iter_mut().for_each(|f| run_all(stages, f)));
+                let work = scope.spawn(|| {
+                    workers.install(|| chunk.par_iter_mut().for_each(|f| run_all(stages, f)))
+                });
                 let next = read(&mut reader);
                 if let Some(done) = previous {
                     file(done, &mut stacker, &mut rows, &prepared.model);
@@ -196,6 +209,7 @@ pub fn run_shard(
         rows,
         stacks,
         sources,
+        workers: workers.current_num_threads(),
     })
 }
 
@@ -221,13 +235,14 @@ pub fn reduce(cfg: &PipelineConfig, opts: &RunOptions) -> Result<Outcome, Pipeli
     let red = run_shard(cfg, sources, opts.shard, opts.on_chunk)?;
     products::write_all(cfg, &red, &fingerprint, &stage)?;
     let rejected = red.rows.iter().filter(|r| r.rejection.is_some()).count();
-    let (frames, stacks) = (red.rows.len(), red.stacks.len());
+    let (frames, stacks, workers) = (red.rows.len(), red.stacks.len(), red.workers);
     let dir = stage.commit()?;
     Ok(Outcome::Reduced {
         dir,
         frames,
         rejected,
         stacks,
+        workers,
     })
 }
 

@@ -275,7 +275,14 @@ fn one_and_two_threads_give_identical_frame_tables() {
             .num_threads(threads)
             .build()
             .unwrap();
-        pool.install(|| reduce(&cfg, &options(&arch, out, true)).unwrap());
+        let outcome = pool.install(|| reduce(&cfg, &options(&arch, out, true)).unwrap());
+        let Outcome::Reduced { workers, .. } = outcome else {
+            panic!("a fresh output is reduced");
+        };
+        assert_eq!(
+            workers, threads,
+            "the frame loop ran on the caller's pool size"
+        );
         PRODUCTS.map(|f| std::fs::read(out.join(f)).unwrap())
     };
     const PRODUCTS: [&str; 3] = ["frames.parquet", "stacks.parquet", "focus_fit.json"];
