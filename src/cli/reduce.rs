@@ -130,7 +130,7 @@ pub fn calibrate(a: CalibrateArgs, ctx: &Context) -> anyhow::Result<()> {
     let e = empirical(&red, a.max_amplitude)?;
     let text = serde_json::to_string_pretty(&serde_json::json!({
         "cmws_version": crate::VERSION,
-        "design": red.prepared.sensor.design.name,
+        "design": red.archive.setup.sensor.design.name,
         "modes": e.modes,
         "g": e.g,
         "reference_metric": e.reference_metric,

@@ -4,6 +4,7 @@
 pub mod atomic;
 pub mod fits;
 pub mod frames;
+pub mod json;
 pub mod mcap;
 pub mod table;
 

@@ -32,7 +32,7 @@ pub struct Empirical {
 /// Fits `G` from the reduced lab archive; settings with `|amplitude| > max_amplitude` are
 /// left out.
 pub fn empirical(red: &Reduction, max_amplitude: f64) -> Result<Empirical, PipelineError> {
-    let sensor = &red.prepared.sensor;
+    let sensor = &red.archive.setup.sensor;
     let modes: Vec<String> = sensor.basis.ids().iter().map(|i| i.label()).collect();
     let n = modes.len();
     let mut reference: Vec<Vec<f64>> = Vec::new();
@@ -49,6 +49,7 @@ pub fn empirical(red: &Reduction, max_amplitude: f64) -> Result<Empirical, Pipel
         })?;
         let setting = cube.key_f64("SLMNOLL").zip(cube.key_f64("SLMAMP"));
         let metrics: Vec<&Vec<f64>> = red
+            .archive
             .rows
             .iter()
             .filter(|r| r.origin.file == s.name && r.rejection.is_none() && r.metric.len() == n)
@@ -119,7 +120,7 @@ pub fn empirical(red: &Reduction, max_amplitude: f64) -> Result<Empirical, Pipel
     let diagonal_difference = (0..n)
         .map(|j| measured.g[j][j] / simulated.g[j][j] - 1.0)
         .collect();
-    let design_g = red.prepared.model.rm.g.clone();
+    let design_g = red.archive.setup.model.rm.g.clone();
     let diagonal_difference_design = (0..n)
         .map(|j| measured.g[j][j] / design_g[j][j] - 1.0)
         .collect();

@@ -5,6 +5,9 @@
 //! key and the value.
 
 use super::PipelineError;
+pub use crate::reduce::atmosphere::AtmosphereParams;
+pub use crate::reduce::focus_fit::FocusFitParams;
+pub use crate::reduce::spectral::SpectralParams;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -165,106 +168,7 @@ pub struct StackParams {
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
-pub struct FocusFitParams {
-    /// The scanned mode's label (Noll index).
-    #[serde(default = "default_focus_mode")]
-    pub mode: String,
-    /// Reach of the tabulated theory curve (rad RMS).
-    #[serde(default = "default_reach")]
-    pub reach_rad: f64,
-    /// `"measured"`: the theory curve under the seeing the frames show (their best stack's
-    /// RMS Marechal error); a number: under that residual RMS (rad, tip-tilt removed, e.g.
-    /// from a seeing monitor); `"none"`: the diffraction-limited curve only.
-    #[serde(default = "default_seeing")]
-    pub seeing: String,
-    /// Phase screens averaged for the seeing curve.
-    #[serde(default = "default_screens")]
-    pub screens: usize,
-    /// `"sensed"`: the theory curve on top of the static aberration the best-focused stack
-    /// reads in the other modes (inverted through the same seeing); `"none"`: pure defocus,
-    /// as the paper's curve.
-    #[serde(default = "default_static")]
-    pub static_aberration: String,
-}
-
-fn default_static() -> String {
-    "sensed".into()
-}
-fn default_seeing() -> String {
-    "measured".into()
-}
-fn default_screens() -> usize {
-    256
-}
-
-fn default_focus_mode() -> String {
-    "4".into()
-}
-fn default_reach() -> f64 {
-    4.0
-}
-
-#[derive(Debug, Clone, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
 pub struct JitterParams {}
-
-#[derive(Debug, Clone, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct SpectralParams {
-    /// The band binned (nm).
-    #[serde(default = "default_from")]
-    pub from_nm: f64,
-    #[serde(default = "default_to")]
-    pub to_nm: f64,
-    /// Bin width (nm).
-    #[serde(default = "default_bin")]
-    pub bin_nm: f64,
-    /// The bins' model seen through `"measured"` seeing (the frames' RMS Marechal error), a
-    /// residual RMS in rad, or `"none"` (diffraction-limited).
-    #[serde(default = "default_seeing")]
-    pub seeing: String,
-    /// Phase screens of the bins' seeing model.
-    #[serde(default = "default_spectral_screens")]
-    pub screens: usize,
-}
-
-fn default_spectral_screens() -> usize {
-    16
-}
-
-fn default_from() -> f64 {
-    550.0
-}
-fn default_to() -> f64 {
-    900.0
-}
-fn default_bin() -> f64 {
-    20.0
-}
-
-#[derive(Debug, Clone, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct AtmosphereParams {
-    /// For r0 and the seeing (default: the design's pupil or sub-aperture stop).
-    pub pupil_diameter_m: Option<f64>,
-    /// Welch segment length (frames).
-    #[serde(default = "default_welch")]
-    pub welch_frames: usize,
-    /// Kolmogorov screens of the sensor-modelled spectrum the D/r0 fit goes through.
-    #[serde(default = "default_atmosphere_screens")]
-    pub screens: usize,
-}
-
-/// Independent screens: the modelled variances' sampling noise moved the fitted D/r0 by
-/// +-15 % across seeds at 48 (in antithetic pairs from adjacent patches); at 256 independent
-/// ones, by +-1 % (3.81-3.89 on the demo archive).
-fn default_atmosphere_screens() -> usize {
-    256
-}
-
-fn default_welch() -> usize {
-    256
-}
 
 /// A stage's parameters by kind.
 #[derive(Debug, Clone, Serialize)]

@@ -11,6 +11,7 @@ pub mod prepare;
 pub mod products;
 pub mod runner;
 pub mod shard;
+pub mod truth;
 
 pub use config::{Overrides, PipelineConfig};
 

@@ -9,6 +9,7 @@ use super::inputs::{Reader, Source, SourceInfo};
 use super::PipelineError;
 use crate::design::{Design, Sensor};
 use crate::io::frames::FitsCube;
+use crate::reduce::reduction::{GeometrySource, Setup};
 use crate::reduce::register::{
     frame_shift, placed_on_zeroth_order, reference_centroids, solve_geometry, Geometry, Window,
 };
@@ -26,66 +27,12 @@ use std::sync::Arc;
 
 /// Everything the frame loop needs.
 pub struct Prepared {
-    pub sensor: Arc<Sensor>,
-    pub model: Arc<Model>,
+    /// What the frames are reduced with (handed on to the analyses and writers).
+    pub setup: Setup,
     pub stages: Vec<Box<dyn Stage>>,
-    pub stack_by: Option<StackBy>,
-    pub geometry: Geometry,
-    /// The nominal pixel scale (pixels per lambda0/D, from SAMPLING or the register stage):
-    /// the solved scale over it is `lambda_eff / lambda0`.
-    pub nominal_scale_px_per_lod: f64,
-    /// Frame size `(rows, columns)`.
-    pub dims: (usize, usize),
     pub infos: Vec<SourceInfo>,
     /// The earliest input's start (s since 1970), the zero of `time_s`.
     pub night_start_s: f64,
-    /// The offset-subtracted co-add the geometry was solved on.
-    pub stacked: Array2<f64>,
-    pub stacked_frames: usize,
-    /// The Strehl stage's reference, if the pipeline has one (the focus fit models the
-    /// stage's estimate with it).
-    pub strehl: Option<Arc<ReferenceTable>>,
-    /// `"simulated"` or the empirical response file used.
-    pub response: String,
-    pub geometry_source: GeometrySource,
-}
-
-/// Where a run's detector geometry came from.
-#[derive(Debug, Clone, PartialEq)]
-pub enum GeometrySource {
-    /// No register stage: the nominal scale on the frame's centre.
-    Nominal,
-    /// Solved on the co-add.
-    Solved,
-    /// `register.geometry`, the star found on the co-add where no offset was given.
-    Given,
-    /// `register.geometry_from`'s scale and rotation, the star found on the co-add.
-    ScaleAndRotationFrom(std::path::PathBuf),
-}
-
-impl GeometrySource {
-    /// A few words for tables.
-    pub fn describe(&self) -> String {
-        match self {
-            Self::Nominal => "nominal".into(),
-            Self::Solved => "solved on the co-add".into(),
-            Self::Given => "as given".into(),
-            Self::ScaleAndRotationFrom(p) => format!("scale and rotation from {}", p.display()),
-        }
-    }
-
-    /// A word or two for a picture's title: a file is named by the folder of the reduction
-    /// it came from.
-    pub fn label(&self) -> String {
-        match self {
-            Self::Solved => "solved".into(),
-            Self::ScaleAndRotationFrom(f) => f
-                .parent()
-                .and_then(|d| d.file_name())
-                .map_or_else(|| f.display().to_string(), |d| d.to_string_lossy().into()),
-            other => other.describe(),
-        }
-    }
 }
 
 fn input_err(path: &Path, message: impl Into<String>) -> PipelineError {
@@ -505,24 +452,26 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
         .filter_map(|i| i.start_s)
         .fold(f64::INFINITY, f64::min);
     Ok(Prepared {
-        geometry_source,
-        strehl,
-        sensor,
-        model,
+        setup: Setup {
+            geometry_source,
+            strehl,
+            sensor,
+            model,
+            stack_by,
+            geometry,
+            nominal_scale_px_per_lod: q,
+            dims,
+            stacked,
+            stacked_frames,
+            response,
+        },
         stages,
-        stack_by,
-        geometry,
-        nominal_scale_px_per_lod: q,
-        dims,
         infos,
         night_start_s: if night_start_s.is_finite() {
             night_start_s
         } else {
             0.0
         },
-        stacked,
-        stacked_frames,
-        response,
     })
 }
 

@@ -70,18 +70,12 @@ pub fn is_complete(out: &Path, fingerprint: &str) -> bool {
 }
 
 fn labels(red: &Reduction) -> Vec<String> {
-    red.prepared
-        .sensor
-        .basis
-        .ids()
-        .iter()
-        .map(|i| i.label())
-        .collect()
+    red.archive.labels()
 }
 
 /// The per-frame table.
 pub fn frames_table(red: &Reduction) -> DataFrame {
-    let rows = &red.rows;
+    let rows = &red.archive.rows;
     let col = |f: &dyn Fn(&FrameRecord) -> f64| rows.iter().map(f).collect::<Vec<f64>>();
     let at = |v: &[f64], k: usize| v.get(k).copied().unwrap_or(f64::NAN);
     let mut t = Table::new()
@@ -139,7 +133,7 @@ pub fn frames_table(red: &Reduction) -> DataFrame {
 
 /// The per-stack table.
 pub fn stacks_table(red: &Reduction) -> DataFrame {
-    let s = &red.stacks;
+    let s = &red.archive.stacks;
     let col =
         |f: &dyn Fn(&crate::reduce::stacks::Stack) -> f64| s.iter().map(f).collect::<Vec<f64>>();
     let mut t = Table::new()
@@ -161,9 +155,14 @@ pub fn stacks_table(red: &Reduction) -> DataFrame {
 
 /// Mask-jitter errors: one row per frame that had them, then one per stack.
 pub fn jitter_table(red: &Reduction) -> DataFrame {
-    let frames: Vec<&FrameRecord> = red.rows.iter().filter(|r| !r.jitter.is_empty()).collect();
+    let frames: Vec<&FrameRecord> = red
+        .archive
+        .rows
+        .iter()
+        .filter(|r| !r.jitter.is_empty())
+        .collect();
     let ls = labels(red);
-    let n = frames.len() + red.stacks.len();
+    let n = frames.len() + red.archive.stacks.len();
     let mut scope = Vec::with_capacity(n);
     let mut file = Vec::with_capacity(n);
     let mut index = Vec::with_capacity(n);
@@ -178,7 +177,7 @@ pub fn jitter_table(red: &Reduction) -> DataFrame {
             s.push(r.jitter[k]);
         }
     }
-    for st in &red.stacks {
+    for st in &red.archive.stacks {
         scope.push("stack".to_string());
         file.push(String::new());
         index.push(st.index as i64);
@@ -223,21 +222,34 @@ pub fn write_all(
     stage: &StagedDir,
 ) -> Result<(), PipelineError> {
     table(&mut frames_table(red), stage, "frames", cfg.csv)?;
-    if saves(cfg, "stack") && !red.stacks.is_empty() {
+    if saves(cfg, "stack") && !red.archive.stacks.is_empty() {
         table(&mut stacks_table(red), stage, "stacks", cfg.csv)?;
     }
-    if saves(cfg, "jitter") || (saves(cfg, "stack") && !red.stacks.is_empty()) {
+    if saves(cfg, "jitter") || (saves(cfg, "stack") && !red.archive.stacks.is_empty()) {
         table(&mut jitter_table(red), stage, "jitter", cfg.csv)?;
     }
     // a shard holds some stacks only: the scan is fitted once the shards are merged
+    let archive = &red.archive;
     if let (Some(StageKind::FocusFit(p)), None) = (
         cfg.stage("focus-fit").filter(|s| s.save).map(|s| &s.kind),
         red.shard,
     ) {
-        crate::products::focus_scan::write(red, p, stage)?;
+        let fitted = crate::reduce::focus_fit::analyse(archive, p).map_err(|message| {
+            PipelineError::Input {
+                path: "focus-fit".into(),
+                message,
+            }
+        })?;
+        crate::products::focus_scan::write(archive, &fitted, stage)?;
     }
     let spectrum = match cfg.stage("spectral").filter(|s| s.save).map(|s| &s.kind) {
-        Some(StageKind::Spectral(p)) => crate::products::spectral::write(red, p, stage)?,
+        Some(StageKind::Spectral(p)) => {
+            let s = crate::reduce::spectral::analyse(archive, p);
+            if let Some(s) = &s {
+                crate::products::spectral::write(archive, p, s, stage)?;
+            }
+            s
+        }
         _ => None,
     };
     if let Some(StageKind::Atmosphere(p)) =
@@ -247,19 +259,20 @@ pub fn write_all(
             Some(StageKind::Register(r)) => Some(r.radius_lod),
             _ => None,
         };
-        crate::products::atmosphere::write(red, p, spectrum.as_ref(), window, stage)?;
+        let an = crate::reduce::atmosphere::analyse(archive, p, spectrum.as_ref(), window);
+        crate::products::atmosphere::write(&an, &archive.setup.sensor.design.name, stage)?;
     }
-    let g = red.prepared.geometry;
+    let g = red.archive.setup.geometry;
     let geometry = serde_json::json!({
         "scale_px_per_lod": g.scale_px_per_lod,
         "rotation_deg": g.rotation_rad.to_degrees(),
         "offset_px": [g.offset_px.0, g.offset_px.1],
-        "frames_coadded": red.prepared.stacked_frames,
-        "source": red.prepared.geometry_source.describe(),
-        "frame_px": [red.prepared.dims.1, red.prepared.dims.0],
+        "frames_coadded": red.archive.setup.stacked_frames,
+        "source": red.archive.setup.geometry_source.describe(),
+        "frame_px": [red.archive.setup.dims.1, red.archive.setup.dims.0],
     });
     write_json(stage, "geometry.json", &geometry)?;
-    crate::products::reduction_plots::write(red, stage)?;
+    crate::products::reduction_plots::write(archive, stage)?;
     let sources: Vec<serde_json::Value> = red
         .sources
         .iter()
@@ -270,18 +283,18 @@ pub fn write_all(
         "pipeline": cfg.to_json(),
         "pipeline_file": cfg.file,
         "design": std::fs::read_to_string(&cfg.design).unwrap_or_default(),
-        "response": red.prepared.response,
+        "response": red.archive.setup.response,
         "inputs": sources,
     });
     write_json(stage, "config.json", &config)?;
     let products = stage.files()?;
-    let rejected = red.rows.iter().filter(|r| r.rejection.is_some()).count();
+    let rejected = red.archive.rejected();
     let manifest = serde_json::json!({
         "product": ProductKind::Reduction.name(),
         "fingerprint": fingerprint,
-        "frames": red.rows.len(),
+        "frames": red.archive.rows.len(),
         "rejected": rejected,
-        "stacks": red.stacks.len(),
+        "stacks": red.archive.stacks.len(),
         "shard": red.shard.map(|s| s.to_string()),
         "products": products,
     });

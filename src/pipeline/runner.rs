@@ -7,12 +7,13 @@
 
 use super::config::PipelineConfig;
 use super::inputs::{resolve, Reader, Source};
-use super::prepare::{prepare, Prepared};
+use super::prepare::prepare;
 use super::products;
 use super::shard::{plan, Shard};
 use super::PipelineError;
 use crate::io::atomic::{ProductKind, StagedDir};
-use crate::reduce::stacks::{Stack, Stacker};
+use crate::reduce::reduction::ReducedArchive;
+use crate::reduce::stacks::Stacker;
 use crate::reduce::stage::{run_all, FrameRecord, Origin};
 use ndarray::Array2;
 use rayon::prelude::*;
@@ -45,13 +46,11 @@ pub enum Outcome {
     },
 }
 
-/// A reduced archive in memory: per-frame rows (images dropped) and stacks.
+/// A reduced archive and where it came from.
 pub struct Reduction {
-    pub prepared: Prepared,
+    pub archive: ReducedArchive,
     /// The part of the archive reduced, if not all of it.
     pub shard: Option<Shard>,
-    pub rows: Vec<FrameRecord>,
-    pub stacks: Vec<Stack>,
     pub sources: Vec<Source>,
     /// Threads the frame loop's stages ran on.
     pub workers: usize,
@@ -82,15 +81,15 @@ pub fn run_shard(
             &sources,
             &prepared.infos,
             prepared.night_start_s,
-            prepared.stack_by.as_ref(),
+            prepared.setup.stack_by.as_ref(),
         )?),
         None => None,
     };
     log::info!(
         "prepared in {:.2} s: geometry {:.3} px per lambda/D, rotation {:.2} deg",
         started.elapsed().as_secs_f64(),
-        prepared.geometry.scale_px_per_lod,
-        prepared.geometry.rotation_rad.to_degrees()
+        prepared.setup.geometry.scale_px_per_lod,
+        prepared.setup.geometry.rotation_rad.to_degrees()
     );
     let started = std::time::Instant::now();
     // the stages run on a scoped thread (this one reads and files meanwhile), outside any
@@ -100,14 +99,15 @@ pub fn run_shard(
         .thread_name(|i| format!("cmws-frames-{i}"))
         .build()
         .map_err(|e| PipelineError::Io(crate::io::IoError::Threads(e.to_string())))?;
-    let group_key = match &prepared.stack_by {
+    let group_key = match &prepared.setup.stack_by {
         Some(crate::reduce::stacks::StackBy::Key(k)) => Some(k.clone()),
         _ => None,
     };
     let mut stacker = prepared
+        .setup
         .stack_by
         .clone()
-        .map(|by| Stacker::new(by, prepared.sensor.basis.len()));
+        .map(|by| Stacker::new(by, prepared.setup.sensor.basis.len()));
     let mut rows: Vec<FrameRecord> = Vec::new();
     let mut mcap_zero: Option<f64> = None;
     let mut finished: Option<Vec<FrameRecord>> = None;
@@ -149,7 +149,7 @@ pub fn run_shard(
         while !raw.is_empty() {
             let mut chunk: Vec<FrameRecord> = Vec::with_capacity(raw.len());
             for r in raw {
-                if r.image.dim() != prepared.dims {
+                if r.image.dim() != prepared.setup.dims {
                     return Err(PipelineError::Input {
                         path: source.path.display().to_string(),
                         message: format!(
@@ -157,8 +157,8 @@ pub fn run_shard(
                             r.frame,
                             r.image.ncols(),
                             r.image.nrows(),
-                            prepared.dims.1,
-                            prepared.dims.0
+                            prepared.setup.dims.1,
+                            prepared.setup.dims.0
                         ),
                     });
                 }
@@ -185,7 +185,7 @@ pub fn run_shard(
                 });
                 let next = read(&mut reader);
                 if let Some(done) = previous {
-                    file(done, &mut stacker, &mut rows, &prepared.model);
+                    file(done, &mut stacker, &mut rows, &prepared.setup.model);
                 }
                 work.join().expect("reduction workers do not panic");
                 next
@@ -195,19 +195,26 @@ pub fn run_shard(
         }
     }
     if let Some(done) = finished.take() {
-        file(done, &mut stacker, &mut rows, &prepared.model);
+        file(done, &mut stacker, &mut rows, &prepared.setup.model);
     }
-    let stacks = stacker.map_or_else(Vec::new, |s| s.finish(&prepared.model));
+    let stacks = stacker.map_or_else(Vec::new, |s| s.finish(&prepared.setup.model));
     log::info!(
         "{} frames reduced in {:.2} s",
         rows.len(),
         started.elapsed().as_secs_f64()
     );
+    let truth = super::truth::truth(
+        &sources,
+        &crate::reduce::reduction::labels_of(&prepared.setup.sensor),
+    );
     Ok(Reduction {
-        prepared,
+        archive: ReducedArchive {
+            setup: prepared.setup,
+            rows,
+            stacks,
+            truth,
+        },
         shard,
-        rows,
-        stacks,
         sources,
         workers: workers.current_num_threads(),
     })
@@ -234,8 +241,12 @@ pub fn reduce(cfg: &PipelineConfig, opts: &RunOptions) -> Result<Outcome, Pipeli
     )?;
     let red = run_shard(cfg, sources, opts.shard, opts.on_chunk)?;
     products::write_all(cfg, &red, &fingerprint, &stage)?;
-    let rejected = red.rows.iter().filter(|r| r.rejection.is_some()).count();
-    let (frames, stacks, workers) = (red.rows.len(), red.stacks.len(), red.workers);
+    let rejected = red.archive.rejected();
+    let (frames, stacks, workers) = (
+        red.archive.rows.len(),
+        red.archive.stacks.len(),
+        red.workers,
+    );
     let dir = stage.commit()?;
     Ok(Outcome::Reduced {
         dir,

@@ -6,8 +6,12 @@ use super::config::{Overrides, PipelineConfig};
 use super::inputs::resolve;
 use super::runner::{reduce, run_frames, Outcome, RunOptions};
 use super::PipelineError;
+use crate::io::json::{from_text, to_text};
 use crate::io::table::read_parquet;
 use crate::products::archive::{simulate, Format};
+use crate::reduce::atmosphere::AtmosphereSummary;
+use crate::reduce::focus_fit::FocusFitSummary;
+use crate::reduce::spectral::SpectralSummary;
 use crate::sim::scenario::Scenario;
 use std::path::{Path, PathBuf};
 
@@ -22,9 +26,27 @@ fn archive(scenario: &str, frames: usize, out: &Path, edit: impl FnOnce(&mut Sce
     simulate(sc, out, Format::Fits, &|_| {}).unwrap();
 }
 
-/// A JSON product.
+/// A JSON product; a typed one must read back into its struct and write out as the same
+/// text (a renamed or retyped field fails here).
 fn read_json(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    let text = std::fs::read_to_string(path).unwrap();
+    match path.file_name().and_then(|n| n.to_str()) {
+        Some("focus_fit.json") => round_trip::<FocusFitSummary>(path, &text),
+        Some("atmosphere.json") => round_trip::<AtmosphereSummary>(path, &text),
+        Some("spectral.json") => round_trip::<SpectralSummary>(path, &text),
+        _ => {}
+    }
+    serde_json::from_str(&text).unwrap()
+}
+
+fn round_trip<T: serde::Serialize + for<'de> serde::Deserialize<'de>>(path: &Path, text: &str) {
+    let typed: T = from_text(text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert_eq!(
+        to_text(&typed),
+        text,
+        "{} does not round-trip",
+        path.display()
+    );
 }
 
 fn pipeline(name: &str) -> PipelineConfig {
@@ -465,7 +487,7 @@ fn a_dark_frame_and_a_bad_pixel_mask_are_applied() {
     let cfg =
         PipelineConfig::from_file(&root().join("pipelines/defocus-scan.toml"), &fixed).unwrap();
     let plain = run_frames(&cfg, resolve(&[input]).unwrap(), &|_| {}).unwrap();
-    for ((a, b), img) in red.rows.iter().zip(&plain.rows).zip(&raw) {
+    for ((a, b), img) in red.archive.rows.iter().zip(&plain.archive.rows).zip(&raw) {
         assert!(a.rejection.is_none(), "{:?}", a.rejection);
         // repairing takes out the hot pixel's excess over its neighbours' median; the corner
         // pixel's repair moves the total by read noise (5 ADU) at most a few times over

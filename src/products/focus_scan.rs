@@ -1,15 +1,13 @@
-//! The focus-scan product (paper Sec. 4.2, Fig. 9): the theory curve of the scanned mode
-//! from the design model, the fitted mm-to-radian scale and focus zero point, each focus
-//! position's reading inverted through the curve, as `focus_fit.json`; and the picture:
-//! the sensed mode against focus with the theory curve, the other modes with their
-//! mask-jitter error bars.
+//! The focus-scan products (paper Sec. 4.2, Fig. 9) of [`crate::reduce::focus_fit`]'s
+//! fit: `focus_fit.json`, and the pictures: the sensed mode against focus with the theory
+//! curve, each position's recovered amplitude, the other modes with their mask-jitter
+//! error bars.
 
 use crate::io::atomic::{self, StagedDir};
+use crate::io::json::to_text;
 use crate::io::IoError;
-use crate::pipeline::config::FocusFitParams;
-use crate::pipeline::runner::Reduction;
-use crate::pipeline::PipelineError;
-use crate::reduce::focus::{fit, ResponseCurve};
+use crate::reduce::focus_fit::{FocusFitAnalysis, Recovered};
+use crate::reduce::reduction::ReducedArchive;
 use crate::report::plots::{line_plot, LinePlot, Markers, Series};
 use plotters::style::RGBColor;
 
@@ -25,139 +23,6 @@ pub const PALETTE: [RGBColor; 8] = [
     RGBColor(90, 90, 90),
 ];
 
-/// The residual turbulence (rad RMS, tip and tilt removed) the seeing curve is drawn under:
-/// the one whose modelled Strehl estimates, with the best-focused stack's own sensed
-/// aberration, give that stack's RMS Marechal error. The stage's peak-pixel Strehl of a
-/// speckled core reads high, so the Marechal error itself would understate the seeing.
-fn measured_turbulence(
-    red: &Reduction,
-    table: &crate::reduce::strehl::ReferenceTable,
-    best: &crate::reduce::stacks::Stack,
-    unit: &[ndarray::Array2<f64>],
-) -> f64 {
-    let sensor = &red.prepared.sensor;
-    let model = crate::reduce::strehl::ModelledStrehl::new(sensor, table);
-    let static_opd = sensor.modal_phase(&readings(best));
-    // the stars' sub-pixel positions spread evenly over the pixel (the R2 sequence)
-    let sub = |i: usize| {
-        let f = |g: f64| (0.5 + i as f64 * g).fract();
-        (f(0.754_877_666_2), f(0.569_840_291_0))
-    };
-    crate::reduce::seeing::turbulence_for_marechal(unit, &static_opd, best.sigma_s_rms, |opd, i| {
-        model.estimate(opd, sub(i)).1
-    })
-}
-
-/// Each stack's true mean of mode `k` over its accepted frames, in the stacks' order, when
-/// the archive holds simulation truth for every one of them.
-fn true_means(red: &Reduction, labels: &[String], k: usize) -> Option<Vec<f64>> {
-    let truth = crate::products::truth::truth(red, labels)?;
-    let by = red.prepared.stack_by.as_ref()?;
-    // (key, sum, count) per stack: frames stack while their key stays the same
-    let mut runs: Vec<(f64, f64, usize)> = Vec::new();
-    for r in &red.rows {
-        let Some(key) = by.key(r) else { continue };
-        if runs.last().is_none_or(|run| run.0 != key) {
-            runs.push((key, 0.0, 0));
-        }
-        if r.rejection.is_some() || r.coeffs.len() != labels.len() {
-            continue;
-        }
-        let t = truth.get(&(r.origin.file.clone(), r.origin.frame as i64))?;
-        let run = runs.last_mut()?;
-        run.1 += t.coeffs[k];
-        run.2 += 1;
-    }
-    (runs.len() == red.stacks.len()).then(|| runs.iter().map(|r| r.1 / r.2 as f64).collect())
-}
-
-/// A stack's mean reading of every mode, zero where it has none.
-fn readings(stack: &crate::reduce::stacks::Stack) -> Vec<f64> {
-    stack
-        .mean
-        .iter()
-        .map(|c| if c.is_finite() { *c } else { 0.0 })
-        .collect()
-}
-
-/// The curves a focus scan is fitted with.
-struct TheoryCurves {
-    /// The paper's (its Fig. 2c): pure defocus, diffraction-limited.
-    clean: ResponseCurve,
-    /// The one fitted: on the sensed static aberration, under the seeing when there is one.
-    curve: ResponseCurve,
-    /// The seeing curve's turbulence (rad RMS, tip-tilt removed); NaN without one.
-    sigma: f64,
-    /// The static aberration it is drawn on (rad RMS per mode, the scanned one zero).
-    static_c: Vec<f64>,
-}
-
-/// The theory curves of mode `k` for the reduction, with the best-focused stack `best`.
-fn theory_curves(
-    red: &Reduction,
-    p: &FocusFitParams,
-    k: usize,
-    best: Option<&crate::reduce::stacks::Stack>,
-) -> TheoryCurves {
-    let sensor = &red.prepared.sensor;
-    let rm = &red.prepared.model.rm;
-    let n = sensor.basis.len();
-    let reading_on = |base: &[f64], a: f64| {
-        let mut c = base.to_vec();
-        c[k] = a;
-        rm.reconstruct(&sensor.metric_for_modes(&c))[k]
-    };
-    // the paper's curve (its Fig. 2c): pure defocus, diffraction-limited
-    let clean = ResponseCurve::tabulate(p.reach_rad, 201, |a| reading_on(&vec![0.0; n], a));
-    let unit = match p.seeing.as_str() {
-        "none" => Vec::new(),
-        _ => crate::reduce::seeing::unit_screens(sensor, p.screens, 20_161_013),
-    };
-    // "none", a turbulence in rad, or "measured"
-    let sigma = match p.seeing.as_str() {
-        "none" => None,
-        v => v.parse::<f64>().ok().or_else(|| {
-            best.zip(red.prepared.strehl.as_deref())
-                .map(|(b, table)| measured_turbulence(red, table, b, &unit))
-        }),
-    };
-    if p.seeing == "measured" && sigma.is_none() {
-        log::warn!("focus-fit: no Strehl stage ran, so the diffraction-limited curve is used");
-    }
-    // the ensemble is rescaled and then offset in place, never copied: a few hundred pupils
-    // of screens are most of a reduction's memory
-    let screens: Vec<_> = match sigma {
-        Some(s) => unit.into_iter().map(|u| u * s).collect(),
-        None => Vec::new(),
-    };
-    // the instrument's static aberration in the other modes, from what the best-focused
-    // stack reads (through the same seeing): the scanned mode mixes with it, so the theory
-    // curve is drawn on top of it
-    let sensed = best.filter(|_| p.static_aberration == "sensed");
-    let static_c = sensed.map_or(vec![0.0; n], |b| {
-        let mut c = crate::reduce::seeing::static_for_readings(sensor, rm, &readings(b), &screens);
-        c[k] = 0.0;
-        c
-    });
-    let curve = match sigma {
-        Some(_) => {
-            let static_opd = sensor.modal_phase(&static_c);
-            let on_static: Vec<_> = screens.into_iter().map(|s| s + &static_opd).collect();
-            let ensemble = crate::reduce::seeing::PairedEnsemble::new(sensor, on_static);
-            ResponseCurve::tabulate_with_errors(p.reach_rad, 81, |a| {
-                ensemble.reading_and_error(sensor, rm, k, a)
-            })
-        }
-        None => ResponseCurve::tabulate(p.reach_rad, 201, |a| reading_on(&static_c, a)),
-    };
-    TheoryCurves {
-        clean,
-        curve,
-        sigma: sigma.unwrap_or(f64::NAN),
-        static_c,
-    }
-}
-
 /// The range of `values` with a tenth of it (at least 0.01) spare at either end; (-1, 1)
 /// when there are none.
 fn padded_span(values: impl Iterator<Item = f64>) -> (f64, f64) {
@@ -169,14 +34,6 @@ fn padded_span(values: impl Iterator<Item = f64>) -> (f64, f64) {
     }
     let pad = 0.1 * (hi - lo).max(0.1);
     (lo - pad, hi + pad)
-}
-
-/// A focus position's recovered amplitude with its 1-sigma error (none beyond the curve's
-/// turnover), and the simulation's true mean there if the archive has one.
-struct Recovered {
-    key: f64,
-    value: Option<(f64, f64)>,
-    truth: Option<f64>,
 }
 
 /// `focus_recovered.png`: each position's recovered amplitude with its 1-sigma error against
@@ -246,100 +103,22 @@ fn recovered_picture(
 }
 
 /// Writes `focus_fit.json`, `focus_scan.png`/`.svg`, `focus_recovered.png` and
-/// `focus_scan_modes.png`.
-pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(), PipelineError> {
-    let sensor = &red.prepared.sensor;
-    let ids: Vec<String> = sensor.basis.ids().iter().map(|i| i.label()).collect();
-    let k = ids
-        .iter()
-        .position(|l| *l == p.mode)
-        .ok_or_else(|| PipelineError::Input {
-            path: "focus-fit".into(),
-            message: format!(
-                "mode `{}` is not sensed by the design ({})",
-                p.mode,
-                ids.join(", ")
-            ),
-        })?;
+/// `focus_scan_modes.png` for the fit of `a`'s scan.
+pub fn write(
+    a: &ReducedArchive,
+    fitted: &FocusFitAnalysis,
+    stage: &StagedDir,
+) -> Result<(), IoError> {
+    let sensor = &a.setup.sensor;
+    let ids = a.labels();
     let n = ids.len();
-    let stacks: Vec<_> = red
-        .stacks
-        .iter()
-        .filter(|s| s.mean[k].is_finite())
-        .collect();
-    let points: Vec<(f64, f64)> = stacks.iter().map(|s| (s.key, s.mean[k])).collect();
-    let best = stacks
-        .iter()
-        .filter(|s| s.sigma_s_rms.is_finite())
-        .min_by(|a, b| a.sigma_s_rms.total_cmp(&b.sigma_s_rms));
-    let TheoryCurves {
-        clean,
-        curve,
-        sigma,
-        static_c,
-    } = theory_curves(red, p, k, best.copied());
-    let seeing = sigma.is_finite();
-    let static_rad: serde_json::Map<_, _> = ids
-        .iter()
-        .cloned()
-        .zip(static_c.iter().map(|c| serde_json::json!(c)))
-        .collect();
-    let fitted = fit(&curve, &points);
-    let fitted_clean = fit(&clean, &points);
-    let truth = true_means(red, &ids, k);
-    let recovered: Vec<Recovered> = stacks
-        .iter()
-        .map(|s| Recovered {
-            key: s.key,
-            value: curve.invert_with_error(s.mean[k], s.sem[k]),
-            truth: truth.as_ref().map(|t| t[s.index]),
-        })
-        .collect();
-    let rows: Vec<serde_json::Value> = stacks
-        .iter()
-        .zip(&recovered)
-        .map(|(s, r)| {
-            let (recovered, true_rad) = (r.value, r.truth);
-            let theory = fitted.as_ref().map(|f| f.rad_per_mm * (s.key - f.zero_mm));
-            serde_json::json!({
-                "focus_mm": s.key,
-                "frames": s.frames,
-                "rejected": s.rejected,
-                "measured_rad": s.mean[k],
-                "sem_rad": s.sem[k],
-                "jitter_rad": s.jitter[k],
-                "sigma_s_rms_rad": s.sigma_s_rms,
-                "recovered_rad": recovered.map(|r| r.0),
-                "recovered_error_rad": recovered.map(|r| r.1),
-                "true_rad": true_rad,
-                "recovered_minus_true_rad": recovered.zip(true_rad).map(|(r, t)| r.0 - t),
-                "recovered_diffraction_limited_rad": clean.invert(s.mean[k]),
-                "theory_rad": theory,
-                // where the fit puts the position past the curve's turnover, its reading is
-                // inverted onto the wrong side of it
-                "beyond_turnover": theory.map(|a| !curve.covers(a)),
-            })
-        })
-        .collect();
-    let json = serde_json::json!({
-        "mode": p.mode,
-        "curve_used": if seeing { "seeing" } else { "diffraction-limited" },
-        "static_rad": static_rad,
-        "seeing_sigma_rad": seeing.then_some(sigma),
-        "best_stack_marechal_rad": best.map(|b| b.sigma_s_rms),
-        "fit": fitted,
-        "fit_diffraction_limited_curve": fitted_clean,
-        "note": if fitted.is_none() { "fewer than three usable focus positions" } else { "" },
-        "positions": rows,
-        "curve": {
-            "input_rad": curve.inputs,
-            "reading_rad": curve.readings,
-            "reading_error_rad": curve.errors,
-        },
-        "curve_diffraction_limited": {"input_rad": clean.inputs, "reading_rad": clean.readings},
-    });
-    let text = serde_json::to_string_pretty(&json).expect("JSON values serialise");
-    atomic::write_file(&stage.path("focus_fit.json"), text.as_bytes())?;
+    let summary = &fitted.summary;
+    atomic::write_file(&stage.path("focus_fit.json"), to_text(summary).as_bytes())?;
+    let (stacks, k, curve) = (&fitted.stacks, fitted.mode_index, &fitted.curve);
+    let (sigma, seeing) = (fitted.seeing_sigma_rad, fitted.seeing_sigma_rad.is_finite());
+    let p_mode = &summary.mode;
+    let fitted_line = summary.fit.as_ref();
+    let recovered = &fitted.recovered;
     if stacks.is_empty() {
         return Ok(());
     }
@@ -351,7 +130,7 @@ pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(
     let pad = 0.08 * (x1 - x0).max(0.1);
     let (x0, x1) = (x0 - pad, x1 + pad);
     let mut series = Vec::new();
-    if let Some(f) = &fitted {
+    if let Some(f) = fitted_line {
         let xs: Vec<f64> = (0..=200)
             .map(|i| x0 + (x1 - x0) * i as f64 / 200.0)
             .collect();
@@ -389,7 +168,7 @@ pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(
         });
     }
     let sensed = Markers {
-        name: Some(format!("measured a_{} (mask-jitter 1-sigma)", p.mode)),
+        name: Some(format!("measured a_{} (mask-jitter 1-sigma)", p_mode)),
         points: stacks
             .iter()
             .map(|s| (s.key, s.mean[k], s.jitter[k]))
@@ -406,12 +185,12 @@ pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(
     );
     let title = format!(
         "{}: focus scan, sensed mode Z{}",
-        sensor.design.name, p.mode
+        sensor.design.name, p_mode
     );
     let sensed_plot = LinePlot {
         title: title.clone(),
         x_label: "focus position (mm)".into(),
-        y_label: format!("a_{} (rad RMS)", p.mode),
+        y_label: format!("a_{} (rad RMS)", p_mode),
         x_range: (x0, x1),
         y_range,
         series,
@@ -424,10 +203,10 @@ pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(
         &stage.path("focus_recovered.png"),
         &format!(
             "{}: recovered Z{} per focus position",
-            sensor.design.name, p.mode
+            sensor.design.name, p_mode
         ),
-        &recovered,
-        fitted.as_ref(),
+        recovered,
+        fitted_line,
         (x0, x1),
     )?;
     let others: Vec<Markers> = (0..n)
@@ -464,5 +243,4 @@ pub fn write(red: &Reduction, p: &FocusFitParams, stage: &StagedDir) -> Result<(
             markers: others,
         },
     )
-    .map_err(|e: IoError| e.into())
 }

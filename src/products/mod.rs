@@ -13,4 +13,3 @@ pub mod reduction_plots;
 pub mod report;
 pub mod response_curve;
 pub mod spectral;
-pub mod truth;

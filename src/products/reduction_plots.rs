@@ -4,13 +4,13 @@
 
 use super::focus_scan::PALETTE;
 use crate::io::atomic::StagedDir;
-use crate::pipeline::runner::Reduction;
-use crate::pipeline::PipelineError;
+use crate::io::IoError;
+use crate::reduce::reduction::ReducedArchive;
 use crate::report::colormap::Colormap;
 use crate::report::plots::{image_map, line_plot, Annotation, ImageMap, LinePlot, Series};
 
-pub fn write(red: &Reduction, stage: &StagedDir) -> Result<(), PipelineError> {
-    let p = &red.prepared;
+pub fn write(red: &ReducedArchive, stage: &StagedDir) -> Result<(), IoError> {
+    let p = &red.setup;
     let peak = p
         .stacked
         .iter()

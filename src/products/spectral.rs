@@ -6,56 +6,28 @@
 
 use super::focus_scan::PALETTE;
 use crate::io::atomic::{self, StagedDir};
+use crate::io::json::to_text;
 use crate::io::table::{write_parquet, Table};
-use crate::pipeline::config::SpectralParams;
-use crate::pipeline::runner::Reduction;
-use crate::pipeline::PipelineError;
-use crate::reduce::spectral::{bin_centres, spectrum, Spectrum};
-use crate::reduce::stage::FrameRecord;
+use crate::io::IoError;
+use crate::reduce::reduction::ReducedArchive;
+use crate::reduce::spectral::{SpectralParams, SpectralSummary, Spectrum};
 use crate::report::plots::{stacked_line_plots, LinePlot, Markers, Series};
 use plotters::style::RGBColor;
 
-/// RMS of the accepted frames' Marechal error (rad), if the Strehl stage ran.
-fn rms_marechal(frames: &[&FrameRecord]) -> Option<f64> {
-    let v: Vec<f64> = frames
-        .iter()
-        .filter(|f| f.rejection.is_none() && f.sigma_s.is_finite())
-        .map(|f| f.sigma_s * f.sigma_s)
-        .collect();
-    (!v.is_empty()).then(|| (v.iter().sum::<f64>() / v.len() as f64).sqrt())
-}
-
-/// Writes the products; returns the spectrum (for the atmospheric stage's sensor model).
+/// Writes the products of the spectrum `s` binned as `p` says.
 pub fn write(
-    red: &Reduction,
+    a: &ReducedArchive,
     p: &SpectralParams,
+    s: &Spectrum,
     stage: &StagedDir,
-) -> Result<Option<Spectrum>, PipelineError> {
-    let model = &red.prepared.model;
-    let centres = bin_centres(p.from_nm, p.to_nm, p.bin_nm);
-    let frames: Vec<_> = red.rows.iter().collect();
-    let seeing = match p.seeing.as_str() {
-        "none" => None,
-        "measured" => rms_marechal(&frames),
-        v => v.parse::<f64>().ok(),
-    }
-    .map(|sigma| (sigma, p.screens));
-    let Some(s) = spectrum(&frames, model, &centres, seeing) else {
-        return Ok(None);
-    };
+) -> Result<(), IoError> {
+    let model = &a.setup.model;
     let labels = model
         .labels
         .chunks(2)
         .map(|c| c[0].trim_end_matches('+').to_string())
         .collect::<Vec<_>>();
-    let ids: Vec<String> = red
-        .prepared
-        .sensor
-        .basis
-        .ids()
-        .iter()
-        .map(|i| i.label())
-        .collect();
+    let ids = a.labels();
     let mut t = Table::new()
         .f64("lambda_nm", s.centres_nm.clone())
         .f64("bin_flux", s.bin_flux.clone())
@@ -64,17 +36,9 @@ pub fn write(
         t = t.f64(&format!("a_{id}"), s.a.iter().map(|b| b[k]).collect());
     }
     write_parquet(&mut t.frame(), &stage.path("spectral.parquet"))?;
-    let lambda0 = red.prepared.sensor.design.wavelength_nm;
-    let json = serde_json::json!({
-        "bin_nm": p.bin_nm,
-        "lambda0_nm": lambda0,
-        "fit": "static OPD W_k (a_k(lambda) = 2 pi W_k / lambda) fitted to every bin's metric through the bins' forward model under the deconvolved transmission, bins weighted by their transmission, those under 5 % of its peak left out",
-        "seeing_rad": s.seeing_rad,
-        "w_nm": ids.iter().zip(&s.w_nm).map(|(id, (w, e))| serde_json::json!({"mode": id, "w_nm": w, "error_nm": e})).collect::<Vec<_>>(),
-        "spectrum": s,
-    });
-    let text = serde_json::to_string_pretty(&json).expect("JSON values serialise");
-    atomic::write_file(&stage.path("spectral.json"), text.as_bytes())?;
+    let lambda0 = a.setup.sensor.design.wavelength_nm;
+    let summary = SpectralSummary::new(s, p, lambda0, &ids);
+    atomic::write_file(&stage.path("spectral.json"), to_text(&summary).as_bytes())?;
     let (x0, x1) = (p.from_nm, p.to_nm);
     let mut series: Vec<Series> = Vec::new();
     let mut markers = Vec::new();
@@ -127,7 +91,7 @@ pub fn write(
     let modes_plot = LinePlot {
         title: format!(
             "{}: chromatic response, {:.0} nm bins",
-            red.prepared.sensor.design.name, p.bin_nm
+            a.setup.sensor.design.name, p.bin_nm
         ),
         x_label: "wavelength (nm)".into(),
         y_label: "a_k (rad RMS at lambda)".into(),
@@ -171,6 +135,5 @@ pub fn write(
     stacked_line_plots(
         &stage.path("spectral.png"),
         &[(&transmission_plot, 300), (&modes_plot, 600)],
-    )?;
-    Ok(Some(s))
+    )
 }

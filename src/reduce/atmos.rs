@@ -4,19 +4,26 @@
 //! sensed Noll modes carries; the one-scale fit of measured modal variances to Noll's
 //! spectrum, `var_j = (D/r0)^(5/3) Noll_j`; and Welch's temporal power spectrum.
 
+use crate::io::json::nan_from_null;
+
 use crate::optics::noll::Noll;
 use rustfft::num_complex::Complex64;
 use rustfft::FftPlanner;
 
 /// Pearson `rho` of `(x, y)` with its 95 % interval (Fisher's z), over the finite pairs.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Correlation {
+    #[serde(deserialize_with = "nan_from_null")]
     pub rho: f64,
+    #[serde(deserialize_with = "nan_from_null")]
     pub low: f64,
+    #[serde(deserialize_with = "nan_from_null")]
     pub high: f64,
     pub pairs: usize,
     /// The least-squares line `y = intercept + slope x`.
+    #[serde(deserialize_with = "nan_from_null")]
     pub slope: f64,
+    #[serde(deserialize_with = "nan_from_null")]
     pub intercept: f64,
 }
 

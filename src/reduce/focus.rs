@@ -4,7 +4,8 @@
 //! the mm-to-radian scale `s` and the focus zero point `x0`; and the inversion of `r` that
 //! turns each stack's reading into a recovered amplitude.
 
-use serde::Serialize;
+use crate::io::json::nan_from_null;
+use serde::{Deserialize, Serialize};
 
 /// A response curve tabulated on an even grid of input amplitudes, kept only over its
 /// monotonic branch through zero (beyond the turnover a reading is ambiguous).
@@ -143,13 +144,18 @@ fn interpolate(xs: &[f64], ys: &[f64], x: f64) -> Option<f64> {
 }
 
 /// The fitted scan.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct FocusFit {
+    #[serde(deserialize_with = "nan_from_null")]
     pub rad_per_mm: f64,
+    #[serde(deserialize_with = "nan_from_null")]
     pub rad_per_mm_error: f64,
+    #[serde(deserialize_with = "nan_from_null")]
     pub zero_mm: f64,
+    #[serde(deserialize_with = "nan_from_null")]
     pub zero_mm_error: f64,
     /// RMS of the fit residuals (rad).
+    #[serde(deserialize_with = "nan_from_null")]
     pub residual_rms_rad: f64,
     /// Positions used (within the curve's monotonic branch).
     pub used: usize,

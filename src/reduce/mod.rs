@@ -4,11 +4,14 @@
 //! in-memory frames and rows; reading and writing belong to [`crate::pipeline`].
 
 pub mod atmos;
+pub mod atmosphere;
 pub mod autocorr;
 pub mod detrend;
 pub mod focus;
+pub mod focus_fit;
 pub mod jitter;
 pub mod photometry;
+pub mod reduction;
 pub mod register;
 pub mod seeing;
 pub mod sensed_kolmogorov;

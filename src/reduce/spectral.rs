@@ -8,12 +8,53 @@
 //! lambda`.
 
 use super::photometry::{copy_discs, disc_fluxes, metric};
+use super::reduction::ReducedArchive;
 use super::register::Geometry;
 use super::seeing::screens;
 use super::spectral_model::{spectral_weights, BandModel};
 use super::stage::{FrameRecord, Rejection, Stage};
 use super::stages::Model;
+use crate::io::json::{nan_pairs_from_nulls, nan_rows_from_nulls, nans_from_nulls};
+use serde::{Deserialize, Serialize};
 use std::sync::Arc;
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpectralParams {
+    /// The band binned (nm).
+    #[serde(default = "default_from")]
+    pub from_nm: f64,
+    #[serde(default = "default_to")]
+    pub to_nm: f64,
+    /// Bin width (nm).
+    #[serde(default = "default_bin")]
+    pub bin_nm: f64,
+    /// The bins' model seen through `"measured"` seeing (the frames' RMS Marechal error), a
+    /// residual RMS in rad, or `"none"` (diffraction-limited).
+    #[serde(default = "default_seeing")]
+    pub seeing: String,
+    /// Phase screens of the bins' seeing model.
+    #[serde(default = "default_spectral_screens")]
+    pub screens: usize,
+}
+
+fn default_spectral_screens() -> usize {
+    16
+}
+
+fn default_from() -> f64 {
+    550.0
+}
+fn default_to() -> f64 {
+    900.0
+}
+fn default_bin() -> f64 {
+    20.0
+}
+
+fn default_seeing() -> String {
+    "measured".into()
+}
 
 /// Bin centres (nm) of width `step` across `[from, to]`.
 pub fn bin_centres(from: f64, to: f64, step: f64) -> Vec<f64> {
@@ -60,22 +101,94 @@ impl Stage for SpectralBins {
 }
 
 /// The binned result of many frames.
-#[derive(Debug, Clone, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Spectrum {
+    #[serde(deserialize_with = "nans_from_nulls")]
     pub centres_nm: Vec<f64>,
     /// The copies' summed flux per bin over its largest value.
+    #[serde(deserialize_with = "nans_from_nulls")]
     pub bin_flux: Vec<f64>,
     /// Relative transmission (photon weight) at the bin centres: `bin_flux` deconvolved
     /// with the bins' spread of monochromatic light, peak 1.
+    #[serde(deserialize_with = "nans_from_nulls")]
     pub transmission: Vec<f64>,
     /// `a[bin][mode]`, radians RMS at the bin's wavelength (NaN in bins where the transmission is
     /// under 5 % of its peak, or where the fit fails).
+    #[serde(deserialize_with = "nan_rows_from_nulls")]
     pub a: Vec<Vec<f64>>,
     /// The turbulent residual (rad RMS at lambda0) the bins' model was seen through.
     pub seeing_rad: Option<f64>,
     /// Per mode, `W_k` (nm) of the fit `a_k(lambda) = 2 pi W_k / lambda` to every lit bin's
     /// metric, and its 1-sigma error.
+    #[serde(deserialize_with = "nan_pairs_from_nulls")]
     pub w_nm: Vec<(f64, f64)>,
+}
+
+/// One mode's static OPD in `spectral.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModeOpd {
+    pub mode: String,
+    #[serde(deserialize_with = "crate::io::json::nan_from_null")]
+    pub w_nm: f64,
+    #[serde(deserialize_with = "crate::io::json::nan_from_null")]
+    pub error_nm: f64,
+}
+
+/// `spectral.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SpectralSummary {
+    pub bin_nm: f64,
+    pub lambda0_nm: f64,
+    pub fit: String,
+    pub seeing_rad: Option<f64>,
+    pub w_nm: Vec<ModeOpd>,
+    pub spectrum: Spectrum,
+}
+
+impl SpectralSummary {
+    /// The summary of `s`, binned as `p` says, for a design of `lambda0` and modes `labels`.
+    pub fn new(s: &Spectrum, p: &SpectralParams, lambda0: f64, labels: &[String]) -> Self {
+        Self {
+            bin_nm: p.bin_nm,
+            lambda0_nm: lambda0,
+            fit: "static OPD W_k (a_k(lambda) = 2 pi W_k / lambda) fitted to every bin's metric through the bins' forward model under the deconvolved transmission, bins weighted by their transmission, those under 5 % of its peak left out".into(),
+            seeing_rad: s.seeing_rad,
+            w_nm: labels
+                .iter()
+                .zip(&s.w_nm)
+                .map(|(id, (w, e))| ModeOpd {
+                    mode: id.clone(),
+                    w_nm: *w,
+                    error_nm: *e,
+                })
+                .collect(),
+            spectrum: s.clone(),
+        }
+    }
+}
+
+/// RMS of the accepted frames' Marechal error (rad), if the Strehl stage ran.
+fn rms_marechal(frames: &[&FrameRecord]) -> Option<f64> {
+    let v: Vec<f64> = frames
+        .iter()
+        .filter(|f| f.rejection.is_none() && f.sigma_s.is_finite())
+        .map(|f| f.sigma_s * f.sigma_s)
+        .collect();
+    (!v.is_empty()).then(|| (v.iter().sum::<f64>() / v.len() as f64).sqrt())
+}
+
+/// The spectrum of `a`'s frames binned as `p` says, its model seen through the seeing `p`
+/// names; `None` when no frame has spectral bins.
+pub fn analyse(a: &ReducedArchive, p: &SpectralParams) -> Option<Spectrum> {
+    let centres = bin_centres(p.from_nm, p.to_nm, p.bin_nm);
+    let frames: Vec<_> = a.rows.iter().collect();
+    let seeing = match p.seeing.as_str() {
+        "none" => None,
+        "measured" => rms_marechal(&frames),
+        v => v.parse::<f64>().ok(),
+    }
+    .map(|sigma| (sigma, p.screens));
+    spectrum(&frames, &a.setup.model, &centres, seeing)
 }
 
 /// Bins where the band's transmission is under this fraction of its peak are not fitted.

@@ -1,24 +1,16 @@
 //! A simulated archive's truth, `truth.parquet` beside the inputs, frame by frame: what
-//! the simulator put into each frame, for products that set the reduction beside it.
+//! the simulator put into each frame, for the analyses that set the reduction beside it.
 
+use super::inputs::Source;
 use crate::io::table::read_parquet;
-use crate::pipeline::runner::Reduction;
+use crate::reduce::reduction::{TrueFrame, Truth};
 use std::collections::HashMap;
 
-/// One frame of a simulated archive's `truth.parquet`.
-#[derive(Debug, Clone)]
-pub struct TrueFrame {
-    /// `sqrt(sum of sensed a_j^2)` (rad RMS).
-    pub sensed_rms: f64,
-    /// Tip-tilt-removed residual RMS (rad).
-    pub residual_rms: f64,
-    /// The sensed modes' true coefficients (rad RMS).
-    pub coeffs: Vec<f64>,
-}
-
 /// The truth beside the inputs (a simulated archive's `truth.parquet`), by `(file, frame)`.
-pub fn truth(red: &Reduction, labels: &[String]) -> Option<HashMap<(String, i64), TrueFrame>> {
-    let dir = red.sources.first()?.path.parent()?;
+/// `labels` are the sensed modes' (their columns `a_<label>`); `None` without a readable
+/// `truth.parquet` holding them.
+pub fn truth(sources: &[Source], labels: &[String]) -> Option<Truth> {
+    let dir = sources.first()?.path.parent()?;
     let df = read_parquet(&dir.join("truth.parquet")).ok()?;
     let files = df.column("file").ok()?.str().ok()?.clone();
     let frames = df.column("frame").ok()?.i64().ok()?.clone();

@@ -1,0 +1,115 @@
+//! A reduced archive as the whole-archive analyses and the writers see it: the set-up the
+//! frames were reduced with (sensor, calibration placed on the detector, geometry, Strehl
+//! reference), every frame's record with its image dropped, and the stacks. The pipeline
+//! builds it; `reduce`'s analyses and `products`' writers need nothing else.
+
+use super::register::Geometry;
+use super::stacks::{Stack, StackBy};
+use super::stage::FrameRecord;
+use super::stages::Model;
+use super::strehl::ReferenceTable;
+use crate::design::Sensor;
+use ndarray::Array2;
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// Where a run's detector geometry came from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum GeometrySource {
+    /// No register stage: the nominal scale on the frame's centre.
+    Nominal,
+    /// Solved on the co-add.
+    Solved,
+    /// `register.geometry`, the star found on the co-add where no offset was given.
+    Given,
+    /// `register.geometry_from`'s scale and rotation, the star found on the co-add.
+    ScaleAndRotationFrom(PathBuf),
+}
+
+impl GeometrySource {
+    /// A few words for tables.
+    pub fn describe(&self) -> String {
+        match self {
+            Self::Nominal => "nominal".into(),
+            Self::Solved => "solved on the co-add".into(),
+            Self::Given => "as given".into(),
+            Self::ScaleAndRotationFrom(p) => format!("scale and rotation from {}", p.display()),
+        }
+    }
+
+    /// A word or two for a picture's title: a file is named by the folder of the reduction
+    /// it came from.
+    pub fn label(&self) -> String {
+        match self {
+            Self::Solved => "solved".into(),
+            Self::ScaleAndRotationFrom(f) => f
+                .parent()
+                .and_then(|d| d.file_name())
+                .map_or_else(|| f.display().to_string(), |d| d.to_string_lossy().into()),
+            other => other.describe(),
+        }
+    }
+}
+
+/// What the frames were reduced with.
+pub struct Setup {
+    pub sensor: Arc<Sensor>,
+    pub model: Arc<Model>,
+    pub stack_by: Option<StackBy>,
+    pub geometry: Geometry,
+    /// The nominal pixel scale (pixels per lambda0/D, from SAMPLING or the register stage):
+    /// the solved scale over it is `lambda_eff / lambda0`.
+    pub nominal_scale_px_per_lod: f64,
+    /// Frame size `(rows, columns)`.
+    pub dims: (usize, usize),
+    /// The offset-subtracted co-add the geometry was solved on.
+    pub stacked: Array2<f64>,
+    pub stacked_frames: usize,
+    /// The Strehl stage's reference, if the pipeline has one (the focus fit models the
+    /// stage's estimate with it).
+    pub strehl: Option<Arc<ReferenceTable>>,
+    /// `"simulated"` or the empirical response file used.
+    pub response: String,
+    pub geometry_source: GeometrySource,
+}
+
+/// One frame of a simulated archive's truth: what the simulator put into it.
+#[derive(Debug, Clone)]
+pub struct TrueFrame {
+    /// `sqrt(sum of sensed a_j^2)` (rad RMS).
+    pub sensed_rms: f64,
+    /// Tip-tilt-removed residual RMS (rad).
+    pub residual_rms: f64,
+    /// The sensed modes' true coefficients (rad RMS).
+    pub coeffs: Vec<f64>,
+}
+
+/// A simulated archive's truth by `(file, frame)`.
+pub type Truth = HashMap<(String, i64), TrueFrame>;
+
+/// A reduced archive in memory: the set-up, per-frame rows (images dropped) and stacks.
+pub struct ReducedArchive {
+    pub setup: Setup,
+    pub rows: Vec<FrameRecord>,
+    pub stacks: Vec<Stack>,
+    /// The simulation truth beside the inputs, when they are a simulated archive.
+    pub truth: Option<Truth>,
+}
+
+/// The sensed modes' labels of `sensor` (Noll index, or the Fourier mode's name).
+pub fn labels_of(sensor: &Sensor) -> Vec<String> {
+    sensor.basis.ids().iter().map(|i| i.label()).collect()
+}
+
+impl ReducedArchive {
+    /// The sensed modes' labels (Noll index, or the Fourier mode's name).
+    pub fn labels(&self) -> Vec<String> {
+        labels_of(&self.setup.sensor)
+    }
+
+    /// Frames flagged and left out of stacks and statistics.
+    pub fn rejected(&self) -> usize {
+        self.rows.iter().filter(|r| r.rejection.is_some()).count()
+    }
+}
