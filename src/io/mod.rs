@@ -1,5 +1,6 @@
 //! File formats and safe writing: FITS images (cfitsio through `fitsio`), tables (polars:
-//! Parquet and CSV), and atomic products (temporary file or directory, then rename).
+//! Parquet and CSV), JSON products, FITS dates, and atomic products (temporary file or
+//! directory, then rename).
 
 pub mod atomic;
 pub mod fits;
@@ -7,6 +8,7 @@ pub mod frames;
 pub mod json;
 pub mod mcap;
 pub mod table;
+pub mod time;
 
 /// A product that could not be read or written.
 #[derive(Debug, thiserror::Error)]

@@ -19,30 +19,9 @@ pub const NOLL_TABLE_CONSTANT: f64 = 0.02284;
 /// The phase-PSD constant of PHYSICS.md Sec. 7 (used by the screens).
 pub const PSD_CONSTANT: f64 = 0.023;
 
-/// ln Gamma(x) for x > 0 (Lanczos, g = 7, 9 terms; relative error ~1e-15).
+/// ln Gamma(x) for x > 0 (`libm`'s `lgamma`, the C library's algorithm).
 pub fn ln_gamma(x: f64) -> f64 {
-    const G: [f64; 9] = [
-        0.999_999_999_999_809_9,
-        676.520_368_121_885_1,
-        -1_259.139_216_722_402_8,
-        771.323_428_777_653_1,
-        -176.615_029_162_140_6,
-        12.507_343_278_686_905,
-        -0.138_571_095_265_720_12,
-        9.984_369_578_019_572e-6,
-        1.505_632_735_149_311_6e-7,
-    ];
-    if x < 0.5 {
-        // reflection
-        return (PI / (PI * x).sin()).ln() - ln_gamma(1.0 - x);
-    }
-    let x = x - 1.0;
-    let t = x + 7.5;
-    let s = G[1..]
-        .iter()
-        .enumerate()
-        .fold(G[0], |acc, (i, g)| acc + g / (x + i as f64 + 1.0));
-    0.5 * (2.0 * PI).ln() + (x + 0.5) * t.ln() - t + s.ln()
+    libm::lgamma(x)
 }
 
 /// Kolmogorov statistics for one PSD constant.

@@ -104,16 +104,11 @@ impl KnownGeometry {
             message,
         };
         let text = std::fs::read_to_string(path).map_err(|e| input(format!("cannot read: {e}")))?;
-        let json: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| input(format!("not JSON: {e}")))?;
-        let number = |k: &str| {
-            json.get(k)
-                .and_then(serde_json::Value::as_f64)
-                .ok_or_else(|| input(format!("key `{k}`: missing, or not a number")))
-        };
+        let g: crate::products::schema::GeometryJson = crate::io::json::from_text(&text)
+            .map_err(|e| input(format!("not a reduction's geometry.json: {e}")))?;
         Ok(Self {
-            scale_px_per_lod: number("scale_px_per_lod")?,
-            rotation_deg: number("rotation_deg")?,
+            scale_px_per_lod: g.scale_px_per_lod,
+            rotation_deg: g.rotation_deg,
             offset_px: None,
         })
     }

@@ -48,17 +48,9 @@ fn input_err(path: &Path, message: impl Into<String>) -> PipelineError {
     }
 }
 
-/// `*` and `?` wildcard match of a file name.
-fn matches(pattern: &[u8], name: &[u8]) -> bool {
-    match (pattern.first(), name.first()) {
-        (None, None) => true,
-        (Some(b'*'), _) => {
-            matches(&pattern[1..], name) || (!name.is_empty() && matches(pattern, &name[1..]))
-        }
-        (Some(b'?'), Some(_)) => matches(&pattern[1..], &name[1..]),
-        (Some(p), Some(n)) if p == n => matches(&pattern[1..], &name[1..]),
-        _ => false,
-    }
+/// The glob (`*`, `?`, `[...]`) of a file name in `path`.
+fn file_pattern(path: &Path, name: &str) -> Result<glob::Pattern, PipelineError> {
+    glob::Pattern::new(name).map_err(|e| input_err(path, format!("not a file-name pattern: {e}")))
 }
 
 fn listing(dir: &Path) -> Result<Vec<PathBuf>, PipelineError> {
@@ -79,16 +71,17 @@ pub fn resolve(paths: &[PathBuf]) -> Result<Vec<Source>, PipelineError> {
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
-        let found: Vec<PathBuf> = if name.contains(['*', '?']) {
+        let found: Vec<PathBuf> = if name.contains(['*', '?', '[']) {
             let dir = p
                 .parent()
                 .filter(|d| !d.as_os_str().is_empty())
                 .unwrap_or(Path::new("."));
+            let pattern = file_pattern(p, &name)?;
             let hits: Vec<PathBuf> = listing(dir)?
                 .into_iter()
                 .filter(|f| {
                     f.file_name()
-                        .is_some_and(|n| matches(name.as_bytes(), n.to_string_lossy().as_bytes()))
+                        .is_some_and(|n| pattern.matches(&n.to_string_lossy()))
                 })
                 .collect();
             if hits.is_empty() {
@@ -194,7 +187,7 @@ impl Reader {
                 let info = SourceInfo {
                     start_s: cube
                         .key_string("DATE-OBS")
-                        .and_then(|d| crate::products::archive::epoch_seconds(&d)),
+                        .and_then(|d| crate::io::time::epoch_seconds(&d)),
                     frame_s: cadence.map(|c| 1.0 / c).or_else(|| cube.key_f64("EXPTIME")),
                     sampling: cube.key_f64("SAMPLING"),
                     group: group_key.and_then(|k| cube.key_f64(k)),
@@ -373,10 +366,14 @@ mod tests {
 
     #[test]
     fn wildcards_match_file_names() {
-        assert!(matches(b"focus_*.fits", b"focus_03.fits"));
-        assert!(matches(b"slm_z?_*.fits", b"slm_z4_+0.50.fits"));
-        assert!(!matches(b"focus_*.fits", b"focus_03.fits.fz"));
-        assert!(matches(b"*", b""));
+        let matches = |p: &str, n: &str| file_pattern(Path::new(p), p).unwrap().matches(n);
+        assert!(matches("focus_*.fits", "focus_03.fits"));
+        assert!(matches("slm_z?_*.fits", "slm_z4_+0.50.fits"));
+        assert!(!matches("focus_*.fits", "focus_03.fits.fz"));
+        assert!(matches("*", ""));
+        assert!(matches("focus_0[0-4].fits", "focus_03.fits"));
+        let e = file_pattern(Path::new("a/[x"), "[x").unwrap_err();
+        assert!(e.to_string().contains("a/[x"), "{e}");
     }
 
     #[test]

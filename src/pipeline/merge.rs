@@ -5,8 +5,10 @@
 
 use super::PipelineError;
 use crate::io::atomic::{self, ProductKind, StagedDir};
+use crate::io::json::{from_text, to_text};
 use crate::io::table::{read_parquet, write_parquet};
 use crate::io::IoError;
+use crate::products::schema::ReductionManifest;
 use polars::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -28,14 +30,19 @@ fn read_manifest(dir: &Path) -> Result<ShardDir, PipelineError> {
     let path = dir.join("manifest.json");
     let text = std::fs::read_to_string(&path)
         .map_err(|e| bad(&path, format!("not a finished reduction: {e}")))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| bad(&path, format!("not JSON: {e}")))?;
-    let shard = v["shard"]
-        .as_str()
+    let m: ReductionManifest =
+        from_text(&text).map_err(|e| bad(&path, format!("not a reduction's manifest: {e}")))?;
+    let shard = m
+        .shard
+        .as_deref()
         .ok_or_else(|| bad(&path, "not a shard (reduced without --shard)"))?;
     let s: super::shard::Shard = shard.parse().map_err(|e: String| bad(&path, e))?;
-    let fp = v["fingerprint"].as_str().unwrap_or_default();
-    let base = fp.split("-shard-").next().unwrap_or_default().to_string();
+    let base = m
+        .fingerprint
+        .split("-shard-")
+        .next()
+        .unwrap_or_default()
+        .to_string();
     Ok(ShardDir {
         dir: dir.to_path_buf(),
         index: s.index,
@@ -153,15 +160,17 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<usize, PipelineError> {
             atomic::write_file(&stage.path(name), &bytes)?;
         }
     }
-    let manifest = serde_json::json!({
-        "product": ProductKind::Reduction.name(),
-        "fingerprint": base,
-        "frames": n_frames,
-        "merged_from": shards.iter().map(|s| s.dir.display().to_string()).collect::<Vec<_>>(),
-        "products": stage.files()?,
-    });
-    let text = serde_json::to_string_pretty(&manifest).expect("JSON values serialise");
-    atomic::write_file(&stage.path("manifest.json"), text.as_bytes())?;
+    let manifest = ReductionManifest {
+        product: Some(ProductKind::Reduction.name().into()),
+        fingerprint: base,
+        frames: n_frames,
+        rejected: None,
+        stacks: None,
+        shard: None,
+        merged_from: Some(shards.iter().map(|s| s.dir.display().to_string()).collect()),
+        products: stage.files()?,
+    };
+    atomic::write_file(&stage.path("manifest.json"), to_text(&manifest).as_bytes())?;
     stage.commit()?;
     Ok(n_frames)
 }

@@ -11,32 +11,30 @@ use super::inputs::Source;
 use super::runner::Reduction;
 use super::PipelineError;
 use crate::io::atomic::{self, ProductKind, StagedDir};
+use crate::io::json::{from_text, to_text};
 use crate::io::table::{write_csv, write_parquet, Table};
 use crate::io::IoError;
+use crate::products::schema::{GeometryJson, ReductionManifest};
 use crate::reduce::stage::FrameRecord;
 use polars::prelude::DataFrame;
+use sha2::{Digest, Sha256};
 use std::path::Path;
 
-/// FNV-1a, 64 bits: a stable fingerprint (not a cryptographic one).
-fn fnv(bytes: &[u8], mut h: u64) -> u64 {
-    for b in bytes {
-        h ^= u64::from(*b);
-        h = h.wrapping_mul(0x100_0000_01b3);
-    }
-    h
-}
-
-/// Fingerprint of the configuration, the design, the cmws version and every input's name,
-/// size and modification time.
+/// SHA-256 of the configuration, the design, the cmws version and every input's path, size
+/// and modification time (each part length-prefixed), in hex.
 pub fn fingerprint(cfg: &PipelineConfig, sources: &[Source]) -> Result<String, PipelineError> {
-    let mut h = 0xcbf2_9ce4_8422_2325u64;
-    h = fnv(cfg.to_json().to_string().as_bytes(), h);
-    h = fnv(crate::VERSION.as_bytes(), h);
+    let mut h = Sha256::new();
+    let mut part = |bytes: &[u8]| {
+        h.update((bytes.len() as u64).to_le_bytes());
+        h.update(bytes);
+    };
+    part(cfg.to_json().to_string().as_bytes());
+    part(crate::VERSION.as_bytes());
     let design = std::fs::read(&cfg.design).map_err(|e| crate::design::ConfigError::Read {
         file: cfg.design.display().to_string(),
         source: e,
     })?;
-    h = fnv(&design, h);
+    part(&design);
     for s in sources {
         let m = std::fs::metadata(&s.path).map_err(|e| IoError::file(&s.path, e))?;
         let mtime = m
@@ -44,12 +42,9 @@ pub fn fingerprint(cfg: &PipelineConfig, sources: &[Source]) -> Result<String, P
             .ok()
             .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
             .map_or(0, |d| d.as_nanos());
-        h = fnv(
-            format!("{}|{}|{mtime}", s.path.display(), m.len()).as_bytes(),
-            h,
-        );
+        part(format!("{}|{}|{mtime}", s.path.display(), m.len()).as_bytes());
     }
-    Ok(format!("{h:016x}"))
+    Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
 }
 
 /// Whether `out` holds a finished reduction with this fingerprint whose listed products
@@ -58,15 +53,14 @@ pub fn is_complete(out: &Path, fingerprint: &str) -> bool {
     let Ok(text) = std::fs::read_to_string(out.join("manifest.json")) else {
         return false;
     };
-    let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+    let Ok(m) = from_text::<ReductionManifest>(&text) else {
         return false;
     };
-    v["fingerprint"].as_str() == Some(fingerprint)
-        && v["products"].as_object().is_some_and(|p| {
-            p.iter().all(|(name, size)| {
-                std::fs::metadata(out.join(name)).is_ok_and(|m| Some(m.len()) == size.as_u64())
-            })
-        })
+    m.fingerprint == fingerprint
+        && !m.products.is_empty()
+        && m.products
+            .iter()
+            .all(|(name, size)| std::fs::metadata(out.join(name)).is_ok_and(|x| x.len() == *size))
 }
 
 fn labels(red: &Reduction) -> Vec<String> {
@@ -262,16 +256,17 @@ pub fn write_all(
         let an = crate::reduce::atmosphere::analyse(archive, p, spectrum.as_ref(), window);
         crate::products::atmosphere::write(&an, &archive.setup.sensor.design.name, stage)?;
     }
-    let g = red.archive.setup.geometry;
-    let geometry = serde_json::json!({
-        "scale_px_per_lod": g.scale_px_per_lod,
-        "rotation_deg": g.rotation_rad.to_degrees(),
-        "offset_px": [g.offset_px.0, g.offset_px.1],
-        "frames_coadded": red.archive.setup.stacked_frames,
-        "source": red.archive.setup.geometry_source.describe(),
-        "frame_px": [red.archive.setup.dims.1, red.archive.setup.dims.0],
-    });
-    write_json(stage, "geometry.json", &geometry)?;
+    let setup = &red.archive.setup;
+    let g = setup.geometry;
+    let geometry = GeometryJson {
+        scale_px_per_lod: g.scale_px_per_lod,
+        rotation_deg: g.rotation_rad.to_degrees(),
+        offset_px: [g.offset_px.0, g.offset_px.1],
+        frames_coadded: setup.stacked_frames,
+        source: setup.geometry_source.describe(),
+        frame_px: [setup.dims.1, setup.dims.0],
+    };
+    write_typed(stage, "geometry.json", &geometry)?;
     crate::products::reduction_plots::write(archive, stage)?;
     let sources: Vec<serde_json::Value> = red
         .sources
@@ -287,18 +282,28 @@ pub fn write_all(
         "inputs": sources,
     });
     write_json(stage, "config.json", &config)?;
-    let products = stage.files()?;
-    let rejected = red.archive.rejected();
-    let manifest = serde_json::json!({
-        "product": ProductKind::Reduction.name(),
-        "fingerprint": fingerprint,
-        "frames": red.archive.rows.len(),
-        "rejected": rejected,
-        "stacks": red.archive.stacks.len(),
-        "shard": red.shard.map(|s| s.to_string()),
-        "products": products,
-    });
-    write_json(stage, "manifest.json", &manifest)
+    let manifest = ReductionManifest {
+        product: Some(ProductKind::Reduction.name().into()),
+        fingerprint: fingerprint.into(),
+        frames: red.archive.rows.len(),
+        rejected: Some(red.archive.rejected()),
+        stacks: Some(red.archive.stacks.len()),
+        shard: red.shard.map(|s| s.to_string()),
+        merged_from: None,
+        products: stage.files()?,
+    };
+    write_typed(stage, "manifest.json", &manifest)
+}
+
+fn write_typed<T: serde::Serialize>(
+    stage: &StagedDir,
+    name: &str,
+    v: &T,
+) -> Result<(), PipelineError> {
+    Ok(atomic::write_file(
+        &stage.path(name),
+        to_text(v).as_bytes(),
+    )?)
 }
 
 fn write_json(stage: &StagedDir, name: &str, v: &serde_json::Value) -> Result<(), PipelineError> {

@@ -9,6 +9,7 @@ use super::PipelineError;
 use crate::io::json::{from_text, to_text};
 use crate::io::table::read_parquet;
 use crate::products::archive::{simulate, Format};
+use crate::products::schema::{GeometryJson, ReductionManifest};
 use crate::reduce::atmosphere::AtmosphereSummary;
 use crate::reduce::focus_fit::FocusFitSummary;
 use crate::reduce::spectral::SpectralSummary;
@@ -34,6 +35,8 @@ fn read_json(path: &Path) -> serde_json::Value {
         Some("focus_fit.json") => round_trip::<FocusFitSummary>(path, &text),
         Some("atmosphere.json") => round_trip::<AtmosphereSummary>(path, &text),
         Some("spectral.json") => round_trip::<SpectralSummary>(path, &text),
+        Some("geometry.json") => round_trip::<GeometryJson>(path, &text),
+        Some("manifest.json") => round_trip::<ReductionManifest>(path, &text),
         _ => {}
     }
     serde_json::from_str(&text).unwrap()
@@ -63,6 +66,17 @@ fn edited(name: &str, edit: impl FnOnce(String) -> String) -> PipelineConfig {
         &Overrides::default(),
     )
     .unwrap()
+}
+
+/// `cfg` without its focus fit, for tests whose claim is not the fit: its 256-screen seeing
+/// curve is most of a test reduction's time.
+fn without_fit(mut cfg: PipelineConfig) -> PipelineConfig {
+    for s in cfg.stages.iter_mut() {
+        if super::config::kind_name(&s.kind) == "focus-fit" {
+            s.skip = true;
+        }
+    }
+    cfg
 }
 
 fn options(input: &Path, out: &Path, force: bool) -> RunOptions<'static> {
@@ -214,12 +228,12 @@ fn a_known_geometry_is_used_as_given() {
     archive("defocus-scan.toml", 2, &arch, |_| {});
     let known =
         "geometry = { scale_px_per_lod = 4.0, rotation_deg = 0.25, offset_px = [128.0, 128.0] }";
-    let cfg = edited("defocus-scan.toml", |t| {
+    let cfg = without_fit(edited("defocus-scan.toml", |t| {
         t.replace(
             "geometry_frames = 8",
             &format!("geometry_frames = 8\n{known}"),
         )
-    });
+    }));
     let out = dir.path().join("reduced");
     reduce(&cfg, &options(&arch, &out, false)).unwrap();
     let g = read_json(&out.join("geometry.json"));
@@ -240,7 +254,7 @@ fn a_geometry_from_an_earlier_run_is_placed_on_this_runs_star() {
     archive("defocus-scan.toml", 2, &arch, |_| {});
     let first = dir.path().join("first");
     reduce(
-        &pipeline("defocus-scan.toml"),
+        &without_fit(pipeline("defocus-scan.toml")),
         &options(&arch, &first, false),
     )
     .unwrap();
@@ -250,7 +264,7 @@ fn a_geometry_from_an_earlier_run_is_placed_on_this_runs_star() {
     let earlier = dir.path().join("earlier.json");
     let json = serde_json::json!({"scale_px_per_lod": scale, "rotation_deg": 0.25, "offset_px": [0.0, 0.0]});
     std::fs::write(&earlier, json.to_string()).unwrap();
-    let cfg = edited("defocus-scan.toml", |t| {
+    let cfg = without_fit(edited("defocus-scan.toml", |t| {
         t.replace(
             "geometry_frames = 8",
             &format!(
@@ -258,7 +272,7 @@ fn a_geometry_from_an_earlier_run_is_placed_on_this_runs_star() {
                 earlier.display().to_string()
             ),
         )
-    });
+    }));
     let out = dir.path().join("reduced");
     reduce(&cfg, &options(&arch, &out, false)).unwrap();
     let g = read_json(&out.join("geometry.json"));
@@ -291,7 +305,9 @@ fn one_and_two_threads_give_identical_frame_tables() {
     let dir = tempfile::tempdir().unwrap();
     let arch = dir.path().join("scan");
     archive("defocus-scan.toml", 3, &arch, |_| {});
-    let cfg = pipeline("defocus-scan.toml");
+    // the seeing curve with 32 screens: the claim is the order of its parallel sums, not
+    // its accuracy
+    let cfg = edited("defocus-scan.toml", |t| t + "screens = 32\n");
     let run = |threads: usize, out: &Path| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -323,7 +339,7 @@ fn a_killed_run_leaves_nothing_and_the_rerun_completes() {
     let dir = tempfile::tempdir().unwrap();
     let arch = dir.path().join("scan");
     archive("defocus-scan.toml", 2, &arch, |_| {});
-    let cfg = pipeline("defocus-scan.toml");
+    let cfg = without_fit(pipeline("defocus-scan.toml"));
     let out = dir.path().join("reduced");
     // what a run killed mid-way leaves: its staging directory, under a process id that is gone
     let stale = dir.path().join(".reduced.partial-4000000");
@@ -360,7 +376,7 @@ fn bad_frames_are_flagged_and_bad_files_stop_the_run_with_nothing_written() {
     let dir = tempfile::tempdir().unwrap();
     let arch = dir.path().join("scan");
     archive("defocus-scan.toml", 2, &arch, |_| {});
-    let cfg = pipeline("defocus-scan.toml");
+    let cfg = without_fit(pipeline("defocus-scan.toml"));
     // a cube with a NaN frame and an all-zero frame next to a good one
     let good = crate::io::frames::FitsCube::open(&arch.join("focus_04.fits"))
         .unwrap()
@@ -571,13 +587,16 @@ fn shards_merged_give_the_tables_of_a_single_run() {
     // frames of 20 ms each)
     let windows = text.replace("by = \"FOCUSPOS\"", "window_s = 0.07");
     for (name, text) in [("focus", text.clone()), ("windows", windows)] {
-        let cfg = PipelineConfig::from_toml(
-            &text,
-            name,
-            &root().join("pipelines"),
-            &Overrides::default(),
-        )
-        .unwrap();
+        // shards are not fitted: the single run's fit is not what is compared
+        let cfg = without_fit(
+            PipelineConfig::from_toml(
+                &text,
+                name,
+                &root().join("pipelines"),
+                &Overrides::default(),
+            )
+            .unwrap(),
+        );
         let single = dir.path().join(format!("{name}-single"));
         reduce(&cfg, &options(&arch, &single, false)).unwrap();
         let mut parts = Vec::new();
@@ -614,9 +633,9 @@ fn a_seeing_run_gets_its_atmospheric_statistics() {
     let dir = tempfile::tempdir().unwrap();
     let arch = dir.path().join("scan");
     archive("defocus-scan.toml", 20, &arch, |_| {});
-    let cfg = edited("defocus-scan.toml", |t| {
+    let cfg = without_fit(edited("defocus-scan.toml", |t| {
         t + "\n[[stage]]\nkind = \"atmosphere\"\nwelch_frames = 16\n"
-    });
+    }));
     let out = dir.path().join("reduced");
     reduce(&cfg, &options(&arch, &out, false)).unwrap();
     let a: serde_json::Value = read_json(&out.join("atmosphere.json"));

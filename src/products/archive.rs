@@ -40,53 +40,13 @@ struct TruthRow {
     truth: Truth,
 }
 
-/// Seconds since 1970-01-01T00:00:00 of an ISO 8601 date (`YYYY-MM-DDThh:mm:ss[.fff]`), or
-/// `None` if unparsable.
-pub fn epoch_seconds(date: &str) -> Option<f64> {
-    let (d, t) = date.trim().split_once('T')?;
-    let mut dp = d.split('-').map(|v| v.parse::<i64>().ok());
-    let (y, m, day) = (dp.next()??, dp.next()??, dp.next()??);
-    let mut tp = t.split(':');
-    let (hh, mm): (i64, i64) = (tp.next()?.parse().ok()?, tp.next()?.parse().ok()?);
-    let ss: f64 = tp.next().unwrap_or("0").parse().ok()?;
-    // days from civil (H. Hinnant)
-    let yy = if m <= 2 { y - 1 } else { y };
-    let era = yy.div_euclid(400);
-    let yoe = yy - era * 400;
-    let doy = (153 * (m + if m > 2 { -3 } else { 9 }) + 2) / 5 + day - 1;
-    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-    let days = era * 146_097 + doe - 719_468;
-    Some(days as f64 * 86400.0 + (hh * 3600 + mm * 60) as f64 + ss)
-}
-
-/// `date` (ISO 8601, `YYYY-MM-DDThh:mm:ss[.fff]`) plus `seconds`, or `None` if unparsable.
-pub fn add_seconds(date: &str, seconds: f64) -> Option<String> {
-    let total = epoch_seconds(date)? + seconds;
-    let (days, sod) = ((total / 86400.0).floor() as i64, total.rem_euclid(86400.0));
-    // civil from days
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let dd = doy - (153 * mp + 2) / 5 + 1;
-    let mo = if mp < 10 { mp + 3 } else { mp - 9 };
-    let yr = yoe + era * 400 + i64::from(mo <= 2);
-    let (h, rem) = ((sod / 3600.0).floor(), sod % 3600.0);
-    let (mi, s) = ((rem / 60.0).floor(), rem % 60.0);
-    Some(format!(
-        "{yr:04}-{mo:02}-{dd:02}T{:02}:{:02}:{s:06.3}",
-        h as i64, mi as i64
-    ))
-}
-
 fn header(o: &Observer, seg: &crate::sim::scenario::Segment, start_s: f64) -> Vec<Key> {
     let sc = &o.scenario;
     let mut keys = vec![
         Key::Str(
             "DATE-OBS",
-            add_seconds(&sc.date_obs, start_s).unwrap_or_else(|| sc.date_obs.clone()),
+            crate::io::time::add_seconds(&sc.date_obs, start_s)
+                .unwrap_or_else(|| sc.date_obs.clone()),
             "UTC start of the first frame",
         ),
         Key::Float("EXPTIME", sc.exposure_s, "exposure per frame (s)"),
@@ -238,26 +198,4 @@ fn write_truth(o: &Observer, rows: &[TruthRow], path: &Path) -> Result<(), IoErr
         )
         .frame();
     write_parquet(&mut df, path)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn dates_advance_across_midnight_and_month_ends() {
-        assert_eq!(
-            add_seconds("2016-07-21T23:59:50", 15.5).unwrap(),
-            "2016-07-22T00:00:05.500"
-        );
-        assert_eq!(
-            add_seconds("2016-02-28T12:00:00", 86400.0).unwrap(),
-            "2016-02-29T12:00:00.000"
-        );
-        assert_eq!(
-            add_seconds("2015-12-31T23:00:00", 3600.0).unwrap(),
-            "2016-01-01T00:00:00.000"
-        );
-        assert!(add_seconds("yesterday", 1.0).is_none());
-    }
 }

@@ -12,4 +12,5 @@ pub mod pictures;
 pub mod reduction_plots;
 pub mod report;
 pub mod response_curve;
+pub mod schema;
 pub mod spectral;

@@ -33,6 +33,9 @@ fn a_focus_scan_reduces_to_tables_plots_and_a_fit_and_is_skipped_when_complete()
             .arg(&arch)
             .arg("--out")
             .arg(&out)
+            // the seeing curve with 16 screens: this test's claim is the products, not the
+            // curve's accuracy
+            .args(["--set", "focus-fit.screens=16"])
             .args(extra)
             .assert()
             .success()
@@ -131,7 +134,8 @@ fn a_focus_scan_reduces_to_tables_plots_and_a_fit_and_is_skipped_when_complete()
         .arg(repo("pipelines/defocus-scan.toml"))
         .arg("--input")
         .arg(arch.join("archive.mcap"))
-        .args(["--set", "register.pixels_per_lod=4.0", "--out"])
+        .args(["--set", "register.pixels_per_lod=4.0"])
+        .args(["--set", "focus-fit.screens=16", "--out"])
         .arg(&from_mcap)
         .assert()
         .success()
@@ -246,6 +250,8 @@ fn a_reduction_killed_mid_way_leaves_no_product_and_the_rerun_matches_a_clean_ru
             .arg(repo("pipelines/defocus-scan.toml"))
             .arg("--input")
             .arg(&arch)
+            // 16 screens: the claim is the rerun's bytes, not the curve's accuracy
+            .args(["--set", "focus-fit.screens=16"])
             .arg("--out")
             .arg(out);
         c
