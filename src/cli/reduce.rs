@@ -8,6 +8,7 @@ use crate::pipeline::calibrate::empirical;
 use crate::pipeline::inputs::resolve;
 use crate::pipeline::runner::{input_paths, run_frames};
 use crate::pipeline::{reduce, Outcome, Overrides, PipelineConfig, RunOptions};
+use crate::products::schema::ResponseJson;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -128,19 +129,20 @@ pub fn calibrate(a: CalibrateArgs, ctx: &Context) -> anyhow::Result<()> {
     let red = run_frames(&cfg, sources, &|n| pb.inc(n as u64))?;
     pb.finish_and_clear();
     let e = empirical(&red, a.max_amplitude)?;
-    let text = serde_json::to_string_pretty(&serde_json::json!({
-        "cmws_version": crate::VERSION,
-        "design": red.archive.setup.sensor.design.name,
-        "modes": e.modes,
-        "g": e.g,
-        "reference_metric": e.reference_metric,
-        "condition_number": e.condition_number,
-        "settings": e.settings,
-        "simulated_g_same_amplitudes": e.simulated_g,
-        "diagonal_difference": e.diagonal_difference,
-        "design_g": e.design_g,
-        "diagonal_difference_design": e.diagonal_difference_design,
-    }))?;
+    let response = ResponseJson {
+        cmws_version: crate::VERSION.into(),
+        design: red.archive.setup.sensor.design.name.clone(),
+        modes: e.modes.clone(),
+        g: e.g.clone(),
+        reference_metric: e.reference_metric.clone(),
+        condition_number: e.condition_number,
+        settings: e.settings.clone(),
+        simulated_g_same_amplitudes: e.simulated_g.clone(),
+        diagonal_difference: e.diagonal_difference.clone(),
+        design_g: e.design_g.clone(),
+        diagonal_difference_design: e.diagonal_difference_design.clone(),
+    };
+    let text = crate::io::json::to_text(&response);
     crate::io::atomic::write_file(&stage.path("response.json"), text.as_bytes())?;
     crate::pipeline::products::write_all(&cfg, &red, "calibration", &stage)?;
     let dir = stage.commit()?;

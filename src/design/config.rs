@@ -266,7 +266,7 @@ pub enum MetricKind {
 }
 
 /// How the static (e.g. coronagraph) part of the measured signal is removed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub enum ReferenceKind {
     /// `a = G+ (I - I_ref)`, `I_ref` the simulated unaberrated sensor.
     #[serde(rename = "offset")]

@@ -17,7 +17,7 @@ use ndarray::Array2;
 use rayon::prelude::*;
 
 /// A higher-order or cross term near a first-order copy, with its simulated intensity.
-#[derive(Debug, Clone, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct NearbyTerm {
     pub term: String,
     pub order: u32,

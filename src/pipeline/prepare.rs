@@ -9,6 +9,8 @@ use super::inputs::{Reader, Source, SourceInfo};
 use super::PipelineError;
 use crate::design::{Design, Sensor};
 use crate::io::frames::FitsCube;
+use crate::io::json::from_text;
+use crate::products::schema::ResponseJson;
 use crate::reduce::reduction::{GeometrySource, Setup};
 use crate::reduce::register::{
     frame_shift, placed_on_zeroth_order, reference_centroids, solve_geometry, Geometry, Window,
@@ -95,46 +97,38 @@ fn detrend_stage(label: &str, p: &super::config::DetrendParams) -> Result<Detren
 pub fn read_response(path: &Path, sensor: &Sensor) -> Result<ResponseMatrix, PipelineError> {
     let text =
         std::fs::read_to_string(path).map_err(|e| input_err(path, format!("cannot read: {e}")))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| input_err(path, format!("not JSON: {e}")))?;
     let labels: Vec<String> = sensor.basis.ids().iter().map(|i| i.label()).collect();
-    let modes: Vec<String> = v["modes"]
-        .as_array()
-        .map(|a| {
-            a.iter()
-                .filter_map(|m| m.as_str().map(String::from))
-                .collect()
-        })
-        .unwrap_or_default();
-    if modes != labels {
+    let n = labels.len();
+    let r: ResponseJson = from_text(&text).map_err(|e| {
+        input_err(
+            path,
+            format!("not a response.json (needs `modes`, `g` ({n} x {n}) and `reference_metric` ({n})): {e}"),
+        )
+    })?;
+    if r.modes != labels {
         return Err(input_err(
             path,
-            format!("calibrated modes {modes:?} are not the design's {labels:?}"),
+            format!(
+                "calibrated modes {:?} are not the design's {labels:?}",
+                r.modes
+            ),
         ));
     }
-    let n = labels.len();
-    let row = |r: &serde_json::Value| -> Option<Vec<f64>> {
-        let v: Vec<f64> = r.as_array()?.iter().filter_map(|x| x.as_f64()).collect();
-        (v.len() == n).then_some(v)
-    };
-    let g: Option<Vec<Vec<f64>>> = v["g"]
-        .as_array()
-        .and_then(|rows| rows.iter().map(row).collect());
-    let reference = row(&v["reference_metric"]);
-    match (g, reference) {
-        (Some(g), Some(reference)) if g.len() == n => Ok(Calibrator {
-            n_modes: n,
-            amplitudes_rad: &[],
-            condition_limit: sensor.design.condition_limit,
-            reference: sensor.design.reference,
-            a_c: vec![0.0; n],
-        }
-        .from_g(&g, reference)),
-        _ => Err(input_err(
+    let finite = |v: &[f64]| v.len() == n && v.iter().all(|x| x.is_finite());
+    if !(r.g.len() == n && r.g.iter().all(|row| finite(row)) && finite(&r.reference_metric)) {
+        return Err(input_err(
             path,
-            format!("needs `g` ({n} x {n}) and `reference_metric` ({n})"),
-        )),
+            format!("needs `g` ({n} x {n}) and `reference_metric` ({n}), all finite"),
+        ));
     }
+    Ok(Calibrator {
+        n_modes: n,
+        amplitudes_rad: &[],
+        condition_limit: sensor.design.condition_limit,
+        reference: sensor.design.reference,
+        a_c: vec![0.0; n],
+    }
+    .from_g(&r.g, r.reference_metric))
 }
 
 /// The share of the flux the design model puts on each pixel of a `width`-pixel frame border

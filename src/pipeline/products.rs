@@ -14,7 +14,7 @@ use crate::io::atomic::{self, ProductKind, StagedDir};
 use crate::io::json::{from_text, to_text};
 use crate::io::table::{write_csv, write_parquet, Table};
 use crate::io::IoError;
-use crate::products::schema::{GeometryJson, ReductionManifest};
+use crate::products::schema::{ConfigJson, GeometryJson, InputJson, ReductionManifest};
 use crate::reduce::stage::FrameRecord;
 use polars::prelude::DataFrame;
 use sha2::{Digest, Sha256};
@@ -268,20 +268,22 @@ pub fn write_all(
     };
     write_typed(stage, "geometry.json", &geometry)?;
     crate::products::reduction_plots::write(archive, stage)?;
-    let sources: Vec<serde_json::Value> = red
-        .sources
-        .iter()
-        .map(|s| serde_json::json!({"name": s.name, "path": s.path.display().to_string()}))
-        .collect();
-    let config = serde_json::json!({
-        "cmws_version": crate::VERSION,
-        "pipeline": cfg.to_json(),
-        "pipeline_file": cfg.file,
-        "design": std::fs::read_to_string(&cfg.design).unwrap_or_default(),
-        "response": red.archive.setup.response,
-        "inputs": sources,
-    });
-    write_json(stage, "config.json", &config)?;
+    let config = ConfigJson {
+        cmws_version: crate::VERSION.into(),
+        pipeline: cfg.to_json(),
+        pipeline_file: cfg.file.clone(),
+        design: std::fs::read_to_string(&cfg.design).unwrap_or_default(),
+        response: red.archive.setup.response.clone(),
+        inputs: red
+            .sources
+            .iter()
+            .map(|s| InputJson {
+                name: s.name.clone(),
+                path: s.path.display().to_string(),
+            })
+            .collect(),
+    };
+    write_typed(stage, "config.json", &config)?;
     let manifest = ReductionManifest {
         product: Some(ProductKind::Reduction.name().into()),
         fingerprint: fingerprint.into(),
@@ -304,9 +306,4 @@ fn write_typed<T: serde::Serialize>(
         &stage.path(name),
         to_text(v).as_bytes(),
     )?)
-}
-
-fn write_json(stage: &StagedDir, name: &str, v: &serde_json::Value) -> Result<(), PipelineError> {
-    let text = serde_json::to_string_pretty(v).expect("JSON values serialise");
-    Ok(atomic::write_file(&stage.path(name), text.as_bytes())?)
 }

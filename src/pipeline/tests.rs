@@ -9,7 +9,7 @@ use super::PipelineError;
 use crate::io::json::{from_text, to_text};
 use crate::io::table::read_parquet;
 use crate::products::archive::{simulate, Format};
-use crate::products::schema::{GeometryJson, ReductionManifest};
+use crate::products::schema::{ConfigJson, GeometryJson, ReductionManifest, ResponseJson};
 use crate::reduce::atmosphere::AtmosphereSummary;
 use crate::reduce::focus_fit::FocusFitSummary;
 use crate::reduce::spectral::SpectralSummary;
@@ -37,6 +37,8 @@ fn read_json(path: &Path) -> serde_json::Value {
         Some("spectral.json") => round_trip::<SpectralSummary>(path, &text),
         Some("geometry.json") => round_trip::<GeometryJson>(path, &text),
         Some("manifest.json") => round_trip::<ReductionManifest>(path, &text),
+        Some("response.json") => round_trip::<ResponseJson>(path, &text),
+        Some("config.json") => round_trip::<ConfigJson>(path, &text),
         _ => {}
     }
     serde_json::from_str(&text).unwrap()
@@ -245,6 +247,9 @@ fn a_known_geometry_is_used_as_given() {
     );
     assert_eq!(g["offset_px"], serde_json::json!([128.0, 128.0]));
     assert_eq!(g["source"], "as given");
+    // config.json and manifest.json read back into their types (read_json checks them)
+    assert_eq!(read_json(&out.join("config.json"))["response"], "simulated");
+    assert_eq!(read_json(&out.join("manifest.json"))["product"], "reduction");
 }
 
 #[test]

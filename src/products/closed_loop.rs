@@ -1,9 +1,11 @@
 //! Products of `cmws closed-loop` (paper Fig. 5) and `cmws convergence-map` (Fig. 6).
 
 use super::pictures::psf_picture;
+use super::schema::{LoopJson, MapJson};
 use crate::design::{Optics, Sensor};
 use crate::io::atomic;
 use crate::io::atomic::{ProductKind, StagedDir};
+use crate::io::json::to_text;
 use crate::io::table::{write_csv, Table};
 use crate::io::IoError;
 use crate::optics::focal::FocalGrid;
@@ -35,21 +37,21 @@ pub fn loop_product(
     );
     write_loop_table(sensor, &run, &stage)?;
     write_loop_pictures(sensor, &run, &stage)?;
-    let summary = serde_json::json!({
-        "cmws_version": crate::VERSION,
-        "design": sensor.design.name,
-        "amplitude_per_mode_rad": setup.amplitude,
-        "gain": setup.gain,
-        "iterations": setup.iterations,
-        "signs": setup.signs,
-        "seed": setup.seed,
-        "initial_residual_rms": run.steps[0].residual_rms,
-        "converged_at": run.converged_at,
-        "final_residual_rms": run.final_residual(),
-        "final_strehl": run.steps.last().map(|s| s.strehl),
-        "reconstruction_reference": rm.reference,
-    });
-    atomic::write_file(&stage.path("loop.json"), pretty(&summary).as_bytes())?;
+    let summary = LoopJson {
+        cmws_version: crate::VERSION.into(),
+        design: sensor.design.name.clone(),
+        amplitude_per_mode_rad: setup.amplitude,
+        gain: setup.gain,
+        iterations: setup.iterations,
+        signs: setup.signs.clone(),
+        seed: setup.seed,
+        initial_residual_rms: run.steps[0].residual_rms,
+        converged_at: run.converged_at,
+        final_residual_rms: run.final_residual(),
+        final_strehl: run.steps.last().map(|s| s.strehl),
+        reconstruction_reference: rm.reference,
+    };
+    atomic::write_file(&stage.path("loop.json"), to_text(&summary).as_bytes())?;
     Ok((run, stage.commit()?))
 }
 
@@ -111,22 +113,18 @@ pub fn map_product(
         setup.iterations,
         &stage,
     )?;
-    let summary = serde_json::json!({
-        "cmws_version": crate::VERSION,
-        "design": sensor.design.name,
-        "iterations": setup.iterations,
-        "signs": setup.signs,
-        "seed": setup.seed,
-        "cells": cells.len(),
-        "converged_cells": cells.iter().filter(|c| c.converged).count(),
-        "smallest_amplitude_failing_at_every_gain": failure_amplitude(&setup.amplitudes, &cells),
-    });
-    atomic::write_file(&stage.path("map.json"), pretty(&summary).as_bytes())?;
+    let summary = MapJson {
+        cmws_version: crate::VERSION.into(),
+        design: sensor.design.name.clone(),
+        iterations: setup.iterations,
+        signs: setup.signs.clone(),
+        seed: setup.seed,
+        cells: cells.len(),
+        converged_cells: cells.iter().filter(|c| c.converged).count(),
+        smallest_amplitude_failing_at_every_gain: failure_amplitude(&setup.amplitudes, &cells),
+    };
+    atomic::write_file(&stage.path("map.json"), to_text(&summary).as_bytes())?;
     Ok((cells, stage.commit()?))
-}
-
-fn pretty(v: &serde_json::Value) -> String {
-    serde_json::to_string_pretty(v).expect("JSON values serialise")
 }
 
 /// `loop.csv`: `iteration`, `residual_rms`, `strehl`, then the estimates `a_<j>`.

@@ -16,7 +16,7 @@ use crate::optics::focal::FocalGrid;
 use crate::optics::metrics::strehl_at;
 use crate::sensing::ResponseMatrix;
 use ndarray::Array2;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// Why a build failed.
@@ -28,10 +28,10 @@ pub enum BuildError {
     Io(#[from] IoError),
 }
 
-/// What `summary.json` holds.
-#[derive(Debug, Serialize)]
+/// What `summary.json` holds (written in this field order).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
-    pub cmws_version: &'static str,
+    pub cmws_version: String,
     pub design: String,
     pub design_file: String,
     pub wavelength_nm: f64,
@@ -49,7 +49,7 @@ pub struct Summary {
     pub min_copy_separation_lod: f64,
     pub mean_copy_peak: f64,
     pub response_condition_number: f64,
-    pub response_inversion: &'static str,
+    pub response_inversion: String,
     pub response_singular_values: Vec<f64>,
     pub reconstruction_reference: ReferenceKind,
     pub calibration_amplitudes_rad: Vec<f64>,
@@ -192,7 +192,7 @@ fn summarise(
         .sum::<f64>()
         / sensor.copies.len() as f64;
     Summary {
-        cmws_version: crate::VERSION,
+        cmws_version: crate::VERSION.into(),
         design: d.name.clone(),
         design_file: d.source.clone(),
         wavelength_nm: d.wavelength_nm,
@@ -212,7 +212,8 @@ fn summarise(
             "pseudo-inverse"
         } else {
             "inverse"
-        },
+        }
+        .into(),
         response_singular_values: rm.singular_values.clone(),
         reconstruction_reference: rm.reference,
         calibration_amplitudes_rad: d.calibration_amplitudes_rad.clone(),

@@ -6,6 +6,9 @@
 use crate::io::atomic;
 use crate::io::table::read_parquet;
 use crate::io::IoError;
+use crate::products::schema::{
+    AtmosphereSummary, ConfigJson, FocusFitSummary, ReductionManifest, SpectralSummary,
+};
 use base64::Engine;
 use polars::prelude::DataFrame;
 use sha2::{Digest, Sha256};
@@ -63,49 +66,57 @@ fn section(
     md.push('\n');
 }
 
+/// A number for a table, `-` where there is none.
+fn num(v: impl Into<Option<f64>>) -> String {
+    v.into()
+        .filter(|x| !x.is_nan())
+        .map(fmt)
+        .unwrap_or_else(|| "-".into())
+}
+
 /// The Noll comparison of a seeing run (`atmosphere.json`).
-fn atmosphere_section(html: &mut String, md: &mut String, a: &serde_json::Value) {
-    let num = |v: &serde_json::Value| v.as_f64().map(fmt).unwrap_or_else(|| "-".into());
-    let c = &a["correlation_sigma_cmws_sigma_s"];
-    let m = &a["modal_spectrum"];
+fn atmosphere_section(html: &mut String, md: &mut String, a: &AtmosphereSummary) {
+    let c = a.correlation_sigma_cmws_sigma_s.as_ref();
+    let m = a.modal_spectrum.as_ref();
+    let truth = a.truth.as_ref();
     let text = format!(
         "sigma_cMWS against sigma_S over {} frames: rho = {} [{}, {}] (95 %); ratio of means {} against the Kolmogorov share of the sensed modes {}. Modal variances against Noll: D/r0 = {} through the sensor (seeing {}\" at 500 nm), {} fitted to Noll directly (ignores the sensor's response; reads low){}.",
-        a["frames_used"],
-        num(&c["rho"]),
-        num(&c["low"]),
-        num(&c["high"]),
-        num(&a["ratio_of_means"]),
-        num(&a["kolmogorov_share_of_sensed_modes"]),
-        num(&m["d_over_r0"]),
-        num(&m["seeing_arcsec_500nm"]),
-        num(&m["linear_noll"]["d_over_r0"]),
-        a["truth"]["d_over_r0_of_true_coefficients"]
-            .as_f64()
+        a.frames_used,
+        num(c.map(|c| c.rho)),
+        num(c.map(|c| c.low)),
+        num(c.map(|c| c.high)),
+        num(a.ratio_of_means),
+        num(a.kolmogorov_share_of_sensed_modes),
+        num(m.and_then(|m| m.d_over_r0)),
+        num(m.and_then(|m| m.seeing_arcsec_500nm)),
+        num(m.map(|m| m.linear_noll.d_over_r0)),
+        truth
+            .and_then(|t| t.d_over_r0_of_true_coefficients)
             .map(|d| format!("; the archive's true coefficients give D/r0 = {}", fmt(d)))
             .unwrap_or_default(),
     );
-    let truth = &a["truth"];
     let rows: Vec<Vec<String>> = [
         ("sigma_cMWS vs sigma_S", c),
         (
             "sigma_cMWS vs true sensed RMS",
-            &truth["correlation_sigma_cmws_true_sensed"],
+            truth.and_then(|t| t.correlation_sigma_cmws_true_sensed.as_ref()),
         ),
         (
             "sigma_cMWS vs true residual RMS",
-            &truth["correlation_sigma_cmws_true_residual"],
+            truth.and_then(|t| t.correlation_sigma_cmws_true_residual.as_ref()),
         ),
     ]
     .iter()
-    .filter(|(_, v)| v.is_object())
-    .map(|(name, v)| {
-        vec![
-            name.to_string(),
-            num(&v["rho"]),
-            num(&v["low"]),
-            num(&v["high"]),
-            v["pairs"].to_string(),
-        ]
+    .filter_map(|(name, v)| {
+        v.map(|v| {
+            vec![
+                name.to_string(),
+                num(v.rho),
+                num(v.low),
+                num(v.high),
+                v.pairs.to_string(),
+            ]
+        })
     })
     .collect();
     section(
@@ -119,24 +130,16 @@ fn atmosphere_section(html: &mut String, md: &mut String, a: &serde_json::Value)
 }
 
 /// The broadband spectral fit (`spectral.json`).
-fn spectral_section(html: &mut String, md: &mut String, s: &serde_json::Value) {
-    let num = |v: &serde_json::Value| v.as_f64().map(fmt).unwrap_or_else(|| "-".into());
+fn spectral_section(html: &mut String, md: &mut String, s: &SpectralSummary) {
     let text = format!(
         "Static wavefront error per mode from the {} nm spectral bins, a_k(lambda) = 2 pi W_k / lambda, through the bins' forward model (turbulent residual in the model: {} rad).",
-        num(&s["bin_nm"]),
-        num(&s["seeing_rad"]),
+        num(s.bin_nm),
+        num(s.seeing_rad),
     );
-    let rows: Vec<Vec<String>> = s["w_nm"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .map(|w| {
-            vec![
-                w["mode"].as_str().unwrap_or("?").to_string(),
-                num(&w["w_nm"]),
-                num(&w["error_nm"]),
-            ]
-        })
+    let rows: Vec<Vec<String>> = s
+        .w_nm
+        .iter()
+        .map(|w| vec![w.mode.clone(), num(w.w_nm), num(w.error_nm)])
         .collect();
     section(
         html,
@@ -146,6 +149,65 @@ fn spectral_section(html: &mut String, md: &mut String, s: &serde_json::Value) {
         &["Noll", "W (nm)", "1-sigma (nm)"],
         &rows,
     );
+}
+
+/// The focus scan's fit and per-position table (`focus_fit.json`).
+fn focus_section(html: &mut String, md: &mut String, fit: &FocusFitSummary) {
+    let line = match fit.fit.as_ref().filter(|f| !f.rad_per_mm.is_nan()) {
+        Some(f) => format!(
+            "Focus scan of Z{}: {:.4} +- {:.4} rad/mm, focus zero {:.4} +- {:.4} mm, fit residual {:.4} rad RMS over {} positions (theory curve: {}{}).",
+            fit.mode,
+            f.rad_per_mm,
+            f.rad_per_mm_error,
+            f.zero_mm,
+            f.zero_mm_error,
+            f.residual_rms_rad,
+            f.used,
+            fit.curve_used,
+            fit.seeing_sigma_rad
+                .map(|s| format!(", {s:.3} rad residual"))
+                .unwrap_or_default(),
+        ),
+        None => "Focus scan: no fit (fewer than three usable positions).".into(),
+    };
+    let simulated = fit.positions.iter().any(|p| p.true_rad.is_some());
+    let rows: Vec<Vec<String>> = fit
+        .positions
+        .iter()
+        .map(|p| {
+            let g = |v: Option<f64>| {
+                v.filter(|x| !x.is_nan())
+                    .map(fmt)
+                    .unwrap_or_else(|| "beyond turnover".into())
+            };
+            let recovered = match p.recovered_error_rad {
+                Some(e) => format!("{} +- {}", g(p.recovered_rad), fmt(e)),
+                None => g(p.recovered_rad),
+            };
+            let mut row = vec![
+                g(Some(p.focus_mm)),
+                p.frames.to_string(),
+                g(Some(p.measured_rad)),
+                g(Some(p.jitter_rad)),
+                recovered,
+            ];
+            if simulated {
+                row.push(g(p.true_rad));
+            }
+            row
+        })
+        .collect();
+    let mut header = vec![
+        "focus (mm)",
+        "frames",
+        "measured (rad)",
+        "jitter 1-sigma (rad)",
+        "recovered (rad, 1-sigma)",
+    ];
+    if simulated {
+        header.push("simulation truth (rad)");
+    }
+    section(html, md, "Focus scan", &line, &header, &rows);
 }
 
 fn esc(s: &str) -> String {
@@ -175,8 +237,13 @@ pub fn sha256(path: &Path) -> Result<(String, u64), IoError> {
     Ok((hex, n))
 }
 
-fn read_json(path: &Path) -> Option<serde_json::Value> {
-    serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()
+/// A typed product, if the file is there; one that does not read as its type is named in a
+/// warning and its section left out.
+fn read_typed<T: for<'de> serde::Deserialize<'de>>(path: &Path) -> Option<T> {
+    let text = std::fs::read_to_string(path).ok()?;
+    crate::io::json::from_text(&text)
+        .map_err(|e| log::warn!("{}: left out of the report: {e}", path.display()))
+        .ok()
 }
 
 fn fmt(v: f64) -> String {
@@ -236,13 +303,15 @@ pub fn write(dir: &Path) -> Result<PathBuf, IoError> {
         path: dir.join(what).display().to_string(),
         source: std::io::Error::new(std::io::ErrorKind::NotFound, "not a reduction directory"),
     };
-    let config = read_json(&dir.join("config.json")).ok_or_else(|| missing("config.json"))?;
-    let manifest = read_json(&dir.join("manifest.json")).ok_or_else(|| missing("manifest.json"))?;
-    let name = config["pipeline"]["name"]
+    let config =
+        read_typed::<ConfigJson>(&dir.join("config.json")).ok_or_else(|| missing("config.json"))?;
+    let manifest = read_typed::<ReductionManifest>(&dir.join("manifest.json"))
+        .ok_or_else(|| missing("manifest.json"))?;
+    let name = config.pipeline["name"]
         .as_str()
         .unwrap_or("reduction")
         .to_string();
-    let version = config["cmws_version"].as_str().unwrap_or("?").to_string();
+    let version = config.cmws_version.clone();
     let mut html = format!(
         "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>cmws report: {n}</title>\
          <style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto}}\
@@ -257,9 +326,9 @@ pub fn write(dir: &Path) -> Result<PathBuf, IoError> {
         "# cmws report: {name}\n\ncmws {version}; products in `{}`\n\n",
         dir.display()
     );
-    let frames = manifest["frames"].as_u64().unwrap_or(0);
-    let rejected = manifest["rejected"].as_u64().unwrap_or(0);
-    let stacks = manifest["stacks"].as_u64().unwrap_or(0);
+    let frames = manifest.frames;
+    let rejected = manifest.rejected.unwrap_or(0);
+    let stacks = manifest.stacks.unwrap_or(0);
     let _ = write!(
         html,
         "<h2>Summary</h2><p>{frames} frames, {rejected} rejected, {stacks} stacks.</p>"
@@ -269,67 +338,13 @@ pub fn write(dir: &Path) -> Result<PathBuf, IoError> {
         "## Summary\n\n{frames} frames, {rejected} rejected, {stacks} stacks.\n\n"
     );
 
-    if let Some(fit) = read_json(&dir.join("focus_fit.json")) {
-        let f = &fit["fit"];
-        let line = match f["rad_per_mm"].as_f64() {
-            Some(s) => format!(
-                "Focus scan of Z{}: {:.4} +- {:.4} rad/mm, focus zero {:.4} +- {:.4} mm, fit residual {:.4} rad RMS over {} positions (theory curve: {}{}).",
-                fit["mode"].as_str().unwrap_or("?"),
-                s,
-                f["rad_per_mm_error"].as_f64().unwrap_or(f64::NAN),
-                f["zero_mm"].as_f64().unwrap_or(f64::NAN),
-                f["zero_mm_error"].as_f64().unwrap_or(f64::NAN),
-                f["residual_rms_rad"].as_f64().unwrap_or(f64::NAN),
-                f["used"].as_u64().unwrap_or(0),
-                fit["curve_used"].as_str().unwrap_or("?"),
-                fit["seeing_sigma_rad"].as_f64().map(|s| format!(", {s:.3} rad residual")).unwrap_or_default(),
-            ),
-            None => "Focus scan: no fit (fewer than three usable positions).".into(),
-        };
-        let positions: Vec<&serde_json::Value> =
-            fit["positions"].as_array().into_iter().flatten().collect();
-        let simulated = positions.iter().any(|p| p["true_rad"].is_f64());
-        let rows: Vec<Vec<String>> = positions
-            .iter()
-            .map(|p| {
-                let g = |k: &str| {
-                    p[k].as_f64()
-                        .map(fmt)
-                        .unwrap_or_else(|| "beyond turnover".into())
-                };
-                let recovered = match p["recovered_error_rad"].as_f64() {
-                    Some(e) => format!("{} +- {}", g("recovered_rad"), fmt(e)),
-                    None => g("recovered_rad"),
-                };
-                let mut row = vec![
-                    g("focus_mm"),
-                    p["frames"].to_string(),
-                    g("measured_rad"),
-                    g("jitter_rad"),
-                    recovered,
-                ];
-                if simulated {
-                    row.push(g("true_rad"));
-                }
-                row
-            })
-            .collect();
-        let mut header = vec![
-            "focus (mm)",
-            "frames",
-            "measured (rad)",
-            "jitter 1-sigma (rad)",
-            "recovered (rad, 1-sigma)",
-        ];
-        if simulated {
-            header.push("simulation truth (rad)");
-        }
-        section(&mut html, &mut md, "Focus scan", &line, &header, &rows);
+    if let Some(fit) = read_typed::<FocusFitSummary>(&dir.join("focus_fit.json")) {
+        focus_section(&mut html, &mut md, &fit);
     }
-    if let Some(s) = read_json(&dir.join("spectral.json")) {
+    if let Some(s) = read_typed::<SpectralSummary>(&dir.join("spectral.json")) {
         spectral_section(&mut html, &mut md, &s);
     }
-    if let Some(a) = read_json(&dir.join("atmosphere.json")) {
+    if let Some(a) = read_typed::<AtmosphereSummary>(&dir.join("atmosphere.json")) {
         atmosphere_section(&mut html, &mut md, &a);
     }
 
@@ -372,8 +387,8 @@ pub fn write(dir: &Path) -> Result<PathBuf, IoError> {
 
     html.push_str("<h2>Inputs</h2><table><tr><th>file</th><th>bytes</th><th>SHA-256</th></tr>");
     md.push_str("## Inputs\n\n| file | bytes | SHA-256 |\n|---|---|---|\n");
-    for i in config["inputs"].as_array().into_iter().flatten() {
-        let path = PathBuf::from(i["path"].as_str().unwrap_or_default());
+    for i in &config.inputs {
+        let path = PathBuf::from(&i.path);
         let (sum, size) = sha256(&path).unwrap_or_else(|_| ("(unreadable now)".into(), 0));
         let shown = path.display().to_string();
         let _ = write!(
@@ -384,12 +399,12 @@ pub fn write(dir: &Path) -> Result<PathBuf, IoError> {
         let _ = writeln!(md, "| {shown} | {size} | `{sum}` |");
     }
     html.push_str("</table>");
-    let pretty = serde_json::to_string_pretty(&config["pipeline"]).unwrap_or_default();
+    let pretty = serde_json::to_string_pretty(&config.pipeline).unwrap_or_default();
     let _ = writeln!(
         html,
         "<h2>Configuration</h2><pre>{}</pre><h3>Design</h3><pre>{}</pre></body></html>",
         esc(&pretty),
-        esc(config["design"].as_str().unwrap_or_default())
+        esc(&config.design)
     );
     let _ = write!(md, "\n## Configuration\n\n```json\n{pretty}\n```\n");
     let out = dir.join("report.html");

@@ -2,10 +2,11 @@
 //! renamed or retyped field fails to compile rather than reading as missing. The analyses'
 //! summaries live with their analyses and are re-exported here.
 
-use crate::io::json::nan_from_null;
+use crate::io::json::{nan_from_null, nan_rows_from_nulls, nans_from_nulls};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
+pub use super::design_build::Summary as DesignSummary;
 pub use crate::reduce::atmosphere::AtmosphereSummary;
 pub use crate::reduce::focus_fit::FocusFitSummary;
 pub use crate::reduce::spectral::SpectralSummary;
@@ -59,6 +60,97 @@ pub struct ReductionManifest {
     pub products: BTreeMap<String, u64>,
 }
 
+/// `response.json` from `cmws calibrate`: the empirical response, loadable as
+/// `photometry.response`. Only `modes`, `g` and `reference_metric` are needed to load one, so
+/// a response measured elsewhere and written by hand reads too.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ResponseJson {
+    #[serde(default)]
+    pub cmws_version: String,
+    #[serde(default)]
+    pub design: String,
+    /// The sensed modes' labels, in the design's order.
+    pub modes: Vec<String>,
+    /// `G[i][j] = dI_i / da_j`.
+    #[serde(deserialize_with = "nan_rows_from_nulls")]
+    pub g: Vec<Vec<f64>>,
+    /// The metric of the unaberrated setting.
+    #[serde(deserialize_with = "nans_from_nulls")]
+    pub reference_metric: Vec<f64>,
+    #[serde(default, deserialize_with = "nan_from_null")]
+    pub condition_number: f64,
+    /// `(Noll label, amplitude rad, frames)` of every setting used.
+    #[serde(default)]
+    pub settings: Vec<(String, f64, usize)>,
+    /// The simulated G refitted at the same amplitudes, and `G_jj` empirical over it, less 1.
+    #[serde(default, deserialize_with = "nan_rows_from_nulls")]
+    pub simulated_g_same_amplitudes: Vec<Vec<f64>>,
+    #[serde(default, deserialize_with = "nans_from_nulls")]
+    pub diagonal_difference: Vec<f64>,
+    /// The design's own simulated G (its calibration amplitudes), and the same ratio to it.
+    #[serde(default, deserialize_with = "nan_rows_from_nulls")]
+    pub design_g: Vec<Vec<f64>>,
+    #[serde(default, deserialize_with = "nans_from_nulls")]
+    pub diagonal_difference_design: Vec<f64>,
+}
+
+/// One input of a reduction, as `config.json` lists it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InputJson {
+    /// The name relative to the input it was found under.
+    pub name: String,
+    pub path: String,
+}
+
+/// A reduction's `config.json`: how it was run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ConfigJson {
+    pub cmws_version: String,
+    /// The pipeline as run, overrides applied (its stages with every default filled in).
+    pub pipeline: serde_json::Value,
+    pub pipeline_file: String,
+    /// The design file's text.
+    pub design: String,
+    /// `"simulated"` or the `response.json` used.
+    pub response: String,
+    pub inputs: Vec<InputJson>,
+}
+
+/// `loop.json` from `cmws closed-loop`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LoopJson {
+    pub cmws_version: String,
+    pub design: String,
+    pub amplitude_per_mode_rad: f64,
+    pub gain: f64,
+    pub iterations: usize,
+    /// The sign of each mode's initial aberration.
+    pub signs: Vec<f64>,
+    pub seed: Option<u64>,
+    #[serde(deserialize_with = "nan_from_null")]
+    pub initial_residual_rms: f64,
+    /// The first iteration with a residual under 1e-2 rad RMS.
+    pub converged_at: Option<usize>,
+    #[serde(deserialize_with = "nan_from_null")]
+    pub final_residual_rms: f64,
+    pub final_strehl: Option<f64>,
+    pub reconstruction_reference: crate::design::config::ReferenceKind,
+}
+
+/// `map.json` from `cmws convergence-map`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MapJson {
+    pub cmws_version: String,
+    pub design: String,
+    pub iterations: usize,
+    pub signs: Vec<f64>,
+    pub seed: Option<u64>,
+    pub cells: usize,
+    pub converged_cells: usize,
+    /// The dynamic range: the smallest initial amplitude at which no gain converges.
+    pub smallest_amplitude_failing_at_every_gain: Option<f64>,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -92,6 +184,11 @@ mod tests {
         let old = r#"{"fingerprint": "ab", "frames": 3, "merged_from": ["a", "b"]}"#;
         let m: ReductionManifest = from_text(old).unwrap();
         assert_eq!((m.product, m.merged_from.unwrap().len()), (None, 2));
-        assert!(from_text::<GeometryJson>(r#"{"scale_px_per_lod": 4.0}"#).is_err());
+        assert!(from_text::<GeometryJson>(r#"{"rotation_deg": 4.0}"#).is_err());
+        // a hand-written response with what loading needs
+        let r: ResponseJson =
+            from_text(r#"{"modes": ["4"], "g": [[0.5]], "reference_metric": [null]}"#).unwrap();
+        assert!(r.reference_metric[0].is_nan() && r.settings.is_empty());
+        assert!(from_text::<ResponseJson>(r#"{"modes": ["4"], "g": [[0.5]]}"#).is_err());
     }
 }

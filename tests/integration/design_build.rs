@@ -29,8 +29,11 @@ fn design_build_writes_every_product() {
         let meta = std::fs::metadata(out.join(f)).unwrap_or_else(|_| panic!("{f} missing"));
         assert!(meta.len() > 100, "{f} is nearly empty");
     }
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let text = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    // the typed summary reads it back and writes the same text (in its field order)
+    let typed: cmws::products::schema::DesignSummary = serde_json::from_str(&text).unwrap();
+    assert_eq!(serde_json::to_string_pretty(&typed).unwrap(), text);
+    let summary: serde_json::Value = serde_json::from_str(&text).unwrap();
     let t = summary["zeroth_order_transmission"].as_f64().unwrap();
     assert!((t - 0.5).abs() < 0.02, "{t}");
     assert!(summary["min_copy_separation_lod"].as_f64().unwrap() >= 5.0);

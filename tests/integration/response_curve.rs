@@ -1,4 +1,6 @@
 use super::{cmws, shipped};
+use cmws::io::json::{from_text, to_text};
+use cmws::products::schema::{LoopJson, MapJson};
 use predicates::prelude::*;
 
 #[test]
@@ -98,6 +100,16 @@ fn closed_loop_and_convergence_map_write_their_products() {
     let map = std::fs::read_to_string(dir.path().join("map/map.csv")).unwrap();
     assert!(map.starts_with("amplitude,gain,iterations,converged,final_residual\n"));
     assert_eq!(map.lines().count(), 5);
+    // the JSON summaries read back into their types and write out as the same text
+    let text = std::fs::read_to_string(dir.path().join("loop/loop.json")).unwrap();
+    let summary: LoopJson = from_text(&text).unwrap();
+    assert_eq!(to_text(&summary), text);
+    assert_eq!((summary.iterations, summary.signs.len()), (6, 6));
+    assert!(summary.converged_at.is_some() && summary.final_residual_rms < 0.01);
+    let text = std::fs::read_to_string(dir.path().join("map/map.json")).unwrap();
+    let summary: MapJson = from_text(&text).unwrap();
+    assert_eq!(to_text(&summary), text);
+    assert_eq!(summary.cells, 4);
     // wrong sign count: bad input, exit 2, nothing written
     cmws()
         .arg("closed-loop")
