@@ -28,6 +28,12 @@ pub fn nans_from_nulls<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::E
         .collect())
 }
 
+/// An optional list of numbers, any of which may have been written as `null` (NaN).
+pub fn opt_nans_from_nulls<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Vec<f64>>, D::Error> {
+    Ok(Option::<Vec<Option<f64>>>::deserialize(d)?
+        .map(|v| v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect()))
+}
+
 /// Rows of numbers, any of which may have been written as `null` (NaN).
 pub fn nan_rows_from_nulls<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Vec<f64>>, D::Error> {
     Ok(Vec::<Vec<Option<f64>>>::deserialize(d)?
@@ -55,6 +61,8 @@ mod tests {
         a: f64,
         #[serde(deserialize_with = "nans_from_nulls")]
         m: Vec<f64>,
+        #[serde(default, deserialize_with = "opt_nans_from_nulls")]
+        o: Option<Vec<f64>>,
     }
 
     #[test]
@@ -63,13 +71,17 @@ mod tests {
             z: 1.5,
             a: f64::NAN,
             m: vec![2.0, f64::INFINITY],
+            o: Some(vec![f64::NAN]),
         });
         assert_eq!(
             text,
-            "{\n  \"a\": null,\n  \"m\": [\n    2.0,\n    null\n  ],\n  \"z\": 1.5\n}"
+            "{\n  \"a\": null,\n  \"m\": [\n    2.0,\n    null\n  ],\n  \"o\": [\n    null\n  ],\n  \"z\": 1.5\n}"
         );
         let back: Probe = from_text(&text).unwrap();
         assert!(back.a.is_nan() && back.m[1].is_nan() && back.z == 1.5);
+        assert!(back.o.unwrap()[0].is_nan());
+        let absent: Probe = from_text("{\"z\": 1.0, \"a\": 1.0, \"m\": []}").unwrap();
+        assert_eq!(absent.o, None);
         assert!(from_text::<Probe>("{\"z\": \"x\"}").is_err());
     }
 }

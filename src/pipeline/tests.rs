@@ -249,7 +249,10 @@ fn a_known_geometry_is_used_as_given() {
     assert_eq!(g["source"], "as given");
     // config.json and manifest.json read back into their types (read_json checks them)
     assert_eq!(read_json(&out.join("config.json"))["response"], "simulated");
-    assert_eq!(read_json(&out.join("manifest.json"))["product"], "reduction");
+    assert_eq!(
+        read_json(&out.join("manifest.json"))["product"],
+        "reduction"
+    );
 }
 
 #[test]

@@ -8,7 +8,7 @@
 use super::focus::{fit, FocusFit, ResponseCurve};
 use super::reduction::ReducedArchive;
 use super::stacks::Stack;
-use crate::io::json::{nan_from_null, nans_from_nulls};
+use crate::io::json::{nan_from_null, nans_from_nulls, opt_nans_from_nulls};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -227,7 +227,11 @@ pub struct CurveTable {
     pub input_rad: Vec<f64>,
     #[serde(deserialize_with = "nans_from_nulls")]
     pub reading_rad: Vec<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "opt_nans_from_nulls"
+    )]
     pub reading_error_rad: Option<Vec<f64>>,
 }
 
