@@ -63,10 +63,6 @@ pub fn is_complete(out: &Path, fingerprint: &str) -> bool {
             .all(|(name, size)| std::fs::metadata(out.join(name)).is_ok_and(|x| x.len() == *size))
 }
 
-fn labels(red: &Reduction) -> Vec<String> {
-    red.archive.labels()
-}
-
 /// The per-frame table.
 pub fn frames_table(red: &Reduction) -> DataFrame {
     let rows = &red.archive.rows;
@@ -83,7 +79,7 @@ pub fn frames_table(red: &Reduction) -> DataFrame {
         .f64("shift_x_px", col(&|r| r.shift_px.0))
         .f64("shift_y_px", col(&|r| r.shift_px.1))
         .f64("flux", col(&|r| r.flux));
-    let ls = labels(red);
+    let ls = red.archive.labels();
     for (k, j) in ls.iter().enumerate() {
         let pair = |r: &FrameRecord, plus: bool| {
             r.fluxes
@@ -136,7 +132,7 @@ pub fn stacks_table(red: &Reduction) -> DataFrame {
         .i64("frames", s.iter().map(|x| x.frames as i64).collect())
         .i64("rejected", s.iter().map(|x| x.rejected as i64).collect())
         .f64("time_s", col(&|x| x.time_s));
-    for (k, j) in labels(red).iter().enumerate() {
+    for (k, j) in red.archive.labels().iter().enumerate() {
         t = t
             .f64(&format!("a_{j}"), col(&|x| x.mean[k]))
             .f64(&format!("std_{j}"), col(&|x| x.std[k]))
@@ -155,7 +151,7 @@ pub fn jitter_table(red: &Reduction) -> DataFrame {
         .iter()
         .filter(|r| !r.jitter.is_empty())
         .collect();
-    let ls = labels(red);
+    let ls = red.archive.labels();
     let n = frames.len() + red.archive.stacks.len();
     let mut scope = Vec::with_capacity(n);
     let mut file = Vec::with_capacity(n);
