@@ -28,3 +28,6 @@ pub mod sim;
 
 /// The cmws version recorded in every product.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
+
+#[cfg(test)]
+pub(crate) mod test_support;

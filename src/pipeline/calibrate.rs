@@ -50,10 +50,9 @@ pub fn empirical(red: &Reduction, max_amplitude: f64) -> Result<Empirical, Pipel
         let setting = cube.key_f64("SLMNOLL").zip(cube.key_f64("SLMAMP"));
         let metrics: Vec<&Vec<f64>> = red
             .archive
-            .rows
-            .iter()
-            .filter(|r| r.origin.file == s.name && r.rejection.is_none() && r.metric.len() == n)
-            .map(|r| &r.metric)
+            .readings()
+            .filter(|(r, _)| r.origin.file == s.name)
+            .map(|(_, x)| &x.metric)
             .collect();
         if metrics.is_empty() {
             continue;

@@ -7,192 +7,73 @@
 use super::PipelineError;
 pub use crate::reduce::atmosphere::AtmosphereParams;
 pub use crate::reduce::focus_fit::FocusFitParams;
-pub use crate::reduce::spectral::SpectralParams;
-use serde::{Deserialize, Serialize};
+pub use crate::reduce::stacks::StackParams;
+pub use crate::reduce::stages::detrend::DetrendParams;
+pub use crate::reduce::stages::jitter::JitterParams;
+pub use crate::reduce::stages::photometry::PhotometryParams;
+pub use crate::reduce::stages::register::{KnownGeometry, RegisterParams};
+pub use crate::reduce::stages::spectral::SpectralParams;
+pub use crate::reduce::stages::strehl::StrehlParams;
+use crate::reduce::stages::{self, Invalid, Kind, Params};
+use serde::ser::SerializeMap;
+use serde::{Serialize, Serializer};
 use std::path::{Path, PathBuf};
 
-/// Every stage kind, in the order a pipeline may list them.
-pub const KINDS: [&str; 9] = [
-    "detrend",
-    "register",
-    "photometry",
-    "jitter",
-    "strehl",
-    "spectral",
-    "stack",
-    "focus-fit",
-    "atmosphere",
-];
-
-#[derive(Debug, Clone, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct DetrendParams {
-    /// `"border"` (per-frame median of the border strip) or a level in ADU.
-    #[serde(default = "default_offset")]
-    pub offset: toml::Value,
-    #[serde(default = "default_border")]
-    pub border_px: usize,
-    #[serde(default = "default_saturation")]
-    pub saturation_adu: f64,
-    /// A dark frame (bias included) in ADU: a 2-D image or a cube that is averaged.
-    pub dark: Option<PathBuf>,
-    /// A bad-pixel mask: non-zero marks a bad pixel.
-    pub bad_pixels: Option<PathBuf>,
-}
-
-fn default_offset() -> toml::Value {
-    toml::Value::String("border".into())
-}
-fn default_border() -> usize {
-    8
-}
-fn default_saturation() -> f64 {
-    65535.0
-}
-
-#[derive(Debug, Clone, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct RegisterParams {
-    /// `fixed`, `centroid` or `xcorr`.
-    #[serde(default = "default_method")]
-    pub method: String,
-    /// Centroid window radius (lambda0/D).
-    #[serde(default = "default_radius")]
-    pub radius_lod: f64,
-    /// Frames per file co-added for the geometry solution.
-    #[serde(default = "default_geometry_frames")]
-    pub geometry_frames: usize,
-    /// Nominal pixels per lambda0/D (default: the SAMPLING header keyword).
-    pub pixels_per_lod: Option<f64>,
-    #[serde(default = "default_max_shift")]
-    pub max_shift_px: f64,
-    /// Focal offsets (lambda0/D) of light fixed beside the star that the centroid window
-    /// leaves out, with their mirror images: ghosts such as the SLM cover-plate reflection.
-    #[serde(default)]
-    pub exclude_lod: Vec<[f64; 2]>,
-    /// Radius (lambda0/D) of the discs left out at `exclude_lod`.
-    #[serde(default = "default_radius")]
-    pub exclude_radius_lod: f64,
-    /// A detector geometry known beforehand (a lab measurement), used instead of solving
-    /// one on the co-add.
-    pub geometry: Option<KnownGeometry>,
-    /// A previous reduction's `geometry.json` (a lab calibration's, say): its scale and
-    /// rotation become [`RegisterParams::geometry`], and the offset is measured on this
-    /// run's co-add, since the star sits elsewhere on the detector from run to run.
-    pub geometry_from: Option<PathBuf>,
-}
-
-/// The detector geometry as a pipeline file gives it.
-#[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct KnownGeometry {
-    /// Pixels per lambda0/D.
-    pub scale_px_per_lod: f64,
-    /// Counter-clockwise, degrees.
-    #[serde(default)]
-    pub rotation_deg: f64,
-    /// The star's pixel (x, y), zero-based; without it, the zeroth order's centroid in the
-    /// co-add.
-    pub offset_px: Option<[f64; 2]>,
-}
-
-impl KnownGeometry {
-    /// The scale and rotation of a reduction's `geometry.json` at `path`, without its offset.
-    pub fn read_scale_and_rotation(path: &Path) -> Result<Self, PipelineError> {
-        let input = |message: String| PipelineError::Input {
-            path: path.display().to_string(),
-            message,
-        };
-        let text = std::fs::read_to_string(path).map_err(|e| input(format!("cannot read: {e}")))?;
-        let g: crate::products::schema::GeometryJson = crate::io::json::from_text(&text)
-            .map_err(|e| input(format!("not a reduction's geometry.json: {e}")))?;
-        Ok(Self {
-            scale_px_per_lod: g.scale_px_per_lod,
-            rotation_deg: g.rotation_deg,
-            offset_px: None,
-        })
-    }
-}
-
-fn default_method() -> String {
-    "centroid".into()
-}
-fn default_radius() -> f64 {
-    1.5
-}
-fn default_geometry_frames() -> usize {
-    16
-}
-fn default_max_shift() -> f64 {
-    20.0
-}
-
-#[derive(Debug, Clone, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct PhotometryParams {
-    /// `"simulated"` (the design's own G) or the path of a `response.json` from
-    /// `cmws calibrate`.
-    #[serde(default = "default_response")]
-    pub response: String,
-}
-
-fn default_response() -> String {
-    "simulated".into()
-}
-
-#[derive(Debug, Clone, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct StrehlParams {
-    /// Radius (lambda0/D) around the star within which the peak is sought.
-    #[serde(default = "default_peak_radius")]
-    pub radius_lod: f64,
-}
-
-fn default_peak_radius() -> f64 {
-    1.5
-}
-
-#[derive(Debug, Clone, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct StackParams {
-    /// A header key whose value groups frames (e.g. FOCUSPOS) ...
-    pub by: Option<String>,
-    /// ... or time windows of this many seconds.
-    pub window_s: Option<f64>,
-}
-
-#[derive(Debug, Clone, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct JitterParams {}
-
-/// A stage's parameters by kind.
-#[derive(Debug, Clone, Serialize)]
-#[serde(tag = "kind", rename_all = "kebab-case")]
-pub enum StageKind {
-    Detrend(DetrendParams),
-    Register(RegisterParams),
-    Photometry(PhotometryParams),
-    Jitter(JitterParams),
-    Strehl(StrehlParams),
-    Spectral(SpectralParams),
-    Stack(StackParams),
-    FocusFit(FocusFitParams),
-    Atmosphere(AtmosphereParams),
+/// The scale and rotation of a reduction's `geometry.json` at `path`, without its offset.
+pub fn read_scale_and_rotation(path: &Path) -> Result<KnownGeometry, PipelineError> {
+    let input = |message: String| PipelineError::Input {
+        path: path.display().to_string(),
+        message,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| input(format!("cannot read: {e}")))?;
+    let g: crate::products::schema::GeometryJson = crate::io::json::from_text(&text)
+        .map_err(|e| input(format!("not a reduction's geometry.json: {e}")))?;
+    Ok(KnownGeometry {
+        scale_px_per_lod: g.scale_px_per_lod,
+        rotation_deg: g.rotation_deg,
+        offset_px: None,
+    })
 }
 
 /// One `[[stage]]` entry.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug)]
 pub struct StageSpec {
     pub label: String,
     pub skip: bool,
     /// Whether the stage's own products (tables, plots) are written.
     pub save: bool,
-    #[serde(flatten)]
-    pub kind: StageKind,
+    pub kind: &'static Kind,
+    pub params: Box<dyn Params>,
+}
+
+impl StageSpec {
+    /// The parameters, if they are a `P`.
+    pub fn params<P: 'static>(&self) -> Option<&P> {
+        (*self.params).as_any().downcast_ref::<P>()
+    }
+}
+
+/// `{label, skip, save, kind, <the parameters>}`, as `config.json` holds it.
+impl Serialize for StageSpec {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let params = match self.params.to_json() {
+            serde_json::Value::Object(m) => m,
+            _ => serde_json::Map::new(),
+        };
+        let mut m = s.serialize_map(Some(params.len() + 4))?;
+        m.serialize_entry("label", &self.label)?;
+        m.serialize_entry("skip", &self.skip)?;
+        m.serialize_entry("save", &self.save)?;
+        m.serialize_entry("kind", self.kind.name)?;
+        for (k, v) in &params {
+            m.serialize_entry(k, v)?;
+        }
+        m.end()
+    }
 }
 
 /// A checked pipeline.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Serialize)]
 pub struct PipelineConfig {
     pub name: String,
     pub description: String,
@@ -223,21 +104,7 @@ impl PipelineConfig {
     /// The files the stages read besides the frames: darks, bad-pixel maps, responses and
     /// geometries.
     pub fn auxiliary_files(&self) -> Vec<&Path> {
-        let mut files = Vec::new();
-        for s in &self.stages {
-            match &s.kind {
-                StageKind::Detrend(p) => {
-                    files.extend(p.dark.as_deref());
-                    files.extend(p.bad_pixels.as_deref());
-                }
-                StageKind::Photometry(p) if p.response != "simulated" => {
-                    files.push(Path::new(&p.response));
-                }
-                StageKind::Register(p) => files.extend(p.geometry_from.as_deref()),
-                _ => {}
-            }
-        }
-        files
+        self.stages.iter().flat_map(|s| s.params.files()).collect()
     }
 
     pub fn from_file(path: &Path, overrides: &Overrides) -> Result<Self, PipelineError> {
@@ -329,28 +196,23 @@ impl PipelineConfig {
             };
             let skip = flag(&mut t, "skip", false)? || overrides.skip.contains(&label);
             let save = flag(&mut t, "save", true)?;
-            let params = toml::Value::Table(t);
-            let bad =
-                |e: toml::de::Error| parse(format!("stage `{label}` ({kind}): {}", e.message()));
-            let kind = match kind.as_str() {
-                "detrend" => StageKind::Detrend(params.try_into().map_err(bad)?),
-                "register" => StageKind::Register(params.try_into().map_err(bad)?),
-                "photometry" => StageKind::Photometry(params.try_into().map_err(bad)?),
-                "jitter" => StageKind::Jitter(params.try_into().map_err(bad)?),
-                "strehl" => StageKind::Strehl(params.try_into().map_err(bad)?),
-                "spectral" => StageKind::Spectral(params.try_into().map_err(bad)?),
-                "stack" => StageKind::Stack(params.try_into().map_err(bad)?),
-                "focus-fit" => StageKind::FocusFit(params.try_into().map_err(bad)?),
-                "atmosphere" => StageKind::Atmosphere(params.try_into().map_err(bad)?),
-                other => {
-                    return Err(invalid(
-                        &format!("{at}kind"),
-                        &other,
-                        &format!("unknown stage kind (known: {})", KINDS.join(", ")),
-                    ))
+            let kind = stages::kind(&kind).ok_or_else(|| {
+                invalid(
+                    &format!("{at}kind"),
+                    &kind,
+                    &format!("unknown stage kind (known: {})", stages::names()),
+                )
+            })?;
+            let named = |e: Invalid| match e.key.as_str() {
+                "" if e.value.is_empty() => {
+                    parse(format!("stage `{label}` ({}): {}", kind.name, e.reason))
                 }
+                "" => invalid(&label, &e.value, &e.reason),
+                k => invalid(&format!("{label}.{k}"), &e.value, &e.reason),
             };
-            let kind = geometry_read_from(resolve_paths(kind, base), &label, &invalid)?;
+            let mut params = (kind.parse)(t).map_err(named)?;
+            params.resolve_paths(base);
+            geometry_read_from(params.as_mut(), &label, &invalid)?;
             if stages.iter().any(|s: &StageSpec| s.label == label) {
                 return Err(invalid(
                     &format!("{at}label"),
@@ -363,6 +225,7 @@ impl PipelineConfig {
                 skip,
                 save,
                 kind,
+                params,
             });
         }
         for s in &overrides.skip {
@@ -424,189 +287,24 @@ impl PipelineConfig {
         Ok(cfg)
     }
 
-    /// What a seeing model's `seeing` and `screens` may be.
-    fn check_seeing(
-        seeing: &str,
-        screens: usize,
-        key: &dyn Fn(&str) -> String,
-        invalid: &dyn Fn(&str, &dyn std::fmt::Display, &str) -> PipelineError,
-    ) -> Result<(), PipelineError> {
-        let number = seeing
-            .parse::<f64>()
-            .is_ok_and(|v| v.is_finite() && v >= 0.0);
-        if !number && !["measured", "none"].contains(&seeing) {
-            return Err(invalid(
-                &key("seeing"),
-                &seeing,
-                "must be measured, none or a residual RMS in rad",
-            ));
-        }
-        if screens == 0 {
-            return Err(invalid(&key("screens"), &0, "must be at least 1"));
-        }
-        Ok(())
-    }
-
     fn check(
         &self,
         invalid: &dyn Fn(&str, &dyn std::fmt::Display, &str) -> PipelineError,
     ) -> Result<(), PipelineError> {
         let mut last = 0;
         for s in &self.stages {
-            let key = |k: &str| format!("{}.{k}", s.label);
-            let rank = KINDS
-                .iter()
-                .position(|k| *k == kind_name(&s.kind))
-                .unwrap_or(0);
+            let rank = stages::rank(s.kind.name).unwrap_or(0);
             if rank < last {
                 return Err(invalid(
                     &format!("{}.kind", s.label),
-                    &kind_name(&s.kind),
-                    &format!("stages must run in the order {}", KINDS.join(", ")),
+                    &s.kind.name,
+                    &format!("stages must run in the order {}", stages::names()),
                 ));
             }
             last = rank;
-            match &s.kind {
-                StageKind::Detrend(p) => match &p.offset {
-                    toml::Value::String(v) if v == "border" => {}
-                    toml::Value::Float(_) | toml::Value::Integer(_) => {}
-                    v => {
-                        return Err(invalid(
-                            &key("offset"),
-                            v,
-                            "must be \"border\" or a level in ADU",
-                        ))
-                    }
-                },
-                StageKind::Register(p) => {
-                    if !["fixed", "centroid", "xcorr"].contains(&p.method.as_str()) {
-                        return Err(invalid(
-                            &key("method"),
-                            &p.method,
-                            "must be fixed, centroid or xcorr",
-                        ));
-                    }
-                    for (k, v) in [
-                        ("radius_lod", p.radius_lod),
-                        ("max_shift_px", p.max_shift_px),
-                        ("exclude_radius_lod", p.exclude_radius_lod),
-                    ] {
-                        if !(v.is_finite() && v > 0.0) {
-                            return Err(invalid(&key(k), &v, "must be a positive number"));
-                        }
-                    }
-                    if p.geometry_frames == 0 {
-                        return Err(invalid(&key("geometry_frames"), &0, "must be at least 1"));
-                    }
-                    if let Some(h) = p.exclude_lod.iter().find(|h| {
-                        let r = h[0].hypot(h[1]);
-                        !(r.is_finite() && r > p.exclude_radius_lod)
-                    }) {
-                        return Err(invalid(
-                            &key("exclude_lod"),
-                            &format!("[{}, {}]", h[0], h[1]),
-                            "must lie further from the star than exclude_radius_lod",
-                        ));
-                    }
-                    if let Some(g) = &p.geometry {
-                        let scale = g.scale_px_per_lod;
-                        if !(scale.is_finite() && scale > 0.0) {
-                            return Err(invalid(
-                                &key("geometry.scale_px_per_lod"),
-                                &scale,
-                                "must be a positive number",
-                            ));
-                        }
-                        let offset = g.offset_px.unwrap_or_default();
-                        for (k, v) in [
-                            ("geometry.rotation_deg", g.rotation_deg),
-                            ("geometry.offset_px", offset[0]),
-                            ("geometry.offset_px", offset[1]),
-                        ] {
-                            if !v.is_finite() {
-                                return Err(invalid(&key(k), &v, "must be a finite number"));
-                            }
-                        }
-                    }
-                    if let Some(q) = p.pixels_per_lod.filter(|q| !(q.is_finite() && *q > 0.0)) {
-                        return Err(invalid(
-                            &key("pixels_per_lod"),
-                            &q,
-                            "must be a positive number",
-                        ));
-                    }
-                }
-                StageKind::Strehl(p) => {
-                    if !(p.radius_lod.is_finite() && p.radius_lod > 0.0) {
-                        return Err(invalid(
-                            &key("radius_lod"),
-                            &p.radius_lod,
-                            "must be a positive number",
-                        ));
-                    }
-                }
-                StageKind::Stack(p) => match (&p.by, p.window_s) {
-                    (Some(_), None) => {}
-                    (None, Some(w)) if w.is_finite() && w > 0.0 => {}
-                    (None, Some(w)) => {
-                        return Err(invalid(&key("window_s"), &w, "must be a positive number"))
-                    }
-                    _ => {
-                        return Err(invalid(
-                            &s.label,
-                            &"by / window_s",
-                            "give exactly one of `by` and `window_s`",
-                        ))
-                    }
-                },
-                StageKind::FocusFit(p) => {
-                    Self::check_seeing(&p.seeing, p.screens, &key, invalid)?;
-                    if !["sensed", "none"].contains(&p.static_aberration.as_str()) {
-                        return Err(invalid(
-                            &key("static_aberration"),
-                            &p.static_aberration,
-                            "must be \"sensed\" or \"none\"",
-                        ));
-                    }
-                    if !(p.reach_rad.is_finite() && p.reach_rad > 0.1) {
-                        return Err(invalid(
-                            &key("reach_rad"),
-                            &p.reach_rad,
-                            "must be more than 0.1 rad",
-                        ));
-                    }
-                }
-                StageKind::Spectral(p) => {
-                    Self::check_seeing(&p.seeing, p.screens, &key, invalid)?;
-                    if !(p.bin_nm > 0.0 && p.from_nm > 0.0 && p.to_nm >= p.from_nm + p.bin_nm) {
-                        return Err(invalid(
-                            &key("bin_nm"),
-                            &p.bin_nm,
-                            "needs 0 < from_nm, and to_nm at least one bin above it",
-                        ));
-                    }
-                }
-                StageKind::Atmosphere(p) => {
-                    if p.screens < 4 {
-                        return Err(invalid(&key("screens"), &p.screens, "must be at least 4"));
-                    }
-                    if p.welch_frames < 8 {
-                        return Err(invalid(
-                            &key("welch_frames"),
-                            &p.welch_frames,
-                            "must be at least 8",
-                        ));
-                    }
-                }
-                StageKind::Photometry(_) | StageKind::Jitter(_) => {}
-            }
         }
         for needed in ["detrend", "photometry"] {
-            if !self
-                .stages
-                .iter()
-                .any(|s| kind_name(&s.kind) == needed && !s.skip)
-            {
+            if !self.stages.iter().any(|s| s.kind.name == needed && !s.skip) {
                 return Err(invalid("stage", &needed, "every pipeline runs this stage"));
             }
         }
@@ -615,9 +313,31 @@ impl PipelineConfig {
 
     /// The stage of `kind` that runs, if any.
     pub fn stage(&self, kind: &str) -> Option<&StageSpec> {
+        self.stages.iter().find(|s| !s.skip && s.kind.name == kind)
+    }
+
+    /// The parameters of the running stage whose parameters are a `P`, if any.
+    pub fn params<P: 'static>(&self) -> Option<&P> {
         self.stages
             .iter()
-            .find(|s| !s.skip && kind_name(&s.kind) == kind)
+            .filter(|s| !s.skip)
+            .find_map(|s| s.params::<P>())
+    }
+
+    /// The per-frame measures of the running stages, which every stack carries.
+    pub fn measures(&self) -> Vec<&'static stages::Measure> {
+        self.stages
+            .iter()
+            .filter(|s| !s.skip)
+            .flat_map(|s| s.kind.measures)
+            .collect()
+    }
+
+    /// The running stage whose parameters are a `P`, if any.
+    pub fn spec_of<P: 'static>(&self) -> Option<&StageSpec> {
+        self.stages
+            .iter()
+            .find(|s| !s.skip && s.params::<P>().is_some())
     }
 
     /// The configuration as JSON, as written next to the products.
@@ -626,63 +346,28 @@ impl PipelineConfig {
     }
 }
 
-/// Paths inside stage parameters are relative to the pipeline file.
-fn resolve_paths(kind: StageKind, base: &Path) -> StageKind {
-    match kind {
-        StageKind::Detrend(mut p) => {
-            p.dark = p.dark.map(|d| base.join(d));
-            p.bad_pixels = p.bad_pixels.map(|d| base.join(d));
-            StageKind::Detrend(p)
-        }
-        StageKind::Photometry(mut p) if p.response != "simulated" => {
-            p.response = base.join(&p.response).display().to_string();
-            StageKind::Photometry(p)
-        }
-        StageKind::Register(mut p) => {
-            p.geometry_from = p.geometry_from.map(|g| base.join(g));
-            StageKind::Register(p)
-        }
-        other => other,
-    }
-}
-
 /// A register stage's `geometry_from` read into its `geometry` (scale and rotation); `label`
 /// names the stage in the error when both are given.
 fn geometry_read_from(
-    kind: StageKind,
+    params: &mut dyn Params,
     label: &str,
     invalid: &dyn Fn(&str, &dyn std::fmt::Display, &str) -> PipelineError,
-) -> Result<StageKind, PipelineError> {
-    match kind {
-        StageKind::Register(mut p) if p.geometry_from.is_some() => {
-            let from = p.geometry_from.as_deref().expect("matched");
-            if p.geometry.is_some() {
-                return Err(invalid(
-                    &format!("{label}.geometry_from"),
-                    &from.display(),
-                    "give either geometry or geometry_from, not both",
-                ));
-            }
-            p.geometry = Some(KnownGeometry::read_scale_and_rotation(from)?);
-            Ok(StageKind::Register(p))
-        }
-        other => Ok(other),
+) -> Result<(), PipelineError> {
+    let Some(p) = params.as_any_mut().downcast_mut::<RegisterParams>() else {
+        return Ok(());
+    };
+    let Some(from) = p.geometry_from.as_deref() else {
+        return Ok(());
+    };
+    if p.geometry.is_some() {
+        return Err(invalid(
+            &format!("{label}.geometry_from"),
+            &from.display(),
+            "give either geometry or geometry_from, not both",
+        ));
     }
-}
-
-/// The kind's name as written in pipeline files.
-pub fn kind_name(k: &StageKind) -> &'static str {
-    match k {
-        StageKind::Detrend(_) => "detrend",
-        StageKind::Register(_) => "register",
-        StageKind::Photometry(_) => "photometry",
-        StageKind::Jitter(_) => "jitter",
-        StageKind::Strehl(_) => "strehl",
-        StageKind::Spectral(_) => "spectral",
-        StageKind::Stack(_) => "stack",
-        StageKind::FocusFit(_) => "focus-fit",
-        StageKind::Atmosphere(_) => "atmosphere",
-    }
+    p.geometry = Some(read_scale_and_rotation(from)?);
+    Ok(())
 }
 
 #[cfg(test)]

@@ -4,24 +4,22 @@
 //! configured per-frame stages built around them. Frames too small for the design, or a
 //! geometry that cannot be found, stop the run here.
 
-use super::config::{kind_name, PipelineConfig, StageKind};
+use super::config::{DetrendParams, PhotometryParams, PipelineConfig, RegisterParams, StackParams};
 use super::inputs::{Reader, Source, SourceInfo};
 use super::PipelineError;
 use crate::design::{Design, Sensor};
 use crate::io::frames::FitsCube;
 use crate::io::json::from_text;
 use crate::products::schema::ResponseJson;
-use crate::reduce::reduction::{GeometrySource, Setup};
+use crate::reduce::reduction::{GeometrySource, Model, Setup};
 use crate::reduce::register::{
-    frame_shift, placed_on_zeroth_order, reference_centroids, solve_geometry, Geometry, Window,
+    frame_shift, placed_on_zeroth_order, reference_centroids, solve_geometry, Geometry,
 };
-use crate::reduce::spectral::{bin_centres, SpectralBins};
-use crate::reduce::stacks::{add_shifted, StackBy};
+use crate::reduce::stacks::add_shifted;
 use crate::reduce::stage::{FrameRecord, Origin, Stage};
-use crate::reduce::stages::{
-    BadPixels, Detrend, Jitter, Model, Offset, Photometry, Register, ShiftMethod, Strehl,
-};
-use crate::reduce::strehl::ReferenceTable;
+use crate::reduce::stages::detrend::Detrend;
+use crate::reduce::stages::photometry::Response;
+use crate::reduce::stages::{Context, Images, Invalid};
 use crate::sensing::{Calibrator, ResponseMatrix};
 use ndarray::Array2;
 use std::path::Path;
@@ -58,39 +56,31 @@ fn read_mean_image(path: &Path) -> Result<Array2<f64>, PipelineError> {
     Ok(sum / n)
 }
 
-fn detrend_stage(label: &str, p: &super::config::DetrendParams) -> Result<Detrend, PipelineError> {
-    let offset = match &p.offset {
-        toml::Value::Float(v) => Offset::Fixed(*v),
-        toml::Value::Integer(v) => Offset::Fixed(*v as f64),
-        _ => Offset::Border(p.border_px),
-    };
-    let dark = p
-        .dark
-        .as_deref()
-        .map(read_mean_image)
-        .transpose()?
-        .map(Arc::new);
-    let bad_pixels = match p.bad_pixels.as_deref() {
-        Some(path) => {
-            let m = read_mean_image(path)?;
-            let mask = m.mapv(|v| v != 0.0);
-            let list = mask
-                .indexed_iter()
-                .filter(|(_, &b)| b)
-                .map(|(i, _)| i)
-                .collect();
-            Some(Arc::new(BadPixels { list, mask }))
+/// The images the stages read (darks, masks), each the mean of its planes.
+fn read_images(cfg: &PipelineConfig) -> Result<Images, PipelineError> {
+    let mut images = Images::new();
+    for s in cfg.stages.iter().filter(|s| !s.skip) {
+        for path in s.params.images() {
+            if !images.contains_key(path) {
+                images.insert(path.to_path_buf(), Arc::new(read_mean_image(path)?));
+            }
         }
-        None => None,
-    };
-    Ok(Detrend {
-        label: label.to_string(),
-        offset,
-        dark,
-        bad_pixels,
-        saturation_adu: p.saturation_adu,
-        halo_per_flux: 0.0,
-    })
+    }
+    Ok(images)
+}
+
+/// A stage's parameter refused against the design or the frames, named in the pipeline file.
+fn invalid_in(cfg: &PipelineConfig, label: &str, e: Invalid) -> PipelineError {
+    PipelineError::Invalid {
+        file: cfg.file.clone(),
+        key: if e.key.is_empty() {
+            label.to_string()
+        } else {
+            format!("{label}.{}", e.key)
+        },
+        value: e.value,
+        reason: e.reason,
+    }
 }
 
 /// Reads a `response.json` written by `cmws calibrate` for `sensor`.
@@ -129,25 +119,6 @@ pub fn read_response(path: &Path, sensor: &Sensor) -> Result<ResponseMatrix, Pip
         a_c: vec![0.0; n],
     }
     .from_g(&r.g, r.reference_metric))
-}
-
-/// The share of the flux the design model puts on each pixel of a `width`-pixel frame border
-/// at `geometry` (the diffracted light a border offset would otherwise count as offset).
-fn border_halo_per_flux(
-    sensor: &Sensor,
-    geometry: &Geometry,
-    dims: (usize, usize),
-    width: usize,
-) -> f64 {
-    let frame = crate::optics::focal::FocalGrid {
-        q: geometry.scale_px_per_lod,
-        x0: -(geometry.offset_px.0.round() as i64),
-        y0: -(geometry.offset_px.1.round() as i64),
-        nx: dims.1,
-        ny: dims.0,
-    };
-    let psf = sensor.psf(None, &frame, crate::design::Optics::Full);
-    crate::reduce::detrend::border_level(&psf, width) / psf.sum()
 }
 
 /// Files whose co-add the geometry is solved on, at most this many.
@@ -231,33 +202,30 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
         sensor = sensor.observed_at(l);
     }
     let sensor = Arc::new(sensor);
-    let stack_by = match cfg.stage("stack").map(|s| &s.kind) {
-        Some(StageKind::Stack(p)) => match (&p.by, p.window_s) {
-            (Some(k), _) => Some(StackBy::Key(k.clone())),
-            (None, Some(w)) => Some(StackBy::Window(w)),
-            _ => None,
-        },
-        _ => None,
-    };
+    let stack_by = cfg.params::<StackParams>().map(StackParams::by);
     let group_key = match &stack_by {
-        Some(StackBy::Key(k)) => Some(k.as_str()),
+        Some(crate::reduce::stacks::StackBy::Key(k)) => Some(k.as_str()),
         _ => None,
     };
-    let detrend_spec = cfg.stage("detrend").expect("checked: detrend runs");
-    let StageKind::Detrend(dp) = &detrend_spec.kind else {
-        unreachable!("stage(\"detrend\") is a detrend stage")
-    };
-    let detrend = detrend_stage(&detrend_spec.label, dp)?;
-    let register = cfg.stage("register").map(|s| match &s.kind {
-        StageKind::Register(p) => (s.label.clone(), p.clone()),
-        _ => unreachable!("stage(\"register\") is a register stage"),
-    });
-    let per_file = register.as_ref().map_or(16, |r| r.1.geometry_frames);
+    let images = read_images(cfg)?;
+    let detrend_spec = cfg
+        .spec_of::<DetrendParams>()
+        .expect("checked: detrend runs");
+    let detrend = Detrend::new(
+        &detrend_spec.label,
+        detrend_spec
+            .params::<DetrendParams>()
+            .expect("found by type"),
+        &images,
+    )
+    .map_err(|e| invalid_in(cfg, &detrend_spec.label, e))?;
+    let register = cfg.params::<RegisterParams>();
+    let per_file = register.map_or(16, |r| r.geometry_frames);
 
     // open every input: headers, and the first frames for the geometry co-add
     let mut infos = Vec::new();
     let mut sharpest = SharpestFiles::default();
-    let given_scale = register.as_ref().and_then(|r| r.1.pixels_per_lod);
+    let given_scale = register.and_then(|r| r.pixels_per_lod);
     // the first SAMPLING keyword seen: a file without one (an MCAP stream) takes it
     let mut seen_sampling: Option<f64> = None;
     let mut frame_dims: Option<(usize, usize)> = None;
@@ -328,16 +296,16 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
         offset_px: centre,
     };
     check_fits(&sensor, &nominal, dims, first)?;
-    let geometry_source = match &register {
+    let geometry_source = match register {
         None => GeometrySource::Nominal,
-        Some((_, p)) => match (&p.geometry_from, &p.geometry) {
+        Some(p) => match (&p.geometry_from, &p.geometry) {
             (Some(from), _) => GeometrySource::ScaleAndRotationFrom(from.clone()),
             (None, Some(_)) => GeometrySource::Given,
             (None, None) => GeometrySource::Solved,
         },
     };
-    let geometry = match &register {
-        Some((_, p)) if p.geometry.is_some() => {
+    let geometry = match register {
+        Some(p) if p.geometry.is_some() => {
             let g = p.geometry.expect("matched");
             let rotation_rad = g.rotation_deg.to_radians();
             match g.offset_px {
@@ -368,97 +336,41 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
         None => nominal,
     };
     check_fits(&sensor, &geometry, dims, first)?;
-    let (rm, response) = match cfg.stage("photometry").map(|s| &s.kind) {
-        Some(StageKind::Photometry(p)) if p.response != "simulated" => (
-            read_response(Path::new(&p.response), &sensor)?,
-            p.response.clone(),
-        ),
+    let (rm, response) = match cfg.params::<PhotometryParams>().map(|p| &p.response) {
+        Some(Response::File(path)) => (read_response(path, &sensor)?, path.display().to_string()),
         _ => (sensor.calibrate(), "simulated".to_string()),
     };
     let model = Arc::new(Model::new(sensor.clone(), Arc::new(rm), geometry));
-    let mut detrend = detrend;
-    if let Offset::Border(w) = detrend.offset {
-        detrend.halo_per_flux = border_halo_per_flux(&sensor, &geometry, dims, w);
-    }
-    let mut stages: Vec<Box<dyn Stage>> = vec![Box::new(detrend)];
-    let mut strehl = None;
-    for spec in cfg.stages.iter().filter(|s| !s.skip) {
-        let label = spec.label.clone();
-        match &spec.kind {
-            StageKind::Register(p) => {
-                let holes: Vec<(f64, f64)> = p.exclude_lod.iter().map(|h| (h[0], h[1])).collect();
-                let window =
-                    Window::about_star(&geometry, p.radius_lod, &holes, p.exclude_radius_lod);
-                stages.push(Box::new(Register {
-                    label,
-                    geometry,
-                    method: match p.method.as_str() {
-                        "fixed" => ShiftMethod::Fixed,
-                        "xcorr" => ShiftMethod::Xcorr,
-                        _ => ShiftMethod::Centroid,
-                    },
-                    reference: Some(Arc::new(stacked.clone())),
-                    max_shift_px: p.max_shift_px,
-                    window,
-                }));
-            }
-            StageKind::Photometry(_) => stages.push(Box::new(Photometry {
-                label,
-                model: model.clone(),
-            })),
-            StageKind::Jitter(_) => stages.push(Box::new(Jitter {
-                label,
-                model: model.clone(),
-            })),
-            StageKind::Spectral(p) => stages.push(Box::new(SpectralBins {
-                label,
-                model: model.clone(),
-                geometry: Geometry {
-                    scale_px_per_lod: q,
-                    ..geometry
-                },
-                centres_nm: bin_centres(p.from_nm, p.to_nm, p.bin_nm),
-                lambda0_nm: sensor.design.wavelength_nm,
-            })),
-            StageKind::Strehl(p) => {
-                let k = geometry.scale_px_per_lod;
-                let table = Arc::new(ReferenceTable::new(
-                    &sensor,
-                    k,
-                    dims,
-                    geometry.offset_px,
-                    p.radius_lod * k,
-                    8,
-                ));
-                strehl = Some(table.clone());
-                stages.push(Box::new(Strehl {
-                    label,
-                    geometry,
-                    table,
-                }));
-            }
-            _ => {}
-        }
-        debug_assert!(super::config::KINDS.contains(&kind_name(&spec.kind)));
-    }
     let night_start_s = infos
         .iter()
         .filter_map(|i| i.start_s)
         .fold(f64::INFINITY, f64::min);
+    let setup = Setup {
+        geometry_source,
+        sensor,
+        model,
+        stack_by,
+        geometry,
+        nominal_scale_px_per_lod: q,
+        dims,
+        stacked,
+        stacked_frames,
+        response,
+    };
+    let ctx = Context {
+        setup: &setup,
+        images: &images,
+    };
+    let mut stages: Vec<Box<dyn Stage>> = Vec::new();
+    for spec in cfg.stages.iter().filter(|s| !s.skip) {
+        let built = spec
+            .params
+            .build(&spec.label, &ctx)
+            .map_err(|e| invalid_in(cfg, &spec.label, e))?;
+        stages.extend(built);
+    }
     Ok(Prepared {
-        setup: Setup {
-            geometry_source,
-            strehl,
-            sensor,
-            model,
-            stack_by,
-            geometry,
-            nominal_scale_px_per_lod: q,
-            dims,
-            stacked,
-            stacked_frames,
-            response,
-        },
+        setup,
         stages,
         infos,
         night_start_s: if night_start_s.is_finite() {

@@ -6,7 +6,10 @@
 //! and last `manifest.json`, whose fingerprint of inputs and configuration lets a rerun skip
 //! complete products.
 
-use super::config::{PipelineConfig, StageKind};
+use super::config::{
+    AtmosphereParams, FocusFitParams, JitterParams, PipelineConfig, RegisterParams, SpectralParams,
+    StackParams,
+};
 use super::inputs::Source;
 use super::runner::Reduction;
 use super::PipelineError;
@@ -16,6 +19,7 @@ use crate::io::table::{write_csv, write_parquet, Table};
 use crate::io::IoError;
 use crate::products::schema::{ConfigJson, GeometryJson, InputJson, ReductionManifest};
 use crate::reduce::stage::FrameRecord;
+use crate::reduce::stages::{self, jitter::MaskJitter};
 use polars::prelude::DataFrame;
 use sha2::{Digest, Sha256};
 use std::path::Path;
@@ -63,52 +67,35 @@ pub fn is_complete(out: &Path, fingerprint: &str) -> bool {
             .all(|(name, size)| std::fs::metadata(out.join(name)).is_ok_and(|x| x.len() == *size))
 }
 
-/// The per-frame table.
-pub fn frames_table(red: &Reduction) -> DataFrame {
+/// The per-frame table: the frame's origin, the stage kinds' columns in registry order (every
+/// table has the first reductions' stages' columns, others only where the pipeline lists
+/// the kind), and whether (and why) it was rejected.
+pub fn frames_table(cfg: &PipelineConfig, red: &Reduction) -> DataFrame {
     let rows = &red.archive.rows;
-    let col = |f: &dyn Fn(&FrameRecord) -> f64| rows.iter().map(f).collect::<Vec<f64>>();
-    let at = |v: &[f64], k: usize| v.get(k).copied().unwrap_or(f64::NAN);
     let mut t = Table::new()
         .str("file", rows.iter().map(|r| r.origin.file.clone()).collect())
         .i64(
             "frame",
             rows.iter().map(|r| r.origin.frame as i64).collect(),
         )
-        .f64("time_s", col(&|r| r.origin.time_s))
-        .f64("group", col(&|r| r.origin.group.unwrap_or(f64::NAN)))
-        .f64("shift_x_px", col(&|r| r.shift_px.0))
-        .f64("shift_y_px", col(&|r| r.shift_px.1))
-        .f64("flux", col(&|r| r.flux));
-    let ls = red.archive.labels();
-    for (k, j) in ls.iter().enumerate() {
-        let pair = |r: &FrameRecord, plus: bool| {
-            r.fluxes
-                .get(k)
-                .map_or(f64::NAN, |p| if plus { p.0 } else { p.1 })
-        };
-        t = t
-            .f64(&format!("i_plus_{j}"), col(&|r| pair(r, true)))
-            .f64(&format!("i_minus_{j}"), col(&|r| pair(r, false)));
+        .f64("time_s", rows.iter().map(|r| r.origin.time_s).collect())
+        .f64(
+            "group",
+            rows.iter()
+                .map(|r| r.origin.group.unwrap_or(f64::NAN))
+                .collect(),
+        );
+    let labels = red.archive.labels();
+    let listed = |k: &stages::Kind| cfg.stages.iter().any(|s| s.kind.name == k.name);
+    for kind in stages::REGISTRY
+        .iter()
+        .filter(|k| k.columns_always || listed(k))
+    {
+        for (name, values) in (kind.columns)(rows, &labels) {
+            t = t.f64(&name, values);
+        }
     }
-    for (k, j) in ls.iter().enumerate() {
-        t = t.f64(&format!("metric_{j}"), col(&|r| at(&r.metric, k)));
-    }
-    for (k, j) in ls.iter().enumerate() {
-        t = t.f64(&format!("a_{j}"), col(&|r| at(&r.coeffs, k)));
-    }
-    t.f64(
-        "sigma_wfs",
-        col(&|r| {
-            if r.coeffs.is_empty() {
-                f64::NAN
-            } else {
-                r.coeffs.iter().map(|a| a * a).sum::<f64>().sqrt()
-            }
-        }),
-    )
-    .f64("strehl", col(&|r| r.strehl))
-    .f64("sigma_s", col(&|r| r.sigma_s))
-    .bool(
+    t.bool(
         "rejected",
         rows.iter().map(|r| r.rejection.is_some()).collect(),
     )
@@ -140,16 +127,24 @@ pub fn stacks_table(red: &Reduction) -> DataFrame {
             .f64(&format!("coadded_{j}"), col(&|x| x.coadded[k]))
             .f64(&format!("jitter_{j}"), col(&|x| x.jitter[k]));
     }
+    let names: Vec<&str> = s
+        .first()
+        .map_or(Vec::new(), |x| x.measures.iter().map(|m| m.name).collect());
+    for (k, name) in names.iter().enumerate() {
+        t = t
+            .f64(name, col(&|x| x.measures[k].mean))
+            .f64(&format!("sem_{name}"), col(&|x| x.measures[k].sem));
+    }
     t.frame()
 }
 
 /// Mask-jitter errors: one row per frame that had them, then one per stack.
 pub fn jitter_table(red: &Reduction) -> DataFrame {
-    let frames: Vec<&FrameRecord> = red
+    let frames: Vec<(&FrameRecord, &MaskJitter)> = red
         .archive
         .rows
         .iter()
-        .filter(|r| !r.jitter.is_empty())
+        .filter_map(|r| Some((r, r.get::<MaskJitter>().filter(|j| !j.0.is_empty())?)))
         .collect();
     let ls = red.archive.labels();
     let n = frames.len() + red.archive.stacks.len();
@@ -158,13 +153,13 @@ pub fn jitter_table(red: &Reduction) -> DataFrame {
     let mut index = Vec::with_capacity(n);
     let mut key = Vec::with_capacity(n);
     let mut sigma: Vec<Vec<f64>> = vec![Vec::with_capacity(n); ls.len()];
-    for r in &frames {
+    for (r, jitter) in &frames {
         scope.push("frame".to_string());
         file.push(r.origin.file.clone());
         index.push(r.origin.frame as i64);
         key.push(r.origin.group.unwrap_or(f64::NAN));
         for (k, s) in sigma.iter_mut().enumerate() {
-            s.push(r.jitter[k]);
+            s.push(jitter.0[k]);
         }
     }
     for st in &red.archive.stacks {
@@ -200,8 +195,9 @@ fn table(
     Ok(())
 }
 
-fn saves(cfg: &PipelineConfig, kind: &str) -> bool {
-    cfg.stage(kind).is_some_and(|s| s.save)
+/// The running stage whose parameters are a `P`, if its products are saved.
+fn saved<P: 'static>(cfg: &PipelineConfig) -> Option<&P> {
+    cfg.spec_of::<P>().filter(|s| s.save)?.params::<P>()
 }
 
 /// Writes every product of `red`, the manifest last.
@@ -211,19 +207,17 @@ pub fn write_all(
     fingerprint: &str,
     stage: &StagedDir,
 ) -> Result<(), PipelineError> {
-    table(&mut frames_table(red), stage, "frames", cfg.csv)?;
-    if saves(cfg, "stack") && !red.archive.stacks.is_empty() {
+    table(&mut frames_table(cfg, red), stage, "frames", cfg.csv)?;
+    let stacked = saved::<StackParams>(cfg).is_some() && !red.archive.stacks.is_empty();
+    if stacked {
         table(&mut stacks_table(red), stage, "stacks", cfg.csv)?;
     }
-    if saves(cfg, "jitter") || (saves(cfg, "stack") && !red.archive.stacks.is_empty()) {
+    if saved::<JitterParams>(cfg).is_some() || stacked {
         table(&mut jitter_table(red), stage, "jitter", cfg.csv)?;
     }
     // a shard holds some stacks only: the scan is fitted once the shards are merged
     let archive = &red.archive;
-    if let (Some(StageKind::FocusFit(p)), None) = (
-        cfg.stage("focus-fit").filter(|s| s.save).map(|s| &s.kind),
-        red.shard,
-    ) {
+    if let (Some(p), None) = (saved::<FocusFitParams>(cfg), red.shard) {
         let fitted = crate::reduce::focus_fit::analyse(archive, p).map_err(|message| {
             PipelineError::Input {
                 path: "focus-fit".into(),
@@ -232,23 +226,18 @@ pub fn write_all(
         })?;
         crate::products::focus_scan::write(archive, &fitted, stage)?;
     }
-    let spectrum = match cfg.stage("spectral").filter(|s| s.save).map(|s| &s.kind) {
-        Some(StageKind::Spectral(p)) => {
+    let spectrum = match saved::<SpectralParams>(cfg) {
+        Some(p) => {
             let s = crate::reduce::spectral::analyse(archive, p);
             if let Some(s) = &s {
                 crate::products::spectral::write(archive, p, s, stage)?;
             }
             s
         }
-        _ => None,
+        None => None,
     };
-    if let Some(StageKind::Atmosphere(p)) =
-        cfg.stage("atmosphere").filter(|s| s.save).map(|s| &s.kind)
-    {
-        let window = match cfg.stage("register").map(|s| &s.kind) {
-            Some(StageKind::Register(r)) => Some(r.radius_lod),
-            _ => None,
-        };
+    if let Some(p) = saved::<AtmosphereParams>(cfg) {
+        let window = cfg.params::<RegisterParams>().map(|r| r.radius_lod);
         let an = crate::reduce::atmosphere::analyse(archive, p, spectrum.as_ref(), window);
         crate::products::atmosphere::write(&an, &archive.setup.sensor.design.name, stage)?;
     }

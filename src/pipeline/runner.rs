@@ -15,7 +15,6 @@ use crate::io::atomic::{ProductKind, StagedDir};
 use crate::reduce::reduction::ReducedArchive;
 use crate::reduce::stacks::Stacker;
 use crate::reduce::stage::{run_all, FrameRecord, Origin};
-use ndarray::Array2;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -107,22 +106,20 @@ pub fn run_shard(
         .setup
         .stack_by
         .clone()
-        .map(|by| Stacker::new(by, prepared.setup.sensor.basis.len()));
+        .map(|by| Stacker::new(by, prepared.setup.sensor.basis.len(), cfg.measures()));
     let mut rows: Vec<FrameRecord> = Vec::new();
     let mut mcap_zero: Option<f64> = None;
     let mut finished: Option<Vec<FrameRecord>> = None;
     let file = |done: Vec<FrameRecord>,
                 stacker: &mut Option<Stacker>,
                 rows: &mut Vec<FrameRecord>,
-                model: &crate::reduce::stages::Model| {
+                model: &crate::reduce::reduction::Model| {
         let n = done.len();
         for mut f in done {
             if let Some(s) = stacker.as_mut() {
                 s.add(&f, model);
             }
-            f.image = Array2::zeros((0, 0));
-            f.saturated = Vec::new();
-            f.discs = Vec::new();
+            f.shed();
             rows.push(f);
         }
         on_chunk(n);
@@ -210,6 +207,8 @@ pub fn run_shard(
     Ok(Reduction {
         archive: ReducedArchive {
             setup: prepared.setup,
+            stages: prepared.stages,
+            measures: cfg.measures(),
             rows,
             stacks,
             truth,

@@ -74,7 +74,7 @@ fn edited(name: &str, edit: impl FnOnce(String) -> String) -> PipelineConfig {
 /// curve is most of a test reduction's time.
 fn without_fit(mut cfg: PipelineConfig) -> PipelineConfig {
     for s in cfg.stages.iter_mut() {
-        if super::config::kind_name(&s.kind) == "focus-fit" {
+        if s.params::<super::config::FocusFitParams>().is_some() {
             s.skip = true;
         }
     }
@@ -522,7 +522,10 @@ fn a_dark_frame_and_a_bad_pixel_mask_are_applied() {
             .collect();
         around.sort_by(f64::total_cmp);
         let excess = 4095.0 - 0.5 * (around[3] + around[4]);
-        let removed = b.flux - a.flux;
+        let flux = |r: &crate::reduce::stage::FrameRecord| {
+            r.get::<crate::reduce::stages::detrend::Flux>().unwrap().0
+        };
+        let removed = flux(b) - flux(a);
         assert!(
             (removed - excess).abs() < 40.0,
             "removed {removed}, hot excess {excess}"

@@ -157,16 +157,11 @@ pub fn write_plot(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::design::Design;
-    use std::path::PathBuf;
 
     #[test]
     fn sensor_a_app_digs_its_dark_hole_and_the_hologram_fills_it() {
-        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("data/designs/cmws-zernike6-app180.toml");
-        let d = Design::from_file(&p).unwrap();
-        let s = Sensor::build(&d).unwrap();
-        let c = measure(&s, d.app.as_ref().unwrap(), None);
+        let s = &crate::test_support::sensor_a().0;
+        let c = measure(s, s.design.app.as_ref().unwrap(), None);
         // the bound for the APP alone (goal 1e-6), evaluated at 4 px per lambda/D,
         // finer than the 3 px per lambda/D the optimiser used
         assert!(c.mean_app <= 1e-5, "APP alone: {:.2e}", c.mean_app);
@@ -187,17 +182,13 @@ mod tests {
 
     #[test]
     fn an_app_reoptimised_through_the_hologram_clears_its_scattered_light() {
-        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("data/designs/cmws-zernike6-app180.toml");
-        let mut d = Design::from_file(&p).unwrap();
-        d.app.as_mut().unwrap().compensate_iterations = 100;
+        let (s, d) = crate::test_support::sensor_a_compensated();
         let spec = d.app.clone().unwrap();
-        let s = Sensor::build(&d).unwrap();
         let app = s.app().unwrap();
         let first = app.uncompensated.clone().expect("compensated");
         assert!(app.history.iter().any(|i| i.through_hologram));
         let plain = s.clone().with_coronagraph(first);
-        let (before, after) = (measure(&plain, &spec, None), measure(&s, &spec, None));
+        let (before, after) = (measure(&plain, &spec, None), measure(s, &spec, None));
         // the intermodulation halo (3e-4 here) is coherent with the pupil, so a phase-only
         // APP can cancel it in the dark hole: measured 2.7e-6 after 100 iterations; the
         // bound is the 1e-5, and at least a decade below the uncompensated floor
@@ -211,9 +202,9 @@ mod tests {
         let axis = FocalGrid::centred(4.0, 0.0);
         let peak = |s: &Sensor| s.psf(None, &axis, Optics::Full)[[0, 0]];
         assert!(
-            (peak(&s) / peak(&plain) - 1.0).abs() < 0.05,
+            (peak(s) / peak(&plain) - 1.0).abs() < 0.05,
             "{} vs {}",
-            peak(&s),
+            peak(s),
             peak(&plain)
         );
     }

@@ -16,9 +16,20 @@ use std::fmt::Write as _;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
-/// What the page shows under each known picture.
-fn caption(name: &str) -> &'static str {
-    match name {
+/// What the page shows under each known picture: the writers' own, and every stage
+/// measure's (`<name>.png`).
+fn caption(name: &str) -> String {
+    let measure = crate::reduce::stages::REGISTRY
+        .iter()
+        .flat_map(|k| k.measures)
+        .find(|m| name.strip_suffix(".png") == Some(m.name));
+    if let Some(m) = measure {
+        return format!(
+            "The {} of the accepted frames against time (top) and against sigma_wfs, the sensed wavefront's RMS (bottom).",
+            m.title
+        );
+    }
+    let known = match name {
         "focus_scan.png" => "The sensed mode against focus position with the theory curve (paper Fig. 9, top); error bars: the mask-jitter 1-sigma.",
         "focus_recovered.png" => "Each position's reading inverted through the theory curve, with its 1-sigma error (the stack's standard error and the curve's Monte-Carlo error, through the curve's slope), the fitted line, and the simulation's truth when the archive has one.",
         "focus_scan_modes.png" => "The other modes against focus position with their mask-jitter errors (paper Fig. 9, bottom).",
@@ -29,7 +40,8 @@ fn caption(name: &str) -> &'static str {
         "modal_power.png" => "Variance of each mode's reading across frames against Noll's spectrum fitted directly, the Kolmogorov spectrum as the sensor reads it at the fitted D/r0, and a flat spectrum (paper Fig. 12).",
         "temporal_psd.png" => "Temporal power spectrum of every mode's reading (Welch) at the frame cadence.",
         _ => "",
-    }
+    };
+    known.into()
 }
 
 /// A report section in both outputs: a heading, a paragraph, and a table.
@@ -367,7 +379,7 @@ pub fn write(dir: &Path) -> Result<PathBuf, IoError> {
             "<figure><img alt=\"{f}\" src=\"data:image/png;base64,{b}\"><figcaption><code>{f}</code> {c}</figcaption></figure>",
             f = esc(&file),
             b = base64::engine::general_purpose::STANDARD.encode(&bytes),
-            c = esc(caption(&file))
+            c = esc(&caption(&file))
         );
         let _ = writeln!(md, "- ![{file}]({file}) {}", caption(&file));
     }

@@ -13,6 +13,9 @@ use super::reduction::{ReducedArchive, TrueFrame};
 use super::sensed_kolmogorov::SensedKolmogorov;
 use super::spectral::Spectrum;
 use super::spectral_model::band_of;
+use super::stage::Origin;
+use super::stages::strehl::StrehlReading;
+use super::stages::{no_columns, Invalid, Kind, Params};
 use crate::design::Sensor;
 use crate::io::json::{nan_from_null, nans_from_nulls};
 use crate::optics::aperture::Telescope;
@@ -42,6 +45,33 @@ fn default_atmosphere_screens() -> usize {
 
 fn default_welch() -> usize {
     256
+}
+
+pub const KIND: Kind = Kind {
+    name: "atmosphere",
+    parse: super::stages::parse::<AtmosphereParams>,
+    columns: no_columns,
+    columns_always: false,
+    measures: &[],
+};
+
+impl Params for AtmosphereParams {
+    fn check(&self) -> Result<(), Invalid> {
+        if self.screens < 4 {
+            return Err(Invalid::new("screens", self.screens, "must be at least 4"));
+        }
+        if self.welch_frames < 8 {
+            return Err(Invalid::new(
+                "welch_frames",
+                self.welch_frames,
+                "must be at least 8",
+            ));
+        }
+        if let Some(d) = self.pupil_diameter_m {
+            Invalid::unless_positive("pupil_diameter_m", d)?;
+        }
+        Ok(())
+    }
 }
 
 fn pupil_diameter(a: &ReducedArchive, p: &AtmosphereParams) -> Option<f64> {
@@ -200,6 +230,14 @@ pub struct AtmosphereAnalysis {
     pub sigma_pairs: Vec<(f64, f64)>,
 }
 
+/// An accepted frame's reading.
+struct Used<'a> {
+    origin: &'a Origin,
+    coeffs: &'a [f64],
+    /// NaN without a Strehl stage.
+    sigma_s: f64,
+}
+
 /// The statistics of `a`'s accepted frames; `spectrum` is the spectral stage's fit (for the
 /// sensor model's band and static aberration), `window_lod` the register stage's centroid
 /// window (lambda0/D).
@@ -212,10 +250,13 @@ pub fn analyse(
     let sensor = &a.setup.sensor;
     let ids = sensor.basis.ids();
     let labels = a.labels();
-    let used: Vec<_> = a
-        .rows
-        .iter()
-        .filter(|r| r.rejection.is_none() && r.coeffs.len() == ids.len())
+    let used: Vec<Used> = a
+        .readings()
+        .map(|(r, x)| Used {
+            origin: &r.origin,
+            coeffs: &x.coeffs,
+            sigma_s: r.get::<StrehlReading>().map_or(f64::NAN, |s| s.sigma_s),
+        })
         .collect();
     let wfs: Vec<f64> = used
         .iter()

@@ -8,6 +8,9 @@
 use super::focus::{fit, FocusFit, ResponseCurve};
 use super::reduction::ReducedArchive;
 use super::stacks::Stack;
+use super::stages::photometry::Reading;
+use super::stages::strehl::Strehl;
+use super::stages::{check_screens, no_columns, Invalid, Kind, Params, Seeing};
 use crate::io::json::{nan_from_null, nans_from_nulls, opt_nans_from_nulls};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -25,22 +28,52 @@ pub struct FocusFitParams {
     /// RMS Marechal error); a number: under that residual RMS (rad, tip-tilt removed, e.g.
     /// from a seeing monitor); `"none"`: the diffraction-limited curve only.
     #[serde(default = "default_seeing")]
-    pub seeing: String,
+    pub seeing: Seeing,
     /// Phase screens averaged for the seeing curve.
     #[serde(default = "default_screens")]
     pub screens: usize,
     /// `"sensed"`: the theory curve on top of the static aberration the best-focused stack
     /// reads in the other modes (inverted through the same seeing); `"none"`: pure defocus,
     /// as the paper's curve.
-    #[serde(default = "default_static")]
-    pub static_aberration: String,
+    #[serde(default)]
+    pub static_aberration: StaticAberration,
 }
 
-fn default_static() -> String {
-    "sensed".into()
+/// What the focus fit's theory curve is drawn on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StaticAberration {
+    /// The static aberration the best-focused stack reads in the other modes.
+    #[default]
+    Sensed,
+    /// None: pure defocus, as the paper's curve.
+    None,
 }
-fn default_seeing() -> String {
-    "measured".into()
+
+pub const KIND: Kind = Kind {
+    name: "focus-fit",
+    parse: super::stages::parse::<FocusFitParams>,
+    columns: no_columns,
+    columns_always: false,
+    measures: &[],
+};
+
+impl Params for FocusFitParams {
+    fn check(&self) -> Result<(), Invalid> {
+        check_screens(self.screens)?;
+        if !(self.reach_rad.is_finite() && self.reach_rad > 0.1) {
+            return Err(Invalid::new(
+                "reach_rad",
+                self.reach_rad,
+                "must be more than 0.1 rad",
+            ));
+        }
+        Ok(())
+    }
+}
+
+fn default_seeing() -> Seeing {
+    Seeing::Measured
 }
 fn default_screens() -> usize {
     256
@@ -88,7 +121,7 @@ fn true_means(a: &ReducedArchive, n_modes: usize, k: usize) -> Option<Vec<f64>> 
         if runs.last().is_none_or(|run| run.0 != key) {
             runs.push((key, 0.0, 0));
         }
-        if r.rejection.is_some() || r.coeffs.len() != n_modes {
+        if r.rejection.is_some() || r.get::<Reading>().is_none_or(|x| x.coeffs.len() != n_modes) {
             continue;
         }
         let t = truth.get(&(r.origin.file.clone(), r.origin.frame as i64))?;
@@ -137,19 +170,18 @@ fn theory_curves(
     };
     // the paper's curve (its Fig. 2c): pure defocus, diffraction-limited
     let clean = ResponseCurve::tabulate(p.reach_rad, 201, |a| reading_on(&vec![0.0; n], a));
-    let unit = match p.seeing.as_str() {
-        "none" => Vec::new(),
+    let unit = match p.seeing {
+        Seeing::None => Vec::new(),
         _ => super::seeing::unit_screens(sensor, p.screens, 20_161_013),
     };
-    // "none", a turbulence in rad, or "measured"
-    let sigma = match p.seeing.as_str() {
-        "none" => None,
-        v => v.parse::<f64>().ok().or_else(|| {
-            best.zip(a.setup.strehl.as_deref())
-                .map(|(b, table)| measured_turbulence(a, table, b, &unit))
-        }),
+    let sigma = match p.seeing {
+        Seeing::None => None,
+        Seeing::Rms(v) => Some(v),
+        Seeing::Measured => best
+            .zip(a.stage::<Strehl>())
+            .map(|(b, strehl)| measured_turbulence(a, &strehl.table, b, &unit)),
     };
-    if p.seeing == "measured" && sigma.is_none() {
+    if p.seeing == Seeing::Measured && sigma.is_none() {
         log::warn!("focus-fit: no Strehl stage ran, so the diffraction-limited curve is used");
     }
     // the ensemble is rescaled and then offset in place, never copied: a few hundred pupils
@@ -161,7 +193,7 @@ fn theory_curves(
     // the instrument's static aberration in the other modes, from what the best-focused
     // stack reads (through the same seeing): the scanned mode mixes with it, so the theory
     // curve is drawn on top of it
-    let sensed = best.filter(|_| p.static_aberration == "sensed");
+    let sensed = best.filter(|_| p.static_aberration == StaticAberration::Sensed);
     let static_c = sensed.map_or(vec![0.0; n], |b| {
         let mut c = super::seeing::static_for_readings(sensor, rm, &readings(b), &screens);
         c[k] = 0.0;

@@ -2,6 +2,12 @@
 //! geometry and frame jitter, aperture photometry with reconstruction, the mask-jitter
 //! error, Strehl, stacking and the focus-scan fit. Everything here is pure computation on
 //! in-memory frames and rows; reading and writing belong to [`crate::pipeline`].
+//!
+//! [`stages`] is the registry of stage kinds, one module per per-frame stage (parameters,
+//! checks, construction, `run`, columns); the numerics they call live in the modules named
+//! after them here (`detrend`, `register`, `photometry`, `jitter`, `strehl`, `spectral`).
+//! The whole-archive analyses (`stacks`, `focus_fit`, `atmosphere`, `spectral::analyse`)
+//! read a [`reduction::ReducedArchive`] and return plain result structs.
 
 pub mod atmos;
 pub mod atmosphere;

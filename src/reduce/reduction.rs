@@ -1,14 +1,15 @@
 //! A reduced archive as the whole-archive analyses and the writers see it: the set-up the
 //! frames were reduced with (sensor, calibration placed on the detector, geometry, Strehl
-//! reference), every frame's record with its image dropped, and the stacks. The pipeline
+//! reference), the per-frame stages, every frame's record with its image dropped, and the stacks. The pipeline
 //! builds it; `reduce`'s analyses and `products`' writers need nothing else.
 
 use super::register::Geometry;
 use super::stacks::{Stack, StackBy};
-use super::stage::FrameRecord;
-use super::stages::Model;
-use super::strehl::ReferenceTable;
+use super::stage::{FrameRecord, Stage};
+use super::stages::photometry::Reading;
+use super::stages::Measure;
 use crate::design::Sensor;
+use crate::sensing::ResponseMatrix;
 use ndarray::Array2;
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -52,6 +53,34 @@ impl GeometrySource {
     }
 }
 
+/// What the photometry, the error analyses and the stacks share: the sensor and its
+/// calibration placed on the detector.
+pub struct Model {
+    pub sensor: Arc<Sensor>,
+    pub rm: Arc<ResponseMatrix>,
+    pub geometry: Geometry,
+    /// Copy centres in lambda0/D, `[mode 0 +, mode 0 -, ...]`.
+    pub positions: Vec<(f64, f64)>,
+    pub labels: Vec<String>,
+    pub radius_lod: f64,
+}
+
+impl Model {
+    pub fn new(sensor: Arc<Sensor>, rm: Arc<ResponseMatrix>, geometry: Geometry) -> Self {
+        let positions = sensor.aperture_centres_lod();
+        let labels = sensor.copies.iter().map(|c| sensor.copy_label(c)).collect();
+        let radius_lod = sensor.aperture_radius_lod();
+        Self {
+            sensor,
+            rm,
+            geometry,
+            positions,
+            labels,
+            radius_lod,
+        }
+    }
+}
+
 /// What the frames were reduced with.
 pub struct Setup {
     pub sensor: Arc<Sensor>,
@@ -66,9 +95,6 @@ pub struct Setup {
     /// The offset-subtracted co-add the geometry was solved on.
     pub stacked: Array2<f64>,
     pub stacked_frames: usize,
-    /// The Strehl stage's reference, if the pipeline has one (the focus fit models the
-    /// stage's estimate with it).
-    pub strehl: Option<Arc<ReferenceTable>>,
     /// `"simulated"` or the empirical response file used.
     pub response: String,
     pub geometry_source: GeometrySource,
@@ -91,6 +117,10 @@ pub type Truth = HashMap<(String, i64), TrueFrame>;
 /// A reduced archive in memory: the set-up, per-frame rows (images dropped) and stacks.
 pub struct ReducedArchive {
     pub setup: Setup,
+    /// The per-frame stages as run, in order.
+    pub stages: Vec<Box<dyn Stage>>,
+    /// The running stages' per-frame measures (stacked, plotted).
+    pub measures: Vec<&'static Measure>,
     pub rows: Vec<FrameRecord>,
     pub stacks: Vec<Stack>,
     /// The simulation truth beside the inputs, when they are a simulated archive.
@@ -106,6 +136,22 @@ impl ReducedArchive {
     /// The sensed modes' labels (Noll index, or the Fourier mode's name).
     pub fn labels(&self) -> Vec<String> {
         labels_of(&self.setup.sensor)
+    }
+
+    /// The per-frame stage of type `T`, if one ran.
+    pub fn stage<T: 'static>(&self) -> Option<&T> {
+        self.stages
+            .iter()
+            .find_map(|s| (**s).as_any().downcast_ref::<T>())
+    }
+
+    /// The accepted frames with their photometry (every sensed mode read), in archive order.
+    pub fn readings(&self) -> impl Iterator<Item = (&FrameRecord, &Reading)> {
+        let n = self.setup.sensor.basis.len();
+        self.rows
+            .iter()
+            .filter(|r| r.rejection.is_none())
+            .filter_map(move |r| Some((r, r.get::<Reading>().filter(|x| x.coeffs.len() == n)?)))
     }
 
     /// Frames flagged and left out of stacks and statistics.

@@ -7,97 +7,22 @@
 //! bin's wavelength. A physical wavefront error of `W_k` nm reads `a_k(lambda) = 2 pi W_k /
 //! lambda`.
 
-use super::photometry::{copy_discs, disc_fluxes, metric};
-use super::reduction::ReducedArchive;
-use super::register::Geometry;
+use super::photometry::metric;
+use super::reduction::{Model, ReducedArchive};
 use super::seeing::screens;
 use super::spectral_model::{spectral_weights, BandModel};
-use super::stage::{FrameRecord, Rejection, Stage};
-use super::stages::Model;
+use super::stage::FrameRecord;
+use super::stages::spectral::BinFluxes;
+pub use super::stages::spectral::SpectralParams;
+use super::stages::strehl::StrehlReading;
+use super::stages::Seeing;
 use crate::io::json::{nan_pairs_from_nulls, nan_rows_from_nulls, nans_from_nulls};
 use serde::{Deserialize, Serialize};
-use std::sync::Arc;
-
-#[derive(Debug, Clone, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct SpectralParams {
-    /// The band binned (nm).
-    #[serde(default = "default_from")]
-    pub from_nm: f64,
-    #[serde(default = "default_to")]
-    pub to_nm: f64,
-    /// Bin width (nm).
-    #[serde(default = "default_bin")]
-    pub bin_nm: f64,
-    /// The bins' model seen through `"measured"` seeing (the frames' RMS Marechal error), a
-    /// residual RMS in rad, or `"none"` (diffraction-limited).
-    #[serde(default = "default_seeing")]
-    pub seeing: String,
-    /// Phase screens of the bins' seeing model.
-    #[serde(default = "default_spectral_screens")]
-    pub screens: usize,
-}
-
-fn default_spectral_screens() -> usize {
-    16
-}
-
-fn default_from() -> f64 {
-    550.0
-}
-fn default_to() -> f64 {
-    900.0
-}
-fn default_bin() -> f64 {
-    20.0
-}
-
-fn default_seeing() -> String {
-    "measured".into()
-}
 
 /// Bin centres (nm) of width `step` across `[from, to]`.
 pub fn bin_centres(from: f64, to: f64, step: f64) -> Vec<f64> {
     let n = ((to - from) / step).floor().max(0.0) as usize;
     (0..n).map(|i| from + (i as f64 + 0.5) * step).collect()
-}
-
-/// Measures `I_k+-` of every copy in every bin; stored in the frame record as
-/// `[bin 0: (mode 0 +, mode 0 -), ...]`.
-pub struct SpectralBins {
-    pub label: String,
-    pub model: Arc<Model>,
-    /// The geometry at lambda0: the solved offset and rotation with the nominal scale (the
-    /// solved scale belongs to the band's effective wavelength).
-    pub geometry: Geometry,
-    pub centres_nm: Vec<f64>,
-    pub lambda0_nm: f64,
-}
-
-impl Stage for SpectralBins {
-    fn label(&self) -> &str {
-        &self.label
-    }
-
-    fn run(&self, f: &mut FrameRecord) -> Result<(), Rejection> {
-        let m = &self.model;
-        let shift = if f.shift_px.0.is_finite() {
-            f.shift_px
-        } else {
-            (0.0, 0.0)
-        };
-        f.spectral = self
-            .centres_nm
-            .iter()
-            .map(|&l| {
-                let k = l / self.lambda0_nm;
-                let at: Vec<(f64, f64)> = m.positions.iter().map(|u| (u.0 * k, u.1 * k)).collect();
-                let discs = copy_discs(&at, &self.geometry, shift, m.radius_lod * k);
-                disc_fluxes(&f.image, &discs, 0, 0, f.background)
-            })
-            .collect();
-        Ok(())
-    }
 }
 
 /// The binned result of many frames.
@@ -171,8 +96,10 @@ impl SpectralSummary {
 fn rms_marechal(frames: &[&FrameRecord]) -> Option<f64> {
     let v: Vec<f64> = frames
         .iter()
-        .filter(|f| f.rejection.is_none() && f.sigma_s.is_finite())
-        .map(|f| f.sigma_s * f.sigma_s)
+        .filter(|f| f.rejection.is_none())
+        .filter_map(|f| f.get::<StrehlReading>().map(|s| s.sigma_s))
+        .filter(|s| s.is_finite())
+        .map(|s| s * s)
         .collect();
     (!v.is_empty()).then(|| (v.iter().sum::<f64>() / v.len() as f64).sqrt())
 }
@@ -182,10 +109,10 @@ fn rms_marechal(frames: &[&FrameRecord]) -> Option<f64> {
 pub fn analyse(a: &ReducedArchive, p: &SpectralParams) -> Option<Spectrum> {
     let centres = bin_centres(p.from_nm, p.to_nm, p.bin_nm);
     let frames: Vec<_> = a.rows.iter().collect();
-    let seeing = match p.seeing.as_str() {
-        "none" => None,
-        "measured" => rms_marechal(&frames),
-        v => v.parse::<f64>().ok(),
+    let seeing = match p.seeing {
+        Seeing::None => None,
+        Seeing::Measured => rms_marechal(&frames),
+        Seeing::Rms(v) => Some(v),
     }
     .map(|sigma| (sigma, p.screens));
     spectrum(&frames, &a.setup.model, &centres, seeing)
@@ -217,11 +144,13 @@ pub fn spectrum(
     let nm = model.sensor.basis.len();
     let mut sum = vec![vec![(0.0, 0.0); nm]; nb];
     let mut used = 0usize;
-    for f in frames
+    let binned = frames
         .iter()
-        .filter(|f| f.rejection.is_none() && f.spectral.len() == nb)
-    {
-        for (b, bins) in f.spectral.iter().enumerate() {
+        .filter(|f| f.rejection.is_none())
+        .filter_map(|f| f.get::<BinFluxes>())
+        .filter(|b| b.0.len() == nb);
+    for f in binned {
+        for (b, bins) in f.0.iter().enumerate() {
             for (k, &(p, q)) in bins.iter().enumerate() {
                 sum[b][k].0 += p;
                 sum[b][k].1 += q;

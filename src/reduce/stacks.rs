@@ -8,9 +8,56 @@
 use super::autocorr::LaggedMoments;
 use super::jitter;
 use super::photometry::{copy_fluxes, metric};
+use super::reduction::Model;
 use super::stage::FrameRecord;
-use super::stages::Model;
+use super::stages::photometry::Reading;
+use super::stages::register::shift_of;
+use super::stages::strehl::StrehlReading;
+use super::stages::{no_columns, Invalid, Kind, Measure, Params};
 use ndarray::Array2;
+use serde::{Deserialize, Serialize};
+
+pub const KIND: Kind = Kind {
+    name: "stack",
+    parse: super::stages::parse::<StackParams>,
+    columns: no_columns,
+    columns_always: false,
+    measures: &[],
+};
+
+/// The `stack` kind's parameters: exactly one of `by` and `window_s`.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct StackParams {
+    /// A header key whose value groups frames (e.g. FOCUSPOS) ...
+    pub by: Option<String>,
+    /// ... or time windows of this many seconds.
+    pub window_s: Option<f64>,
+}
+
+impl StackParams {
+    /// What makes a stack.
+    pub fn by(&self) -> StackBy {
+        match (&self.by, self.window_s) {
+            (Some(k), _) => StackBy::Key(k.clone()),
+            (None, w) => StackBy::Window(w.unwrap_or(f64::NAN)),
+        }
+    }
+}
+
+impl Params for StackParams {
+    fn check(&self) -> Result<(), Invalid> {
+        match (&self.by, self.window_s) {
+            (Some(_), None) => Ok(()),
+            (None, Some(w)) => Invalid::unless_positive("window_s", w),
+            _ => Err(Invalid::new(
+                "",
+                "by / window_s",
+                "give exactly one of `by` and `window_s`",
+            )),
+        }
+    }
+}
 
 /// What makes a stack.
 #[derive(Debug, Clone, PartialEq)]
@@ -51,6 +98,17 @@ pub struct Stack {
     pub jitter: Vec<f64>,
     /// RMS of the accepted frames' Marechal error (NaN without a Strehl stage).
     pub sigma_s_rms: f64,
+    /// The stages' per-frame measures (e.g. the dark-hole contrast) over the accepted frames.
+    pub measures: Vec<MeasureStat>,
+}
+
+/// A per-frame measure over a stack's accepted frames that have it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MeasureStat {
+    pub name: &'static str,
+    pub mean: f64,
+    /// Standard error of the mean, allowing for consecutive frames' correlation.
+    pub sem: f64,
 }
 
 struct Open {
@@ -63,21 +121,25 @@ struct Open {
     background: f64,
     residual: (f64, f64),
     sigma_s_sq: (f64, usize),
+    measures: Vec<LaggedMoments>,
 }
 
 /// Builds stacks from frames handed over in archive order.
 pub struct Stacker {
     by: StackBy,
     n_modes: usize,
+    /// The per-frame measures every stack carries.
+    measures: Vec<&'static Measure>,
     open: Option<Open>,
     done: Vec<Stack>,
 }
 
 impl Stacker {
-    pub fn new(by: StackBy, n_modes: usize) -> Self {
+    pub fn new(by: StackBy, n_modes: usize, measures: Vec<&'static Measure>) -> Self {
         Self {
             by,
             n_modes,
+            measures,
             open: None,
             done: Vec::new(),
         }
@@ -100,22 +162,37 @@ impl Stacker {
             background: 0.0,
             residual: (0.0, 0.0),
             sigma_s_sq: (0.0, 0),
+            measures: self
+                .measures
+                .iter()
+                .map(|_| LaggedMoments::new(1))
+                .collect(),
         });
         o.frames += 1;
         o.time_sum += f.origin.time_s;
-        if f.rejection.is_some() || f.coeffs.len() != n {
+        let coeffs = f.get::<Reading>().map(|r| &r.coeffs);
+        let Some(coeffs) = coeffs.filter(|c| f.rejection.is_none() && c.len() == n) else {
             o.rejected += 1;
             return;
-        }
-        o.coeffs.push(&f.coeffs);
-        let s = whole_shift(f);
+        };
+        o.coeffs.push(coeffs);
+        let s = shift_of(f);
         let (ix, iy) = (s.0.round(), s.1.round());
         let img = o.image.get_or_insert_with(|| Array2::zeros(f.image.dim()));
         add_shifted(img, &f.image, -(ix as i64), -(iy as i64), f.background);
         o.background += f.background;
-        if f.sigma_s.is_finite() {
-            o.sigma_s_sq.0 += f.sigma_s * f.sigma_s;
+        if let Some(sigma_s) = f
+            .get::<StrehlReading>()
+            .map(|r| r.sigma_s)
+            .filter(|s| s.is_finite())
+        {
+            o.sigma_s_sq.0 += sigma_s * sigma_s;
             o.sigma_s_sq.1 += 1;
+        }
+        for (m, acc) in self.measures.iter().zip(&mut o.measures) {
+            if let Some(v) = (m.value)(f).filter(|v| v.is_finite()) {
+                acc.push(&[v]);
+            }
         }
         o.residual.0 += s.0 - ix;
         o.residual.1 += s.1 - iy;
@@ -165,6 +242,16 @@ impl Stacker {
             sem,
             coadded,
             jitter: jit,
+            measures: self
+                .measures
+                .iter()
+                .zip(&o.measures)
+                .map(|(m, acc)| MeasureStat {
+                    name: m.name,
+                    mean: acc.mean(0),
+                    sem: acc.standard_error(0),
+                })
+                .collect(),
             sigma_s_rms: if o.sigma_s_sq.1 > 0 {
                 (o.sigma_s_sq.0 / o.sigma_s_sq.1 as f64).sqrt()
             } else {
@@ -177,14 +264,6 @@ impl Stacker {
     pub fn finish(mut self, model: &Model) -> Vec<Stack> {
         self.close(model);
         self.done
-    }
-}
-
-fn whole_shift(f: &FrameRecord) -> (f64, f64) {
-    if f.shift_px.0.is_finite() && f.shift_px.1.is_finite() {
-        f.shift_px
-    } else {
-        (0.0, 0.0)
     }
 }
 

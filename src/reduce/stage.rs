@@ -5,6 +5,7 @@
 //! keeps its values and is marked rejected in the products, never silently dropped.
 
 use ndarray::Array2;
+use std::any::Any;
 
 /// Where a frame came from.
 #[derive(Debug, Clone, PartialEq)]
@@ -19,36 +20,23 @@ pub struct Origin {
     pub group: Option<f64>,
 }
 
-/// One frame and everything the stages have measured on it. Values a stage did not reach
-/// are NaN (or empty).
-#[derive(Debug, Clone)]
+/// One frame under reduction: its pixels and their zero level, which every stage reads, and
+/// what the stages measured on it, each stage's result a value of the stage's own type (see
+/// [`FrameRecord::put`]). A stage that did not reach the frame left no value.
 pub struct FrameRecord {
     pub origin: Origin,
     /// Pixel values (ADU), detrended in place by the first stage.
     pub image: Array2<f64>,
     /// Per-pixel level still to subtract (the electronic offset when no dark frame is given).
     pub background: f64,
-    /// Pixels at or above the camera's saturation level, `(row, column)`.
-    pub saturated: Vec<(usize, usize)>,
-    pub shift_px: (f64, f64),
-    /// Total flux above the background (ADU).
-    pub flux: f64,
-    /// The photometric discs as placed on this frame (kept for the jitter analysis).
-    pub discs: Vec<super::photometry::Disc>,
-    /// `(I_k+, I_k-)` per mode.
-    pub fluxes: Vec<(f64, f64)>,
-    pub metric: Vec<f64>,
-    pub coeffs: Vec<f64>,
-    /// `I_k+-` per wavelength bin, `[bin][mode]` (empty unless spectral binning ran).
-    pub spectral: Vec<Vec<(f64, f64)>>,
-    /// Per-mode aperture-mask jitter error (empty unless that stage ran).
-    pub jitter: Vec<f64>,
-    pub strehl: f64,
-    pub sigma_s: f64,
     /// Why the frame is not used for stacks and statistics.
     pub rejection: Option<String>,
     /// Whether a stage stopped processing this frame (as opposed to flagging it).
     pub stopped: bool,
+    /// The stages' results, kept with the row.
+    kept: Vec<Box<dyn Any + Send + Sync>>,
+    /// Working values later stages of the same frame read, dropped with the image.
+    scratch: Vec<Box<dyn Any + Send + Sync>>,
 }
 
 impl FrameRecord {
@@ -57,19 +45,10 @@ impl FrameRecord {
             origin,
             image,
             background: 0.0,
-            saturated: Vec::new(),
-            shift_px: (f64::NAN, f64::NAN),
-            flux: f64::NAN,
-            discs: Vec::new(),
-            fluxes: Vec::new(),
-            metric: Vec::new(),
-            coeffs: Vec::new(),
-            spectral: Vec::new(),
-            jitter: Vec::new(),
-            strehl: f64::NAN,
-            sigma_s: f64::NAN,
             rejection: None,
             stopped: false,
+            kept: Vec::new(),
+            scratch: Vec::new(),
         }
     }
 
@@ -81,6 +60,36 @@ impl FrameRecord {
             None => reason,
         });
     }
+
+    /// Records a stage's result, kept with the frame's row (replacing one of the same type).
+    pub fn put<T: Any + Send + Sync>(&mut self, value: T) {
+        Self::store(&mut self.kept, value);
+    }
+
+    /// Records a working value for later stages of this frame, dropped by [`Self::shed`].
+    pub fn put_scratch<T: Any + Send + Sync>(&mut self, value: T) {
+        Self::store(&mut self.scratch, value);
+    }
+
+    fn store<T: Any + Send + Sync>(into: &mut Vec<Box<dyn Any + Send + Sync>>, value: T) {
+        into.retain(|v| !v.is::<T>());
+        into.push(Box::new(value));
+    }
+
+    /// The result of type `T`, if a stage recorded one.
+    pub fn get<T: Any>(&self) -> Option<&T> {
+        self.kept
+            .iter()
+            .chain(&self.scratch)
+            .find_map(|v| v.downcast_ref::<T>())
+    }
+
+    /// Drops the image and the working values once the frame is filed: the row keeps its
+    /// origin, its rejection and the stages' kept results.
+    pub fn shed(&mut self) {
+        self.image = Array2::zeros((0, 0));
+        self.scratch = Vec::new();
+    }
 }
 
 /// Why a stage could not process a frame; later stages skip it.
@@ -89,10 +98,26 @@ pub struct Rejection(pub String);
 
 /// One reduction step on one frame. `run` does no I/O, so stages run on frames in parallel
 /// and the result does not depend on the thread count.
-pub trait Stage: Send + Sync {
+pub trait Stage: Send + Sync + AsAny {
     /// The label given in the pipeline file.
     fn label(&self) -> &str;
     fn run(&self, frame: &mut FrameRecord) -> Result<(), Rejection>;
+}
+
+/// A value as [`Any`], so a stage's concrete type can be recovered from `dyn Stage` (an
+/// analysis finding the stage whose reference it models).
+pub trait AsAny {
+    fn as_any(&self) -> &dyn Any;
+    fn as_any_mut(&mut self) -> &mut dyn Any;
+}
+
+impl<T: Any> AsAny for T {
+    fn as_any(&self) -> &dyn Any {
+        self
+    }
+    fn as_any_mut(&mut self) -> &mut dyn Any {
+        self
+    }
 }
 
 /// Runs `stages` in order on `frame`; a rejection is recorded and stops the rest.
@@ -120,12 +145,13 @@ mod tests {
         }
     }
     struct Marks;
+    struct Marked(usize);
     impl Stage for Marks {
         fn label(&self) -> &str {
             "mark"
         }
         fn run(&self, f: &mut FrameRecord) -> Result<(), Rejection> {
-            f.flux = 1.0;
+            f.put(Marked(f.get::<Marked>().map_or(1, |m| m.0 + 1)));
             Ok(())
         }
     }
@@ -140,9 +166,12 @@ mod tests {
         };
         let mut f = FrameRecord::new(origin.clone(), Array2::zeros((2, 2)));
         let stages: Vec<Box<dyn Stage>> = vec![Box::new(Marks), Box::new(Fails), Box::new(Marks)];
-        f.flux = f64::NAN;
         run_all(&stages, &mut f);
-        assert_eq!(f.flux, 1.0);
+        assert_eq!(
+            f.get::<Marked>().map(|m| m.0),
+            Some(1),
+            "the third stage did not run"
+        );
         assert_eq!(f.rejection.as_deref(), Some("check: empty frame"));
         assert!(f.stopped);
         let mut g = FrameRecord::new(origin, Array2::zeros((2, 2)));

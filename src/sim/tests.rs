@@ -1,29 +1,10 @@
 //! The paper's closed-loop claims on the shipped sensors A and B (Sec. 3, Figs. 5-6).
 
 use super::closed_loop::{equal_amplitudes, run};
-use crate::design::{Design, Sensor};
+use crate::design::Sensor;
 use crate::sensing::ResponseMatrix;
-use std::path::PathBuf;
-use std::sync::OnceLock;
 
-fn shipped(name: &str) -> (Sensor, ResponseMatrix) {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("data/designs")
-        .join(name);
-    let s = Sensor::build(&Design::from_file(&p).unwrap()).unwrap();
-    let rm = s.calibrate();
-    (s, rm)
-}
-
-fn sensor_a() -> &'static (Sensor, ResponseMatrix) {
-    static A: OnceLock<(Sensor, ResponseMatrix)> = OnceLock::new();
-    A.get_or_init(|| shipped("cmws-zernike6-app180.toml"))
-}
-
-fn sensor_b() -> &'static (Sensor, ResponseMatrix) {
-    static B: OnceLock<(Sensor, ResponseMatrix)> = OnceLock::new();
-    B.get_or_init(|| shipped("cmws-fourier6-app90.toml"))
-}
+use crate::test_support::{sensor_a, sensor_b};
 
 fn assert_converges(name: &str, (s, rm): &(Sensor, ResponseMatrix), a: f64, signs: &[f64]) {
     let r = run(s, rm, &equal_amplitudes(a, signs), 0.8, 20);

@@ -36,9 +36,7 @@ fn a_good_file_parses_with_defaults_and_resolved_paths() {
         Path::new("/x/pipelines/../data/designs/wht-hmws-zernike6.toml")
     );
     assert_eq!(c.chunk_frames, 32);
-    let StageKind::Register(r) = &c.stage("register").unwrap().kind else {
-        panic!()
-    };
+    let r = c.params::<RegisterParams>().unwrap();
     assert_eq!((r.radius_lod, r.geometry_frames), (1.5, 16));
 }
 
@@ -49,10 +47,11 @@ fn command_line_settings_win_and_are_checked_like_the_file() {
         skip: vec!["per-focus".into()],
     };
     let c = parse(GOOD, &o).unwrap();
-    let StageKind::Register(r) = &c.stage("register").unwrap().kind else {
-        panic!()
-    };
-    assert_eq!(r.method, "xcorr");
+    let r = c.params::<RegisterParams>().unwrap();
+    assert_eq!(
+        r.method,
+        crate::reduce::stages::register::ShiftMethod::Xcorr
+    );
     assert!(c.stage("stack").is_none());
     let o = Overrides {
         set: vec![("register".into(), "method".into(), "guess".into())],
@@ -128,9 +127,7 @@ fn with_register(extra: &str) -> Result<PipelineConfig, PipelineError> {
 fn a_known_geometry_is_read_and_checked() {
     let c =
         with_register("geometry = { scale_px_per_lod = 4.1, offset_px = [127.5, 128.0] }").unwrap();
-    let StageKind::Register(r) = &c.stage("register").unwrap().kind else {
-        panic!()
-    };
+    let r = c.params::<RegisterParams>().unwrap();
     assert_eq!(
         r.geometry,
         Some(KnownGeometry {
@@ -167,9 +164,7 @@ fn a_geometry_is_taken_from_an_earlier_reduction() {
     )
     .unwrap();
     let c = with_register(&format!("geometry_from = {:?}", good.display().to_string())).unwrap();
-    let StageKind::Register(r) = &c.stage("register").unwrap().kind else {
-        panic!()
-    };
+    let r = c.params::<RegisterParams>().unwrap();
     // the earlier run's offset is not this run's: it is left to the co-add
     assert_eq!(
         r.geometry,
@@ -209,9 +204,7 @@ fn a_geometry_is_taken_from_an_earlier_reduction() {
 #[test]
 fn a_ghost_to_leave_out_must_lie_beside_the_star() {
     let c = with_register("exclude_lod = [[3.0, 0.0]]").unwrap();
-    let StageKind::Register(r) = &c.stage("register").unwrap().kind else {
-        panic!()
-    };
+    let r = c.params::<RegisterParams>().unwrap();
     assert_eq!(
         (r.exclude_lod.clone(), r.exclude_radius_lod),
         (vec![[3.0, 0.0]], 1.5)

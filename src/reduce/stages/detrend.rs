@@ -1,0 +1,233 @@
+//! `detrend`: refuses unusable frames, notes saturated pixels, subtracts a dark, repairs bad
+//! pixels and sets the frame's offset and total flux. Column: `flux` (ADU above the offset).
+
+use super::{column, Column, Context, Images, Invalid, Kind, Params};
+use crate::design::{Optics, Sensor};
+use crate::reduce::detrend;
+use crate::reduce::register::Geometry;
+use crate::reduce::stage::{FrameRecord, Rejection, Stage};
+use ndarray::Array2;
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+pub const KIND: Kind = Kind {
+    name: "detrend",
+    parse: super::parse::<DetrendParams>,
+    columns,
+    columns_always: true,
+    measures: &[],
+};
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct DetrendParams {
+    /// `"border"` (per-frame median of the border strip) or a level in ADU.
+    #[serde(default)]
+    pub offset: OffsetSetting,
+    /// Width of the border strip (px).
+    #[serde(default = "default_border")]
+    pub border_px: usize,
+    /// Pixels at or above this level (ADU) are saturated.
+    #[serde(default = "default_saturation")]
+    pub saturation_adu: f64,
+    /// A dark frame (bias included) in ADU: a 2-D image or a cube that is averaged.
+    pub dark: Option<PathBuf>,
+    /// A bad-pixel mask: non-zero marks a bad pixel.
+    pub bad_pixels: Option<PathBuf>,
+}
+
+fn default_border() -> usize {
+    8
+}
+fn default_saturation() -> f64 {
+    65535.0
+}
+
+/// How the pipeline file gives the electronic offset.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum OffsetSetting {
+    /// The median of the border strip, per frame.
+    #[default]
+    Border,
+    /// A known level (ADU).
+    Level(f64),
+}
+
+impl<'de> Deserialize<'de> for OffsetSetting {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        match super::WordOrNumber::deserialize(d) {
+            Ok(super::WordOrNumber::Word(w)) if w == "border" => Ok(Self::Border),
+            Ok(super::WordOrNumber::Number(v)) if v.is_finite() => Ok(Self::Level(v)),
+            _ => Err(serde::de::Error::custom(
+                "must be \"border\" or a level in ADU",
+            )),
+        }
+    }
+}
+
+impl Serialize for OffsetSetting {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Self::Border => s.serialize_str("border"),
+            Self::Level(v) => s.serialize_f64(*v),
+        }
+    }
+}
+
+impl Params for DetrendParams {
+    fn resolve_paths(&mut self, base: &Path) {
+        self.dark = self.dark.take().map(|d| base.join(d));
+        self.bad_pixels = self.bad_pixels.take().map(|d| base.join(d));
+    }
+
+    fn images(&self) -> Vec<&Path> {
+        self.dark
+            .iter()
+            .chain(&self.bad_pixels)
+            .map(|p| p.as_path())
+            .collect()
+    }
+
+    fn build(&self, label: &str, ctx: &Context) -> Result<Option<Box<dyn Stage>>, Invalid> {
+        let s = ctx.setup;
+        let mut d = Detrend::new(label, self, ctx.images)?;
+        if let Offset::Border(w) = d.offset {
+            d.halo_per_flux = border_halo_per_flux(&s.sensor, &s.geometry, s.dims, w);
+        }
+        Ok(Some(Box::new(d)))
+    }
+}
+
+/// How the electronic offset is found.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Offset {
+    /// A known level (ADU), e.g. the camera's bias plus dark current.
+    Fixed(f64),
+    /// The median of a border strip this many pixels wide, per frame.
+    Border(usize),
+}
+
+/// Masked bad pixels: their list and the mask itself.
+pub struct BadPixels {
+    pub list: Vec<(usize, usize)>,
+    pub mask: Array2<bool>,
+}
+
+impl BadPixels {
+    /// The pixels where `map` is non-zero.
+    pub fn from_map(map: &Array2<f64>) -> Self {
+        let mask = map.mapv(|v| v != 0.0);
+        let list = mask
+            .indexed_iter()
+            .filter(|(_, &b)| b)
+            .map(|(i, _)| i)
+            .collect();
+        Self { list, mask }
+    }
+}
+
+/// The detrended frame's total light above the offset (ADU).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Flux(pub f64);
+
+/// The frame's pixels at or above the saturation level, `(row, column)`.
+pub struct Saturated(pub Vec<(usize, usize)>);
+
+/// The stage.
+pub struct Detrend {
+    pub label: String,
+    pub offset: Offset,
+    pub dark: Option<Arc<Array2<f64>>>,
+    pub bad_pixels: Option<Arc<BadPixels>>,
+    pub saturation_adu: f64,
+    /// The share of a frame's flux that the design model puts on each border pixel (its
+    /// diffracted light there): taken out of a border offset, which would otherwise count
+    /// the star's own light as offset and take it out of every pixel.
+    pub halo_per_flux: f64,
+}
+
+impl Detrend {
+    /// The stage as `p` gives it, before the geometry is known (no halo correction): the
+    /// set-up detrends the frames it solves the geometry on with it.
+    pub fn new(label: &str, p: &DetrendParams, images: &Images) -> Result<Self, Invalid> {
+        let image = |path: &Option<PathBuf>| {
+            path.as_deref()
+                .map(|p| super::image_in(images, p))
+                .transpose()
+        };
+        Ok(Self {
+            label: label.into(),
+            offset: match p.offset {
+                OffsetSetting::Level(v) => Offset::Fixed(v),
+                OffsetSetting::Border => Offset::Border(p.border_px),
+            },
+            dark: image(&p.dark)?,
+            bad_pixels: image(&p.bad_pixels)?.map(|m| Arc::new(BadPixels::from_map(&m))),
+            saturation_adu: p.saturation_adu,
+            halo_per_flux: 0.0,
+        })
+    }
+}
+
+impl Stage for Detrend {
+    fn label(&self) -> &str {
+        &self.label
+    }
+
+    fn run(&self, f: &mut FrameRecord) -> Result<(), Rejection> {
+        let survey = detrend::survey(&f.image, self.saturation_adu);
+        if let Some(why) = survey.unusable() {
+            return Err(Rejection(why));
+        }
+        let mut sum = survey.sum;
+        f.put_scratch(Saturated(survey.saturated));
+        if let Some(d) = &self.dark {
+            f.image -= &**d;
+            sum = f.image.sum();
+        }
+        if let Some(b) = &self.bad_pixels {
+            let before: f64 = b.list.iter().map(|&i| f.image[i]).sum();
+            detrend::repair(&mut f.image, &b.list, &b.mask);
+            sum += b.list.iter().map(|&i| f.image[i]).sum::<f64>() - before;
+        }
+        f.background = match self.offset {
+            Offset::Fixed(v) => v,
+            Offset::Border(w) => detrend::offset_below_halo(
+                detrend::border_level(&f.image, w),
+                sum,
+                f.image.len(),
+                self.halo_per_flux,
+            ),
+        };
+        let flux = sum - f.background * f.image.len() as f64;
+        f.put(Flux(flux));
+        if flux <= 0.0 {
+            return Err(Rejection("no light above the offset".into()));
+        }
+        Ok(())
+    }
+}
+
+/// The share of the flux the design model puts on each pixel of a `width`-pixel frame border
+/// at `geometry` (the diffracted light a border offset would otherwise count as offset).
+fn border_halo_per_flux(
+    sensor: &Sensor,
+    geometry: &Geometry,
+    dims: (usize, usize),
+    width: usize,
+) -> f64 {
+    let frame = crate::optics::focal::FocalGrid {
+        q: geometry.scale_px_per_lod,
+        x0: -(geometry.offset_px.0.round() as i64),
+        y0: -(geometry.offset_px.1.round() as i64),
+        nx: dims.1,
+        ny: dims.0,
+    };
+    let psf = sensor.psf(None, &frame, Optics::Full);
+    detrend::border_level(&psf, width) / psf.sum()
+}
+
+fn columns(rows: &[FrameRecord], _: &[String]) -> Vec<Column> {
+    vec![("flux".into(), column(rows, |f: &Flux| f.0))]
+}

@@ -1,0 +1,200 @@
+//! `photometry`: the flux in every copy's photometric disc (placed by the geometry, moved
+//! with the frame's shift), the normalised-difference metric and the modal coefficients
+//! through the response matrix; flags saturated apertures and metrics outside [-1, 1].
+//! Columns: `i_plus_<j>`, `i_minus_<j>` (ADU), `metric_<j>`, `a_<j>` (rad RMS) per mode, and
+//! `sigma_wfs` (rad RMS, the coefficients' quadrature sum).
+
+use super::detrend::Saturated;
+use super::register::shift_of;
+use super::{Column, Context, Invalid, Kind, Params};
+use crate::reduce::photometry::{copy_discs, disc_fluxes, metric, Disc};
+use crate::reduce::reduction::Model;
+use crate::reduce::stage::{FrameRecord, Rejection, Stage};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+pub const KIND: Kind = Kind {
+    name: "photometry",
+    parse: super::parse::<PhotometryParams>,
+    columns,
+    columns_always: true,
+    measures: &[],
+};
+
+#[derive(Debug, Clone, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PhotometryParams {
+    /// `"simulated"` (the design's own G) or the path of a `response.json` from
+    /// `cmws calibrate`.
+    #[serde(default)]
+    pub response: Response,
+}
+
+/// The response matrix the coefficients are reconstructed with.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub enum Response {
+    /// The design model's own.
+    #[default]
+    Simulated,
+    /// An empirical one, a `response.json` from `cmws calibrate`.
+    File(PathBuf),
+}
+
+impl<'de> Deserialize<'de> for Response {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        Ok(if s == "simulated" {
+            Self::Simulated
+        } else {
+            Self::File(s.into())
+        })
+    }
+}
+
+impl Serialize for Response {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Self::Simulated => s.serialize_str("simulated"),
+            Self::File(p) => s.serialize_str(&p.display().to_string()),
+        }
+    }
+}
+
+impl Params for PhotometryParams {
+    fn resolve_paths(&mut self, base: &Path) {
+        if let Response::File(p) = &mut self.response {
+            *p = base.join(&*p);
+        }
+    }
+
+    fn files(&self) -> Vec<&Path> {
+        match &self.response {
+            Response::File(p) => vec![p.as_path()],
+            Response::Simulated => Vec::new(),
+        }
+    }
+
+    fn build(&self, label: &str, ctx: &Context) -> Result<Option<Box<dyn Stage>>, Invalid> {
+        Ok(Some(Box::new(Photometry {
+            label: label.into(),
+            model: ctx.setup.model.clone(),
+        })))
+    }
+}
+
+/// A frame's photometry.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reading {
+    /// `(I_k+, I_k-)` per mode (ADU).
+    pub fluxes: Vec<(f64, f64)>,
+    pub metric: Vec<f64>,
+    /// The modal coefficients (rad RMS).
+    pub coeffs: Vec<f64>,
+}
+
+impl Reading {
+    /// `sigma_wfs`: the coefficients' quadrature sum (rad RMS).
+    pub fn sigma_wfs(&self) -> f64 {
+        self.coeffs.iter().map(|a| a * a).sum::<f64>().sqrt()
+    }
+}
+
+/// The photometric discs as placed on the frame (the jitter stage reuses them).
+pub struct PlacedDiscs(pub Vec<Disc>);
+
+/// The stage.
+pub struct Photometry {
+    pub label: String,
+    pub model: Arc<Model>,
+}
+
+impl Stage for Photometry {
+    fn label(&self) -> &str {
+        &self.label
+    }
+
+    fn run(&self, f: &mut FrameRecord) -> Result<(), Rejection> {
+        let m = &self.model;
+        let shift = shift_of(f);
+        let discs = copy_discs(&m.positions, &m.geometry, shift, m.radius_lod);
+        let fluxes = disc_fluxes(&f.image, &discs, 0, 0, f.background);
+        let metric = metric(&fluxes);
+        let coeffs = m.rm.reconstruct(&metric);
+        f.put_scratch(PlacedDiscs(discs));
+        let r_px = m.radius_lod * m.geometry.scale_px_per_lod + 1.0;
+        let saturated = f.get::<Saturated>().map_or(&[][..], |s| &s.0);
+        let mut flags = Vec::new();
+        for (u, label) in m.positions.iter().zip(&m.labels) {
+            let p = m.geometry.to_pixel(*u);
+            let (cx, cy) = (p.0 + shift.0, p.1 + shift.1);
+            let hit = saturated
+                .iter()
+                .any(|&(y, x)| (x as f64 - cx).hypot(y as f64 - cy) <= r_px);
+            if hit {
+                flags.push(format!("saturated aperture {label}"));
+            }
+        }
+        flags.extend(
+            m.sensor
+                .basis
+                .ids()
+                .iter()
+                .zip(&metric)
+                .filter(|(_, i)| !i.is_finite() || i.abs() > 1.0)
+                .map(|(id, i)| format!("|I_{}| = {i:.3} outside [-1, 1]", id.label())),
+        );
+        for why in flags {
+            f.flag(why);
+        }
+        f.put(Reading {
+            fluxes,
+            metric,
+            coeffs,
+        });
+        Ok(())
+    }
+}
+
+fn columns(rows: &[FrameRecord], labels: &[String]) -> Vec<Column> {
+    let of = |k: usize, pick: &dyn Fn(&Reading, usize) -> Option<f64>| -> Vec<f64> {
+        rows.iter()
+            .map(|r| {
+                r.get::<Reading>()
+                    .and_then(|x| pick(x, k))
+                    .unwrap_or(f64::NAN)
+            })
+            .collect()
+    };
+    let mut out = Vec::new();
+    for (k, j) in labels.iter().enumerate() {
+        out.push((
+            format!("i_plus_{j}"),
+            of(k, &|x, k| x.fluxes.get(k).map(|p| p.0)),
+        ));
+        out.push((
+            format!("i_minus_{j}"),
+            of(k, &|x, k| x.fluxes.get(k).map(|p| p.1)),
+        ));
+    }
+    for (k, j) in labels.iter().enumerate() {
+        out.push((
+            format!("metric_{j}"),
+            of(k, &|x, k| x.metric.get(k).copied()),
+        ));
+    }
+    for (k, j) in labels.iter().enumerate() {
+        out.push((format!("a_{j}"), of(k, &|x, k| x.coeffs.get(k).copied())));
+    }
+    out.push((
+        "sigma_wfs".into(),
+        super::column(rows, |x: &Reading| {
+            if x.coeffs.is_empty() {
+                f64::NAN
+            } else {
+                x.sigma_wfs()
+            }
+        }),
+    ));
+    out
+}
