@@ -4,9 +4,10 @@
 CARGO   ?= cargo
 DEMO    ?= reports/demo
 DESIGNS := hmws-zernike6 hmws-zernike14 wht-hmws-zernike6 \
-           cmws-zernike6-app180 cmws-fourier6-app90 cmws-zernike14-app180
+           cmws-zernike6-app180 cmws-zernike6-app180-compensated cmws-fourier6-app90 \
+           cmws-zernike14-app180
 PAPER   ?= reports/paper
-SCENARIOS := defocus-scan broadband-seeing lab-calibration
+SCENARIOS := defocus-scan broadband-seeing lab-calibration cmws-ncpa
 CMWS    := target/release/cmws
 
 .PHONY: demo paper test bench lint build clean reduce reports
@@ -17,7 +18,8 @@ build:
 ## The main job on the embedded default: generate the default synthetic archives (FITS and
 ## MCAP with truth) under reports/demo/archives/, reduce the lab calibration, the focus scan
 ## (on the lab's scale and rotation: no seeing pulls the copies' centroids there; see
-## pipelines/README.md) and the broadband seeing run (with reports), build every shipped
+## pipelines/README.md), the broadband seeing run and sensor A's dark hole behind extreme AO
+## with drifting non-common-path aberrations (with reports), build every shipped
 ## design and write its products, pictures and response curve under reports/demo/.
 demo: build
 	@mkdir -p $(DEMO)/archives
@@ -33,13 +35,16 @@ demo: build
 	$(CMWS) reduce pipelines/broadband-seeing.toml --input $(DEMO)/archives/broadband-seeing \
 	  --out $(DEMO)/broadband-seeing-reduced
 	$(CMWS) report $(DEMO)/broadband-seeing-reduced
+	$(CMWS) reduce pipelines/cmws-ncpa.toml --input $(DEMO)/archives/cmws-ncpa \
+	  --out $(DEMO)/cmws-ncpa-reduced
+	$(CMWS) report $(DEMO)/cmws-ncpa-reduced
 	@for d in $(DESIGNS); do \
 	  $(CMWS) design build data/designs/$$d.toml --out $(DEMO)/$$d || exit $$?; \
 	  mode=$$(case $$d in *fourier*) echo f1s;; *) echo 4;; esac); \
 	  $(CMWS) response-curve data/designs/$$d.toml --mode $$mode --amplitudes -2:2:81 \
 	    --out $(DEMO)/$$d/response_$$mode.csv --plot $(DEMO)/$$d/response_$$mode.png || exit $$?; \
 	done
-	@echo "reports: $(DEMO)/defocus-scan-reduced/report.html, $(DEMO)/broadband-seeing-reduced/report.html"
+	@echo "reports: $(DEMO)/{defocus-scan,broadband-seeing,cmws-ncpa}-reduced/report.html"
 	@echo "demo products: $(DEMO)/ (also $(DEMO)/hmws-zernike6/psf.png and response_4.png)"
 
 ## Reduce an archive: make reduce ARCHIVE=dir PIPELINE=pipelines/x.toml [OUT=dir] [SHARDS=n]

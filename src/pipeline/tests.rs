@@ -845,3 +845,59 @@ fn a_kolmogorov_seeing_archive_gives_back_its_defocus_in_nanometres_and_its_d_ov
         "truth implies {implied}, scenario {scenario}"
     );
 }
+
+#[test]
+fn the_dark_hole_contrast_follows_the_drifting_quasi_static_wavefront() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = dir.path().join("ncpa");
+    // the shipped minute of drift, every fifth frame (2 Hz): the drift's periods are 40-80 s
+    archive("cmws-ncpa.toml", 120, &arch, |s| s.cadence_hz = 2.0);
+    let out = dir.path().join("reduced");
+    reduce(&pipeline("cmws-ncpa.toml"), &options(&arch, &out, false)).unwrap();
+    let frames = read_parquet(&out.join("frames.parquet")).unwrap();
+    let truth = read_parquet(&arch.join("truth.parquet")).unwrap();
+    let contrast = f64s(&frames, "dark_hole_contrast");
+    let sigma = f64s(&frames, "dark_hole_contrast_sigma");
+    let rejected = frames.column("rejected").unwrap().bool().unwrap().clone();
+    let variance: Vec<f64> = f64s(&truth, "quasi_static_rms")
+        .iter()
+        .map(|r| r * r)
+        .collect();
+    assert_eq!(variance.len(), contrast.len(), "one truth row per frame");
+    let used: Vec<usize> = (0..contrast.len())
+        .filter(|&i| rejected.get(i) == Some(false))
+        .collect();
+    assert!(used.len() >= 110, "{} of 120 frames used", used.len());
+    assert!(used.iter().all(|&i| contrast[i] > 0.0 && sigma[i] > 0.0));
+    let pick = |v: &[f64]| used.iter().map(|&i| v[i]).collect::<Vec<f64>>();
+    let c = crate::reduce::atmos::correlation(&pick(&contrast), &pick(&variance)).unwrap();
+    println!(
+        "contrast {:.2e}-{:.2e} against quasi-static variance {:.3}-{:.3} rad^2: rho {:.3} [{:.3}, {:.3}]",
+        pick(&contrast).iter().copied().fold(f64::INFINITY, f64::min),
+        pick(&contrast).iter().copied().fold(0.0, f64::max),
+        pick(&variance).iter().copied().fold(f64::INFINITY, f64::min),
+        pick(&variance).iter().copied().fold(0.0, f64::max),
+        c.rho,
+        c.low,
+        c.high
+    );
+    // the bound: the contrast follows the quasi-static wavefront it senses
+    assert!(c.rho > 0.8, "{c:?}");
+    // every 5 s stack carries the contrast's mean and standard error
+    let stacks = read_parquet(&out.join("stacks.parquet")).unwrap();
+    let (mean, sem) = (
+        f64s(&stacks, "dark_hole_contrast"),
+        f64s(&stacks, "sem_dark_hole_contrast"),
+    );
+    assert_eq!(mean.len(), 12);
+    assert!(mean
+        .iter()
+        .zip(&sem)
+        .all(|(m, s)| *m > 0.0 && *s > 0.0 && s < m));
+    assert!(
+        std::fs::metadata(out.join("dark_hole_contrast.png"))
+            .unwrap()
+            .len()
+            > 5000
+    );
+}

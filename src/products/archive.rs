@@ -196,6 +196,7 @@ fn write_truth(o: &Observer, rows: &[TruthRow], path: &Path) -> Result<(), IoErr
                 .map(|r| r.truth.events.saturated_pixels as i64)
                 .collect(),
         )
+        .f64("quasi_static_rms", col(&|t| t.quasi_static_rms))
         .frame();
     write_parquet(&mut df, path)
 }

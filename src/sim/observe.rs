@@ -31,6 +31,9 @@ pub struct Truth {
     pub residual_rms: f64,
     /// `|<exp(i (phi - tip/tilt))>|^2` at lambda0: Strehl without the image motion.
     pub strehl: f64,
+    /// RMS of the static and drifting aberrations (rad at lambda0, piston removed): the
+    /// quasi-static wavefront without the turbulence.
+    pub quasi_static_rms: f64,
     pub events: ExposureEvents,
 }
 
@@ -51,6 +54,8 @@ pub struct Observer {
     tip_tilt: ModeBasis,
     screen: Option<PhaseScreen>,
     static_phase: Array2<f64>,
+    /// The drifting modes (orthonormal on the aperture), in the scenario's order.
+    drift: Option<ModeBasis>,
     pixel_map: PixelMap,
     photons_per_frame: f64,
 }
@@ -128,6 +133,10 @@ impl Observer {
             b.phase(&js.iter().map(|(_, a)| *a).collect::<Vec<_>>())
         };
         let static_phase = zern(&scenario.static_aberrations);
+        let drift = (!scenario.drift.is_empty()).then(|| {
+            let ids: Vec<usize> = scenario.drift.iter().map(|d| d.noll).collect();
+            ModeBasis::zernike(&sensor.grid, &ids).orthonormalised(&sensor.aperture)
+        });
         let pixel_map =
             scenario
                 .detector
@@ -142,16 +151,28 @@ impl Observer {
             tip_tilt,
             screen,
             static_phase,
+            drift,
             pixel_map,
             photons_per_frame,
         })
+    }
+
+    /// The static and drifting aberrations at time `t` (rad at lambda0).
+    pub fn quasi_static_phase(&self, t: f64) -> Array2<f64> {
+        match &self.drift {
+            Some(b) => {
+                let c: Vec<f64> = self.scenario.drift.iter().map(|d| d.at(t)).collect();
+                &self.static_phase + &b.phase(&c)
+            }
+            None => self.static_phase.clone(),
+        }
     }
 
     /// The OPD phase (rad at lambda0) of `segment` at time `t`, upstream of the SLM and on
     /// it: `(upstream, slm)`.
     pub fn phase(&self, segment: &Segment, t: f64) -> (Array2<f64>, Option<Array2<f64>>) {
         let n = self.sensor.grid.n();
-        let mut phase = self.static_phase.clone();
+        let mut phase = self.quasi_static_phase(t);
         if let (Some(screen), Some(turb)) = (&self.screen, &self.scenario.turbulence) {
             let pitch = self.scenario.pupil_diameter_m / n as f64;
             // an extruded screen is not periodic: the pupil starts wholly inside it (half a
@@ -251,8 +272,10 @@ impl Observer {
         let sensed = self.sensor.basis.project(phase, ap);
         let tt = self.tip_tilt.project(phase, ap);
         let w = ap.sum();
-        let mean = (phase * ap).sum() / w;
-        let rms = (phase.mapv(|p| (p - mean).powi(2)) * ap).sum() / w;
+        let rms_of = |phase: &Array2<f64>| {
+            let mean = (phase * ap).sum() / w;
+            ((phase.mapv(|p| (p - mean).powi(2)) * ap).sum() / w).sqrt()
+        };
         let residual = phase - &self.tip_tilt.phase(&tt);
         let mut field = Complex64::new(0.0, 0.0);
         Zip::from(&residual)
@@ -262,7 +285,8 @@ impl Observer {
             time_s: t,
             sensed,
             tip_tilt: [tt[0], tt[1]],
-            residual_rms: rms.sqrt(),
+            residual_rms: rms_of(phase),
+            quasi_static_rms: rms_of(&self.quasi_static_phase(t)),
             strehl: (field / w).norm_sqr(),
             events,
         }

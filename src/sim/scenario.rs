@@ -32,6 +32,8 @@ struct RawScenario {
     #[serde(default)]
     aberrations: RawAberrations,
     #[serde(default)]
+    drift: RawDrift,
+    #[serde(default)]
     focus_scan: Option<RawFocusScan>,
     #[serde(default)]
     calibration: Option<RawCalibration>,
@@ -182,6 +184,22 @@ struct RawAberrations {
     rad: Vec<f64>,
 }
 
+#[derive(Debug, Clone, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+struct RawDrift {
+    /// Slowly drifting quasi-static aberrations: Noll indices, amplitudes (rad RMS at
+    /// lambda0) and periods (s) of `a_j(t) = rad_j sin(2 pi t / period_j + phase_j)`.
+    #[serde(default)]
+    noll: Vec<usize>,
+    #[serde(default)]
+    rad: Vec<f64>,
+    #[serde(default)]
+    period_s: Vec<f64>,
+    /// Phases (degrees); default 0.
+    #[serde(default)]
+    phase_deg: Vec<f64>,
+}
+
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct RawFocusScan {
@@ -223,6 +241,23 @@ pub struct Ghosts {
     pub filter_ratio: f64,
     pub cover_plate_offset_lod: Option<(f64, f64)>,
     pub cover_plate_ratio: f64,
+}
+
+/// One drifting quasi-static aberration: `a(t) = rad sin(2 pi t / period_s + phase_rad)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Drift {
+    pub noll: usize,
+    /// Amplitude (rad RMS at lambda0).
+    pub rad: f64,
+    pub period_s: f64,
+    pub phase_rad: f64,
+}
+
+impl Drift {
+    /// The coefficient at time `t` (s).
+    pub fn at(&self, t: f64) -> f64 {
+        self.rad * (std::f64::consts::TAU * t / self.period_s + self.phase_rad).sin()
+    }
 }
 
 /// Frozen-flow turbulence.
@@ -275,6 +310,8 @@ pub struct Scenario {
     pub detector: Detector,
     pub ghosts: Ghosts,
     pub static_aberrations: Vec<(usize, f64)>,
+    /// Quasi-static aberrations drifting over the archive.
+    pub drift: Vec<Drift>,
     pub segments: Vec<Segment>,
     pub focus_rad_per_mm: Option<f64>,
     raw: RawScenario,
@@ -515,6 +552,7 @@ impl Scenario {
             .copied()
             .zip(ab.rad.iter().copied())
             .collect();
+        let drift = Self::drift(&c, &raw.drift)?;
         let pick = |small: usize, big: usize| if full { big } else { small };
         let (segments, focus_rad_per_mm) = match (&raw.focus_scan, &raw.calibration) {
             (Some(_), Some(_)) => {
@@ -606,10 +644,61 @@ impl Scenario {
             detector,
             ghosts,
             static_aberrations,
+            drift,
             segments,
             focus_rad_per_mm,
             raw,
         })
+    }
+
+    /// The `[drift]` table checked: one amplitude and period per Noll index, phases optional.
+    fn drift(c: &Checker, d: &RawDrift) -> Result<Vec<Drift>, ConfigError> {
+        let n = d.noll.len();
+        for (key, len) in [
+            ("drift.rad", d.rad.len()),
+            ("drift.period_s", d.period_s.len()),
+        ] {
+            if len != n {
+                return Err(c.invalid(
+                    key,
+                    format!("{len} values"),
+                    &format!("needs one per drift.noll entry ({n})"),
+                ));
+            }
+        }
+        if !d.phase_deg.is_empty() && d.phase_deg.len() != n {
+            return Err(c.invalid(
+                "drift.phase_deg",
+                format!("{} values", d.phase_deg.len()),
+                &format!("needs none or one per drift.noll entry ({n})"),
+            ));
+        }
+        (0..n)
+            .map(|k| {
+                let noll = d.noll[k];
+                if !(2..=231).contains(&noll) {
+                    return Err(c.invalid(
+                        &format!("drift.noll[{k}]"),
+                        noll,
+                        "must be a Noll index between 2 and 231",
+                    ));
+                }
+                let phase_deg = d.phase_deg.get(k).copied().unwrap_or(0.0);
+                if !phase_deg.is_finite() {
+                    return Err(c.invalid(
+                        &format!("drift.phase_deg[{k}]"),
+                        phase_deg,
+                        "must be a finite number",
+                    ));
+                }
+                Ok(Drift {
+                    noll,
+                    rad: c.non_negative(&format!("drift.rad[{k}]"), d.rad[k])?,
+                    period_s: c.positive(&format!("drift.period_s[{k}]"), d.period_s[k])?,
+                    phase_rad: phase_deg.to_radians(),
+                })
+            })
+            .collect()
     }
 
     /// Total frames over all segments.

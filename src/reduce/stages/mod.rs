@@ -9,6 +9,7 @@
 //! parameters to the analyses in [`crate::reduce::stacks`], [`crate::reduce::focus_fit`] and
 //! [`crate::reduce::atmosphere`].
 
+pub mod contrast;
 pub mod detrend;
 pub mod jitter;
 pub mod photometry;
@@ -33,6 +34,7 @@ pub const REGISTRY: &[Kind] = &[
     photometry::KIND,
     jitter::KIND,
     strehl::KIND,
+    contrast::KIND,
     spectral::KIND,
     super::stacks::KIND,
     super::focus_fit::KIND,

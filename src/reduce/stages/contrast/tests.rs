@@ -1,0 +1,101 @@
+//! The stage against the design model: on noise-free frames of sensor A, plain and with its
+//! APP re-optimised through the hologram, the stage's contrast is `design build`'s
+//! `dark_hole_mean_contrast_cmws` (and `_compensated`).
+
+use super::*;
+use crate::design::Optics;
+use crate::optics::focal::FocalGrid;
+use crate::reduce::stage::Origin;
+use crate::test_support::{sensor_a, sensor_a_compensated};
+
+/// A noise-free 256 x 256 frame of `sensor` at 4 px per lambda0/D, the star on pixel
+/// `(128, 128)` moved by `shift` px, read by the stage.
+fn contrast_of(sensor: &Sensor, shift: (f64, f64)) -> DarkHole {
+    let q = 4.0;
+    let g = Geometry {
+        scale_px_per_lod: q,
+        rotation_rad: 0.0,
+        offset_px: (128.0, 128.0),
+    };
+    let frame = FocalGrid {
+        q,
+        x0: -128 - shift.0 as i64,
+        y0: -128 - shift.1 as i64,
+        nx: 256,
+        ny: 256,
+    };
+    let img = sensor.psf(None, &frame, Optics::Full) * 1e6;
+    let origin = Origin {
+        file: "a.fits".into(),
+        frame: 0,
+        time_s: 0.0,
+        group: None,
+    };
+    let mut f = FrameRecord::new(origin, img);
+    f.put(super::super::register::Shift(shift.0, shift.1));
+    let p: ContrastParams = toml::from_str("").unwrap();
+    Contrast::new("contrast", sensor, g, &p)
+        .unwrap()
+        .run(&mut f)
+        .unwrap();
+    *f.get::<DarkHole>().unwrap()
+}
+
+#[test]
+fn the_frames_dark_hole_is_the_designs_plain_and_compensated() {
+    let plain = &sensor_a().0;
+    let spec = plain.design.app.clone().unwrap();
+    let design = crate::products::contrast::measure(plain, &spec, None).mean_cmws;
+    let frame = contrast_of(plain, (0.0, 0.0));
+    // the design's mean is over its picture grid about the star, normalised to the PSF at
+    // the star; the frame's over the pixels the registered mask finds, less the copies'
+    // apertures, over the brightest pixel near the star. Both sample at 4 px per lambda/D
+    // with the star on a pixel, so they differ only where the two masks do: the 10 %
+    assert!(
+        (frame.contrast / design - 1.0).abs() < 0.1,
+        "frame {:.3e}, design {design:.3e}",
+        frame.contrast
+    );
+    // half the 180-degree hole from 2.7 to 6 lambda/D at 16 px per (lambda/D)^2
+    let area = 0.5 * std::f64::consts::PI * (6.0f64.powi(2) - 2.7f64.powi(2)) * 16.0;
+    assert!(
+        (frame.pixels as f64 / area - 1.0).abs() < 0.05,
+        "{}",
+        frame.pixels
+    );
+    // the mask follows the star: a frame moved by whole pixels reads the same
+    let moved = contrast_of(plain, (3.0, -2.0));
+    assert!((moved.contrast / frame.contrast - 1.0).abs() < 1e-9);
+
+    let (compensated, d) = sensor_a_compensated();
+    let design_c =
+        crate::products::contrast::measure(compensated, d.app.as_ref().unwrap(), None).mean_cmws;
+    let frame_c = contrast_of(compensated, (0.0, 0.0));
+    assert!(
+        (frame_c.contrast / design_c - 1.0).abs() < 0.1,
+        "frame {:.3e}, design {design_c:.3e}",
+        frame_c.contrast
+    );
+    assert!(frame_c.contrast < 0.1 * frame.contrast);
+    println!(
+        "plain: frame {:.3e}, design {design:.3e}; compensated: frame {:.3e}, design {design_c:.3e}",
+        frame.contrast, frame_c.contrast
+    );
+}
+
+#[test]
+fn a_design_without_an_app_has_no_dark_hole_to_measure() {
+    let d = crate::test_support::design("hmws-zernike6.toml");
+    let s = Sensor::build(&d).unwrap();
+    let g = Geometry {
+        scale_px_per_lod: 4.0,
+        rotation_rad: 0.0,
+        offset_px: (128.0, 128.0),
+    };
+    let p: ContrastParams = toml::from_str("").unwrap();
+    let e = Contrast::new("contrast", &s, g, &p).err().unwrap();
+    assert!(
+        e.value.contains("hmws-zernike6") && e.reason.contains("no APP"),
+        "{e:?}"
+    );
+}
