@@ -47,7 +47,7 @@ pub fn write_cube(path: &Path, planes: &[Array2<f64>], keys: &[Key]) -> Result<(
         data_type: ImageType::Double,
         dimensions: &dims,
     };
-    let mut f = FitsFile::create(&tmp)
+    let mut f = FitsFile::create(IoError::utf8(&tmp)?)
         .with_custom_primary(&description)
         .open()
         .map_err(|e| fits_err(path, e))?;
@@ -102,7 +102,7 @@ impl CubeWriter {
             data_type: ImageType::UnsignedShort,
             dimensions: &dims,
         };
-        let mut file = FitsFile::create(&tmp)
+        let mut file = FitsFile::create(IoError::utf8(&tmp)?)
             .with_custom_primary(&description)
             .open()
             .map_err(|e| fits_err(path, e))?;
@@ -180,7 +180,7 @@ fn remove_extname(f: &mut FitsFile) {
 /// Reads the primary image as `(shape, data)` in C order, values of type `T` (cfitsio applies
 /// BZERO/BSCALE and converts).
 fn read_primary_as<T: fitsio::images::ReadImage>(path: &Path) -> Result<(Vec<usize>, T), IoError> {
-    let mut f = FitsFile::open(path).map_err(|e| fits_err(path, e))?;
+    let mut f = FitsFile::open(IoError::utf8(path)?).map_err(|e| fits_err(path, e))?;
     let hdu = f.primary_hdu().map_err(|e| fits_err(path, e))?;
     let shape = match &hdu.info {
         fitsio::hdu::HduInfo::ImageInfo { shape, .. } => shape.clone(),
@@ -202,7 +202,7 @@ pub fn read_u16(path: &Path) -> Result<(Vec<usize>, Vec<u16>), IoError> {
 
 /// Reads a keyword of the primary header.
 fn read_key<T: fitsio::headers::ReadsKey>(path: &Path, key: &str) -> Result<T, IoError> {
-    let mut f = FitsFile::open(path).map_err(|e| fits_err(path, e))?;
+    let mut f = FitsFile::open(IoError::utf8(path)?).map_err(|e| fits_err(path, e))?;
     let hdu = f.primary_hdu().map_err(|e| fits_err(path, e))?;
     hdu.read_key::<T>(&mut f, key)
         .map_err(|e| fits_err(path, format!("key {key}: {e}")))

@@ -28,7 +28,7 @@ pub struct FitsCube {
 impl FitsCube {
     /// Opens the first image HDU holding 2-D or 3-D data.
     pub fn open(path: &Path) -> Result<Self, IoError> {
-        let mut file = FitsFile::open(path).map_err(|e| err(path, e))?;
+        let mut file = FitsFile::open(IoError::utf8(path)?).map_err(|e| err(path, e))?;
         let n = file.num_hdus().map_err(|e| err(path, e))?;
         for i in 0..n {
             let hdu = file.hdu(i).map_err(|e| err(path, e))?;

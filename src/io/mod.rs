@@ -28,12 +28,22 @@ pub enum IoError {
     Refused { path: String, reason: String },
     #[error("cannot start the worker threads: {0}")]
     Threads(String),
+    /// A path cfitsio cannot take: bad input, nothing read or written.
+    #[error("{path}: the file name is not UTF-8, which cfitsio needs; rename it")]
+    NotUtf8 { path: String },
 }
 
 impl IoError {
     /// Bad input (exit code 2) rather than a failure while writing.
     pub fn is_bad_input(&self) -> bool {
-        matches!(self, Self::Refused { .. })
+        matches!(self, Self::Refused { .. } | Self::NotUtf8 { .. })
+    }
+
+    /// `path` as UTF-8, as cfitsio (through `fitsio`, which panics on anything else) needs it.
+    pub fn utf8(path: &std::path::Path) -> Result<&str, Self> {
+        path.to_str().ok_or_else(|| Self::NotUtf8 {
+            path: path.display().to_string(),
+        })
     }
 
     pub fn file(path: &std::path::Path, source: std::io::Error) -> Self {

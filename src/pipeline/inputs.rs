@@ -183,13 +183,22 @@ impl Reader {
             Container::Fits => {
                 let mut cube = FitsCube::open(&source.path)
                     .map_err(|e| input_err(&source.path, e.to_string()))?;
-                let cadence = cube.key_f64("CADENCE").filter(|c| *c > 0.0);
+                let mut positive = |key: &str, what: &str| match cube.key_f64(key) {
+                    Some(v) if !(v.is_finite() && v > 0.0) => Err(input_err(
+                        &source.path,
+                        format!("{key} = {v}: must be a positive number ({what})"),
+                    )),
+                    v => Ok(v),
+                };
+                let sampling = positive("SAMPLING", "pixels per lambda0/D")?;
+                let cadence = positive("CADENCE", "frames per second")?;
+                let exposure = positive("EXPTIME", "seconds")?;
                 let info = SourceInfo {
                     start_s: cube
                         .key_string("DATE-OBS")
                         .and_then(|d| crate::io::time::epoch_seconds(&d)),
-                    frame_s: cadence.map(|c| 1.0 / c).or_else(|| cube.key_f64("EXPTIME")),
-                    sampling: cube.key_f64("SAMPLING"),
+                    frame_s: cadence.map(|c| 1.0 / c).or(exposure),
+                    sampling,
                     group: group_key.and_then(|k| cube.key_f64(k)),
                 };
                 Ok((

@@ -69,6 +69,29 @@ fn read_images(cfg: &PipelineConfig) -> Result<Images, PipelineError> {
     Ok(images)
 }
 
+/// Every stage's images (darks, masks) must be the frames' size.
+fn check_image_shapes(
+    cfg: &PipelineConfig,
+    images: &Images,
+    dims: (usize, usize),
+) -> Result<(), PipelineError> {
+    for s in cfg.stages.iter().filter(|s| !s.skip) {
+        for path in s.params.images() {
+            let d = images.get(path).map_or(dims, |m| m.dim());
+            if d != dims {
+                return Err(input_err(
+                    path,
+                    format!(
+                        "stage `{}`: the image is {} x {} px, the frames {} x {}",
+                        s.label, d.1, d.0, dims.1, dims.0
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// A stage's parameter refused against the design or the frames, named in the pipeline file.
 fn invalid_in(cfg: &PipelineConfig, label: &str, e: Invalid) -> PipelineError {
     PipelineError::Invalid {
@@ -240,6 +263,9 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
                 group: None,
             };
             let mut f = FrameRecord::new(origin, raw.image);
+            if frame_dims.is_none() {
+                check_image_shapes(cfg, &images, f.image.dim())?;
+            }
             let dims = *frame_dims.get_or_insert(f.image.dim());
             if dims != f.image.dim() {
                 return Err(input_err(

@@ -1,5 +1,6 @@
 //! Integration tests: the real `cmws` binary on the shipped designs and on broken ones.
 
+mod bad_files;
 mod bad_input;
 mod design_build;
 mod out_safety;

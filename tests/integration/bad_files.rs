@@ -1,0 +1,95 @@
+//! Broken input files for `cmws reduce`: a bad header value, a file name cfitsio cannot take,
+//! and auxiliary images of the wrong size are named errors with exit code 2 and nothing
+//! written, never a panic.
+
+use super::cmws;
+use cmws::io::fits::{write_image, Key};
+use cmws::io::frames::FitsCube;
+use predicates::prelude::*;
+use std::path::{Path, PathBuf};
+
+fn repo(p: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(p)
+}
+
+/// One frame of the shipped focus scan at `dir/scan/focus_04.fits`.
+fn scan(dir: &Path) -> PathBuf {
+    let arch = dir.join("scan");
+    cmws()
+        .arg("simulate")
+        .arg(repo("data/scenarios/defocus-scan.toml"))
+        .args(["--frames", "1", "--out"])
+        .arg(&arch)
+        .assert()
+        .success();
+    arch.join("focus_04.fits")
+}
+
+/// The first frame of `cube`.
+fn frame(cube: &Path) -> ndarray::Array2<f64> {
+    FitsCube::open(cube).unwrap().read(0, 1).unwrap().remove(0)
+}
+
+/// `cmws reduce` of the focus-scan pipeline on `input` with `set`: exit 2, `needles` in the
+/// message, no `--out`.
+fn refused(input: &Path, set: &[String], needles: &[&str]) {
+    let out = input.parent().unwrap().join("never");
+    let mut c = cmws();
+    c.arg("reduce")
+        .arg(repo("pipelines/defocus-scan.toml"))
+        .arg("--input")
+        .arg(input)
+        .arg("--out")
+        .arg(&out);
+    for s in set {
+        c.args(["--set", s]);
+    }
+    let mut pred = predicate::str::contains("panicked").not().boxed();
+    for n in needles {
+        pred = pred.and(predicate::str::contains(*n)).boxed();
+    }
+    c.assert().code(2).stderr(pred);
+    assert!(!out.exists(), "nothing is written");
+}
+
+#[test]
+fn a_negative_sampling_keyword_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = scan(dir.path());
+    let bad = dir.path().join("bad.fits");
+    write_image(
+        &bad,
+        &frame(&good),
+        &[Key::Float("SAMPLING", -4.0, "px per lambda/D")],
+    )
+    .unwrap();
+    refused(&bad, &[], &["bad.fits", "SAMPLING = -4"]);
+}
+
+#[test]
+fn a_file_name_that_is_not_utf8_is_named_given_or_found() {
+    use std::os::unix::ffi::OsStrExt;
+    let dir = tempfile::tempdir().unwrap();
+    let good = scan(dir.path());
+    let odd = dir.path().join("odd");
+    std::fs::create_dir(&odd).unwrap();
+    let name = std::ffi::OsStr::from_bytes(b"focus_\xff.fits");
+    std::fs::copy(&good, odd.join(name)).unwrap();
+    refused(&odd.join(name), &[], &["not UTF-8"]);
+    refused(&odd, &[], &["not UTF-8"]);
+}
+
+#[test]
+fn a_dark_or_a_bad_pixel_map_of_the_wrong_size_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = scan(dir.path());
+    let small = dir.path().join("small.fits");
+    write_image(&small, &ndarray::Array2::zeros((128, 128)), &[]).unwrap();
+    for key in ["dark", "bad_pixels"] {
+        refused(
+            &good,
+            &[format!("detrend.{key}=\"{}\"", small.display())],
+            &["small.fits", "128 x 128", "256 x 256"],
+        );
+    }
+}
