@@ -703,12 +703,16 @@ fn a_seeing_run_gets_its_atmospheric_statistics() {
 }
 
 /// The shipped broadband pipeline on `arch`; the spectrum JSON.
-fn spectral_run(arch: &Path, out: &Path) -> serde_json::Value {
-    reduce(
-        &pipeline("broadband-seeing.toml"),
-        &options(arch, out, false),
-    )
-    .unwrap();
+/// The shipped broadband pipeline's spectral products of `arch` (with its atmospheric
+/// statistics where `atmosphere` says so: their 256-screen fit is most of the run's time).
+fn spectral_run(arch: &Path, out: &Path, atmosphere: bool) -> serde_json::Value {
+    let mut cfg = pipeline("broadband-seeing.toml");
+    for s in cfg.stages.iter_mut() {
+        if s.params::<super::config::AtmosphereParams>().is_some() {
+            s.skip = !atmosphere;
+        }
+    }
+    reduce(&cfg, &options(arch, out, false)).unwrap();
     read_json(&out.join("spectral.json"))
 }
 
@@ -721,7 +725,7 @@ fn the_spectral_fit_recovers_the_static_defocus_in_nanometres_and_the_filter_cur
     let arch = dir.path().join("bb");
     archive("broadband-seeing.toml", 40, &arch, |s| s.turbulence = None);
     let out = dir.path().join("reduced");
-    let json = spectral_run(&arch, &out);
+    let json = spectral_run(&arch, &out, false);
     let t = read_parquet(&out.join("spectral.parquet")).unwrap();
     let (l, tr) = (f64s(&t, "lambda_nm"), f64s(&t, "transmission"));
     assert_eq!(l.len(), 17, "20 nm bins over 550-900 nm");
@@ -771,20 +775,29 @@ fn the_spectral_fit_recovers_the_static_defocus_in_nanometres_and_the_filter_cur
     crate::products::report::write(&out).unwrap();
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(
-        md.contains("## Broadband spectral fit") && md.contains(&format!("| 4 | {:.4} |", w4)),
+        md.contains("## Broadband spectral fit")
+            && md.contains(&format!(
+                "| 4 | {} |",
+                crate::products::report::format::with_error(
+                    w4,
+                    json["w_nm"][0]["error_nm"].as_f64().unwrap()
+                )
+            )),
         "{md}"
     );
 }
 
 #[test]
 fn a_kolmogorov_seeing_archive_gives_back_its_defocus_in_nanometres_and_its_d_over_r0() {
-    // the shipped broadband scenario as it is: 2,000 frames under 1.2" seeing (320 m of
-    // frozen flow over a non-repeating screen), reduced by the shipped pipeline
+    // the shipped broadband scenario's 40 s under 1.2" seeing (320 m of frozen flow over a
+    // non-repeating screen), every fourth frame (12.5 Hz: 0.64 m of wind between frames, so
+    // each sees its own pupil of the screen, as about every third of the 50 Hz frames
+    // does), reduced by the shipped pipeline
     let dir = tempfile::tempdir().unwrap();
     let arch = dir.path().join("bb");
-    archive("broadband-seeing.toml", 2000, &arch, |_| {});
+    archive("broadband-seeing.toml", 500, &arch, |s| s.cadence_hz = 12.5);
     let out = dir.path().join("reduced");
-    let json = spectral_run(&arch, &out);
+    let json = spectral_run(&arch, &out, true);
     // the bins' model is seen through Kolmogorov screens of the frames' Marechal error
     assert!(
         json["seeing_rad"].as_f64().unwrap() > 0.5,
@@ -840,6 +853,10 @@ fn a_kolmogorov_seeing_archive_gives_back_its_defocus_in_nanometres_and_its_d_ov
         .sum::<f64>()
         / 6.0;
     let implied = log_mean.exp();
+    println!(
+        "W_4 {w4:.2} nm (truth {w_truth:.2}); D/r0 {fitted:.3} (scenario {scenario:.3}, the \
+         truth's {own:.3}, its Noll variances {implied:.3})"
+    );
     assert!(
         (implied / scenario - 1.0).abs() < 0.1,
         "truth implies {implied}, scenario {scenario}"
@@ -850,7 +867,7 @@ fn a_kolmogorov_seeing_archive_gives_back_its_defocus_in_nanometres_and_its_d_ov
 fn the_dark_hole_contrast_follows_the_drifting_quasi_static_wavefront() {
     let dir = tempfile::tempdir().unwrap();
     let arch = dir.path().join("ncpa");
-    // the shipped minute of drift, every fifth frame (2 Hz): the drift's periods are 40-80 s
+    // the shipped minute of drift, every fifth frame (2 Hz): the drift grows and falls back
     archive("cmws-ncpa.toml", 120, &arch, |s| s.cadence_hz = 2.0);
     let out = dir.path().join("reduced");
     reduce(&pipeline("cmws-ncpa.toml"), &options(&arch, &out, false)).unwrap();

@@ -25,6 +25,7 @@ pub fn write(an: &AtmosphereAnalysis, design: &str, stage: &StagedDir) -> Result
     let mut mp = Table::new()
         .str("mode", labels.clone())
         .f64("variance_rad2", var.clone())
+        .f64("variance_error_rad2", power.variance_error.clone())
         .f64("noll_per_d_r0_5_3", power.noll_per_d_r0_5_3.clone())
         .f64(
             "noll_fitted_rad2",
@@ -148,13 +149,14 @@ pub fn write(an: &AtmosphereAnalysis, design: &str, stage: &StagedDir) -> Result
         });
     }
     let marks = Markers {
-        name: Some("measured variance".into()),
+        name: Some("measured variance (1-sigma)".into()),
         points: idx
             .iter()
             .zip(var)
-            .map(|(x, v)| (*x, v.log10(), f64::NAN))
+            .zip(&power.variance_error)
+            .map(|((x, v), e)| (*x, v.log10(), e / (v * std::f64::consts::LN_10)))
             .collect(),
-        color: PALETTE[0],
+        color: RGBColor(20, 60, 160),
     };
     let yr = span(
         &mut marks
@@ -163,6 +165,8 @@ pub fn write(an: &AtmosphereAnalysis, design: &str, stage: &StagedDir) -> Result
             .map(|p| p.1)
             .chain(series.iter().flat_map(|s| s.points.iter().map(|p| p.1))),
     );
+    // headroom above the highest point for the legend
+    let yr = (yr.0, yr.1 + 0.35 * (yr.1 - yr.0));
     line_plot(
         &stage.path("modal_power.png"),
         &LinePlot {

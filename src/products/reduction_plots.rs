@@ -1,6 +1,6 @@
 //! Pictures of any reduction: the co-add the geometry was solved on, with the solved
 //! aperture mask drawn over it, the modal coefficients of the accepted frames against
-//! time, and every stage measure (e.g. the dark-hole contrast) against time and against
+//! time (one panel per mode, with a running mean), and every stage measure (e.g. the dark-hole contrast) against time and against
 //! `sigma_wfs`.
 
 use super::focus_scan::PALETTE;
@@ -10,8 +10,9 @@ use crate::reduce::reduction::ReducedArchive;
 use crate::reduce::stages::Measure;
 use crate::report::colormap::Colormap;
 use crate::report::plots::{
-    image_map, line_plot, stacked_line_plots, Annotation, ImageMap, LinePlot, Markers, Series,
+    image_map, stacked_line_plots, Annotation, ImageMap, LinePlot, Markers, Series,
 };
+use plotters::style::RGBColor;
 
 pub fn write(red: &ReducedArchive, stage: &StagedDir) -> Result<(), IoError> {
     let p = &red.setup;
@@ -58,29 +59,41 @@ pub fn write(red: &ReducedArchive, stage: &StagedDir) -> Result<(), IoError> {
             annotations,
         },
     )?;
-    let ids: Vec<String> = p.sensor.basis.ids().iter().map(|i| i.label()).collect();
+    coefficient_panels(red, stage)?;
+    for m in &red.measures {
+        measure_plot(red, m, stage)?;
+    }
+    Ok(())
+}
+
+/// Frames in the running mean of a coefficients panel: about a fiftieth of the run, at least 5.
+fn running_window(frames: usize) -> usize {
+    (frames / 50).max(5)
+}
+
+/// The centred running mean of `v` over `w` points (fewer at the ends).
+fn running_mean(v: &[f64], w: usize) -> Vec<f64> {
+    let h = w / 2;
+    (0..v.len())
+        .map(|i| {
+            let part = &v[i.saturating_sub(h)..(i + h + 1).min(v.len())];
+            part.iter().sum::<f64>() / part.len() as f64
+        })
+        .collect()
+}
+
+/// `coefficients.png`: small multiples, one panel per sensed mode, the accepted frames'
+/// coefficient against time with its running mean, every panel on the same scale.
+fn coefficient_panels(red: &ReducedArchive, stage: &StagedDir) -> Result<(), IoError> {
     let used: Vec<_> = red.readings().collect();
     if used.is_empty() {
         return Ok(());
     }
-    let series: Vec<Series> = ids
+    let t: Vec<f64> = used.iter().map(|(r, _)| r.origin.time_s).collect();
+    let (t0, t1) = t
         .iter()
-        .enumerate()
-        .map(|(k, id)| Series {
-            name: Some(format!("a_{id}")),
-            points: used
-                .iter()
-                .map(|(r, x)| (r.origin.time_s, x.coeffs[k]))
-                .collect(),
-            color: PALETTE[k % PALETTE.len()],
-            width: 1,
-            dashed: false,
-        })
-        .collect();
-    let (t0, t1) = used
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), (r, _)| {
-            (a.min(r.origin.time_s), b.max(r.origin.time_s))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(*v), b.max(*v))
         });
     let (lo, hi) = used
         .iter()
@@ -90,22 +103,52 @@ pub fn write(red: &ReducedArchive, stage: &StagedDir) -> Result<(), IoError> {
             (a.min(v), b.max(v))
         });
     let pad = 0.05 * (hi - lo).max(0.1);
-    line_plot(
-        &stage.path("coefficients.png"),
-        &LinePlot {
-            title: format!("{}: modal coefficients per frame", p.sensor.design.name),
-            x_label: "time (s)".into(),
-            y_label: "a_j (rad RMS)".into(),
-            x_range: (t0, t1.max(t0 + 1e-3)),
-            y_range: (lo - pad, hi + pad),
-            series,
-            markers: Vec::new(),
-        },
-    )?;
-    for m in &red.measures {
-        measure_plot(red, m, stage)?;
-    }
-    Ok(())
+    let w = running_window(used.len());
+    let name = &red.setup.sensor.design.name;
+    let panels: Vec<LinePlot> = red
+        .labels()
+        .iter()
+        .enumerate()
+        .map(|(k, id)| {
+            let a: Vec<f64> = used.iter().map(|(_, x)| x.coeffs[k]).collect();
+            let colour = PALETTE[k % PALETTE.len()];
+            let light = RGBColor(
+                ((colour.0 as u16 + 2 * 255) / 3) as u8,
+                ((colour.1 as u16 + 2 * 255) / 3) as u8,
+                ((colour.2 as u16 + 2 * 255) / 3) as u8,
+            );
+            LinePlot {
+                title: if k == 0 {
+                    format!("{name}: a_{id} per frame, running mean of {w} frames")
+                } else {
+                    format!("a_{id}")
+                },
+                x_label: "time (s)".into(),
+                y_label: format!("a_{id} (rad RMS)"),
+                x_range: (t0, t1.max(t0 + 1e-3)),
+                y_range: (lo - pad, hi + pad),
+                series: vec![
+                    Series {
+                        name: None,
+                        points: t.iter().copied().zip(a.iter().copied()).collect(),
+                        color: light,
+                        width: 1,
+                        dashed: false,
+                    },
+                    Series {
+                        name: None,
+                        points: t.iter().copied().zip(running_mean(&a, w)).collect(),
+                        color: colour,
+                        width: 2,
+                        dashed: false,
+                    },
+                ],
+                markers: Vec::new(),
+            }
+        })
+        .collect();
+    let sized: Vec<(&LinePlot, u32)> = panels.iter().map(|p| (p, 230)).collect();
+    stacked_line_plots(&stage.path("coefficients.png"), &sized)
 }
 
 /// `<name>.png`: the accepted frames' measure against time, and against `sigma_wfs`.

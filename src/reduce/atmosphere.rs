@@ -202,6 +202,9 @@ pub struct ModalPower {
     pub labels: Vec<String>,
     /// Measured reading variance per mode (rad^2).
     pub variance: Vec<f64>,
+    /// Its 1-sigma error (rad^2): `var sqrt(2 / (N / tau - 1))` for Gaussian readings, `tau`
+    /// the readings' integrated autocorrelation time (an upper bound for their squares').
+    pub variance_error: Vec<f64>,
     /// Noll's variance per `(D/r0)^(5/3)`, NaN where the mode is not a Noll mode.
     pub noll_per_d_r0_5_3: Vec<f64>,
     /// The direct fit's `(D/r0)^(5/3)` (NaN without one).
@@ -236,6 +239,26 @@ struct Used<'a> {
     coeffs: &'a [f64],
     /// NaN without a Strehl stage.
     sigma_s: f64,
+}
+
+/// Each mode's variance error over the accepted readings `used` (see [`ModalPower`]).
+fn variance_errors(used: &[Used], var: &[f64]) -> Vec<f64> {
+    let mut m = super::autocorr::LaggedMoments::new(var.len());
+    for u in used {
+        m.push(u.coeffs);
+    }
+    let n = used.len() as f64;
+    var.iter()
+        .enumerate()
+        .map(|(k, v)| {
+            let independent = n / m.integrated_time(k);
+            if independent > 1.0 {
+                v * (2.0 / (independent - 1.0)).sqrt()
+            } else {
+                f64::NAN
+            }
+        })
+        .collect()
 }
 
 /// The statistics of `a`'s accepted frames; `spectrum` is the spectral stage's fit (for the
@@ -411,7 +434,9 @@ pub fn analyse(
             }
         })
         .collect();
+    let variance_error = variance_errors(&used, &var);
     let power = ModalPower {
+        variance_error,
         noll_per_d_r0_5_3: noll_fit
             .as_ref()
             .map(|s| s.0.clone())

@@ -1,7 +1,11 @@
 //! `cmws report DIR`: a reduction's products as one self-contained HTML page (every picture
-//! embedded, the key tables, the configuration as run, the inputs with their SHA-256 and
-//! size, the cmws version) and a Markdown summary beside it. A focus scan gets its fit and
-//! per-position table; every reduction gets its frame and stack summary.
+//! embedded, the key tables with their units, the configuration as run, the inputs with their
+//! SHA-256 and size, the cmws version) and a Markdown summary beside it, both rendered from
+//! the templates in `assets/templates/` ([`askama`], checked at compile time against
+//! [`Page`]). A focus scan gets its fit and per-position table, a broadband run its spectral
+//! fit, a seeing run its Noll comparison; every reduction its frame and stack summary.
+
+pub(crate) mod format;
 
 use crate::io::atomic;
 use crate::io::table::read_parquet;
@@ -9,12 +13,71 @@ use crate::io::IoError;
 use crate::products::schema::{
     AtmosphereSummary, ConfigJson, FocusFitSummary, ReductionManifest, SpectralSummary,
 };
+use askama::Template;
 use base64::Engine;
-use polars::prelude::DataFrame;
+use format::{header, setting, sig, with_error};
+use polars::prelude::{DataFrame, DataType};
 use sha2::{Digest, Sha256};
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::io::Read;
 use std::path::{Path, PathBuf};
+
+/// Everything the page shows, formatted.
+pub struct Page {
+    pub name: String,
+    pub version: String,
+    pub dir: String,
+    pub frames: usize,
+    pub rejected: usize,
+    pub stacks: usize,
+    /// Why frames were rejected, with how many, most frequent first.
+    pub reasons: Vec<(String, usize)>,
+    pub sections: Vec<Section>,
+    pub figures: Vec<Figure>,
+    pub tables: Vec<DataTable>,
+    /// `(path, bytes, SHA-256)` of every input.
+    pub inputs: Vec<(String, u64, String)>,
+    /// The pipeline as run (JSON) and the design file.
+    pub configuration: String,
+    pub design: String,
+}
+
+/// A result section: a heading, a paragraph and a table.
+pub struct Section {
+    pub title: String,
+    pub text: String,
+    pub head: Vec<String>,
+    pub rows: Vec<Vec<String>>,
+}
+
+/// An embedded picture.
+pub struct Figure {
+    pub file: String,
+    pub caption: String,
+    pub base64: String,
+}
+
+/// A product table, its first rows.
+pub struct DataTable {
+    pub title: String,
+    pub file: String,
+    pub head: Vec<String>,
+    pub rows: Vec<Vec<String>>,
+    pub total_rows: usize,
+}
+
+#[derive(Template)]
+#[template(path = "report.html")]
+struct Html<'a> {
+    page: &'a Page,
+}
+
+#[derive(Template)]
+#[template(path = "report.md")]
+struct Markdown<'a> {
+    page: &'a Page,
+}
 
 /// What the page shows under each known picture: the writers' own, and every stage
 /// measure's (`<name>.png`).
@@ -34,7 +97,7 @@ fn caption(name: &str) -> String {
         "focus_recovered.png" => "Each position's reading inverted through the theory curve, with its 1-sigma error (the stack's standard error and the curve's Monte-Carlo error, through the curve's slope), the fitted line, and the simulation's truth when the archive has one.",
         "focus_scan_modes.png" => "The other modes against focus position with their mask-jitter errors (paper Fig. 9, bottom).",
         "geometry.png" => "The co-add the detector geometry was solved on, with the photometric apertures as placed.",
-        "coefficients.png" => "Modal coefficients of the accepted frames against time.",
+        "coefficients.png" => "Modal coefficients of the accepted frames against time, one panel per mode on a common scale: each frame's reading (light) and its running mean (dark).",
         "spectral.png" => "T(lambda) from the copies' radial spectra, above the chromatic response a_k(lambda) of every mode with its 2 pi W_k / lambda fit; the dashed line marks the calibration wavelength (paper Fig. 10).",
         "atmosphere_density.png" => "Frame density of sigma_cMWS against sigma_S with the least-squares line (paper Fig. 11).",
         "modal_power.png" => "Variance of each mode's reading across frames against Noll's spectrum fitted directly, the Kolmogorov spectrum as the sensor reads it at the fitted D/r0, and a flat spectrum (paper Fig. 12).",
@@ -44,70 +107,34 @@ fn caption(name: &str) -> String {
     known.into()
 }
 
-/// A report section in both outputs: a heading, a paragraph, and a table.
-fn section(
-    html: &mut String,
-    md: &mut String,
-    title: &str,
-    text: &str,
-    head: &[&str],
-    rows: &[Vec<String>],
-) {
-    let _ = write!(html, "<h2>{}</h2><p>{}</p>", esc(title), esc(text));
-    let _ = write!(md, "## {title}\n\n{text}\n\n");
-    if head.is_empty() {
-        return;
-    }
-    html.push_str("<table><tr>");
-    for h in head {
-        let _ = write!(html, "<th>{}</th>", esc(h));
-    }
-    html.push_str("</tr>");
-    let _ = writeln!(
-        md,
-        "| {} |\n|{}",
-        head.join(" | "),
-        "---|".repeat(head.len())
-    );
-    for row in rows {
-        let cells: String = row.iter().map(|c| format!("<td>{}</td>", esc(c))).collect();
-        let _ = write!(html, "<tr>{cells}</tr>");
-        let _ = writeln!(md, "| {} |", row.join(" | "));
-    }
-    html.push_str("</table>");
-    md.push('\n');
-}
-
-/// A number for a table, `-` where there is none.
-fn num(v: impl Into<Option<f64>>) -> String {
-    v.into()
-        .filter(|x| !x.is_nan())
-        .map(fmt)
-        .unwrap_or_else(|| "-".into())
+/// A value to three figures (statistics of a run: more would be noise), `-` where there is
+/// none.
+fn num3(v: impl Into<Option<f64>>) -> String {
+    v.into().map_or_else(|| "-".into(), |x| sig(x, 3))
 }
 
 /// The Noll comparison of a seeing run (`atmosphere.json`).
-fn atmosphere_section(html: &mut String, md: &mut String, a: &AtmosphereSummary) {
+fn atmosphere_section(a: &AtmosphereSummary) -> Section {
     let c = a.correlation_sigma_cmws_sigma_s.as_ref();
     let m = a.modal_spectrum.as_ref();
     let truth = a.truth.as_ref();
     let text = format!(
-        "sigma_cMWS against sigma_S over {} frames: rho = {} [{}, {}] (95 %); ratio of means {} against the Kolmogorov share of the sensed modes {}. Modal variances against Noll: D/r0 = {} through the sensor (seeing {}\" at 500 nm), {} fitted to Noll directly (ignores the sensor's response; reads low){}.",
+        "sigma_cMWS against sigma_S over {} frames: rho = {} [{}, {}] (95 %); ratio of means {} against the Kolmogorov share of the sensed modes {}. Modal variances against Noll's spectrum: D/r0 = {} through the sensor (seeing {} arcsec at 500 nm), {} fitted to Noll directly (ignores the sensor's response; reads low){}.",
         a.frames_used,
-        num(c.map(|c| c.rho)),
-        num(c.map(|c| c.low)),
-        num(c.map(|c| c.high)),
-        num(a.ratio_of_means),
-        num(a.kolmogorov_share_of_sensed_modes),
-        num(m.and_then(|m| m.d_over_r0)),
-        num(m.and_then(|m| m.seeing_arcsec_500nm)),
-        num(m.map(|m| m.linear_noll.d_over_r0)),
+        num3(c.map(|c| c.rho)),
+        num3(c.map(|c| c.low)),
+        num3(c.map(|c| c.high)),
+        num3(a.ratio_of_means),
+        num3(a.kolmogorov_share_of_sensed_modes),
+        num3(m.and_then(|m| m.d_over_r0)),
+        num3(m.and_then(|m| m.seeing_arcsec_500nm)),
+        num3(m.map(|m| m.linear_noll.d_over_r0)),
         truth
             .and_then(|t| t.d_over_r0_of_true_coefficients)
-            .map(|d| format!("; the archive's true coefficients give D/r0 = {}", fmt(d)))
+            .map(|d| format!("; the archive's true coefficients give D/r0 = {}", sig(d, 3)))
             .unwrap_or_default(),
     );
-    let rows: Vec<Vec<String>> = [
+    let rows = [
         ("sigma_cMWS vs sigma_S", c),
         (
             "sigma_cMWS vs true sensed RMS",
@@ -123,109 +150,151 @@ fn atmosphere_section(html: &mut String, md: &mut String, a: &AtmosphereSummary)
         v.map(|v| {
             vec![
                 name.to_string(),
-                num(v.rho),
-                num(v.low),
-                num(v.high),
+                sig(v.rho, 3),
+                format!("[{}, {}]", sig(v.low, 3), sig(v.high, 3)),
                 v.pairs.to_string(),
             ]
         })
     })
     .collect();
-    section(
-        html,
-        md,
-        "Atmosphere: Noll comparison",
-        &text,
-        &["correlation", "rho", "low", "high", "pairs"],
-        &rows,
+    Section {
+        title: "Atmosphere: Noll comparison".into(),
+        text,
+        head: strings(&["correlation", "Pearson rho", "95 % interval", "frames"]),
+        rows,
+    }
+}
+
+/// The Noll comparison mode by mode: `modal_power.parquet`'s measured variances with their
+/// errors beside Noll's spectrum fitted directly and the Kolmogorov model through the sensor
+/// (`atmosphere.json`).
+fn modal_power_section(power: &DataFrame, a: &AtmosphereSummary) -> Option<Section> {
+    let col = |c: &str| -> Option<Vec<f64>> {
+        let ca = power.column(c).ok()?.f64().ok()?.clone();
+        Some(
+            (0..ca.len())
+                .map(|i| ca.get(i).unwrap_or(f64::NAN))
+                .collect(),
+        )
+    };
+    let names = power.column("mode").ok()?.str().ok()?.clone();
+    let modes: Vec<String> = (0..names.len())
+        .map(|i| names.get(i).unwrap_or_default().to_string())
+        .collect();
+    let (var, err, noll) = (
+        col("variance_rad2")?,
+        col("variance_error_rad2")?,
+        col("noll_fitted_rad2")?,
     );
+    let sensed = a
+        .modal_spectrum
+        .as_ref()
+        .and_then(|m| m.sensed_model.as_ref())
+        .map(|s| s.variances_rad2.clone());
+    let rows = (0..modes.len())
+        .map(|k| {
+            vec![
+                modes[k].clone(),
+                with_error(var[k], err[k]),
+                sig(noll[k], 3),
+                sensed
+                    .as_ref()
+                    .and_then(|s| s.get(k))
+                    .map_or_else(|| "-".into(), |v| sig(*v, 3)),
+            ]
+        })
+        .collect();
+    Some(Section {
+        title: "Modal power".into(),
+        text: "Each mode's reading variance across the accepted frames with its 1-sigma error (for Gaussian readings, from the number of independent frames), against Noll's spectrum fitted directly and the Kolmogorov spectrum as the sensor reads it at the fitted D/r0.".into(),
+        head: strings(&[
+            "mode",
+            "measured (rad^2, ± 1-sigma)",
+            "Noll directly (rad^2)",
+            "through the sensor (rad^2)",
+        ]),
+        rows,
+    })
+}
+
+fn strings(v: &[&str]) -> Vec<String> {
+    v.iter().map(|s| s.to_string()).collect()
 }
 
 /// The broadband spectral fit (`spectral.json`).
-fn spectral_section(html: &mut String, md: &mut String, s: &SpectralSummary) {
-    let text = format!(
-        "Static wavefront error per mode from the {} nm spectral bins, a_k(lambda) = 2 pi W_k / lambda, through the bins' forward model (turbulent residual in the model: {} rad).",
-        num(s.bin_nm),
-        num(s.seeing_rad),
-    );
-    let rows: Vec<Vec<String>> = s
-        .w_nm
-        .iter()
-        .map(|w| vec![w.mode.clone(), num(w.w_nm), num(w.error_nm)])
-        .collect();
-    section(
-        html,
-        md,
-        "Broadband spectral fit",
-        &text,
-        &["Noll", "W (nm)", "1-sigma (nm)"],
-        &rows,
-    );
+fn spectral_section(s: &SpectralSummary) -> Section {
+    let seeing = match s.seeing_rad {
+        Some(r) => format!("under a turbulent residual of {} rad RMS", sig(r, 3)),
+        None => "diffraction-limited".into(),
+    };
+    Section {
+        title: "Broadband spectral fit".into(),
+        text: format!(
+            "Static wavefront error per mode from {} nm spectral bins, a_k(lambda) = 2 pi W_k / lambda, through the bins' forward model ({seeing}).",
+            setting(s.bin_nm),
+        ),
+        head: strings(&["Noll", "W (nm, ± 1-sigma)"]),
+        rows: s
+            .w_nm
+            .iter()
+            .map(|w| vec![w.mode.clone(), with_error(w.w_nm, w.error_nm)])
+            .collect(),
+    }
 }
 
 /// The focus scan's fit and per-position table (`focus_fit.json`).
-fn focus_section(html: &mut String, md: &mut String, fit: &FocusFitSummary) {
-    let line = match fit.fit.as_ref().filter(|f| !f.rad_per_mm.is_nan()) {
+fn focus_section(fit: &FocusFitSummary) -> Section {
+    let text = match fit.fit.as_ref().filter(|f| !f.rad_per_mm.is_nan()) {
         Some(f) => format!(
-            "Focus scan of Z{}: {:.4} +- {:.4} rad/mm, focus zero {:.4} +- {:.4} mm, fit residual {:.4} rad RMS over {} positions (theory curve: {}{}).",
+            "Focus scan of Z{}: {} rad/mm, focus zero {} mm, fit residual {} rad RMS over {} positions (theory curve: {}{}).",
             fit.mode,
-            f.rad_per_mm,
-            f.rad_per_mm_error,
-            f.zero_mm,
-            f.zero_mm_error,
-            f.residual_rms_rad,
+            with_error(f.rad_per_mm, f.rad_per_mm_error),
+            with_error(f.zero_mm, f.zero_mm_error),
+            sig(f.residual_rms_rad, 2),
             f.used,
             fit.curve_used,
             fit.seeing_sigma_rad
-                .map(|s| format!(", {s:.3} rad residual"))
+                .map(|s| format!(", {} rad RMS residual", sig(s, 3)))
                 .unwrap_or_default(),
         ),
         None => "Focus scan: no fit (fewer than three usable positions).".into(),
     };
     let simulated = fit.positions.iter().any(|p| p.true_rad.is_some());
-    let rows: Vec<Vec<String>> = fit
+    let beyond = |v: Option<f64>, e: Option<f64>| match v.filter(|x| !x.is_nan()) {
+        Some(x) => with_error(x, e.unwrap_or(f64::NAN)),
+        None => "beyond turnover".into(),
+    };
+    let rows = fit
         .positions
         .iter()
         .map(|p| {
-            let g = |v: Option<f64>| {
-                v.filter(|x| !x.is_nan())
-                    .map(fmt)
-                    .unwrap_or_else(|| "beyond turnover".into())
-            };
-            let recovered = match p.recovered_error_rad {
-                Some(e) => format!("{} +- {}", g(p.recovered_rad), fmt(e)),
-                None => g(p.recovered_rad),
-            };
             let mut row = vec![
-                g(Some(p.focus_mm)),
+                setting(p.focus_mm),
                 p.frames.to_string(),
-                g(Some(p.measured_rad)),
-                g(Some(p.jitter_rad)),
-                recovered,
+                with_error(p.measured_rad, p.jitter_rad),
+                beyond(p.recovered_rad, p.recovered_error_rad),
             ];
             if simulated {
-                row.push(g(p.true_rad));
+                row.push(p.true_rad.map_or_else(|| "-".into(), |t| sig(t, 4)));
             }
             row
         })
         .collect();
-    let mut header = vec![
+    let mut head = strings(&[
         "focus (mm)",
         "frames",
-        "measured (rad)",
-        "jitter 1-sigma (rad)",
-        "recovered (rad, 1-sigma)",
-    ];
+        "measured (rad RMS, ± mask-jitter 1-sigma)",
+        "recovered (rad RMS, ± 1-sigma)",
+    ]);
     if simulated {
-        header.push("simulation truth (rad)");
+        head.push("simulation truth (rad RMS)".into());
     }
-    section(html, md, "Focus scan", &line, &header, &rows);
-}
-
-fn esc(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
+    Section {
+        title: "Focus scan".into(),
+        text,
+        head,
+        rows,
+    }
 }
 
 /// SHA-256 (hex) and size of a file, read in 1 MiB blocks.
@@ -258,59 +327,148 @@ fn read_typed<T: for<'de> serde::Deserialize<'de>>(path: &Path) -> Option<T> {
         .ok()
 }
 
-fn fmt(v: f64) -> String {
-    if v.is_nan() {
-        "".into()
-    } else if v.abs() >= 1000.0 || (v != 0.0 && v.abs() < 1e-3) {
-        format!("{v:.3e}")
-    } else {
-        format!("{v:.4}")
+/// A float column's values (NaN where null), if `df` has it as floats.
+fn floats(df: &DataFrame, name: &str) -> Option<Vec<f64>> {
+    let ca = df.column(name).ok()?.f64().ok()?.clone();
+    Some(
+        (0..ca.len())
+            .map(|i| ca.get(i).unwrap_or(f64::NAN))
+            .collect(),
+    )
+}
+
+/// A cell of column `c`: integers and text as they are, floats to four figures.
+fn cell(c: &polars::prelude::Column, i: usize) -> String {
+    match c.dtype() {
+        DataType::Float64 => c
+            .f64()
+            .ok()
+            .and_then(|x| x.get(i))
+            .map_or_else(|| "-".into(), |v| sig(v, 4)),
+        _ => c
+            .get(i)
+            .map(|v| v.to_string().trim_matches('"').to_string())
+            .unwrap_or_default(),
     }
 }
 
-/// An HTML table and a Markdown table of `df` (at most `max_rows` rows).
-fn tables(df: &DataFrame, max_rows: usize) -> (String, String) {
-    let names: Vec<String> = df
-        .get_column_names()
+/// Whether the report's frame table shows `frames.parquet`'s column `name`: the photometry's
+/// raw fluxes and metrics stay in the file.
+fn shown_frame_column(name: &str) -> bool {
+    !(name.starts_with("i_plus_") || name.starts_with("i_minus_") || name.starts_with("metric_"))
+}
+
+/// The first `max_rows` frames, the shown columns with their units.
+fn frames_table(df: &DataFrame, max_rows: usize) -> DataTable {
+    let columns: Vec<&polars::prelude::Column> = df
+        .columns()
         .iter()
-        .map(|n| n.to_string())
+        .filter(|c| shown_frame_column(c.name().as_str()))
         .collect();
-    let mut html = String::from("<table><tr>");
-    let mut md = format!(
-        "| {} |\n|{}\n",
-        names.join(" | "),
-        "---|".repeat(names.len())
-    );
-    for n in &names {
-        let _ = write!(html, "<th>{}</th>", esc(n));
+    DataTable {
+        title: "Frames (first rows)".into(),
+        file: "frames.parquet".into(),
+        head: columns.iter().map(|c| header(c.name().as_str())).collect(),
+        rows: (0..df.height().min(max_rows))
+            .map(|i| columns.iter().map(|c| cell(c, i)).collect())
+            .collect(),
+        total_rows: df.height(),
     }
-    html.push_str("</tr>");
-    for i in 0..df.height().min(max_rows) {
-        html.push_str("<tr>");
-        let mut cells = Vec::new();
-        for c in df.columns() {
-            let v = c.get(i).map(|v| v.to_string()).unwrap_or_default();
-            let v = v
-                .parse::<f64>()
-                .map(fmt)
-                .unwrap_or_else(|_| v.trim_matches('"').to_string());
-            let _ = write!(html, "<td>{}</td>", esc(&v));
-            cells.push(v);
-        }
-        html.push_str("</tr>");
-        let _ = writeln!(md, "| {} |", cells.join(" | "));
-    }
-    html.push_str("</table>");
-    if df.height() > max_rows {
-        let _ = write!(html, "<p>({} of {} rows)</p>", max_rows, df.height());
-        let _ = writeln!(md, "\n({} of {} rows)", max_rows, df.height());
-    }
-    (html, md)
 }
 
-/// Writes `report.html` and `report.md` into `dir` (a reduction's output); returns the
-/// HTML's path.
-pub fn write(dir: &Path) -> Result<PathBuf, IoError> {
+/// The stacks: each mode's mean with its standard error, the mask-jitter error of the
+/// co-add, and every stage measure with its standard error. `key` names the stacking key.
+fn stacks_table(df: &DataFrame, key: &str, labels: &[String], max_rows: usize) -> DataTable {
+    let plain = ["stack", "frames", "rejected"];
+    let mut head: Vec<String> = plain.iter().map(|s| s.to_string()).collect();
+    head.push(key.into());
+    head.push(header("time_s"));
+    let mut pairs: Vec<(String, String)> = labels
+        .iter()
+        .map(|j| (format!("a_{j}"), format!("sem_{j}")))
+        .collect();
+    // stage measures: a column `<name>` beside `sem_<name>` that is not a mode's
+    for c in df.get_column_names() {
+        let name = c.as_str();
+        if let Some(m) = name.strip_prefix("sem_") {
+            if !labels.iter().any(|j| j == m) {
+                pairs.push((m.to_string(), name.to_string()));
+            }
+        }
+    }
+    for (v, _) in &pairs {
+        head.push(format!("{} ± sem", header(v)));
+    }
+    for j in labels {
+        head.push(header(&format!("jitter_{j}")));
+    }
+    let values: Vec<(Vec<f64>, Vec<f64>)> = pairs
+        .iter()
+        .filter_map(|(v, e)| Some((floats(df, v)?, floats(df, e)?)))
+        .collect();
+    let jitter: Vec<Vec<f64>> = labels
+        .iter()
+        .filter_map(|j| floats(df, &format!("jitter_{j}")))
+        .collect();
+    let col = |name: &str| df.column(name).ok();
+    let rows = (0..df.height().min(max_rows))
+        .map(|i| {
+            let mut row: Vec<String> = plain
+                .iter()
+                .chain(&["key", "time_s"])
+                .map(|n| col(n).map_or_else(String::new, |c| cell(c, i)))
+                .collect();
+            row.extend(values.iter().map(|(v, e)| with_error(v[i], e[i])));
+            row.extend(jitter.iter().map(|v| sig(v[i], 2)));
+            row
+        })
+        .collect();
+    DataTable {
+        title: "Stacks".into(),
+        file: "stacks.parquet".into(),
+        head,
+        rows,
+        total_rows: df.height(),
+    }
+}
+
+/// What a stack's key is, from the pipeline as run: the header key stacked by, or the time
+/// window's start.
+fn stack_key(pipeline: &serde_json::Value) -> String {
+    let stages = pipeline["stages"].as_array().cloned().unwrap_or_default();
+    let stack = stages.iter().find(|s| s["kind"] == "stack");
+    match stack.and_then(|s| s["by"].as_str()) {
+        Some(by) => by.to_string(),
+        None => "window start (s)".into(),
+    }
+}
+
+/// The sensed modes' labels, from the stacks' `a_<j>` columns.
+fn mode_labels(df: &DataFrame) -> Vec<String> {
+    df.get_column_names()
+        .iter()
+        .filter_map(|c| c.as_str().strip_prefix("a_").map(str::to_string))
+        .collect()
+}
+
+/// Rejection reasons of `frames.parquet` with their counts, most frequent first.
+fn rejection_reasons(df: &DataFrame) -> Vec<(String, usize)> {
+    let Ok(reasons) = df.column("reason").and_then(|c| c.str().cloned()) else {
+        return Vec::new();
+    };
+    let mut counts: BTreeMap<String, usize> = BTreeMap::new();
+    for r in (0..reasons.len()).filter_map(|i| reasons.get(i)) {
+        if !r.is_empty() {
+            *counts.entry(r.to_string()).or_default() += 1;
+        }
+    }
+    let mut v: Vec<(String, usize)> = counts.into_iter().collect();
+    v.sort_by(|a, b| b.1.cmp(&a.1).then_with(|| a.0.cmp(&b.0)));
+    v
+}
+
+/// The page of the reduction in `dir`.
+pub fn page(dir: &Path) -> Result<Page, IoError> {
     let missing = |what: &str| IoError::File {
         path: dir.join(what).display().to_string(),
         source: std::io::Error::new(std::io::ErrorKind::NotFound, "not a reduction directory"),
@@ -319,106 +477,88 @@ pub fn write(dir: &Path) -> Result<PathBuf, IoError> {
         read_typed::<ConfigJson>(&dir.join("config.json")).ok_or_else(|| missing("config.json"))?;
     let manifest = read_typed::<ReductionManifest>(&dir.join("manifest.json"))
         .ok_or_else(|| missing("manifest.json"))?;
-    let name = config.pipeline["name"]
-        .as_str()
-        .unwrap_or("reduction")
-        .to_string();
-    let version = config.cmws_version.clone();
-    let mut html = format!(
-        "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>cmws report: {n}</title>\
-         <style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto}}\
-         table{{border-collapse:collapse;font-size:12px}}td,th{{border:1px solid #ccc;padding:2px 5px}}\
-         img{{max-width:100%}}pre{{background:#f5f5f5;padding:1em;overflow:auto}}</style></head><body>\n\
-         <h1>cmws report: {n}</h1>\n<p>cmws {v}; products in <code>{d}</code></p>\n",
-        n = esc(&name),
-        v = esc(&version),
-        d = esc(&dir.display().to_string())
-    );
-    let mut md = format!(
-        "# cmws report: {name}\n\ncmws {version}; products in `{}`\n\n",
-        dir.display()
-    );
-    let frames = manifest.frames;
-    let rejected = manifest.rejected.unwrap_or(0);
-    let stacks = manifest.stacks.unwrap_or(0);
-    let _ = write!(
-        html,
-        "<h2>Summary</h2><p>{frames} frames, {rejected} rejected, {stacks} stacks.</p>"
-    );
-    let _ = write!(
-        md,
-        "## Summary\n\n{frames} frames, {rejected} rejected, {stacks} stacks.\n\n"
-    );
-
+    let mut sections = Vec::new();
     if let Some(fit) = read_typed::<FocusFitSummary>(&dir.join("focus_fit.json")) {
-        focus_section(&mut html, &mut md, &fit);
+        sections.push(focus_section(&fit));
     }
     if let Some(s) = read_typed::<SpectralSummary>(&dir.join("spectral.json")) {
-        spectral_section(&mut html, &mut md, &s);
+        sections.push(spectral_section(&s));
     }
     if let Some(a) = read_typed::<AtmosphereSummary>(&dir.join("atmosphere.json")) {
-        atmosphere_section(&mut html, &mut md, &a);
+        sections.push(atmosphere_section(&a));
+        let power = read_parquet(&dir.join("modal_power.parquet")).ok();
+        sections.extend(power.and_then(|p| modal_power_section(&p, &a)));
     }
-
     let mut pngs: Vec<PathBuf> = std::fs::read_dir(dir)
         .map_err(|e| IoError::file(dir, e))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|e| e == "png"))
         .collect();
     pngs.sort();
-    html.push_str("<h2>Figures</h2>");
-    md.push_str("## Figures\n\n");
+    let mut figures = Vec::new();
     for p in &pngs {
         let bytes = std::fs::read(p).map_err(|e| IoError::file(p, e))?;
         let file = p
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
-        let _ = writeln!(
-            html,
-            "<figure><img alt=\"{f}\" src=\"data:image/png;base64,{b}\"><figcaption><code>{f}</code> {c}</figcaption></figure>",
-            f = esc(&file),
-            b = base64::engine::general_purpose::STANDARD.encode(&bytes),
-            c = esc(&caption(&file))
-        );
-        let _ = writeln!(md, "- ![{file}]({file}) {}", caption(&file));
+        figures.push(Figure {
+            caption: caption(&file),
+            file,
+            base64: base64::engine::general_purpose::STANDARD.encode(&bytes),
+        });
     }
-    md.push('\n');
+    let mut tables = Vec::new();
+    if let Ok(df) = read_parquet(&dir.join("stacks.parquet")) {
+        let key = stack_key(&config.pipeline);
+        tables.push(stacks_table(&df, &key, &mode_labels(&df), 50));
+    }
+    let mut reasons = Vec::new();
+    if let Ok(df) = read_parquet(&dir.join("frames.parquet")) {
+        reasons = rejection_reasons(&df);
+        tables.push(frames_table(&df, 20));
+    }
+    let inputs = config
+        .inputs
+        .iter()
+        .map(|i| {
+            let (sum, size) =
+                sha256(Path::new(&i.path)).unwrap_or_else(|_| ("(unreadable now)".into(), 0));
+            (i.path.clone(), size, sum)
+        })
+        .collect();
+    Ok(Page {
+        name: config.pipeline["name"]
+            .as_str()
+            .unwrap_or("reduction")
+            .to_string(),
+        version: config.cmws_version.clone(),
+        dir: dir.display().to_string(),
+        frames: manifest.frames,
+        rejected: manifest.rejected.unwrap_or(0),
+        stacks: manifest.stacks.unwrap_or(0),
+        reasons,
+        sections,
+        figures,
+        tables,
+        inputs,
+        configuration: serde_json::to_string_pretty(&config.pipeline).unwrap_or_default(),
+        design: config.design.clone(),
+    })
+}
 
-    for (title, file, rows) in [
-        ("Stacks", "stacks.parquet", 50),
-        ("Frames (first rows)", "frames.parquet", 20),
-    ] {
-        let path = dir.join(file);
-        if let Ok(df) = read_parquet(&path) {
-            let (h, m) = tables(&df, rows);
-            let _ = write!(html, "<h2>{title}</h2><p><code>{file}</code></p>{h}");
-            let _ = write!(md, "## {title}\n\n`{file}`\n\n{m}\n");
-        }
-    }
-
-    html.push_str("<h2>Inputs</h2><table><tr><th>file</th><th>bytes</th><th>SHA-256</th></tr>");
-    md.push_str("## Inputs\n\n| file | bytes | SHA-256 |\n|---|---|---|\n");
-    for i in &config.inputs {
-        let path = PathBuf::from(&i.path);
-        let (sum, size) = sha256(&path).unwrap_or_else(|_| ("(unreadable now)".into(), 0));
-        let shown = path.display().to_string();
-        let _ = write!(
-            html,
-            "<tr><td>{}</td><td>{size}</td><td><code>{sum}</code></td></tr>",
-            esc(&shown)
-        );
-        let _ = writeln!(md, "| {shown} | {size} | `{sum}` |");
-    }
-    html.push_str("</table>");
-    let pretty = serde_json::to_string_pretty(&config.pipeline).unwrap_or_default();
-    let _ = writeln!(
-        html,
-        "<h2>Configuration</h2><pre>{}</pre><h3>Design</h3><pre>{}</pre></body></html>",
-        esc(&pretty),
-        esc(&config.design)
-    );
-    let _ = write!(md, "\n## Configuration\n\n```json\n{pretty}\n```\n");
+/// Writes `report.html` and `report.md` into `dir` (a reduction's output); returns the
+/// HTML's path.
+pub fn write(dir: &Path) -> Result<PathBuf, IoError> {
+    let page = page(dir)?;
+    let render = |r: Result<String, askama::Error>| {
+        r.map_err(|e| IoError::File {
+            path: dir.join("report.html").display().to_string(),
+            source: std::io::Error::other(e.to_string()),
+        })
+    };
+    let html = render(Html { page: &page }.render())?;
+    let md = render(Markdown { page: &page }.render())?;
     let out = dir.join("report.html");
     atomic::write_file(&out, html.as_bytes())?;
     atomic::write_file(&dir.join("report.md"), md.as_bytes())?;
