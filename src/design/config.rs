@@ -9,24 +9,24 @@ use crate::optics::zernike;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// A design file that cannot be used.
+/// A design or scenario file that cannot be used (the message names the file itself).
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("cannot read design file {file}: {source}")]
+    #[error("cannot read {file}: {source}")]
     Read {
         file: String,
         source: std::io::Error,
     },
-    #[error("design file {file}: {message}")]
+    #[error("{file}: {message}")]
     Parse { file: String, message: String },
-    #[error("design file {file}: key `{key}` = {value}: {reason}")]
+    #[error("{file}: key `{key}` = {value}: {reason}")]
     Invalid {
         file: String,
         key: String,
         value: String,
         reason: String,
     },
-    #[error("design file {file}: copy layout rejected (min_separation_lod = {min_lod}):\n  {}", pairs.join("\n  "))]
+    #[error("{file}: copy layout rejected (min_separation_lod = {min_lod}):\n  {}", pairs.join("\n  "))]
     Layout {
         file: String,
         min_lod: f64,
@@ -455,6 +455,23 @@ impl Design {
         let ph = &raw.photometry;
         let aperture_radius_lod =
             c.positive("photometry.aperture_radius_lod", ph.aperture_radius_lod)?;
+        // a pupil of N samples across carries spatial frequencies up to N/2 cycles per D: a
+        // carrier beyond that field is aliased back into it, and would plan a focal plane
+        // without bound
+        let field_lod = p.grid_px as f64 / 2.0;
+        let reach = super::layout::carrier_positions(&layout, modes.len())
+            .iter()
+            .map(|u| u.0.hypot(u.1))
+            .fold(0.0, f64::max);
+        if reach.is_nan() || reach + aperture_radius_lod >= field_lod {
+            return Err(c.invalid(
+                "hologram",
+                format!("copies {reach:.1} lambda/D out"),
+                &format!(
+                    "every copy and its aperture must lie within the pupil grid's field of {field_lod} lambda/D (pupil.grid_px / 2)"
+                ),
+            ));
+        }
         let sampling = c.positive("photometry.sampling_px_per_lod", ph.sampling_px_per_lod)?;
         if sampling > 32.0 {
             return Err(c.invalid(

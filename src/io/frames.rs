@@ -41,6 +41,15 @@ impl FitsCube {
                 if planes * ny * nx == 0 {
                     continue;
                 }
+                if (ny as u64) * (nx as u64) > super::limits::MAX_FRAME_PIXELS {
+                    return Err(err(
+                        path,
+                        format!(
+                            "frames of {nx} x {ny} px exceed cmws's limit of {} px per frame",
+                            super::limits::MAX_FRAME_PIXELS
+                        ),
+                    ));
+                }
                 return Ok(Self {
                     file,
                     hdu,

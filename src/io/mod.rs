@@ -6,6 +6,7 @@ pub mod atomic;
 pub mod fits;
 pub mod frames;
 pub mod json;
+pub mod limits;
 pub mod mcap;
 pub mod table;
 pub mod time;
@@ -28,6 +29,14 @@ pub enum IoError {
     Refused { path: String, reason: String },
     #[error("cannot start the worker threads: {0}")]
     Threads(String),
+    /// A request over a resource limit ([`limits`]): bad input, nothing allocated or written.
+    #[error("{what} needs {}, more than {limit_name} ({})", limits::human(*needed), limits::human(*limit))]
+    TooLarge {
+        what: String,
+        needed: u64,
+        limit: u64,
+        limit_name: String,
+    },
     /// A path cfitsio cannot take: bad input, nothing read or written.
     #[error("{path}: the file name is not UTF-8, which cfitsio needs; rename it")]
     NotUtf8 { path: String },
@@ -36,7 +45,10 @@ pub enum IoError {
 impl IoError {
     /// Bad input (exit code 2) rather than a failure while writing.
     pub fn is_bad_input(&self) -> bool {
-        matches!(self, Self::Refused { .. } | Self::NotUtf8 { .. })
+        matches!(
+            self,
+            Self::Refused { .. } | Self::NotUtf8 { .. } | Self::TooLarge { .. }
+        )
     }
 
     /// `path` as UTF-8, as cfitsio (through `fitsio`, which panics on anything else) needs it.

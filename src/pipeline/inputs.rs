@@ -193,10 +193,17 @@ impl Reader {
                 let sampling = positive("SAMPLING", "pixels per lambda0/D")?;
                 let cadence = positive("CADENCE", "frames per second")?;
                 let exposure = positive("EXPTIME", "seconds")?;
+                let start_s = match cube.key_string("DATE-OBS") {
+                    Some(d) => Some(crate::io::time::epoch_seconds(&d).ok_or_else(|| {
+                        input_err(
+                            &source.path,
+                            format!("DATE-OBS = '{d}' is not an ISO-8601 date and time"),
+                        )
+                    })?),
+                    None => None,
+                };
                 let info = SourceInfo {
-                    start_s: cube
-                        .key_string("DATE-OBS")
-                        .and_then(|d| crate::io::time::epoch_seconds(&d)),
+                    start_s,
                     frame_s: cadence.map(|c| 1.0 / c).or(exposure),
                     sampling,
                     group: group_key.and_then(|k| cube.key_f64(k)),
@@ -237,6 +244,26 @@ impl Reader {
         if let Self::Fits { next, .. } = self {
             *next = frame;
         }
+    }
+
+    /// Refuses reading `frames` frames at a time (with `copies` of them in memory at once)
+    /// where that would take more than half the memory available; FITS says the frame size
+    /// up front, MCAP frames are bounded by the record length limit.
+    pub fn check_memory(
+        &self,
+        frames: usize,
+        copies: usize,
+        key: &str,
+    ) -> Result<(), PipelineError> {
+        if let Self::Fits { cube, path, .. } = self {
+            let bytes = (frames * copies) as u64 * (cube.ny * cube.nx * 8) as u64;
+            crate::io::limits::within_memory(
+                &format!("{key} = {frames} frames of {} x {} px", cube.nx, cube.ny),
+                bytes,
+            )
+            .map_err(|e| input_err(path, e.to_string()))?;
+        }
+        Ok(())
     }
 
     /// The number of frames, when the container says so up front.
@@ -290,6 +317,7 @@ impl Reader {
                     let m = m.map_err(|e| input_err(path, format!("unreadable MCAP: {e}")))?;
                     match m.channel.topic.as_str() {
                         "/camera/image" => {
+                            raw_image_channel(&m.channel).map_err(|e| input_err(path, e))?;
                             emit(pending, None, next, &mut out);
                             *pending = Some((
                                 m.log_time,
@@ -339,6 +367,21 @@ fn meta_value(data: &[u8], key: &str) -> Option<f64> {
     obj.iter()
         .find(|(k, _)| k.to_lowercase() == key || k.as_str() == alias)
         .and_then(|(_, v)| v.as_f64())
+}
+
+/// Refuses a `/camera/image` channel that does not carry `foxglove.RawImage` in JSON (a
+/// protobuf or ROS encoding would decode as garbage or not at all).
+fn raw_image_channel(c: &mcap::Channel) -> Result<(), String> {
+    let schema = c.schema.as_ref().map(|s| s.name.as_str());
+    if c.message_encoding != "json" || schema.is_some_and(|n| n != "foxglove.RawImage") {
+        return Err(format!(
+            "channel {} carries `{}` in `{}` encoding; cmws reads foxglove.RawImage in JSON",
+            c.topic,
+            schema.unwrap_or("(no schema)"),
+            c.message_encoding
+        ));
+    }
+    Ok(())
 }
 
 /// The pixels of a JSON `foxglove.RawImage` (mono8, mono16 or 32FC1, little-endian).
@@ -427,5 +470,47 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("not a FITS"), "{e}");
+    }
+
+    #[test]
+    fn an_mcap_image_channel_of_another_schema_or_encoding_is_refused() {
+        let d = tempfile::tempdir().unwrap();
+        for (schema, encoding) in [
+            ("sensor_msgs/Image", "ros1"),
+            ("foxglove.RawImage", "protobuf"),
+        ] {
+            let path = d.path().join(format!("{encoding}.mcap"));
+            {
+                let f = std::fs::File::create(&path).unwrap();
+                let mut w = mcap::WriteOptions::new()
+                    .create(std::io::BufWriter::new(f))
+                    .unwrap();
+                let s = w.add_schema(schema, "", b"").unwrap();
+                let c = w
+                    .add_channel(s, "/camera/image", encoding, &Default::default())
+                    .unwrap();
+                let header = mcap::records::MessageHeader {
+                    channel_id: c,
+                    sequence: 0,
+                    log_time: 0,
+                    publish_time: 0,
+                };
+                w.write_to_known_channel(&header, &[0u8; 16]).unwrap();
+                w.finish().unwrap();
+            }
+            let source = Source {
+                path: path.clone(),
+                name: "x.mcap".into(),
+                container: Container::Mcap,
+            };
+            let (mut r, _) = Reader::open(&source, None).unwrap();
+            let e = r.chunk(4).err().expect("refused").to_string();
+            assert!(
+                e.contains(schema)
+                    && e.contains(encoding)
+                    && e.contains("foxglove.RawImage in JSON"),
+                "{e}"
+            );
+        }
     }
 }

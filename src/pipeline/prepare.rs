@@ -5,7 +5,7 @@
 //! geometry that cannot be found, stop the run here.
 
 use super::config::{DetrendParams, PhotometryParams, PipelineConfig, RegisterParams, StackParams};
-use super::inputs::{Reader, Source, SourceInfo};
+use super::inputs::{Container, Reader, Source, SourceInfo};
 use super::PipelineError;
 use crate::design::{Design, Sensor};
 use crate::io::frames::FitsCube;
@@ -254,6 +254,7 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
     let mut frame_dims: Option<(usize, usize)> = None;
     for s in sources {
         let (mut reader, info) = Reader::open(s, group_key)?;
+        reader.check_memory(per_file, 2, "register.geometry_frames")?;
         let mut file: Option<(Array2<f64>, usize)> = None;
         for raw in reader.chunk(per_file)? {
             let origin = Origin {
@@ -265,6 +266,11 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
             let mut f = FrameRecord::new(origin, raw.image);
             if frame_dims.is_none() {
                 check_image_shapes(cfg, &images, f.image.dim())?;
+                for spec in cfg.stages.iter().filter(|s| !s.skip) {
+                    spec.params
+                        .check_frames(f.image.dim())
+                        .map_err(|e| invalid_in(cfg, &spec.label, e))?;
+                }
             }
             let dims = *frame_dims.get_or_insert(f.image.dim());
             if dims != f.image.dim() {
@@ -306,6 +312,22 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
             sharpest.offer(coadd, n, q_file);
         }
         infos.push(info);
+    }
+    if let Some(key) = group_key {
+        let fits_only = sources.iter().all(|s| s.container == Container::Fits);
+        if fits_only && infos.iter().all(|i| i.group.is_none()) {
+            let label = cfg
+                .spec_of::<StackParams>()
+                .map_or("stack".into(), |s| s.label.clone());
+            return Err(PipelineError::Invalid {
+                file: cfg.file.clone(),
+                key: format!("{label}.by"),
+                value: key.to_string(),
+                reason: format!(
+                    "no input has this header key with a number (to reduce them unstacked: --skip {label})"
+                ),
+            });
+        }
     }
     let (stacked, stacked_frames) = sharpest.coadd().unzip();
     let stacked_frames = stacked_frames.unwrap_or(0);

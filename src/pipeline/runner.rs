@@ -130,6 +130,8 @@ pub fn run_shard(
             continue;
         }
         let (mut reader, _) = Reader::open(source, group_key.as_deref())?;
+        // a chunk is read while one is reduced and one is filed
+        reader.check_memory(cfg.chunk_frames, 3, "chunk_frames")?;
         let start = info.start_s.map_or(0.0, |s| s - prepared.night_start_s);
         let step = info.frame_s.unwrap_or(0.0);
         let end = range.as_ref().map_or(usize::MAX, |r| r.end);

@@ -370,11 +370,17 @@ fn a_killed_run_leaves_nothing_and_the_rerun_completes() {
     assert!(leftovers.is_empty(), "{leftovers:?}");
 }
 
+/// A hand-made cube with the keywords the focus-scan pipeline reads: SAMPLING, and the
+/// FOCUSPOS it stacks by.
 fn write_cube(path: &Path, planes: &[ndarray::Array2<f64>]) {
+    use crate::io::fits::Key;
     crate::io::fits::write_cube(
         path,
         planes,
-        &[crate::io::fits::Key::Float("SAMPLING", 4.0, "")],
+        &[
+            Key::Float("SAMPLING", 4.0, ""),
+            Key::Float("FOCUSPOS", 0.0, ""),
+        ],
     )
     .unwrap();
 }

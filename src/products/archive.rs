@@ -90,12 +90,38 @@ fn header(o: &Observer, seg: &crate::sim::scenario::Segment, start_s: f64) -> Ve
 }
 
 /// Writes the archive of `scenario` into `out`; `tick(n)` is told of every `n` frames made.
+/// Refuses an archive larger than the free disk space beside `out`, or whose truth table
+/// would take more than half the memory available, before anything is made.
+fn check_size(sc: &Scenario, out: &Path, format: Format) -> Result<(), IoError> {
+    let frames = sc.total_frames() as u64;
+    let frame_bytes = 2 * sc.roi_px.0 as u64 * sc.roi_px.1 as u64;
+    // MCAP holds each frame in base64 inside JSON: 4/3 of the bytes
+    let per_frame = match format {
+        Format::Fits => frame_bytes,
+        Format::Mcap => frame_bytes * 4 / 3,
+        Format::Both => frame_bytes + frame_bytes * 4 / 3,
+    };
+    let parent = out.parent().unwrap_or(Path::new("."));
+    let what = |of: &str| format!("{}: {of} {frames} frames", sc.source.display());
+    crate::io::limits::within(
+        &what("an archive of"),
+        frames.saturating_mul(per_frame),
+        crate::io::limits::free_disk(parent),
+        "the free disk space",
+    )?;
+    crate::io::limits::within_memory(
+        &what("the truth table of"),
+        frames.saturating_mul(std::mem::size_of::<TruthRow>() as u64 + 64),
+    )
+}
+
 pub fn simulate(
     scenario: Scenario,
     out: &Path,
     format: Format,
     tick: &(dyn Fn(usize) + Sync),
 ) -> Result<(PathBuf, usize), ArchiveError> {
+    check_size(&scenario, out, format)?;
     let stage = StagedDir::new(out, ProductKind::Archive, &[scenario.source.as_path()])?;
     let observer = Observer::new(scenario)?;
     let sc = &observer.scenario;

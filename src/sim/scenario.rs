@@ -511,7 +511,21 @@ impl Scenario {
             quantum_efficiency: c.fraction("detector.quantum_efficiency", dt.quantum_efficiency)?,
             gain_e_per_adu: c.positive("detector.gain_e_per_adu", dt.gain_e_per_adu)?,
             read_noise_e: c.non_negative("detector.read_noise_e", dt.read_noise_e)?,
-            bias_adu: c.non_negative("detector.bias_adu", dt.bias_adu)?,
+            bias_adu: {
+                let bias = c.non_negative("detector.bias_adu", dt.bias_adu)?;
+                let full = f64::from((1u32 << dt.bit_depth) - 1);
+                if bias >= full {
+                    return Err(c.invalid(
+                        "detector.bias_adu",
+                        bias,
+                        &format!(
+                            "must lie below the {}-bit camera's full scale of {full} ADU",
+                            dt.bit_depth
+                        ),
+                    ));
+                }
+                bias
+            },
             bit_depth: dt.bit_depth,
             dark_e_per_s: c.non_negative("detector.dark_e_per_s", dt.dark_e_per_s)?,
             hot_pixel_fraction: c.fraction("detector.hot_pixel_fraction", dt.hot_pixel_fraction)?,

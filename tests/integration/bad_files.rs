@@ -93,3 +93,73 @@ fn a_dark_or_a_bad_pixel_map_of_the_wrong_size_is_named() {
         );
     }
 }
+
+#[test]
+fn settings_that_would_give_confident_garbage_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = scan(dir.path());
+    // no border to measure the offset on, or one covering the star: flux x26 and Strehl
+    // 1.18 before, with exit 0
+    refused(
+        &good,
+        &["detrend.border_px=0".into()],
+        &["detrend.border_px", "0"],
+    );
+    refused(
+        &good,
+        &["detrend.border_px=200".into()],
+        &["detrend.border_px", "200", "256 x 256"],
+    );
+    // every frame rejected without a word before
+    refused(
+        &good,
+        &["detrend.saturation_adu=-1".into()],
+        &["detrend.saturation_adu", "-1"],
+    );
+    // no stacks at all before
+    refused(&good, &["focus.by=\"NOPE\"".into()], &["focus.by", "NOPE"]);
+}
+
+#[test]
+fn a_date_that_is_not_a_date_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = scan(dir.path());
+    let bad = dir.path().join("dated.fits");
+    write_image(
+        &bad,
+        &frame(&good),
+        &[
+            Key::Float("SAMPLING", 4.0, "px per lambda/D"),
+            Key::Str("DATE-OBS", "yesterday".into(), "when"),
+        ],
+    )
+    .unwrap();
+    refused(&bad, &[], &["dated.fits", "DATE-OBS", "yesterday"]);
+}
+
+#[test]
+fn a_header_claiming_huge_frames_is_refused_before_reading() {
+    let dir = tempfile::tempdir().unwrap();
+    // a bare primary header: 16-bit, 100000 x 100000 x 100000, no data
+    let cards = [
+        "SIMPLE  =                    T",
+        "BITPIX  =                   16",
+        "NAXIS   =                    3",
+        "NAXIS1  =               100000",
+        "NAXIS2  =               100000",
+        "NAXIS3  =               100000",
+        "END",
+    ];
+    let mut block: Vec<u8> = cards
+        .iter()
+        .flat_map(|c| format!("{c:<80}").into_bytes())
+        .collect();
+    block.resize(2880, b' ');
+    let huge = dir.path().join("huge.fits");
+    std::fs::write(&huge, block).unwrap();
+    refused(
+        &huge,
+        &["register.pixels_per_lod=4.0".into()],
+        &["huge.fits", "100000 x 100000", "limit"],
+    );
+}

@@ -38,6 +38,16 @@ fn broken(from: &str, to: &str, expect: &[&str]) {
 }
 
 #[test]
+fn copies_beyond_the_pupil_grids_field_are_refused_not_planned() {
+    // radius 1e6 planned a 7.7 million px focal plane before, growing until killed
+    broken(
+        "radius_lod = 12.0",
+        "radius_lod = 1e6",
+        &["hologram", "64 lambda/D"],
+    );
+}
+
+#[test]
 fn a_typo_in_a_key_is_named() {
     broken("radius_lod = 12.0", "radus_lod = 12.0", &["radus_lod"]);
 }

@@ -225,6 +225,8 @@ fn calibrate_writes_an_empirical_response_that_reduce_can_use() {
         .arg(repo("pipelines/lab-calibration.toml"))
         .arg("--input")
         .arg(arch.join("flat.fits"))
+        // the reference alone has no SLMAMP to stack by
+        .args(["--skip", "per-setting"])
         .arg("--set")
         .arg(format!(
             "photometry.response=\"{}\"",

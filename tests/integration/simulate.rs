@@ -131,6 +131,20 @@ fn a_malformed_scenario_names_key_and_value_and_writes_nothing() {
             "screen_length_px = 9216000",
             "atmosphere.screen_length_px",
         ),
+        // an archive all at full scale before
+        (
+            "lab-calibration.toml",
+            "bias_adu = 64.0",
+            "bias_adu = 1e9",
+            "detector.bias_adu",
+        ),
+        // 1e12 frames: more than any disk, refused before the truth table is allocated
+        (
+            "broadband-seeing.toml",
+            "frames = 2000",
+            "frames = 1000000000000",
+            "free disk space",
+        ),
     ];
     for (name, from, to, key) in cases {
         let text = std::fs::read_to_string(scenario(name)).unwrap();

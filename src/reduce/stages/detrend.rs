@@ -76,6 +76,33 @@ impl Serialize for OffsetSetting {
 }
 
 impl Params for DetrendParams {
+    fn check(&self) -> Result<(), Invalid> {
+        Invalid::unless_positive("saturation_adu", self.saturation_adu)?;
+        if self.offset == OffsetSetting::Border && self.border_px == 0 {
+            return Err(Invalid::new(
+                "border_px",
+                0,
+                "a border offset needs a strip at least 1 px wide",
+            ));
+        }
+        Ok(())
+    }
+
+    fn check_frames(&self, dims: (usize, usize)) -> Result<(), Invalid> {
+        // the strip on both sides of the narrower axis must leave the frame's middle half
+        if self.offset == OffsetSetting::Border && 4 * self.border_px > dims.0.min(dims.1) {
+            return Err(Invalid::new(
+                "border_px",
+                self.border_px,
+                format!(
+                    "a border strip this wide covers more than half of a {} x {} px frame, star included",
+                    dims.1, dims.0
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     fn resolve_paths(&mut self, base: &Path) {
         self.dark = self.dark.take().map(|d| base.join(d));
         self.bad_pixels = self.bad_pixels.take().map(|d| base.join(d));

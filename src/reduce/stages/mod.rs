@@ -141,6 +141,12 @@ pub trait Params: Debug + Send + Sync + AsAny + ToJson {
         Ok(())
     }
 
+    /// Checks the parameters against the frames' size `(rows, columns)`, before any frame is
+    /// reduced.
+    fn check_frames(&self, _dims: (usize, usize)) -> Result<(), Invalid> {
+        Ok(())
+    }
+
     /// Makes relative paths relative to the pipeline file's folder `base`.
     fn resolve_paths(&mut self, _base: &Path) {}
 
