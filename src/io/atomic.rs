@@ -24,6 +24,7 @@ use std::path::{Path, PathBuf};
 
 /// Writes `bytes` to `path` through a temporary sibling and a rename.
 pub fn write_file(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
+    remove_abandoned_temporaries(path);
     let tmp = sibling(path, "tmp");
     std::fs::write(&tmp, bytes).map_err(|e| IoError::file(&tmp, e))?;
     std::fs::rename(&tmp, path).map_err(|e| {
@@ -176,6 +177,27 @@ fn sibling(path: &Path, tag: &str) -> PathBuf {
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     path.with_file_name(format!(".{name}.{tag}-{}", std::process::id()))
+}
+
+/// Removes the `.NAME.tmp-PID` files of `path` that a killed writer left (its process gone).
+fn remove_abandoned_temporaries(path: &Path) {
+    let (Some(name), parent) = (path.file_name(), path.parent()) else {
+        return;
+    };
+    let parent = parent
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let prefix = format!(".{}.tmp-", name.to_string_lossy());
+    let Ok(entries) = std::fs::read_dir(parent) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let n = e.file_name().to_string_lossy().into_owned();
+        let pid = n.strip_prefix(&prefix).and_then(|p| p.parse::<u32>().ok());
+        if pid.is_some_and(|p| !process_alive(p)) {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
 }
 
 fn process_alive(pid: u32) -> bool {

@@ -182,3 +182,25 @@ fn leftovers_of_a_live_run_are_left_alone() {
     recover_abandoned(&target);
     assert!(!busy.exists());
 }
+
+#[test]
+fn a_file_write_removes_what_a_killed_writer_left() {
+    let dir = tempfile::tempdir().unwrap();
+    let report = dir.path().join("report.html");
+    let dead = dir.path().join(format!(".report.html.tmp-{}", dead_pid()));
+    let alive = dir.path().join(format!(
+        ".report.html.tmp-{}",
+        std::os::unix::process::parent_id()
+    ));
+    std::fs::write(&dead, "half a page").unwrap();
+    write_file(&report, b"<html></html>").unwrap();
+    assert_eq!(
+        names(dir.path()),
+        ["report.html"],
+        "the dead writer's file is gone"
+    );
+    // a live writer's temporary is its own business
+    std::fs::write(&alive, "being written").unwrap();
+    write_file(&report, b"<html></html>").unwrap();
+    assert!(alive.exists());
+}
