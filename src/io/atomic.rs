@@ -19,6 +19,7 @@
 //! `swapped` (new product in place, old one not yet removed), `moved-old` (fallback only).
 
 use super::IoError;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -81,12 +82,33 @@ impl ProductKind {
 /// manifests named their kind is recognised by its fingerprint and product list.
 pub fn product_kind(dir: &Path) -> Option<ProductKind> {
     let text = std::fs::read_to_string(dir.join("manifest.json")).ok()?;
-    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
-    match v.get("product") {
-        Some(p) => ProductKind::from_name(p.as_str()?),
-        None => (v["fingerprint"].is_string() && v["products"].is_object())
-            .then_some(ProductKind::Reduction),
+    let tag: ManifestTag = serde_json::from_str(&text).ok()?;
+    match (tag.product, tag.fingerprint, tag.products) {
+        (Some(p), _, _) => ProductKind::from_name(&p),
+        (None, Some(_), Some(_)) => Some(ProductKind::Reduction),
+        _ => None,
     }
+}
+
+/// The generic `manifest.json` of a product folder whose writer writes none of its own
+/// (a reduction's is `products::schema::ReductionManifest`). Fields in key order, as the
+/// JSON products are written.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ProductManifest {
+    pub cmws_version: String,
+    /// Every file's size in bytes.
+    pub files: BTreeMap<String, u64>,
+    /// The [`ProductKind`]'s name.
+    pub product: String,
+}
+
+/// What the `--out` check reads of any manifest: its kind, or, for a reduction written
+/// before kinds were recorded, its fingerprint and product list.
+#[derive(Deserialize)]
+struct ManifestTag {
+    product: Option<String>,
+    fingerprint: Option<String>,
+    products: Option<BTreeMap<String, u64>>,
 }
 
 fn refused(path: &Path, reason: impl Into<String>) -> IoError {
@@ -363,11 +385,11 @@ impl StagedDir {
         if path.exists() {
             return Ok(());
         }
-        let manifest = serde_json::json!({
-            "product": self.kind.name(),
-            "cmws_version": crate::VERSION,
-            "files": self.files()?,
-        });
+        let manifest = ProductManifest {
+            cmws_version: crate::VERSION.into(),
+            files: self.files()?,
+            product: self.kind.name().into(),
+        };
         let text = serde_json::to_string_pretty(&manifest).expect("JSON values serialise");
         write_file(&path, text.as_bytes())
     }

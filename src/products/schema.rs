@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 pub use super::design_build::Summary as DesignSummary;
+pub use crate::io::atomic::ProductManifest;
 pub use crate::reduce::atmosphere::AtmosphereSummary;
 pub use crate::reduce::focus_fit::FocusFitSummary;
 pub use crate::reduce::spectral::SpectralSummary;

@@ -204,3 +204,19 @@ fn a_file_write_removes_what_a_killed_writer_left() {
     write_file(&report, b"<html></html>").unwrap();
     assert!(alive.exists());
 }
+
+#[test]
+fn the_generic_manifest_is_typed_and_names_every_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = stage_with(
+        &dir.path().join("map"),
+        ProductKind::ConvergenceMap,
+        "map.csv",
+    )
+    .unwrap();
+    let text = std::fs::read_to_string(out.join("manifest.json")).unwrap();
+    let m: ProductManifest = serde_json::from_str(&text).unwrap();
+    assert_eq!(m.product, "convergence-map");
+    assert_eq!(m.files.get("map.csv"), Some(&7), "{text}");
+    assert_eq!(product_kind(&out), Some(ProductKind::ConvergenceMap));
+}
