@@ -111,6 +111,36 @@ struct ManifestTag {
     products: Option<BTreeMap<String, u64>>,
 }
 
+/// Refuses `path` as a single output file unless it is absent or a file whose first bytes
+/// `looks_like` recognises as an earlier output of the same command (`what` names it).
+pub fn check_file_out(
+    path: &Path,
+    what: &str,
+    looks_like: fn(&[u8]) -> bool,
+) -> Result<(), IoError> {
+    let meta = match std::fs::symlink_metadata(path) {
+        Ok(m) => m,
+        Err(_) => return Ok(()),
+    };
+    if !meta.is_file() {
+        return Err(refused(
+            path,
+            format!("is a folder or a link, not a {what}; nothing was written"),
+        ));
+    }
+    let mut head = vec![0u8; 256];
+    let n = std::fs::File::open(path)
+        .and_then(|mut f| std::io::Read::read(&mut f, &mut head))
+        .map_err(|e| IoError::file(path, e))?;
+    if !looks_like(&head[..n]) {
+        return Err(refused(
+            path,
+            format!("is an existing file that is not a cmws {what}; nothing was written"),
+        ));
+    }
+    Ok(())
+}
+
 fn refused(path: &Path, reason: impl Into<String>) -> IoError {
     IoError::Refused {
         path: path.display().to_string(),

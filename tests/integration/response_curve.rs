@@ -32,6 +32,41 @@ fn response_curve_writes_the_table_and_the_picture() {
 }
 
 #[test]
+fn response_curve_never_replaces_a_file_that_is_not_an_earlier_curve() {
+    let dir = tempfile::tempdir().unwrap();
+    let notes = dir.path().join("notes.txt");
+    std::fs::write(&notes, "observing log\n").unwrap();
+    let design = dir.path().join("design.toml");
+    std::fs::copy(shipped("hmws-zernike6.toml"), &design).unwrap();
+    let csv = dir.path().join("curve.csv");
+    let run = |out: &std::path::Path, plot: &std::path::Path| {
+        let mut c = cmws();
+        c.arg("response-curve")
+            .arg(&design)
+            .args(["--mode", "4", "--amplitudes", "-0.1:0.1:3", "--out"])
+            .arg(out)
+            .arg("--plot")
+            .arg(plot);
+        c.assert()
+    };
+    let png = dir.path().join("curve.png");
+    // the design itself, or notes, as the table or the picture: refused, left as they were
+    for (out, plot) in [(&design, &png), (&notes, &png), (&csv, &notes)] {
+        run(out, plot)
+            .code(2)
+            .stderr(predicate::str::contains("not a cmws"));
+    }
+    assert_eq!(std::fs::read_to_string(&notes).unwrap(), "observing log\n");
+    assert_eq!(
+        std::fs::read(&design).unwrap(),
+        std::fs::read(shipped("hmws-zernike6.toml")).unwrap()
+    );
+    // an earlier curve and its picture are replaced
+    run(&csv, &png).success();
+    run(&csv, &png).success();
+}
+
+#[test]
 fn an_unsensed_mode_is_refused_with_the_list_of_sensed_ones() {
     let dir = tempfile::tempdir().unwrap();
     cmws()
