@@ -178,13 +178,6 @@ pub struct Context<'a> {
 /// Auxiliary images by path, each the mean of its planes.
 pub type Images = HashMap<PathBuf, Arc<Array2<f64>>>;
 
-impl Context<'_> {
-    /// The image read from `path`, which the stage listed in [`Params::images`].
-    pub fn image(&self, path: &Path) -> Result<Arc<Array2<f64>>, Invalid> {
-        image_in(self.images, path)
-    }
-}
-
 /// The image read from `path` among `images`.
 pub fn image_in(images: &Images, path: &Path) -> Result<Arc<Array2<f64>>, Invalid> {
     images
