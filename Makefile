@@ -10,7 +10,7 @@ PAPER   ?= reports/paper
 SCENARIOS := defocus-scan broadband-seeing lab-calibration cmws-ncpa
 CMWS    := target/release/cmws
 
-.PHONY: demo paper test bench lint build clean reduce reports
+.PHONY: demo paper test bench lint build clean reduce reports fuzz fuzz-mutants cluster-test
 
 build:
 	$(CARGO) build --release
@@ -80,6 +80,24 @@ paper: build
 ## The whole test suite (unit, physics and CLI integration tests).
 test:
 	$(CARGO) test --all-targets
+
+## The fuzzer (tests/fuzz/): each reader (FITS, MCAP, and the pipeline, design and scenario
+## TOML readers) for FUZZ_SECONDS, crashes and hangs saved to tests/fuzz/corpus/ (replayed by
+## `make test`); FUZZ_READER picks one.
+FUZZ_SECONDS ?= 1800
+FUZZ_READER  ?=
+fuzz:
+	$(CARGO) test --test fuzz -- --seconds $(FUZZ_SECONDS) $(if $(FUZZ_READER),--reader $(FUZZ_READER))
+
+## 200 FITS mutants of a focus-scan cube through the release binary, against the clean cube.
+fuzz-mutants: build
+	$(CARGO) test --release --test fuzz -- --mutants 200 --binary $(CMWS)
+
+## A single-node Slurm cluster on this machine (slurm-wlm and munge installed from Debian when
+## missing, as root): the focus scan reduced as a job array with the dependent merge, compared
+## byte for byte with a single run; the daemons stopped after.
+cluster-test: build
+	bash pipelines/slurm-cluster-test.sh $(CMWS) reports/cluster-test
 
 bench:
 	$(CARGO) bench --bench optics

@@ -113,10 +113,27 @@ pub fn main() -> i32 {
             0
         }
         Err(e) => {
-            eprintln!("Error: {e:#}");
+            eprintln!("Error: {}", message(&e));
             exit_code(&e)
         }
     }
+}
+
+/// The error and its causes, each said once (an error that shows its source in its own
+/// message is not followed by the source again), in the user's paths.
+fn message(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if out.contains(&text) {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&text);
+    }
+    crate::io::atomic::in_user_terms(&out)
 }
 
 fn exit_code(e: &anyhow::Error) -> i32 {

@@ -357,6 +357,24 @@ fn replace_by_renames(staging: &Path, target: &Path) -> Result<(), IoError> {
     Ok(())
 }
 
+/// Every staging folder this process made, with its `--out`: an error met while writing
+/// into one names the file as `--out`'s, which is what the user gave ([`in_user_terms`]).
+static STAGED: std::sync::Mutex<Vec<(PathBuf, PathBuf)>> = std::sync::Mutex::new(Vec::new());
+
+/// `message` with every staging folder of this process replaced by its `--out` (the staging
+/// folder is gone by the time an error is shown, and nothing was replaced).
+pub fn in_user_terms(message: &str) -> String {
+    let staged = STAGED.lock().unwrap_or_else(|p| p.into_inner());
+    staged
+        .iter()
+        .fold(message.to_string(), |m, (staging, target)| {
+            m.replace(
+                &staging.display().to_string(),
+                &target.display().to_string(),
+            )
+        })
+}
+
 /// An output directory under construction; removed unless committed.
 pub struct StagedDir {
     target: PathBuf,
@@ -380,6 +398,10 @@ impl StagedDir {
             std::fs::remove_dir_all(&staging).map_err(|e| IoError::file(&staging, e))?;
         }
         std::fs::create_dir(&staging).map_err(|e| IoError::file(&staging, e))?;
+        STAGED
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push((staging.clone(), target.to_path_buf()));
         fault_point("staged");
         Ok(Self {
             target: target.to_path_buf(),

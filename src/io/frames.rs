@@ -38,10 +38,11 @@ impl FitsCube {
                     [p, ny, nx] => (*p, *ny, *nx),
                     _ => continue,
                 };
-                if planes * ny * nx == 0 {
+                if planes == 0 || ny == 0 || nx == 0 {
                     continue;
                 }
-                if (ny as u64) * (nx as u64) > super::limits::MAX_FRAME_PIXELS {
+                // a header may claim any size: the product must not wrap
+                if (ny as u128) * (nx as u128) > super::limits::MAX_FRAME_PIXELS as u128 {
                     return Err(err(
                         path,
                         format!(
@@ -84,7 +85,10 @@ impl FitsCube {
 
     /// A numeric header keyword of the image HDU, if present.
     pub fn key_f64(&mut self, key: &str) -> Option<f64> {
-        self.hdu.read_key::<f64>(&mut self.file, key).ok()
+        self.hdu
+            .read_key::<f64>(&mut self.file, key)
+            .ok()
+            .filter(|v| v.is_finite())
     }
 
     /// A string header keyword of the image HDU, if present.

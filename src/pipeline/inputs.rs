@@ -144,6 +144,8 @@ pub struct SourceInfo {
     pub sampling: Option<f64>,
     /// The stacking key's value.
     pub group: Option<f64>,
+    /// The stacking key's text when it is there but not a finite number.
+    pub bad_group: Option<String>,
 }
 
 /// Reads a source's frames a chunk at a time.
@@ -170,6 +172,8 @@ pub struct RawFrame {
     /// Seconds since the source's start.
     pub time_s: f64,
     pub group: Option<f64>,
+    /// The stacking key's text when it is there but not a finite number.
+    pub bad_group: Option<String>,
     pub image: Array2<f64>,
 }
 
@@ -207,6 +211,9 @@ impl Reader {
                     frame_s: cadence.map(|c| 1.0 / c).or(exposure),
                     sampling,
                     group: group_key.and_then(|k| cube.key_f64(k)),
+                    bad_group: group_key
+                        .filter(|&k| cube.key_f64(k).is_none())
+                        .and_then(|k| cube.key_string(k)),
                 };
                 Ok((
                     Self::Fits {
@@ -299,6 +306,7 @@ impl Reader {
                         frame: start + k,
                         time_s: f64::NAN,
                         group: None,
+                        bad_group: None,
                         image,
                     })
                     .collect())
@@ -318,21 +326,23 @@ impl Reader {
                     match m.channel.topic.as_str() {
                         "/camera/image" => {
                             raw_image_channel(&m.channel).map_err(|e| input_err(path, e))?;
-                            emit(pending, None, next, &mut out);
+                            emit(pending, (None, None), next, &mut out);
                             *pending = Some((
                                 m.log_time,
                                 decode_raw_image(&m.data).map_err(|e| input_err(path, e))?,
                             ));
                         }
                         "/camera/meta" => {
-                            let group = group_key.as_deref().and_then(|k| meta_value(&m.data, k));
+                            let group = group_key
+                                .as_deref()
+                                .map_or((None, None), |k| meta_group(&m.data, k));
                             emit(pending, group, next, &mut out);
                         }
                         _ => {}
                     }
                 }
                 if out.len() < n {
-                    emit(pending, None, next, &mut out);
+                    emit(pending, (None, None), next, &mut out);
                 }
                 Ok(out)
             }
@@ -343,7 +353,7 @@ impl Reader {
 /// Moves the frame waiting for its metadata (if any) into `out` as frame `next`.
 fn emit(
     pending: &mut Option<(u64, Array2<f64>)>,
-    group: Option<f64>,
+    (group, bad_group): (Option<f64>, Option<String>),
     next: &mut usize,
     out: &mut Vec<RawFrame>,
 ) {
@@ -352,21 +362,30 @@ fn emit(
             frame: *next,
             time_s: t as f64 * 1e-9,
             group,
+            bad_group,
             image,
         });
         *next += 1;
     }
 }
 
-/// A numeric field of a `/camera/meta` object, by key (case-insensitive; FOCUSPOS is the
-/// simulator's `focus_mm`).
-fn meta_value(data: &[u8], key: &str) -> Option<f64> {
-    let v: serde_json::Value = serde_json::from_slice(data).ok()?;
-    let obj = v.as_object()?;
+/// A field of a `/camera/meta` object, by key (case-insensitive; FOCUSPOS is the simulator's
+/// `focus_mm`): its value when a number, else its text when it is there at all.
+fn meta_group(data: &[u8], key: &str) -> (Option<f64>, Option<String>) {
+    let Ok(serde_json::Value::Object(obj)) = serde_json::from_slice(data) else {
+        return (None, None);
+    };
     let alias = if key == "focuspos" { "focus_mm" } else { key };
-    obj.iter()
+    match obj
+        .iter()
         .find(|(k, _)| k.to_lowercase() == key || k.as_str() == alias)
-        .and_then(|(_, v)| v.as_f64())
+    {
+        None => (None, None),
+        Some((_, v)) => match v.as_f64() {
+            Some(x) => (Some(x), None),
+            None => (None, Some(v.to_string())),
+        },
+    }
 }
 
 /// Refuses a `/camera/image` channel that does not carry `foxglove.RawImage` in JSON (a

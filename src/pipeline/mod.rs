@@ -5,6 +5,7 @@
 
 pub mod calibrate;
 pub mod config;
+pub mod filing;
 pub mod inputs;
 pub mod merge;
 pub mod prepare;

@@ -1,11 +1,13 @@
 //! The frame loop: every input is read a chunk at a time, the chunk's frames go through the
 //! stages in parallel (rayon; each frame independently, collected in order, so the result
-//! does not depend on the thread count), then, in archive order, into the stacker and the
-//! row list. Only a chunk of images is in memory at a time. Products are written to a
+//! does not depend on the thread count), then, in archive order, filed ([`super::filing`]:
+//! the flux-outlier test per block, the stacker, the row list). Only a few chunks of images
+//! are in memory at a time. Products are written to a
 //! staging directory that replaces `out` only when complete; a run whose manifest matches
 //! the inputs and configuration is skipped unless forced.
 
 use super::config::PipelineConfig;
+use super::filing::{Filing, SourceRef};
 use super::inputs::{resolve, Reader, Source};
 use super::prepare::prepare;
 use super::products;
@@ -15,6 +17,7 @@ use crate::io::atomic::{ProductKind, StagedDir};
 use crate::reduce::reduction::ReducedArchive;
 use crate::reduce::stacks::Stacker;
 use crate::reduce::stage::{run_all, FrameRecord, Origin};
+use crate::reduce::stages::detrend::DetrendParams;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -81,6 +84,9 @@ pub fn run_shard(
             &prepared.infos,
             prepared.night_start_s,
             prepared.setup.stack_by.as_ref(),
+            cfg.params::<DetrendParams>()
+                .and_then(|d| d.flux_outliers())
+                .as_ref(),
         )?),
         None => None,
     };
@@ -102,36 +108,31 @@ pub fn run_shard(
         Some(crate::reduce::stacks::StackBy::Key(k)) => Some(k.clone()),
         _ => None,
     };
-    let mut stacker = prepared
+    let stacker = prepared
         .setup
         .stack_by
         .clone()
         .map(|by| Stacker::new(by, prepared.setup.sensor.basis.len(), cfg.measures()));
-    let mut rows: Vec<FrameRecord> = Vec::new();
+    let outliers = cfg
+        .params::<DetrendParams>()
+        .and_then(|d| d.flux_outliers());
+    let mut filing = Filing::new(outliers, stacker, &prepared.setup.model);
     let mut mcap_zero: Option<f64> = None;
-    let mut finished: Option<Vec<FrameRecord>> = None;
-    let file = |done: Vec<FrameRecord>,
-                stacker: &mut Option<Stacker>,
-                rows: &mut Vec<FrameRecord>,
-                model: &crate::reduce::reduction::Model| {
-        let n = done.len();
-        for mut f in done {
-            if let Some(s) = stacker.as_mut() {
-                s.add(&f, model);
-            }
-            f.shed();
-            rows.push(f);
-        }
-        on_chunk(n);
-    };
+    let mut finished: Option<(SourceRef, Vec<FrameRecord>)> = None;
     for (si, (source, info)) in sources.iter().zip(&prepared.infos).enumerate() {
         let range = plan.as_ref().map(|p| p[si].clone());
         if range.as_ref().is_some_and(|r| r.is_empty()) {
             continue;
         }
         let (mut reader, _) = Reader::open(source, group_key.as_deref())?;
-        // a chunk is read while one is reduced and one is filed
-        reader.check_memory(cfg.chunk_frames, 3, "chunk_frames")?;
+        // a chunk is read while one is reduced and one is filed, and a flux-outlier block
+        // is held until it is complete
+        let held = outliers.map_or(0, |o| o.frames.div_ceil(cfg.chunk_frames.max(1)) + 1);
+        reader.check_memory(cfg.chunk_frames, 3 + held, "chunk_frames")?;
+        let here = SourceRef {
+            index: si,
+            planes: reader.frames(),
+        };
         let start = info.start_s.map_or(0.0, |s| s - prepared.night_start_s);
         let step = info.frame_s.unwrap_or(0.0);
         let end = range.as_ref().map_or(usize::MAX, |r| r.end);
@@ -172,7 +173,14 @@ pub fn run_shard(
                     time_s,
                     group: r.group.or(info.group),
                 };
-                chunk.push(FrameRecord::new(origin, r.image));
+                let mut record = FrameRecord::new(origin, r.image);
+                // a frame without the key joins no stack (a lab's unaberrated reference has
+                // no SLM setting); one whose key is not a number is flagged
+                if let (Some(k), Some(text)) = (&group_key, r.bad_group.or(info.bad_group.clone()))
+                {
+                    record.flag(format!("{k} = {text} is not a finite number: in no stack"));
+                }
+                chunk.push(record);
             }
             // while the workers reduce this chunk, this thread reads the next one and files
             // the previous one (stack, rows) in archive order
@@ -183,20 +191,24 @@ pub fn run_shard(
                     workers.install(|| chunk.par_iter_mut().for_each(|f| run_all(stages, f)))
                 });
                 let next = read(&mut reader);
-                if let Some(done) = previous {
-                    file(done, &mut stacker, &mut rows, &prepared.setup.model);
+                if let Some((from, done)) = previous {
+                    let n = done.len();
+                    filing.file(from, done);
+                    on_chunk(n);
                 }
                 work.join().expect("reduction workers do not panic");
                 next
             })?;
-            finished = Some(chunk);
+            finished = Some((here, chunk));
             raw = next;
         }
     }
-    if let Some(done) = finished.take() {
-        file(done, &mut stacker, &mut rows, &prepared.setup.model);
+    if let Some((from, done)) = finished.take() {
+        let n = done.len();
+        filing.file(from, done);
+        on_chunk(n);
     }
-    let stacks = stacker.map_or_else(Vec::new, |s| s.finish(&prepared.setup.model));
+    let (rows, stacks) = filing.finish();
     log::info!(
         "{} frames reduced in {:.2} s",
         rows.len(),

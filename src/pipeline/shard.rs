@@ -1,11 +1,12 @@
 //! Splitting a reduction across machines: `--shard i/n` reduces the i-th of n contiguous
 //! parts of the archive, cut only between stacks (between focus positions, or between time
-//! windows), so every stack is made whole by exactly one shard and `cmws merge` only has to
-//! concatenate. The plan needs every frame's time and stacking key up front, so shards are
+//! windows) and between flux-outlier blocks, so every stack and every block is made whole by
+//! exactly one shard and `cmws merge` only has to concatenate. The plan needs every frame's time and stacking key up front, so shards are
 //! for FITS inputs.
 
 use super::inputs::{Container, Reader, Source, SourceInfo};
 use super::PipelineError;
+use crate::reduce::outliers::FluxOutliers;
 use crate::reduce::stacks::StackBy;
 
 /// Shard `index` (1-based) of `count`.
@@ -45,14 +46,32 @@ impl std::fmt::Display for Shard {
 /// The frames a shard reduces: per source, a half-open range of frame indices.
 pub type Plan = Vec<std::ops::Range<usize>>;
 
-/// The stacking unit of every frame, in archive order: consecutive frames with the same unit
-/// belong to one stack (or, without stacking, each frame is its own unit).
+/// A frame's place in the archive: its source, its plane, its stacking unit (consecutive
+/// frames with the same unit belong to one stack; without stacking each frame is its own
+/// unit) and its flux-outlier block within the source.
+#[derive(Debug, Clone, Copy)]
+struct Place {
+    source: usize,
+    plane: usize,
+    unit: i64,
+    block: usize,
+}
+
+impl Place {
+    /// Whether a cut between `self` and the frame before it would split a stack or a block.
+    fn joins(&self, before: &Place) -> bool {
+        self.unit == before.unit || (self.source == before.source && self.block == before.block)
+    }
+}
+
+/// Every frame's [`Place`], in archive order.
 fn units(
     sources: &[Source],
     infos: &[SourceInfo],
     night_start_s: f64,
     by: Option<&StackBy>,
-) -> Result<Vec<(usize, usize, i64)>, PipelineError> {
+    outliers: Option<&FluxOutliers>,
+) -> Result<Vec<Place>, PipelineError> {
     let mut out = Vec::new();
     let mut run = 0i64;
     let mut last_key: Option<u64> = None;
@@ -84,35 +103,36 @@ fn units(
                 }
                 None => out.len() as i64,
             };
-            out.push((si, k, unit));
+            out.push(Place {
+                source: si,
+                plane: k,
+                unit,
+                block: outliers.map_or(k, |o| o.block_of(k, Some(frames))),
+            });
         }
     }
     Ok(out)
 }
 
 /// The frame ranges of `shard`: the archive's units split into `count` contiguous groups of
-/// about equal frame counts.
+/// about equal frame counts, never inside a stack or a flux-outlier block.
 pub fn plan(
     shard: Shard,
     sources: &[Source],
     infos: &[SourceInfo],
     night_start_s: f64,
     by: Option<&StackBy>,
+    outliers: Option<&FluxOutliers>,
 ) -> Result<Plan, PipelineError> {
-    let frames = units(sources, infos, night_start_s, by)?;
-    let total = frames.len();
-    // cut points: the first frame of a unit at or after each i/n of the archive
-    let cut = |i: usize| -> usize {
-        let target = total * i / shard.count;
-        let mut at = target.min(total);
-        while at > 0 && at < total && frames[at].2 == frames[at - 1].2 {
-            at += 1;
-        }
-        at.min(total)
-    };
-    let (lo, hi) = (cut(shard.index - 1), cut(shard.index));
+    let frames = units(sources, infos, night_start_s, by, outliers)?;
+    let (lo, hi) = bounds(&frames, shard);
     let mut plan: Plan = vec![0..0; sources.len()];
-    for &(si, k, _) in &frames[lo..hi] {
+    for &Place {
+        source: si,
+        plane: k,
+        ..
+    } in &frames[lo..hi]
+    {
         let r = &mut plan[si];
         if r.start == r.end {
             *r = k..k + 1;
@@ -123,9 +143,58 @@ pub fn plan(
     Ok(plan)
 }
 
+/// The shard's frames, `lo..hi` in archive order: its cuts are the first frames at or after
+/// each i/n of the archive that begin both a stack and a block.
+fn bounds(frames: &[Place], shard: Shard) -> (usize, usize) {
+    let total = frames.len();
+    let cut = |i: usize| -> usize {
+        let mut at = (total * i / shard.count).min(total);
+        while at > 0 && at < total && frames[at].joins(&frames[at - 1]) {
+            at += 1;
+        }
+        at.min(total)
+    };
+    (cut(shard.index - 1), cut(shard.index))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cuts_fall_between_flux_outlier_blocks_and_between_stacks() {
+        let blocks = FluxOutliers {
+            sigma: 5.0,
+            fraction: 0.05,
+            frames: 20,
+        };
+        // one 50-frame file, unstacked: blocks 0..20 and 20..50 (the short tail joins)
+        let file: Vec<Place> = (0..50)
+            .map(|k| Place {
+                source: 0,
+                plane: k,
+                unit: k as i64,
+                block: blocks.block_of(k, Some(50)),
+            })
+            .collect();
+        let of = |i| bounds(&file, Shard { index: i, count: 3 });
+        assert_eq!([of(1), of(2), of(3)], [(0, 20), (20, 50), (50, 50)]);
+        let stacked = |frames: usize| -> Vec<Place> {
+            file.iter()
+                .map(|p| Place {
+                    unit: (p.plane / frames) as i64,
+                    ..*p
+                })
+                .collect()
+        };
+        // stacks of 7 frames across the blocks: a cut needs a new stack and a new block, and
+        // no frame after the first begins both (stack 2 is 14..21, block 1 begins at 20)
+        let sevens = stacked(7);
+        let of = |i| bounds(&sevens, Shard { index: i, count: 2 });
+        assert_eq!([of(1), of(2)], [(0, 50), (50, 50)]);
+        // stacks of 10: block 1 begins with stack 2
+        assert_eq!(bounds(&stacked(10), Shard { index: 1, count: 3 }), (0, 20));
+    }
 
     #[test]
     fn shards_parse_and_bad_ones_are_named() {

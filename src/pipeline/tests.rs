@@ -663,7 +663,26 @@ fn a_seeing_run_gets_its_atmospheric_statistics() {
         c["high"].as_f64().unwrap(),
     );
     assert!(lo < rho && rho < hi && hi <= 1.0 && lo >= -1.0, "{c}");
-    assert_eq!(c["pairs"].as_u64().unwrap(), 180);
+    // one pair per accepted frame: of 180, those a cosmic ray saturated are flagged
+    let f = read_parquet(&out.join("frames.parquet")).unwrap();
+    let rejected = f
+        .column("rejected")
+        .unwrap()
+        .bool()
+        .unwrap()
+        .sum()
+        .unwrap_or(0) as u64;
+    let truth = read_parquet(&arch.join("truth.parquet")).unwrap();
+    let hits = truth.column("saturated_pixels").unwrap();
+    let hits = hits.cast(&polars::prelude::DataType::Float64).unwrap();
+    let hit = hits
+        .f64()
+        .unwrap()
+        .into_no_null_iter()
+        .filter(|&n| n > 0.0)
+        .count() as u64;
+    assert_eq!(rejected, hit);
+    assert_eq!(c["pairs"].as_u64().unwrap(), 180 - rejected);
     // the least-squares line passes through the means
     let (mx, my) = (
         a["mean_sigma_cmws_rad"].as_f64().unwrap(),

@@ -16,6 +16,7 @@ pub mod detrend;
 pub mod focus;
 pub mod focus_fit;
 pub mod jitter;
+pub mod outliers;
 pub mod photometry;
 pub mod reduction;
 pub mod register;

@@ -94,3 +94,22 @@ fn a_missing_file_is_a_clear_error() {
         .code(2)
         .stderr(predicate::str::contains("nowhere.toml"));
 }
+
+#[test]
+fn a_missing_design_or_scenario_is_named_with_its_reason_said_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("missing.toml");
+    for args in [["design", "build"].as_slice(), ["simulate"].as_slice()] {
+        let a = cmws()
+            .args(args)
+            .arg(&missing)
+            .arg("--out")
+            .arg(dir.path().join("out"))
+            .assert()
+            .code(2);
+        let err = String::from_utf8_lossy(&a.get_output().stderr).into_owned();
+        assert!(err.contains("missing.toml"), "{err}");
+        // "(os error 2)" twice in one message before
+        assert_eq!(err.matches("os error 2").count(), 1, "{args:?}: {err}");
+    }
+}

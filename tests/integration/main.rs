@@ -3,6 +3,7 @@
 mod bad_files;
 mod bad_input;
 mod design_build;
+mod flagged_frames;
 mod out_safety;
 mod reduce;
 mod response_curve;
@@ -15,6 +16,27 @@ pub fn shipped(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("data/designs")
         .join(name)
+}
+
+/// `cmws reduce` of the shipped pipeline file `pipeline` on `input` into `out`, to which a
+/// test adds its options.
+pub fn reduce_cmd(
+    pipeline: &str,
+    input: &std::path::Path,
+    out: &std::path::Path,
+) -> assert_cmd::Command {
+    let mut c = cmws();
+    c.arg("reduce")
+        .arg(
+            PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+                .join("pipelines")
+                .join(pipeline),
+        )
+        .arg("--input")
+        .arg(input)
+        .arg("--out")
+        .arg(out);
+    c
 }
 
 /// The `cmws` binary, quiet and without progress bars.

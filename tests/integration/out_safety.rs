@@ -181,3 +181,52 @@ fn a_replacement_killed_at_any_step_leaves_one_complete_product_and_the_next_run
         assert_eq!(std::fs::read(out.join("focus_04.fits")).unwrap(), first);
     }
 }
+
+/// A 1 MB tmpfs at `dir`, unmounted when dropped (the suite runs as root, as CI does).
+struct Tiny(PathBuf);
+
+impl Tiny {
+    fn mount(dir: &Path) -> Self {
+        std::fs::create_dir_all(dir).unwrap();
+        let ok = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", "size=1m", "tmpfs"])
+            .arg(dir)
+            .status()
+            .is_ok_and(|s| s.success());
+        assert!(ok, "mounting a 1 MB tmpfs needs root (CAP_SYS_ADMIN)");
+        Self(dir.to_path_buf())
+    }
+}
+
+impl Drop for Tiny {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount").arg(&self.0).status();
+    }
+}
+
+#[test]
+fn a_full_disk_names_the_out_folder_once_and_leaves_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = dir.path().join("scan");
+    simulate(&arch, "1").success();
+    let tiny = Tiny::mount(&dir.path().join("tiny"));
+    let out = tiny.0.join("reduced");
+    let assert = super::reduce_cmd("defocus-scan.toml", &arch, &out)
+        .assert()
+        .code(1);
+    let err = String::from_utf8_lossy(&assert.get_output().stderr).into_owned();
+    assert!(
+        err.contains(&format!("{}/", out.display())) && err.contains("No space left"),
+        "{err}"
+    );
+    assert!(
+        !err.contains(".partial"),
+        "the staging folder is not the user's: {err}"
+    );
+    assert_eq!(err.matches("os error 28").count(), 1, "said once: {err}");
+    assert!(
+        names(&tiny.0).is_empty(),
+        "nothing left: {:?}",
+        names(&tiny.0)
+    );
+}

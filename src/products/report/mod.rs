@@ -451,20 +451,54 @@ fn mode_labels(df: &DataFrame) -> Vec<String> {
         .collect()
 }
 
-/// Rejection reasons of `frames.parquet` with their counts, most frequent first.
+/// Rejection reasons of `frames.parquet` by kind ([`reason_kind`]) with the number of frames
+/// given each, most frequent first.
 fn rejection_reasons(df: &DataFrame) -> Vec<(String, usize)> {
     let Ok(reasons) = df.column("reason").and_then(|c| c.str().cloned()) else {
         return Vec::new();
     };
     let mut counts: BTreeMap<String, usize> = BTreeMap::new();
     for r in (0..reasons.len()).filter_map(|i| reasons.get(i)) {
-        if !r.is_empty() {
-            *counts.entry(r.to_string()).or_default() += 1;
+        let kinds: std::collections::BTreeSet<String> = r
+            .split("; ")
+            .filter(|k| !k.is_empty())
+            .map(reason_kind)
+            .collect();
+        for k in kinds {
+            *counts.entry(k).or_default() += 1;
         }
     }
     let mut v: Vec<(String, usize)> = counts.into_iter().collect();
     v.sort_by(|a, b| b.1.cmp(&a.1).then_with(|| a.0.cmp(&b.0)));
     v
+}
+
+/// A reason without its frame's particulars: the parenthesised details dropped and every
+/// number written `N` ("flux 1.39 x its block's median (24 frames...)" is "flux N x its
+/// block's median"), so the frames flagged for one cause count together.
+fn reason_kind(reason: &str) -> String {
+    let mut plain = String::new();
+    let mut depth = 0usize;
+    for c in reason.chars() {
+        match c {
+            '(' => depth += 1,
+            ')' => depth = depth.saturating_sub(1),
+            _ if depth == 0 => plain.push(c),
+            _ => {}
+        }
+    }
+    plain
+        .split_whitespace()
+        .map(|w| {
+            let core = w.trim_end_matches([',', ':', ';']);
+            if core.parse::<f64>().is_ok() {
+                w.replacen(core, "N", 1)
+            } else {
+                w.to_string()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 /// The page of the reduction in `dir`.
@@ -563,4 +597,45 @@ pub fn write(dir: &Path) -> Result<PathBuf, IoError> {
     atomic::write_file(&out, html.as_bytes())?;
     atomic::write_file(&dir.join("report.md"), md.as_bytes())?;
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use polars::prelude::Column;
+
+    #[test]
+    fn reasons_count_by_kind_not_by_their_frames_numbers() {
+        assert_eq!(
+            reason_kind(
+                "1 pixels at or above saturation_adu 4095 (up to 4095 ADU, first at x 7, y 9)"
+            ),
+            "N pixels at or above saturation_adu N"
+        );
+        assert_eq!(
+            reason_kind("register: moved 25.3 px"),
+            "register: moved N px"
+        );
+        assert_eq!(
+            reason_kind("saturated aperture Z4+"),
+            "saturated aperture Z4+"
+        );
+        let df = DataFrame::new(4, vec![Column::new(
+            "reason".into(),
+            [
+                "flux 1.39 x its block's median (24 frames, limit x1.155 either way)",
+                "flux 0.61 x its block's median (24 frames, limit x1.155 either way)",
+                "",
+                "1 pixels at or above saturation_adu 4095 (up to 60000 ADU, first at x 1, y 2); flux 1.2 x its block's median (24 frames, limit x1.155 either way)",
+            ],
+        )])
+        .unwrap();
+        assert_eq!(
+            rejection_reasons(&df),
+            vec![
+                ("flux N x its block's median".to_string(), 3),
+                ("N pixels at or above saturation_adu N".to_string(), 1),
+            ]
+        );
+    }
 }

@@ -1,9 +1,11 @@
-//! `detrend`: refuses unusable frames, notes saturated pixels, subtracts a dark, repairs bad
-//! pixels and sets the frame's offset and total flux. Column: `flux` (ADU above the offset).
+//! `detrend`: refuses unusable frames, flags frames with saturated pixels that are not masked
+//! as bad, subtracts a dark, repairs bad pixels and sets the frame's offset and total flux.
+//! Column: `flux` (ADU above the offset).
 
 use super::{column, Column, Context, Images, Invalid, Kind, Params};
 use crate::design::{Optics, Sensor};
 use crate::reduce::detrend;
+use crate::reduce::outliers::{FluxOutliers, MIN_FRAMES};
 use crate::reduce::register::Geometry;
 use crate::reduce::stage::{FrameRecord, Rejection, Stage};
 use ndarray::Array2;
@@ -35,10 +37,40 @@ pub struct DetrendParams {
     pub dark: Option<PathBuf>,
     /// A bad-pixel mask: non-zero marks a bad pixel.
     pub bad_pixels: Option<PathBuf>,
+    /// Robust standard deviations of `ln flux` from its block's median beyond which a frame
+    /// is flagged (0: no flux-outlier test); see [`crate::reduce::outliers`].
+    #[serde(default = "default_outlier_sigma")]
+    pub flux_outlier_sigma: f64,
+    /// Least relative flux deviation flagged as an outlier.
+    #[serde(default = "default_outlier_fraction")]
+    pub flux_outlier_fraction: f64,
+    /// Frames per block the flux-outlier test compares a frame with.
+    #[serde(default = "default_outlier_frames")]
+    pub flux_outlier_frames: usize,
 }
 
 fn default_border() -> usize {
     8
+}
+fn default_outlier_sigma() -> f64 {
+    5.0
+}
+fn default_outlier_fraction() -> f64 {
+    0.05
+}
+fn default_outlier_frames() -> usize {
+    64
+}
+
+impl DetrendParams {
+    /// The flux-outlier test these parameters ask for, if any.
+    pub fn flux_outliers(&self) -> Option<FluxOutliers> {
+        (self.flux_outlier_sigma > 0.0).then_some(FluxOutliers {
+            sigma: self.flux_outlier_sigma,
+            fraction: self.flux_outlier_fraction,
+            frames: self.flux_outlier_frames,
+        })
+    }
 }
 fn default_saturation() -> f64 {
     65535.0
@@ -78,6 +110,27 @@ impl Serialize for OffsetSetting {
 impl Params for DetrendParams {
     fn check(&self) -> Result<(), Invalid> {
         Invalid::unless_positive("saturation_adu", self.saturation_adu)?;
+        if !(self.flux_outlier_sigma >= 0.0 && self.flux_outlier_sigma.is_finite()) {
+            return Err(Invalid::new(
+                "flux_outlier_sigma",
+                self.flux_outlier_sigma,
+                "must be 0 (no test) or a positive number of standard deviations",
+            ));
+        }
+        if !(self.flux_outlier_fraction >= 0.0 && self.flux_outlier_fraction.is_finite()) {
+            return Err(Invalid::new(
+                "flux_outlier_fraction",
+                self.flux_outlier_fraction,
+                "must be a relative deviation of 0 or more",
+            ));
+        }
+        if self.flux_outlier_frames < MIN_FRAMES {
+            return Err(Invalid::new(
+                "flux_outlier_frames",
+                self.flux_outlier_frames,
+                format!("a block needs at least {MIN_FRAMES} frames for a robust median"),
+            ));
+        }
         if self.offset == OffsetSetting::Border && self.border_px == 0 {
             return Err(Invalid::new(
                 "border_px",
@@ -208,7 +261,26 @@ impl Stage for Detrend {
             return Err(Rejection(why));
         }
         let mut sum = survey.sum;
-        f.put_scratch(Saturated(survey.saturated));
+        let mut saturated = survey.saturated;
+        if let Some(b) = &self.bad_pixels {
+            // a masked pixel is repaired from its neighbours below: its level feeds nothing
+            saturated.retain(|&i| !b.mask[i]);
+        }
+        if !saturated.is_empty() {
+            // every pixel feeds the frame's flux (and so every normalised quantity): a clipped
+            // or impossible level there makes them wrong by an unknown amount
+            let top = saturated
+                .iter()
+                .map(|&i| f.image[i])
+                .fold(f64::MIN, f64::max);
+            let (y, x) = saturated[0];
+            f.flag(format!(
+                "{} pixels at or above saturation_adu {} (up to {top} ADU, first at x {x}, y {y})",
+                saturated.len(),
+                self.saturation_adu
+            ));
+        }
+        f.put_scratch(Saturated(saturated));
         if let Some(d) = &self.dark {
             f.image -= &**d;
             sum = f.image.sum();

@@ -74,3 +74,42 @@ fn a_frame_keeps_results_and_sheds_working_values_with_its_image() {
     assert!(cols[0].1[0].is_nan());
     assert_eq!((detrend::KIND.columns)(&rows, &[])[0].1, vec![3.0]);
 }
+
+#[test]
+fn a_saturated_pixel_anywhere_flags_the_frame_unless_it_is_masked_as_bad() {
+    use detrend::{BadPixels, Detrend, Offset};
+    use std::sync::Arc;
+    let origin = Origin {
+        file: "a.fits".into(),
+        frame: 0,
+        time_s: 0.0,
+        group: None,
+    };
+    let mut image = ndarray::Array2::from_elem((16, 16), 10.0);
+    // a 12-bit camera cannot read 60000: a corrupt or saturated pixel far from the star
+    image[[2, 13]] = 60000.0;
+    let mut stage = Detrend {
+        label: "detrend".into(),
+        offset: Offset::Fixed(0.0),
+        dark: None,
+        bad_pixels: None,
+        saturation_adu: 4095.0,
+        halo_per_flux: 0.0,
+    };
+    let mut f = FrameRecord::new(origin.clone(), image.clone());
+    stage.run(&mut f).unwrap();
+    let why = f.rejection.clone().expect("flagged");
+    assert!(
+        why.contains("1 pixels at or above saturation_adu 4095") && why.contains("x 13, y 2"),
+        "{why}"
+    );
+    let mut mask = ndarray::Array2::zeros((16, 16));
+    mask[[2, 13]] = 1.0;
+    stage.bad_pixels = Some(Arc::new(BadPixels::from_map(&mask)));
+    let mut g = FrameRecord::new(origin, image);
+    stage.run(&mut g).unwrap();
+    assert!(g.rejection.is_none(), "{:?}", g.rejection);
+    assert!(g.get::<detrend::Saturated>().unwrap().0.is_empty());
+    // repaired from its neighbours: the flux is the 255 good pixels' and the repaired one's
+    assert_eq!(g.get::<detrend::Flux>().unwrap().0, 2560.0);
+}

@@ -1,0 +1,82 @@
+//! Filing reduced frames, in archive order: each block of a file is held until it is
+//! complete and the flux-outlier test has judged it ([`crate::reduce::outliers`]), then its
+//! frames go into the stacker (which co-adds their images) and the row list (the images
+//! dropped). Without the test a frame is filed as soon as it arrives.
+
+use crate::reduce::outliers::FluxOutliers;
+use crate::reduce::reduction::Model;
+use crate::reduce::stacks::{Stack, Stacker};
+use crate::reduce::stage::FrameRecord;
+
+/// Where the frames of a chunk came from: the source's index and its plane count, if known.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SourceRef {
+    pub index: usize,
+    pub planes: Option<usize>,
+}
+
+pub struct Filing<'a> {
+    outliers: Option<FluxOutliers>,
+    stacker: Option<Stacker>,
+    model: &'a Model,
+    /// The frames of the block not yet complete, and the block's (source, block) key.
+    pending: Vec<FrameRecord>,
+    pending_key: Option<(usize, usize)>,
+    rows: Vec<FrameRecord>,
+}
+
+impl<'a> Filing<'a> {
+    pub fn new(outliers: Option<FluxOutliers>, stacker: Option<Stacker>, model: &'a Model) -> Self {
+        Self {
+            outliers,
+            stacker,
+            model,
+            pending: Vec::new(),
+            pending_key: None,
+            rows: Vec::new(),
+        }
+    }
+
+    /// Files the reduced frames of one chunk of `source`.
+    pub fn file(&mut self, source: SourceRef, frames: Vec<FrameRecord>) {
+        let Some(outliers) = self.outliers else {
+            frames.into_iter().for_each(|f| self.commit(f));
+            return;
+        };
+        for f in frames {
+            let key = (
+                source.index,
+                outliers.block_of(f.origin.frame, source.planes),
+            );
+            if self.pending_key.is_some_and(|k| k != key) {
+                self.close_block();
+            }
+            self.pending_key = Some(key);
+            self.pending.push(f);
+        }
+    }
+
+    /// The rows and the stacks, once every chunk is filed.
+    pub fn finish(mut self) -> (Vec<FrameRecord>, Vec<Stack>) {
+        self.close_block();
+        let stacks = self.stacker.map_or_else(Vec::new, |s| s.finish(self.model));
+        (self.rows, stacks)
+    }
+
+    fn close_block(&mut self) {
+        let mut block = std::mem::take(&mut self.pending);
+        if let Some(o) = &self.outliers {
+            o.flag(&mut block);
+        }
+        block.into_iter().for_each(|f| self.commit(f));
+        self.pending_key = None;
+    }
+
+    fn commit(&mut self, mut f: FrameRecord) {
+        if let Some(s) = self.stacker.as_mut() {
+            s.add(&f, self.model);
+        }
+        f.shed();
+        self.rows.push(f);
+    }
+}

@@ -1,0 +1,143 @@
+//! Frames that look wrong are reduced, flagged with their reason and kept out of the stacks,
+//! never silently used: a pixel beyond the camera's range, a flux far from its neighbours',
+//! a stacking key that is there but not a number.
+
+use super::cmws;
+use cmws::io::fits::{write_cube, Key};
+use cmws::io::frames::FitsCube;
+use std::path::{Path, PathBuf};
+
+fn repo(p: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(p)
+}
+
+/// The frame rows' `reason` column of the reduction in `dir`.
+fn reasons(dir: &Path) -> Vec<String> {
+    let df = cmws::io::table::read_parquet(&dir.join("frames.parquet")).unwrap();
+    let ca = df.column("reason").unwrap().str().unwrap().clone();
+    (0..ca.len())
+        .map(|i| ca.get(i).unwrap_or("").to_string())
+        .collect()
+}
+
+/// A focus scan of 24 frames per position at `dir/scan`.
+fn scan(dir: &Path) -> PathBuf {
+    let arch = dir.join("scan");
+    cmws()
+        .arg("simulate")
+        .arg(repo("data/scenarios/defocus-scan.toml"))
+        .args(["--full", "--frames", "24", "--out"])
+        .arg(&arch)
+        .assert()
+        .success();
+    arch
+}
+
+/// `cmws reduce` of the focus-scan pipeline (one focus position: no fit) on `input`.
+fn reduce(input: &Path, out: &Path) {
+    super::reduce_cmd("defocus-scan.toml", input, out)
+        .args(["--set", "register.geometry_frames=4", "--skip", "focus-fit"])
+        .assert()
+        .success();
+}
+
+#[test]
+fn a_byte_slipped_into_a_cube_flags_every_frame_after_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = scan(dir.path());
+    let clean = arch.join("focus_04.fits");
+    reduce(&clean, &dir.path().join("clean"));
+    // one byte inserted in frame 16's pixels: every later 16-bit pixel is read across two
+    // (flux x6.6 and Strehl 3.74 with exit 0 before)
+    let mut bytes = std::fs::read(&clean).unwrap();
+    let data: usize = 24 * 256 * 256 * 2;
+    // the data ends the file, padded to whole 2880-byte blocks
+    let data_start = bytes.len() - data.div_ceil(2880) * 2880;
+    bytes.insert(data_start + (16 * 256 * 256 + 128 * 256) * 2 + 1, 0x5a);
+    let slipped = dir.path().join("slipped.fits");
+    std::fs::write(&slipped, &bytes).unwrap();
+    reduce(&slipped, &dir.path().join("slipped"));
+    let before = reasons(&dir.path().join("clean"));
+    let after = reasons(&dir.path().join("slipped"));
+    assert_eq!(
+        before[..16],
+        after[..16],
+        "frames before the slip are as they were"
+    );
+    for (k, why) in after.iter().enumerate().skip(16) {
+        assert!(!why.is_empty(), "frame {k} was accepted");
+    }
+}
+
+#[test]
+fn corrupt_frames_are_flagged_with_their_reason_and_the_rest_are_not() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = scan(dir.path());
+    let mut planes = FitsCube::open(&arch.join("focus_04.fits"))
+        .unwrap()
+        .read(0, 24)
+        .unwrap();
+    // one pixel a 12-bit camera cannot read, outside every aperture: it moved the flux by
+    // 38 % and the Strehl from 0.50 to 0.36 with exit 0 before
+    planes[5][[3, 200]] = 60000.0;
+    // a frame with 40 % more light than its neighbours (above the offset), the star's peak
+    // still under saturation
+    planes[11].mapv_inplace(|v| 64.0 + (v - 64.0) * 1.4);
+    let keys = [
+        Key::Float("SAMPLING", 4.0, "px per lambda/D"),
+        Key::Float("EXPTIME", 0.02, "s"),
+        Key::Float("FOCUSPOS", 0.0, "mm"),
+    ];
+    let input = dir.path().join("input");
+    std::fs::create_dir(&input).unwrap();
+    write_cube(&input.join("a.fits"), &planes, &keys).unwrap();
+    // the same frames in a second file whose stacking key is not a number
+    let mut odd = keys.to_vec();
+    odd[2] = Key::Str("FOCUSPOS", "unknown".into(), "mm");
+    write_cube(&input.join("b.fits"), &planes[..2], &odd).unwrap();
+    // and in a third without the key, which joins no stack but is not suspect (a lab's
+    // unaberrated reference has no SLM setting to stack by)
+    write_cube(&input.join("c.fits"), &planes[..2], &keys[..2]).unwrap();
+    let out = dir.path().join("reduced");
+    reduce(&input, &out);
+    let r = reasons(&out);
+    assert_eq!(r.len(), 28);
+    assert!(
+        r[5].contains("pixels at or above saturation_adu 4095") && r[5].contains("60000"),
+        "{}",
+        r[5]
+    );
+    assert!(r[11].contains("x its block's median"), "{}", r[11]);
+    for k in [24, 25] {
+        assert!(
+            r[k].contains("FOCUSPOS = unknown is not a finite number"),
+            "{}",
+            r[k]
+        );
+    }
+    // and the frames a cosmic ray saturated in the simulation itself, by its truth
+    let truth = cmws::io::table::read_parquet(&arch.join("truth.parquet")).unwrap();
+    let files = truth.column("file").unwrap().str().unwrap().clone();
+    let hits = truth
+        .column("saturated_pixels")
+        .unwrap()
+        .cast(&polars::prelude::DataType::Float64)
+        .unwrap();
+    let hits = hits.f64().unwrap();
+    let mut expected: Vec<usize> = (0..files.len())
+        .filter(|&i| files.get(i) == Some("focus_04.fits"))
+        .enumerate()
+        .filter(|&(_, i)| hits.get(i).unwrap() > 0.0)
+        .map(|(k, _)| k)
+        .chain([5, 11, 24, 25])
+        .collect();
+    expected.sort_unstable();
+    expected.dedup();
+    for &k in &expected {
+        if ![5, 11, 24, 25].contains(&k) {
+            assert!(r[k].contains("saturation_adu"), "{}", r[k]);
+        }
+    }
+    let flagged: Vec<usize> = (0..28).filter(|&k| !r[k].is_empty()).collect();
+    assert_eq!(flagged, expected, "{r:?}");
+}
