@@ -218,6 +218,9 @@ const NO_SCALE: &str =
     "no pixel scale: the frames have no SAMPLING keyword; set register.pixels_per_lod";
 
 /// Builds the run: design, calibration, geometry and stages.
+/// Usable frames a file's geometry co-add needs (or every frame read, when fewer).
+const MIN_GEOMETRY_FRAMES: usize = 4;
+
 pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, PipelineError> {
     let design = Design::from_file(&cfg.design)?;
     let mut sensor = Sensor::build(&design)?;
@@ -252,10 +255,13 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
     // the first SAMPLING keyword seen: a file without one (an MCAP stream) takes it
     let mut seen_sampling: Option<f64> = None;
     let mut frame_dims: Option<(usize, usize)> = None;
+    // the first frame that could not be used for the geometry, and the files left out
+    let mut unusable = None::<String>;
     for s in sources {
         let (mut reader, info) = Reader::open(s, group_key)?;
         reader.check_memory(per_file, 2, "register.geometry_frames")?;
         let mut file: Option<(Array2<f64>, usize)> = None;
+        let mut read_here = 0usize;
         for raw in reader.chunk(per_file)? {
             let origin = Origin {
                 file: s.name.clone(),
@@ -285,7 +291,12 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
                     ),
                 ));
             }
-            if detrend.run(&mut f).is_err() {
+            // a frame detrend flags (a saturated or impossible pixel: a cosmic ray, a slipped
+            // byte) stays out of the co-add the geometry is solved on
+            read_here += 1;
+            let refused = detrend.run(&mut f).err().map(|r| r.0);
+            if let Some(why) = refused.or(f.rejection.take()) {
+                unusable.get_or_insert_with(|| format!("{} frame {}: {why}", s.name, raw.frame));
                 continue;
             }
             // shift-and-add on the zeroth order's centroid (whole pixels), so the jitter
@@ -304,7 +315,16 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
             *n += 1;
         }
         seen_sampling = seen_sampling.or(info.sampling);
-        if let Some((coadd, n)) = file {
+        // a geometry fitted to one or two frames' copies is off by a degree and percents of
+        // scale (a cube whose later frames are corrupt), which every frame would inherit:
+        // a file of which enough frames were read gives its co-add only when enough of them
+        // are usable (a shorter file gives what it has)
+        let enough = if read_here >= MIN_GEOMETRY_FRAMES {
+            MIN_GEOMETRY_FRAMES
+        } else {
+            1
+        };
+        if let Some((coadd, n)) = file.filter(|f| f.1 >= enough) {
             let q_file = given_scale
                 .or(info.sampling)
                 .or(seen_sampling)
@@ -332,7 +352,17 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
     let (stacked, stacked_frames) = sharpest.coadd().unzip();
     let stacked_frames = stacked_frames.unwrap_or(0);
     let first = &sources[0].path;
-    let stacked = stacked.ok_or_else(|| input_err(first, "no usable frame in any input"))?;
+    let stacked = stacked.ok_or_else(|| {
+        input_err(
+            first,
+            match &unusable {
+                Some(why) => format!(
+                    "no input has {MIN_GEOMETRY_FRAMES} usable frames among those read for the geometry; first unusable: {why}"
+                ),
+                None => "no usable frame in any input".into(),
+            },
+        )
+    })?;
     let dims = stacked.dim();
     let q = given_scale
         .or(seen_sampling)

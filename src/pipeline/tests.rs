@@ -509,9 +509,14 @@ fn a_dark_frame_and_a_bad_pixel_mask_are_applied() {
         &|_| {},
     )
     .unwrap();
-    // the same frames with the same offset as a single level and no mask
+    // the same frames with the same offset as a single level and no mask (and no
+    // saturation level: unmasked, the hot pixel at full scale flags every frame, and the
+    // geometry has no frame to be solved on)
     let fixed = Overrides {
-        set: vec![("detrend".into(), "offset".into(), "64.1".into())],
+        set: vec![
+            ("detrend".into(), "offset".into(), "64.1".into()),
+            ("detrend".into(), "saturation_adu".into(), "65535".into()),
+        ],
         skip: vec![],
     };
     let cfg =

@@ -40,6 +40,7 @@ struct Args {
     child: bool,
     mutants: Option<usize>,
     binary: Option<PathBuf>,
+    only: Vec<usize>,
 }
 
 fn args() -> Args {
@@ -50,6 +51,7 @@ fn args() -> Args {
         child: std::env::var_os("CMWS_FUZZ_CHILD").is_some(),
         mutants: None,
         binary: None,
+        only: Vec::new(),
     };
     let v: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
@@ -61,6 +63,7 @@ fn args() -> Args {
             "--seed" => a.seed = next.parse().unwrap_or(1),
             "--mutants" => a.mutants = next.parse().ok(),
             "--binary" => a.binary = Some(PathBuf::from(next)),
+            "--only" => a.only = next.split(',').filter_map(|x| x.parse().ok()).collect(),
             _ => {
                 i += 1;
                 continue;
@@ -77,7 +80,7 @@ fn main() {
         let binary = a
             .binary
             .unwrap_or_else(|| PathBuf::from("target/release/cmws"));
-        mutants::run(n, &binary, a.seed);
+        mutants::run(n, &binary, a.seed, &a.only);
         return;
     }
     let work = tempfile::tempdir().expect("a temporary folder");

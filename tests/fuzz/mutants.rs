@@ -4,7 +4,8 @@
 //! against the unmutated cube's reduction. Counts panics (exit 101), hangs (over 120 s),
 //! staging folders left behind, refusals (exit 2), and exit-0 runs that accepted a frame
 //! more than 20 % off the clean frame's flux, or 0.3 rad off in a coefficient, or with a
-//! Strehl above 1.
+//! Strehl above 1. Those are kept in `reports/fuzz-mutants/` with the clean cube; `--only
+//! I,J,...` reruns just those mutants of the seeded sequence.
 
 use crate::mutate::{self, Kind, Rng};
 use std::path::{Path, PathBuf};
@@ -83,7 +84,10 @@ fn reduce(binary: &Path, input: &Path, out: &Path) -> (Option<i32>, bool, String
     }
 }
 
-pub fn run(n: usize, binary: &Path, seed: u64) {
+/// Where the mutants that came back exit 0 with a wrong frame accepted are kept.
+const KEPT: &str = "reports/fuzz-mutants";
+
+pub fn run(n: usize, binary: &Path, seed: u64, only: &[usize]) {
     let work = tempfile::tempdir().expect("a temporary folder");
     let arch = work.path().join("scan");
     let s =
@@ -104,7 +108,11 @@ pub fn run(n: usize, binary: &Path, seed: u64) {
     for i in 0..n {
         std::fs::create_dir_all(&runs).unwrap();
         let input = work.path().join(format!("m{i:03}.fits"));
-        std::fs::write(&input, mutate::mutant(&mut rng, &seed_bytes, Kind::Fits)).unwrap();
+        let bytes = mutate::mutant(&mut rng, &seed_bytes, Kind::Fits);
+        if !only.is_empty() && !only.contains(&i) {
+            continue;
+        }
+        std::fs::write(&input, &bytes).unwrap();
         let out = runs.join(format!("r{i:03}"));
         let (code, hung, err) = reduce(binary, &input, &out);
         let staged = std::fs::read_dir(&runs)
@@ -126,7 +134,14 @@ pub fn run(n: usize, binary: &Path, seed: u64) {
                 "exit 0, nothing wrong accepted".into()
             } else {
                 garbage += 1;
-                format!("exit 0, ACCEPTED WRONG: {}", bad.join("; "))
+                let kept = repo(KEPT);
+                std::fs::create_dir_all(&kept).ok();
+                std::fs::copy(&input, kept.join(format!("m{i:03}.fits"))).ok();
+                std::fs::copy(&clean, kept.join("clean.fits")).ok();
+                format!(
+                    "exit 0, ACCEPTED WRONG (kept in {KEPT}): {}",
+                    bad.join("; ")
+                )
             }
         } else {
             refused += 1;

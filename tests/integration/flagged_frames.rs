@@ -70,6 +70,30 @@ fn a_byte_slipped_into_a_cube_flags_every_frame_after_it() {
 }
 
 #[test]
+fn a_cube_corrupt_from_its_second_frame_is_refused_rather_than_fitted_to_one_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = scan(dir.path());
+    let mut bytes = std::fs::read(arch.join("focus_04.fits")).unwrap();
+    let data_start = bytes.len() - (24usize * 256 * 256 * 2).div_ceil(2880) * 2880;
+    bytes.insert(data_start + 256 * 256 * 2 + 1001, 0x5a);
+    let slipped = dir.path().join("slipped.fits");
+    std::fs::write(&slipped, &bytes).unwrap();
+    // a geometry solved on frame 0 alone was off by 0.9 degrees and 2 % of scale, and
+    // frame 0 read 0.37 rad off with exit 0
+    let out = dir.path().join("never");
+    let a = super::reduce_cmd("defocus-scan.toml", &slipped, &out)
+        .args(["--set", "register.geometry_frames=4", "--skip", "focus-fit"])
+        .assert()
+        .code(2);
+    let err = String::from_utf8_lossy(&a.get_output().stderr).into_owned();
+    assert!(
+        err.contains("usable frames") && err.contains("slipped.fits frame 1"),
+        "{err}"
+    );
+    assert!(!out.exists());
+}
+
+#[test]
 fn corrupt_frames_are_flagged_with_their_reason_and_the_rest_are_not() {
     let dir = tempfile::tempdir().unwrap();
     let arch = scan(dir.path());
