@@ -1,8 +1,9 @@
-//! `cmws design build DESIGN.toml --out DIR`.
+//! `cmws design build DESIGN.toml --out DIR` and `cmws design optimise DESIGN.toml --out DIR`.
 
-use super::{progress, Context};
+use super::{progress, Context, UsageError};
+use crate::design::optimise::Constraints;
 use crate::design::Design;
-use crate::products::design_build;
+use crate::products::{design_build, layout_optimise};
 use clap::{Args, Subcommand};
 use std::path::PathBuf;
 
@@ -21,6 +22,36 @@ enum DesignCommand {
         /// Output directory (replaced only once the build has succeeded).
         #[arg(long)]
         out: PathBuf,
+    },
+    /// Re-place a design's copies so the grating's own terms stay off the apertures: writes
+    /// the optimised design (explicit positions), a before/after table and both PSFs.
+    Optimise {
+        /// The design file (TOML).
+        design: PathBuf,
+        /// Output directory (replaced only once the optimisation has succeeded).
+        #[arg(long)]
+        out: PathBuf,
+        /// Copies within this radius of the zeroth order (lambda0/D).
+        #[arg(long, default_value_t = 20.0)]
+        max_radius_lod: f64,
+        /// Least copy-copy and copy-zeroth-order distance (lambda0/D; default: the design's
+        /// `min_separation_lod`).
+        #[arg(long)]
+        min_separation_lod: Option<f64>,
+        /// Terms closer than this to a copy count against a layout (lambda0/D).
+        #[arg(long, default_value_t = 2.2)]
+        term_clearance_lod: f64,
+        /// Seeded starts (seed, seed + 1, ...); the best on the physical PSF is kept.
+        #[arg(long, default_value_t = 4)]
+        restarts: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Annealing moves per mode.
+        #[arg(long, default_value_t = 6000)]
+        moves_per_mode: usize,
+        /// A neighbouring copy's wing at the least separation, in units of a term's strength.
+        #[arg(long, default_value_t = 0.005)]
+        copy_weight: f64,
     },
 }
 
@@ -73,5 +104,65 @@ pub fn run(args: DesignArgs, ctx: &Context) -> anyhow::Result<()> {
             );
             Ok(())
         }
+        DesignCommand::Optimise {
+            design,
+            out,
+            max_radius_lod,
+            min_separation_lod,
+            term_clearance_lod,
+            restarts,
+            seed,
+            moves_per_mode,
+            copy_weight,
+        } => {
+            let d = Design::from_file(&design)?;
+            let c = Constraints {
+                max_radius_lod: positive("--max-radius-lod", max_radius_lod)?,
+                min_separation_lod: positive(
+                    "--min-separation-lod",
+                    min_separation_lod.unwrap_or(d.min_separation_lod),
+                )?,
+                term_clearance_lod: positive("--term-clearance-lod", term_clearance_lod)?,
+                moves_per_mode,
+                seed,
+                copy_weight: positive("--copy-weight", copy_weight)?,
+                ..Constraints::default()
+            };
+            if restarts == 0 {
+                return Err(UsageError("--restarts 0: at least one start".into()).into());
+            }
+            // the terms, each start's annealing, each candidate's judgement, the original
+            let pb = progress::bar(1 + 2 * restarts as u64, "layout", ctx.progress);
+            let o = layout_optimise::run(&d, &c, restarts, &out, &|what| {
+                pb.set_message(what.to_string());
+                pb.inc(1);
+            })?;
+            pb.finish_and_clear();
+            for f in [&o.before, &o.after] {
+                println!(
+                    "{:>9}: R {:.1} lambda/D, copies {:.2} apart, worst term {:.1} % of a copy peak {:.2} lambda/D away ({} above 2 % within {}), crosstalk {:.3}, condition {:.2}, zeroth order {:.3}",
+                    f.layout,
+                    f.max_radius_lod,
+                    f.min_separation_lod,
+                    100.0 * f.worst_term_relative,
+                    f.worst_term_distance_lod,
+                    f.terms_above_2_percent,
+                    f.clearance_lod,
+                    f.crosstalk,
+                    f.condition_number,
+                    f.zeroth_order_transmission
+                );
+            }
+            println!("{} -> {}", o.design.name, o.dir.display());
+            Ok(())
+        }
+    }
+}
+
+fn positive(flag: &str, v: f64) -> Result<f64, UsageError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(UsageError(format!("{flag} {v}: must be a positive number")))
     }
 }

@@ -138,12 +138,17 @@ fn message(e: &anyhow::Error) -> String {
 
 fn exit_code(e: &anyhow::Error) -> i32 {
     use crate::products::design_build::BuildError;
+    use crate::products::layout_optimise::OptimiseError;
     let bad_input = e.chain().any(|c| {
         c.is::<UsageError>()
             || c.is::<crate::design::ConfigError>()
             || c.downcast_ref::<crate::io::IoError>()
                 .is_some_and(|e| e.is_bad_input())
             || matches!(c.downcast_ref::<BuildError>(), Some(BuildError::Design(_)))
+            || c.downcast_ref::<OptimiseError>().is_some_and(|e| match e {
+                OptimiseError::Io(e) => e.is_bad_input(),
+                _ => true,
+            })
             || matches!(c.downcast_ref::<BuildError>(), Some(BuildError::Io(e)) if e.is_bad_input())
             || c.downcast_ref::<crate::pipeline::PipelineError>()
                 .is_some_and(|p| p.is_bad_input())

@@ -378,6 +378,29 @@ impl Design {
         Self::validate(raw, file)
     }
 
+    /// This design with its `+` copies at `carriers` (an explicit layout, which rebuilds
+    /// without whatever placed them), renamed `name`.
+    pub fn with_carriers(&self, carriers: &[(f64, f64)], name: &str, note: &str) -> Self {
+        // to 1e-3 lambda/D: the file says what the optimiser chose, not float noise, and
+        // the design rebuilt from it is this one
+        let at: Vec<(f64, f64)> = carriers
+            .iter()
+            .map(|p| ((p.0 * 1e3).round() / 1e3, (p.1 * 1e3).round() / 1e3))
+            .collect();
+        let mut d = self.clone();
+        d.name = name.to_string();
+        d.description = format!("{}; {note}", self.description);
+        d.layout = LayoutSpec::Explicit(at.clone());
+        let h = &mut d.raw.hologram;
+        h.layout = "explicit".into();
+        h.positions_lod = Some(at.iter().map(|p| [p.0, p.1]).collect());
+        (h.radius_lod, h.start_angle_deg) = (None, None);
+        (h.spacing_lod, h.row_lod, h.tooth_lod) = (None, None, None);
+        d.raw.name = d.name.clone();
+        d.raw.description = d.description.clone();
+        d
+    }
+
     /// The design as TOML, with every default filled in (written next to products).
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(&self.raw).expect("a parsed design serialises")

@@ -5,6 +5,7 @@ pub mod app;
 pub mod config;
 pub mod hologram;
 pub mod layout;
+pub mod optimise;
 pub mod sensor;
 
 pub use config::{ConfigError, Design};

@@ -49,16 +49,19 @@ pub enum ProductKind {
     ConvergenceMap,
     /// `paper`.
     Paper,
+    /// `design optimise`.
+    LayoutOptimisation,
 }
 
 impl ProductKind {
-    const ALL: [Self; 6] = [
+    const ALL: [Self; 7] = [
         Self::Reduction,
         Self::Archive,
         Self::Design,
         Self::ClosedLoop,
         Self::ConvergenceMap,
         Self::Paper,
+        Self::LayoutOptimisation,
     ];
 
     /// The name written to `manifest.json`.
@@ -70,6 +73,7 @@ impl ProductKind {
             Self::ClosedLoop => "closed-loop",
             Self::ConvergenceMap => "convergence-map",
             Self::Paper => "paper",
+            Self::LayoutOptimisation => "layout-optimisation",
         }
     }
 

@@ -7,6 +7,7 @@ pub mod closed_loop;
 pub mod contrast;
 pub mod design_build;
 pub mod focus_scan;
+pub mod layout_optimise;
 pub mod paper;
 pub mod pictures;
 pub mod reduction_plots;

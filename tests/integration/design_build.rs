@@ -112,3 +112,33 @@ fn obscured_and_sub_aperture_designs_build() {
     let t = summary["zeroth_order_transmission"].as_f64().unwrap();
     assert!((t - 0.146).abs() < 0.02, "{t}");
 }
+
+#[test]
+fn an_impossible_layout_is_refused_naming_the_constraint_and_the_best_found() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("layout");
+    // 28 copies and the zeroth order 5 lambda/D apart do not fit in a 9 lambda/D disc
+    let a = cmws()
+        .args(["design", "optimise"])
+        .arg(shipped("hmws-zernike14.toml"))
+        .args([
+            "--max-radius-lod",
+            "9",
+            "--moves-per-mode",
+            "200",
+            "--restarts",
+            "1",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .code(2);
+    let err = String::from_utf8_lossy(&a.get_output().stderr).into_owned();
+    assert!(
+        err.contains("hmws-zernike14.toml")
+            && err.contains("min_separation_lod = 5")
+            && err.contains("best layout found"),
+        "{err}"
+    );
+    assert!(!out.exists());
+}

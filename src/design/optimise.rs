@@ -1,0 +1,509 @@
+//! The copy-layout optimiser: where to put the `+` copy of each mode (its `-` twin mirrors it)
+//! so that the binary grating's own terms, up to third order, stay off the photometric
+//! apertures while the copies stay compact.
+//!
+//! Why this optimiser. The objective is a sum over (term, copy) pairs of each term's strength
+//! times its overlap with the copy's aperture; moving one carrier moves only the copies of
+//! its mode and the terms that involve it, so a move's change in cost is cheap to compute
+//! exactly, while the landscape is rugged (a term slides across an aperture as a carrier
+//! moves by a fraction of lambda/D, and 2N copies and thousands of terms interlock). That
+//! suits simulated annealing over a lattice of candidate positions: single-carrier moves with
+//! exact incremental costs, a geometric cooling schedule, seeded (ChaCha8) and single-
+//! threaded, so the same seed gives the same layout on any thread count. CMA-ES would need
+//! a smooth objective and a global re-evaluation per sample; an exhaustive combinatorial
+//! search is out of reach (N carriers over ~10^3 lattice points).
+//!
+//! The strength of each kind of term (`3u_i`, `2u_i +- u_j`, `u_i +- u_j +- u_k`, and the
+//! even orders `2u_i`, `u_i +- u_j` that a pixelated binary pattern's uneven fill leaves) is
+//! measured once on the starting layout's hologram: its far field evaluated at every term
+//! position that lies clear of copies and other terms, relative to the copies' mean peak.
+//! The geometric screen then weighs every term by its kind. Positions are taken modulo the
+//! pupil grid's field (`grid_px` lambda/D), where a pixelated pattern's terms alias to.
+//!
+//! Hard constraints: every copy within `max_radius_lod` of the zeroth order and at least
+//! `min_separation_lod` from every other copy and from the zeroth order. A layout that
+//! cannot meet them is an error naming the constraint and the best separation found.
+
+use super::layout;
+use super::Design;
+use crate::optics::grid::PupilGrid;
+use ndarray::Array2;
+use rand::{RngExt, SeedableRng};
+
+/// What the optimiser must respect and aim at.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Constraints {
+    /// Copies within this distance of the zeroth order (lambda0/D).
+    pub max_radius_lod: f64,
+    /// Least copy-copy and copy-zeroth-order distance (lambda0/D).
+    pub min_separation_lod: f64,
+    /// A term this close to a copy counts against the layout, in proportion to its strength
+    /// (lambda0/D).
+    pub term_clearance_lod: f64,
+    /// Lattice step of the candidate positions (lambda0/D).
+    pub lattice_lod: f64,
+    /// Weight of a neighbouring copy's wing at `min_separation_lod`, in units of a term's
+    /// relative strength (the wing falls as the Airy envelope, `d^-3`): it keeps copies
+    /// apart beyond the hard minimum, which the response's crosstalk asks for.
+    pub copy_weight: f64,
+    /// Annealing moves per carrier.
+    pub moves_per_mode: usize,
+    pub seed: u64,
+}
+
+impl Default for Constraints {
+    fn default() -> Self {
+        Self {
+            max_radius_lod: 20.0,
+            min_separation_lod: 5.0,
+            term_clearance_lod: 2.2,
+            lattice_lod: 0.25,
+            copy_weight: 0.005,
+            moves_per_mode: 6000,
+            seed: 1,
+        }
+    }
+}
+
+/// The kinds of grating term, by their integer combination of carriers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum TermKind {
+    /// `2u_i` (even order: uneven fill of a pixelated pattern).
+    Double,
+    /// `u_i +- u_j`.
+    Pair,
+    /// `3u_i`.
+    Triple,
+    /// `2u_i +- u_j`.
+    DoublePlusOne,
+    /// `u_i +- u_j +- u_k`.
+    Three,
+}
+
+/// One term: `sum c_k u_k` over `(mode, c)`.
+#[derive(Debug, Clone)]
+struct TermDef {
+    combination: Vec<(usize, i32)>,
+    kind: TermKind,
+}
+
+fn term_defs(n: usize) -> Vec<TermDef> {
+    let mut out = Vec::new();
+    let mut push = |combination: Vec<(usize, i32)>, kind| {
+        out.push(TermDef { combination, kind });
+    };
+    // a term and its negative both appear; a copy at -u sees the negative of what the copy
+    // at +u sees, so both are listed and both copies are checked
+    for i in 0..n {
+        for s in [1, -1] {
+            push(vec![(i, 2 * s)], TermKind::Double);
+            push(vec![(i, 3 * s)], TermKind::Triple);
+        }
+        for j in 0..n {
+            if j == i {
+                continue;
+            }
+            for (a, b) in [(2, 1), (2, -1), (-2, 1), (-2, -1)] {
+                push(vec![(i, a), (j, b)], TermKind::DoublePlusOne);
+            }
+            if j > i {
+                for (a, b) in [(1, 1), (1, -1), (-1, 1), (-1, -1)] {
+                    push(vec![(i, a), (j, b)], TermKind::Pair);
+                }
+                for k in j + 1..n {
+                    for (a, b, c) in [
+                        (1, 1, 1),
+                        (1, 1, -1),
+                        (1, -1, 1),
+                        (1, -1, -1),
+                        (-1, 1, 1),
+                        (-1, 1, -1),
+                        (-1, -1, 1),
+                        (-1, -1, -1),
+                    ] {
+                        push(vec![(i, a), (j, b), (k, c)], TermKind::Three);
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Relative strength (intensity over the copies' mean peak) of each term kind.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KindStrengths(pub Vec<(TermKind, f64)>);
+
+impl KindStrengths {
+    fn of(&self, k: TermKind) -> f64 {
+        self.0
+            .iter()
+            .find(|(kind, _)| *kind == k)
+            .map_or(0.0, |x| x.1)
+    }
+}
+
+/// The geometric objective over carrier positions.
+struct Screen {
+    terms: Vec<TermDef>,
+    /// The terms that involve each mode.
+    by_mode: Vec<Vec<usize>>,
+    weight: Vec<f64>,
+    clearance: f64,
+    field: f64,
+    min_sep: f64,
+    copy_weight: f64,
+}
+
+/// `p` moved into the grid's field `[-field/2, field/2)` (where a pixelated pattern aliases
+/// it to).
+fn wrap(p: (f64, f64), field: f64) -> (f64, f64) {
+    let w = |v: f64| v - field * ((v / field) + 0.5).floor();
+    (w(p.0), w(p.1))
+}
+
+fn dist(a: (f64, f64), b: (f64, f64)) -> f64 {
+    (a.0 - b.0).hypot(a.1 - b.1)
+}
+
+/// A hard-constraint violation costs this much per (lambda/D)^2 of missing separation:
+/// far above any sum of term overlaps.
+const HARD: f64 = 1e3;
+
+impl Screen {
+    fn new(n: usize, strengths: &KindStrengths, c: &Constraints, grid_px: usize) -> Self {
+        let terms = term_defs(n);
+        let mut by_mode = vec![Vec::new(); n];
+        for (t, d) in terms.iter().enumerate() {
+            for &(m, _) in &d.combination {
+                by_mode[m].push(t);
+            }
+        }
+        let weight = terms.iter().map(|t| strengths.of(t.kind)).collect();
+        Self {
+            terms,
+            by_mode,
+            weight,
+            clearance: c.term_clearance_lod,
+            field: grid_px as f64,
+            min_sep: c.min_separation_lod,
+            copy_weight: c.copy_weight,
+        }
+    }
+
+    fn position(&self, t: usize, u: &[(f64, f64)]) -> (f64, f64) {
+        let p = self.terms[t]
+            .combination
+            .iter()
+            .fold((0.0, 0.0), |acc, &(k, c)| {
+                (acc.0 + c as f64 * u[k].0, acc.1 + c as f64 * u[k].1)
+            });
+        wrap(p, self.field)
+    }
+
+    /// Overlap of a term at distance `d` from a copy: 1 on the copy, falling to 0 at the
+    /// clearance.
+    fn overlap(&self, d: f64) -> f64 {
+        let x = d / self.clearance;
+        if x >= 1.0 {
+            0.0
+        } else {
+            (1.0 - x * x).powi(2)
+        }
+    }
+
+    fn pair_cost(&self, t: usize, tp: (f64, f64), copy: (f64, f64)) -> f64 {
+        self.weight[t] * self.overlap(dist(tp, copy))
+    }
+
+    /// Two copies (or a copy and the zeroth order): the hard minimum, and the soft wing.
+    fn hard(&self, a: (f64, f64), b: (f64, f64)) -> f64 {
+        let d = dist(a, b);
+        let wing = self.copy_weight * (self.min_sep / d.max(1e-6)).powi(3);
+        if d < self.min_sep {
+            HARD * (self.min_sep - d).powi(2) + wing
+        } else {
+            wing
+        }
+    }
+
+    /// Every cost that involves mode `k`: its copies against every term and copy, and the
+    /// terms involving it against every copy.
+    fn touching(&self, k: usize, u: &[(f64, f64)]) -> f64 {
+        let mine = [u[k], (-u[k].0, -u[k].1)];
+        let mut cost = 0.0;
+        for (t, _) in self.terms.iter().enumerate() {
+            let involves = self.terms[t].combination.iter().any(|&(m, _)| m == k);
+            if involves {
+                continue;
+            }
+            let tp = self.position(t, u);
+            cost += mine.iter().map(|&c| self.pair_cost(t, tp, c)).sum::<f64>();
+        }
+        for &t in &self.by_mode[k] {
+            let tp = self.position(t, u);
+            for &v in u {
+                cost += self.pair_cost(t, tp, v) + self.pair_cost(t, tp, (-v.0, -v.1));
+            }
+        }
+        for c in mine {
+            cost += self.hard(c, (0.0, 0.0));
+            for (m, &v) in u.iter().enumerate() {
+                if m != k {
+                    cost += self.hard(c, v) + self.hard(c, (-v.0, -v.1));
+                }
+            }
+        }
+        cost + self.hard(mine[0], mine[1])
+    }
+
+    fn total(&self, u: &[(f64, f64)]) -> f64 {
+        let copies: Vec<(f64, f64)> = u.iter().flat_map(|&v| [v, (-v.0, -v.1)]).collect();
+        let mut cost = 0.0;
+        for t in 0..self.terms.len() {
+            let tp = self.position(t, u);
+            cost += copies
+                .iter()
+                .map(|&c| self.pair_cost(t, tp, c))
+                .sum::<f64>();
+        }
+        for (i, &a) in copies.iter().enumerate() {
+            cost += self.hard(a, (0.0, 0.0));
+            for &b in &copies[i + 1..] {
+                cost += self.hard(a, b);
+            }
+        }
+        cost
+    }
+}
+
+/// The candidate `+` positions: a lattice over the upper half of the annulus between the
+/// least separation from the zeroth order and the largest radius.
+fn lattice(c: &Constraints) -> Vec<(f64, f64)> {
+    let s = c.lattice_lod;
+    let n = (c.max_radius_lod / s).floor() as i64;
+    let mut out = Vec::new();
+    for iy in 0..=n {
+        for ix in -n..=n {
+            let p = (ix as f64 * s, iy as f64 * s);
+            let r = p.0.hypot(p.1);
+            if (iy > 0 || ix > 0) && r <= c.max_radius_lod && r >= c.min_separation_lod {
+                out.push(p);
+            }
+        }
+    }
+    out
+}
+
+/// The optimised carriers, and what the screen says of them.
+#[derive(Debug, Clone)]
+pub struct Optimised {
+    pub carriers: Vec<(f64, f64)>,
+    /// The geometric objective (weighted term overlaps) at the end.
+    pub cost: f64,
+    pub min_separation_lod: f64,
+    pub max_radius_lod: f64,
+}
+
+/// Why no layout meets the constraints.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Infeasible {
+    pub constraint: &'static str,
+    pub required: f64,
+    /// What the best layout found reaches.
+    pub best: f64,
+}
+
+impl std::fmt::Display for Infeasible {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} = {} cannot be met within the other constraints: the best layout found has copies {:.2} lambda/D apart",
+            self.constraint, self.required, self.best
+        )
+    }
+}
+
+/// The measured strength of each term kind, as `Sensor::nearby_terms` measures a term: the
+/// hologram of the term's modes alone (the starting layout's first one to three modes),
+/// its far field at the term relative to those modes' mean copy peak. The strength of a
+/// kind depends on the bias, the grating amplitude and the modes' shapes, hardly on where
+/// the carriers sit.
+pub fn kind_strengths(
+    design: &Design,
+    carriers: &[(f64, f64)],
+) -> Result<KindStrengths, super::ConfigError> {
+    // the hologram alone: an APP's phase does not move the grating's terms
+    let mut plain = design.clone();
+    plain.app = None;
+    plain.layout = super::config::LayoutSpec::Explicit(carriers.to_vec());
+    plain.min_separation_lod = 0.0;
+    let sensor = super::Sensor::build(&plain)?;
+    let n = carriers.len();
+    let field_of = |modes: &[usize]| {
+        let u: Vec<(f64, f64)> = modes.iter().map(|&m| carriers[m]).collect();
+        let b: Vec<f64> = modes.iter().map(|&m| design.biases_rad[m]).collect();
+        let maps: Vec<Array2<f64>> = modes.iter().map(|&m| sensor.basis.map(m).clone()).collect();
+        let h = super::hologram::interferogram(&sensor.grid, &u, &b, &maps);
+        let phi = super::hologram::binary_phase(&h, &sensor.aperture, design.grating_amplitude_rad);
+        let f = FarField::new(&sensor.grid, &sensor.aperture, &phi);
+        let peak = u
+            .iter()
+            .flat_map(|&p| [p, (-p.0, -p.1)])
+            .map(|p| f.intensity(p))
+            .sum::<f64>()
+            / (2 * u.len()) as f64;
+        (f, peak)
+    };
+    let mut out = Vec::new();
+    let samples: &[(TermKind, &[usize], &[i32])] = &[
+        (TermKind::Double, &[0], &[2]),
+        (TermKind::Triple, &[0], &[3]),
+        (TermKind::Pair, &[0, 1], &[1, 1]),
+        (TermKind::DoublePlusOne, &[0, 1], &[2, -1]),
+        (TermKind::Three, &[0, 1, 2], &[1, 1, -1]),
+    ];
+    for &(kind, modes, coeffs) in samples {
+        if modes.len() > n {
+            continue;
+        }
+        let (f, peak) = field_of(modes);
+        let at = modes.iter().zip(coeffs).fold((0.0, 0.0), |acc, (&m, &c)| {
+            (
+                acc.0 + c as f64 * carriers[m].0,
+                acc.1 + c as f64 * carriers[m].1,
+            )
+        });
+        out.push((kind, f.intensity(wrap(at, design.grid_px as f64)) / peak));
+    }
+    Ok(KindStrengths(out))
+}
+
+/// The far field of an aperture-masked phase, evaluated point by point (a direct sum; a few
+/// thousand points of a 128 px pupil cost less than planning a transform for each).
+struct FarField {
+    /// `(x, y, A exp(i phi))` over the aperture's pixels, `x, y` in units of D.
+    samples: Vec<(f64, f64, num_complex::Complex64)>,
+    norm: f64,
+}
+
+impl FarField {
+    fn new(grid: &PupilGrid, aperture: &Array2<f64>, phase: &Array2<f64>) -> Self {
+        let xs = grid.coords();
+        let mut samples = Vec::new();
+        let mut norm = 0.0;
+        for ((iy, ix), &a) in aperture.indexed_iter() {
+            if a > 0.0 {
+                samples.push((
+                    xs[ix],
+                    xs[iy],
+                    num_complex::Complex64::from_polar(a, phase[[iy, ix]]),
+                ));
+                norm += a;
+            }
+        }
+        Self { samples, norm }
+    }
+
+    /// `|E(u)|^2` in Strehl units (`E(0) = 1` for a flat phase).
+    fn intensity(&self, u: (f64, f64)) -> f64 {
+        use std::f64::consts::TAU;
+        let e: num_complex::Complex64 = self
+            .samples
+            .iter()
+            .map(|&(x, y, f)| {
+                f * num_complex::Complex64::from_polar(1.0, -TAU * (u.0 * x + u.1 * y))
+            })
+            .sum();
+        (e / self.norm).norm_sqr()
+    }
+}
+
+/// Anneals `start` (one `+` position per mode) under `c`, terms weighed by `strengths`;
+/// `tick` is told each tenth of the schedule done.
+pub fn optimise(
+    start: &[(f64, f64)],
+    strengths: &KindStrengths,
+    c: &Constraints,
+    grid_px: usize,
+    tick: &dyn Fn(usize),
+) -> Result<Optimised, Infeasible> {
+    let n = start.len();
+    let screen = Screen::new(n, strengths, c, grid_px);
+    let candidates = lattice(c);
+    let snap = |p: (f64, f64)| -> (f64, f64) {
+        *candidates
+            .iter()
+            .min_by(|a, b| dist(**a, p).total_cmp(&dist(**b, p)))
+            .expect("a lattice of candidates")
+    };
+    let mut u: Vec<(f64, f64)> = start.iter().map(|&p| snap(p)).collect();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(c.seed);
+    let steps = (c.moves_per_mode * n).max(1);
+    // temperatures from a typical weighted overlap down to a hundredth of the weakest
+    let top = strengths
+        .0
+        .iter()
+        .map(|x| x.1)
+        .fold(0.0, f64::max)
+        .max(1e-6);
+    let (t0, t1) = (top, top * 1e-3);
+    let mut best = (screen.total(&u), u.clone());
+    for step in 0..steps {
+        let frac = step as f64 / steps as f64;
+        let temp = t0 * (t1 / t0).powf(frac);
+        // the neighbourhood shrinks from the whole field to a lattice step or two
+        let reach = c.max_radius_lod * (1.0 - frac) + 2.0 * c.lattice_lod * frac;
+        let k = rng.random_range(0..n);
+        let old = u[k];
+        let before = screen.touching(k, &u);
+        let proposal = (
+            old.0 + reach * (2.0 * rng.random::<f64>() - 1.0),
+            old.1 + reach * (2.0 * rng.random::<f64>() - 1.0),
+        );
+        // a point below the axis is its twin's mirror: the pair's copies are the same
+        let proposal = if proposal.1 < 0.0 {
+            (-proposal.0, -proposal.1)
+        } else {
+            proposal
+        };
+        if proposal.0.hypot(proposal.1) > c.max_radius_lod {
+            continue;
+        }
+        u[k] = snap(proposal);
+        let delta = screen.touching(k, &u) - before;
+        if delta <= 0.0 || rng.random::<f64>() < (-delta / temp).exp() {
+            if delta < 0.0 {
+                let total = screen.total(&u);
+                if total < best.0 {
+                    best = (total, u.clone());
+                }
+            }
+        } else {
+            u[k] = old;
+        }
+        if (step + 1) % (steps / 10).max(1) == 0 {
+            tick(1);
+        }
+    }
+    let (cost, carriers) = best;
+    let copies = layout::copies(&carriers);
+    let sep = layout::min_separation(&copies);
+    let radius = carriers.iter().map(|p| p.0.hypot(p.1)).fold(0.0, f64::max);
+    if sep < c.min_separation_lod - 1e-9 {
+        return Err(Infeasible {
+            constraint: "min_separation_lod",
+            required: c.min_separation_lod,
+            best: sep,
+        });
+    }
+    Ok(Optimised {
+        carriers,
+        cost,
+        min_separation_lod: sep,
+        max_radius_lod: radius,
+    })
+}
+
+#[cfg(test)]
+mod tests;
