@@ -738,7 +738,9 @@ fn parse_mode(s: &str, points: &[[f64; 2]]) -> Result<ModeId, String> {
         };
     }
     if let Some(rest) = t.strip_prefix(['F', 'f']) {
-        let (num, kind) = rest.split_at(rest.len().saturating_sub(1));
+        // the last character, whatever its width (a mode name may be any text)
+        let cut = rest.char_indices().last().map_or(0, |(i, _)| i);
+        let (num, kind) = rest.split_at(cut);
         let sine = match kind {
             "S" | "s" => Some(true),
             "C" | "c" => Some(false),

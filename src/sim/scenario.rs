@@ -465,6 +465,15 @@ impl Scenario {
             }
             "bessel-r" => {
                 let step = c.positive("band.step_nm", b.step_nm)?;
+                // every wavelength is a propagation per frame; below 1 nm (350 over the
+                // band) a tiny step neither adds accuracy nor, below 1e-13 nm, advances
+                if step < 1.0 {
+                    return Err(c.invalid(
+                        "band.step_nm",
+                        step,
+                        "must be at least 1 nm (350 wavelengths over Bessel R's 550-900 nm)",
+                    ));
+                }
                 let mut w = Vec::new();
                 let mut nm = 550.0 + 0.5 * step;
                 while nm < 900.0 {
