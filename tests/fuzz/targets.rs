@@ -67,28 +67,27 @@ fn archive(dir: &Path) -> PathBuf {
     out
 }
 
+/// The bytes of `file` in the seed archive.
+fn from_archive(work: &Path, file: &str) -> Vec<u8> {
+    std::fs::read(archive(work).join(file)).expect("the seed archive's file")
+}
+
 impl Target {
     pub fn new(name: &str, work: &Path) -> Self {
         let (name, kind, file, seeds): (&'static str, Kind, &'static str, Vec<Vec<u8>>) = match name
         {
-            "fits" => {
-                let a = archive(work);
-                (
-                    "fits",
-                    Kind::Fits,
-                    "m.fits",
-                    vec![std::fs::read(a.join("focus_04.fits")).unwrap()],
-                )
-            }
-            "mcap" => {
-                let a = archive(work);
-                (
-                    "mcap",
-                    Kind::Binary,
-                    "m.mcap",
-                    vec![std::fs::read(a.join("archive.mcap")).unwrap()],
-                )
-            }
+            "fits" => (
+                "fits",
+                Kind::Fits,
+                "m.fits",
+                vec![from_archive(work, "focus_04.fits")],
+            ),
+            "mcap" => (
+                "mcap",
+                Kind::Binary,
+                "m.mcap",
+                vec![from_archive(work, "archive.mcap")],
+            ),
             "pipeline" => ("pipeline", Kind::Text, "m.toml", toml_files("pipelines")),
             "design" => ("design", Kind::Text, "m.toml", toml_files("data/designs")),
             "scenario" => (
