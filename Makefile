@@ -10,7 +10,7 @@ PAPER   ?= reports/paper
 SCENARIOS := defocus-scan broadband-seeing lab-calibration cmws-ncpa
 CMWS    := target/release/cmws
 
-.PHONY: demo paper test bench lint build clean reduce reports fuzz fuzz-mutants cluster-test
+.PHONY: demo paper test bench compare lint build clean reduce reports fuzz fuzz-mutants cluster-test
 
 build:
 	$(CARGO) build --release
@@ -102,6 +102,16 @@ cluster-test: build
 bench:
 	$(CARGO) bench --bench optics
 	$(CARGO) bench --bench reduce
+	$(CARGO) bench --bench latency
+
+## Side by side with the peers, whole commands in one run: a 2,000-frame uint16 cube (an
+## independent numpy simulation, in COMPARE_DIR) read by cat, reduced by cmws and by astropy +
+## photutils, and the 15 x 10 x 20 convergence map by cmws and HCIPy; medians and ratios
+## printed (reports/BENCHMARKS.md). Installs the Python packages it needs.
+COMPARE_DIR ?= /dev/shm/cmws-compare
+compare: build
+	python3 -m pip install --quiet --disable-pip-version-check numpy astropy photutils hcipy
+	python3 benches/compare/compare.py --cmws $(CMWS) --dir $(COMPARE_DIR)
 
 lint:
 	$(CARGO) fmt --check

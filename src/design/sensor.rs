@@ -337,7 +337,21 @@ impl Sensor {
         focal: &FocalGrid,
         optics: Optics,
     ) -> Array2<f64> {
-        let p = self.propagator(std::slice::from_ref(focal));
+        self.psf_through(
+            &self.propagator(std::slice::from_ref(focal)),
+            opd_rad,
+            optics,
+        )
+    }
+
+    /// [`Self::psf`] through a propagator made once for many calls ([`Self::propagator`]
+    /// on one focal grid).
+    pub fn psf_through(
+        &self,
+        p: &Propagator,
+        opd_rad: Option<&Array2<f64>>,
+        optics: Optics,
+    ) -> Array2<f64> {
         let geometric = match optics {
             Optics::Full => Some(&self.geometric),
             Optics::Coronagraph => self.coronagraph.as_ref(),

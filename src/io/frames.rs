@@ -1,7 +1,11 @@
-//! Reading frame cubes from FITS: any BITPIX (8, 16, 32, -32, -64) with BZERO/BSCALE applied
-//! by cfitsio, big-endian as FITS is, and tile-compressed `.fz` images (the first image HDU
+//! Reading frame cubes from FITS: any BITPIX (8, 16, 32, -32, -64) with BZERO/BSCALE applied,
+//! big-endian as FITS is, and tile-compressed `.fz` or gzipped images (the first image HDU
 //! with data is used), read a chunk of planes at a time so archives of any size stream.
+//! Uncompressed images are read straight from the file ([`super::raw`]) into `f32` frames
+//! where that type holds their values exactly; the rest go through cfitsio as `f64`.
 
+use super::pixels::{Pixels, Summary};
+use super::raw::RawImage;
 use super::IoError;
 use fitsio::hdu::{FitsHdu, HduInfo};
 use fitsio::FitsFile;
@@ -23,6 +27,12 @@ pub struct FitsCube {
     pub ny: usize,
     pub nx: usize,
     path: PathBuf,
+    /// The data as they lie in the file, when uncompressed.
+    raw: Option<RawImage>,
+    /// The byte buffer of [`RawImage::read`], kept between chunks.
+    bytes: Vec<u8>,
+    /// Frame buffers handed back for reuse ([`Self::recycle`]).
+    spare: Vec<Vec<f32>>,
 }
 
 impl FitsCube {
@@ -51,6 +61,7 @@ impl FitsCube {
                         ),
                     ));
                 }
+                let raw = raw_image(&mut file, &hdu, path, (ny, nx));
                 return Ok(Self {
                     file,
                     hdu,
@@ -58,6 +69,9 @@ impl FitsCube {
                     ny,
                     nx,
                     path: path.to_path_buf(),
+                    raw,
+                    bytes: Vec::new(),
+                    spare: Vec::new(),
                 });
             }
         }
@@ -65,10 +79,35 @@ impl FitsCube {
     }
 
     /// Planes `start..start + count` (clipped to the cube) as physical values.
-    pub fn read(&mut self, start: usize, count: usize) -> Result<Vec<Array2<f64>>, IoError> {
+    pub fn read(&mut self, start: usize, count: usize) -> Result<Vec<Pixels>, IoError> {
+        Ok(self
+            .read_summarised(start, count)?
+            .into_iter()
+            .map(|(p, _)| p)
+            .collect())
+    }
+
+    /// [`Self::read`], with the [`Summary`] of every plane read directly as whole numbers.
+    pub fn read_summarised(
+        &mut self,
+        start: usize,
+        count: usize,
+    ) -> Result<Vec<(Pixels, Option<Summary>)>, IoError> {
         let end = (start + count).min(self.planes);
         if start >= end {
             return Ok(Vec::new());
+        }
+        if let Some(raw) = &self.raw {
+            return raw
+                .read(start, end - start, &mut self.bytes, &mut self.spare)
+                .map_err(|e| {
+                    let why = if e.kind() == std::io::ErrorKind::UnexpectedEof {
+                        "the file is shorter than its header says".to_string()
+                    } else {
+                        e.to_string()
+                    };
+                    err(&self.path, format!("frames {start}..{end}: {why}"))
+                });
         }
         let plane = self.ny * self.nx;
         // one read per plane, straight into the plane's own buffer
@@ -78,9 +117,17 @@ impl FitsCube {
                     .hdu
                     .read_section(&mut self.file, p * plane, (p + 1) * plane)
                     .map_err(|e| err(&self.path, e))?;
-                Ok(Array2::from_shape_vec((self.ny, self.nx), data).expect("plane size"))
+                let px = Array2::from_shape_vec((self.ny, self.nx), data).expect("plane size");
+                Ok((Pixels::F64(px), None))
             })
             .collect()
+    }
+
+    /// Hands a filed frame's buffer back, so the next chunk reuses it.
+    pub fn recycle(&mut self, pixels: Pixels) {
+        if self.spare.len() < MAX_SPARE {
+            self.spare.extend(pixels.into_f32_buffer());
+        }
     }
 
     /// A numeric header keyword of the image HDU, if present.
@@ -95,6 +142,54 @@ impl FitsCube {
     pub fn key_string(&mut self, key: &str) -> Option<String> {
         self.hdu.read_key::<String>(&mut self.file, key).ok()
     }
+}
+
+/// Frame buffers kept for reuse: more than a few chunks' worth are never in flight.
+const MAX_SPARE: usize = 1024;
+
+/// The current HDU's data as they lie in `path`, if cmws can read them directly: an
+/// uncompressed image in a plain (not gzipped) file.
+fn raw_image(
+    file: &mut FitsFile,
+    hdu: &FitsHdu,
+    path: &Path,
+    dims: (usize, usize),
+) -> Option<RawImage> {
+    use fitsio::sys;
+    let (mut head, mut start, mut end, mut status) = (0i64, 0i64, 0i64, 0i32);
+    let mut bitpix = 0i32;
+    // SAFETY: `file` is open with this HDU current; cfitsio writes only the out-parameters
+    let compressed = unsafe {
+        let f = file.as_raw();
+        let compressed = sys::fits_is_compressed_image(f, &mut status);
+        sys::ffgidt(f, &mut bitpix, &mut status);
+        sys::ffghadll(f, &mut head, &mut start, &mut end, &mut status);
+        compressed
+    };
+    if status != 0 || compressed != 0 || start < 0 {
+        return None;
+    }
+    let mut key = |k: &str, default: f64| {
+        hdu.read_key::<f64>(file, k)
+            .map_or(Some(default), |v| v.is_finite().then_some(v))
+    };
+    let (zero, scale) = (key("BZERO", 0.0)?, key("BSCALE", 1.0)?);
+    // a gzipped file is decompressed by cfitsio in memory: on disk it does not start as FITS
+    let disk = std::fs::File::open(path).ok()?;
+    let mut magic = [0u8; 9];
+    std::os::unix::fs::FileExt::read_exact_at(&disk, &mut magic, 0).ok()?;
+    if &magic != b"SIMPLE  =" || !matches!(bitpix, 8 | 16 | 32 | -32 | -64) {
+        return None;
+    }
+    Some(RawImage {
+        file: disk,
+        offset: start as u64,
+        bitpix,
+        zero,
+        scale,
+        plane: dims.0 * dims.1,
+        dims,
+    })
 }
 
 #[cfg(test)]
@@ -171,8 +266,128 @@ mod tests {
             assert_eq!((c.planes, c.ny, c.nx), (2, 3, 4));
             let planes = c.read(1, 5).unwrap();
             assert_eq!(planes.len(), 1, "clipped to the cube");
-            assert_eq!(planes[0][[2, 3]], expect(23.0), "{}", path.display());
+            assert_eq!(planes[0].at((2, 3)), expect(23.0), "{}", path.display());
         }
+    }
+
+    /// Every plane as cfitsio itself converts it to `f64`.
+    fn through_cfitsio(path: &Path) -> Vec<f64> {
+        let mut f = FitsFile::open(path).unwrap();
+        let hdu = f.primary_hdu().unwrap();
+        hdu.read_image(&mut f).unwrap()
+    }
+
+    #[test]
+    fn the_direct_read_gives_cfitsios_values_in_f32_only_where_exact() {
+        let dir = tempfile::tempdir().unwrap();
+        let wild: Vec<f64> = (0..24)
+            .map(|v| (v as f64 * 2654.435).sin() * 30000.0)
+            .collect();
+        type Case<'a> = (&'a str, ImageType, &'a [(&'a str, f64)], bool);
+        let cases: [Case; 9] = [
+            ("u8", ImageType::UnsignedByte, &[], true),
+            ("u16", ImageType::UnsignedShort, &[], true),
+            ("i16", ImageType::Short, &[], true),
+            (
+                "i16-scaled",
+                ImageType::Short,
+                &[("BSCALE", 0.25), ("BZERO", 7.5)],
+                false,
+            ),
+            ("i16-half-zero", ImageType::Short, &[("BZERO", 0.5)], false),
+            ("i32", ImageType::Long, &[], false),
+            ("f32", ImageType::Float, &[], true),
+            ("f32-scaled", ImageType::Float, &[("BSCALE", 3.0)], false),
+            ("f64", ImageType::Double, &[], false),
+        ];
+        for (name, ty, keys, f32_expected) in cases {
+            let p = dir.path().join(format!("{name}.fits"));
+            match ty {
+                ImageType::UnsignedByte => {
+                    let d: Vec<u8> = wild.iter().map(|v| (v.abs() / 200.0) as u8).collect();
+                    write(&p, ty, &d, keys)
+                }
+                ImageType::UnsignedShort => {
+                    let d: Vec<u16> = wild.iter().map(|v| (v + 32000.0) as u16).collect();
+                    write(&p, ty, &d, keys)
+                }
+                ImageType::Short => {
+                    let d: Vec<i16> = wild.iter().map(|&v| v as i16).collect();
+                    write(&p, ty, &d, keys)
+                }
+                ImageType::Long => {
+                    let d: Vec<i32> = wild.iter().map(|v| (v * 70000.0) as i32).collect();
+                    write(&p, ty, &d, keys)
+                }
+                ImageType::Float => {
+                    let d: Vec<f32> = wild.iter().map(|&v| v as f32 / 7.0).collect();
+                    write(&p, ty, &d, keys)
+                }
+                _ => write(&p, ty, &wild, keys),
+            }
+            let mut c = FitsCube::open(&p).unwrap();
+            assert!(c.raw.is_some(), "{name}: read directly");
+            let planes = c.read(0, 2).unwrap();
+            assert_eq!(
+                matches!(planes[0], Pixels::F32(_)),
+                f32_expected,
+                "{name}: f32 exactly where every value fits"
+            );
+            let ours: Vec<f64> = planes.iter().flat_map(|p| p.to_f64()).collect();
+            assert_eq!(
+                ours,
+                through_cfitsio(&p),
+                "{name}: the very values cfitsio gives"
+            );
+        }
+    }
+
+    #[test]
+    fn a_gzipped_cube_and_a_truncated_one_are_read_or_refused_by_name() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("plain.fits");
+        let data: Vec<u16> = (0..24).map(|v| v * 1000).collect();
+        write(&p, ImageType::UnsignedShort, &data, &[]);
+        let bytes = std::fs::read(&p).unwrap();
+        // cfitsio gzips a file whose name ends in .gz as it closes it
+        let gz = dir.path().join("zipped.fits.gz");
+        write(&gz, ImageType::UnsignedShort, &data, &[]);
+        assert_eq!(
+            &std::fs::read(&gz).unwrap()[..2],
+            b"\x1f\x8b",
+            "gzipped on disk"
+        );
+        let mut c = FitsCube::open(&gz).unwrap();
+        assert!(c.raw.is_none(), "a gzipped file goes through cfitsio");
+        assert_eq!(c.read(1, 1).unwrap()[0].at((2, 3)), 23_000.0);
+        // the header and the first plane, not the second
+        let short = dir.path().join("short.fits");
+        std::fs::write(&short, &bytes[..2880 + 24]).unwrap();
+        let mut c = FitsCube::open(&short).unwrap();
+        let e = c.read(0, 2).unwrap_err().to_string();
+        assert!(
+            e.contains("short.fits") && e.contains("shorter than its header"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn recycled_buffers_are_reused() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("u16.fits");
+        write(&p, ImageType::UnsignedShort, &[7u16; 24], &[]);
+        let mut c = FitsCube::open(&p).unwrap();
+        let first = c.read(0, 1).unwrap().remove(0);
+        let Pixels::F32(a) = &first else {
+            panic!("u16 frames are f32")
+        };
+        let at = a.as_ptr();
+        c.recycle(first);
+        let Pixels::F32(b) = &c.read(1, 1).unwrap()[0] else {
+            panic!("u16 frames are f32")
+        };
+        assert_eq!(b.as_ptr(), at, "the same buffer");
+        assert!(b.iter().all(|&v| v == 7.0));
     }
 
     #[test]
@@ -194,7 +409,7 @@ mod tests {
         }
         let mut c = FitsCube::open(&p).unwrap();
         assert_eq!((c.planes, c.ny, c.nx), (2, 3, 4));
-        assert_eq!(c.read(0, 2).unwrap()[1][[0, 1]], 13.0 * 3.0);
+        assert_eq!(c.read(0, 2).unwrap()[1].at((0, 1)), 13.0 * 3.0);
     }
 
     #[test]

@@ -1,4 +1,5 @@
-//! File formats and safe writing: FITS images (cfitsio through `fitsio`), tables (polars:
+//! File formats and safe writing: FITS images (cfitsio through `fitsio`; uncompressed frames
+//! read straight into [`pixels::Pixels`]), tables (polars:
 //! Parquet and CSV), JSON products, FITS dates, and atomic products (temporary file or
 //! directory, then rename).
 
@@ -8,6 +9,8 @@ pub mod frames;
 pub mod json;
 pub mod limits;
 pub mod mcap;
+pub mod pixels;
+mod raw;
 pub mod table;
 pub mod time;
 

@@ -97,31 +97,89 @@ impl FocalGrid {
 }
 
 /// Fraction of a unit square pixel whose centre sits at `(dx, dy)` (pixels) from a disc's
-/// centre that lies inside the disc of `radius_px`, estimated on a `sub x sub` sub-grid.
+/// centre that lies inside the disc of `radius_px`, estimated on a `sub x sub` sub-grid
+/// (`sub` at most [`MAX_SUB`]).
 pub fn pixel_coverage(dx: f64, dy: f64, radius_px: f64, sub: usize) -> f64 {
-    // squared distances: no square root on the (common) pixels wholly in or out
-    let half_diag = std::f64::consts::FRAC_1_SQRT_2;
-    let d2 = dx * dx + dy * dy;
-    let outer = radius_px + half_diag;
-    if d2 > outer * outer {
-        return 0.0;
+    wholly(dx, dy, radius_px).unwrap_or_else(|| partial(dx, &half_chords(dy, radius_px, sub), sub))
+}
+
+/// The largest sub-grid [`pixel_coverage`] takes.
+pub const MAX_SUB: usize = 16;
+
+/// [`pixel_coverage`] along one row of pixels (one `dy`): the sub-rows' chords through the
+/// disc are found once for the row, and every pixel's coverage is the very value
+/// [`pixel_coverage`] gives.
+pub struct RowCoverage {
+    dy: f64,
+    radius_px: f64,
+    sub: usize,
+    halves: [f64; MAX_SUB],
+}
+
+impl RowCoverage {
+    pub fn new(dy: f64, radius_px: f64, sub: usize) -> Self {
+        Self {
+            dy,
+            radius_px,
+            sub,
+            halves: half_chords(dy, radius_px, sub),
+        }
     }
-    let inner = radius_px - half_diag;
-    if inner > 0.0 && d2 < inner * inner {
-        return 1.0;
+
+    /// The coverage of the pixel `dx` from the disc's centre along this row.
+    #[inline]
+    pub fn at(&self, dx: f64) -> f64 {
+        wholly(dx, self.dy, self.radius_px).unwrap_or_else(|| partial(dx, &self.halves, self.sub))
     }
-    // per row of sub-samples, count those inside the chord |px| <= half directly:
-    // px_a = dx - 0.5 + (a + 0.5) / sub lies in [-half, half] for a in [lo, hi]
+}
+
+/// 1 or 0 for a pixel wholly inside or outside the disc (its farthest corner inside, its
+/// nearest point outside), found without a square root; `None` for a pixel on the edge. On
+/// such pixels every sub-sample is inside (outside) by at least half a sub-sample, so the
+/// count [`partial`] would make is exactly all (none) of them.
+#[inline]
+fn wholly(dx: f64, dy: f64, radius_px: f64) -> Option<f64> {
+    let (ax, ay) = (dx.abs(), dy.abs());
+    let r2 = radius_px * radius_px;
+    let (nx, ny) = ((ax - 0.5).max(0.0), (ay - 0.5).max(0.0));
+    if nx * nx + ny * ny >= r2 {
+        return Some(0.0);
+    }
+    let (fx, fy) = (ax + 0.5, ay + 0.5);
+    (fx * fx + fy * fy <= r2).then_some(1.0)
+}
+
+/// The half-width of the disc's chord along each of a pixel row's `sub` sub-rows (NaN where
+/// the sub-row misses the disc).
+fn half_chords(dy: f64, radius_px: f64, sub: usize) -> [f64; MAX_SUB] {
+    assert!(
+        sub <= MAX_SUB,
+        "at most {MAX_SUB} sub-samples per pixel side"
+    );
     let r2 = radius_px * radius_px;
     let n = sub as f64;
-    let mut inside = 0i64;
-    for b in 0..sub {
+    let mut halves = [f64::NAN; MAX_SUB];
+    for (b, h) in halves.iter_mut().enumerate().take(sub) {
         let py = dy - 0.5 + (b as f64 + 0.5) / n;
         let rest = r2 - py * py;
-        if rest < 0.0 {
+        if rest >= 0.0 {
+            *h = rest.sqrt();
+        }
+    }
+    halves
+}
+
+/// The share of a pixel's `sub x sub` sub-samples inside the disc: per sub-row, those inside
+/// the chord |px| <= half, counted directly: px_a = dx - 0.5 + (a + 0.5) / sub lies in
+/// [-half, half] for a in [lo, hi].
+#[inline]
+fn partial(dx: f64, halves: &[f64; MAX_SUB], sub: usize) -> f64 {
+    let n = sub as f64;
+    let mut inside = 0i64;
+    for &half in &halves[..sub] {
+        if half.is_nan() {
             continue;
         }
-        let half = rest.sqrt();
         // clamped to [-1, sub] first, so the integer floor and ceiling below are exact
         // (and need no libm call)
         let lo = ((-half - dx + 0.5) * n - 0.5).clamp(-1.0, n);

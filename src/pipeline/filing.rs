@@ -3,6 +3,7 @@
 //! frames go into the stacker (which co-adds their images) and the row list (the images
 //! dropped). Without the test a frame is filed as soon as it arrives.
 
+use crate::io::pixels::Pixels;
 use crate::reduce::outliers::FluxOutliers;
 use crate::reduce::reduction::Model;
 use crate::reduce::stacks::{Stack, Stacker};
@@ -23,6 +24,8 @@ pub struct Filing<'a> {
     pending: Vec<FrameRecord>,
     pending_key: Option<(usize, usize)>,
     rows: Vec<FrameRecord>,
+    /// The filed frames' pixels, for the reader to reuse.
+    spare: Vec<Pixels>,
 }
 
 impl<'a> Filing<'a> {
@@ -34,6 +37,7 @@ impl<'a> Filing<'a> {
             pending: Vec::new(),
             pending_key: None,
             rows: Vec::new(),
+            spare: Vec::new(),
         }
     }
 
@@ -56,6 +60,11 @@ impl<'a> Filing<'a> {
         }
     }
 
+    /// The pixels of the frames filed since the last call, for reuse.
+    pub fn take_spare(&mut self) -> Vec<Pixels> {
+        std::mem::take(&mut self.spare)
+    }
+
     /// The rows and the stacks, once every chunk is filed.
     pub fn finish(mut self) -> (Vec<FrameRecord>, Vec<Stack>) {
         self.close_block();
@@ -76,7 +85,7 @@ impl<'a> Filing<'a> {
         if let Some(s) = self.stacker.as_mut() {
             s.add(&f, self.model);
         }
-        f.shed();
+        self.spare.push(f.shed());
         self.rows.push(f);
     }
 }

@@ -6,6 +6,7 @@
 
 use super::PipelineError;
 use crate::io::frames::FitsCube;
+use crate::io::pixels::{Pixels, Summary};
 use base64::Engine;
 use ndarray::Array2;
 use std::path::{Path, PathBuf};
@@ -159,7 +160,7 @@ pub enum Reader {
     Mcap {
         messages: Box<mcap::io::MessageReader<std::io::BufReader<std::fs::File>>>,
         next: usize,
-        pending: Option<(u64, Array2<f64>)>,
+        pending: Option<(u64, Pixels)>,
         group_key: Option<String>,
         path: PathBuf,
         name: String,
@@ -174,7 +175,9 @@ pub struct RawFrame {
     pub group: Option<f64>,
     /// The stacking key's text when it is there but not a finite number.
     pub bad_group: Option<String>,
-    pub image: Array2<f64>,
+    pub image: Pixels,
+    /// What the reader found while decoding the pixels, when it could.
+    pub summary: Option<Summary>,
 }
 
 impl Reader {
@@ -273,6 +276,13 @@ impl Reader {
         Ok(())
     }
 
+    /// Hands a filed frame's pixels back for the next chunk's reuse.
+    pub fn recycle(&mut self, pixels: Pixels) {
+        if let Self::Fits { cube, .. } = self {
+            cube.recycle(pixels);
+        }
+    }
+
     /// The number of frames, when the container says so up front.
     pub fn frames(&self) -> Option<usize> {
         match self {
@@ -295,19 +305,20 @@ impl Reader {
                 cube, next, path, ..
             } => {
                 let planes = cube
-                    .read(*next, n)
+                    .read_summarised(*next, n)
                     .map_err(|e| input_err(path, format!("frames {}..: {e}", *next)))?;
                 let start = *next;
                 *next += planes.len();
                 Ok(planes
                     .into_iter()
                     .enumerate()
-                    .map(|(k, image)| RawFrame {
+                    .map(|(k, (image, summary))| RawFrame {
                         frame: start + k,
                         time_s: f64::NAN,
                         group: None,
                         bad_group: None,
                         image,
+                        summary,
                     })
                     .collect())
             }
@@ -352,7 +363,7 @@ impl Reader {
 
 /// Moves the frame waiting for its metadata (if any) into `out` as frame `next`.
 fn emit(
-    pending: &mut Option<(u64, Array2<f64>)>,
+    pending: &mut Option<(u64, Pixels)>,
     (group, bad_group): (Option<f64>, Option<String>),
     next: &mut usize,
     out: &mut Vec<RawFrame>,
@@ -364,6 +375,7 @@ fn emit(
             group,
             bad_group,
             image,
+            summary: None,
         });
         *next += 1;
     }
@@ -404,7 +416,7 @@ fn raw_image_channel(c: &mcap::Channel) -> Result<(), String> {
 }
 
 /// The pixels of a JSON `foxglove.RawImage` (mono8, mono16 or 32FC1, little-endian).
-pub fn decode_raw_image(data: &[u8]) -> Result<Array2<f64>, String> {
+pub fn decode_raw_image(data: &[u8]) -> Result<Pixels, String> {
     let v: serde_json::Value =
         serde_json::from_slice(data).map_err(|e| format!("RawImage is not JSON: {e}"))?;
     let w = v["width"].as_u64().ok_or("RawImage without width")? as usize;
@@ -413,22 +425,25 @@ pub fn decode_raw_image(data: &[u8]) -> Result<Array2<f64>, String> {
     let raw = base64::engine::general_purpose::STANDARD
         .decode(v["data"].as_str().ok_or("RawImage without data")?)
         .map_err(|e| format!("RawImage data: {e}"))?;
-    let px: Vec<f64> = match enc {
-        "mono8" | "8UC1" => raw.iter().map(|&b| f64::from(b)).collect(),
+    // every value of these encodings is exact in f32
+    let px: Vec<f32> = match enc {
+        "mono8" | "8UC1" => raw.iter().map(|&b| f32::from(b)).collect(),
         "mono16" | "16UC1" => raw
             .chunks_exact(2)
-            .map(|c| f64::from(u16::from_le_bytes([c[0], c[1]])))
+            .map(|c| f32::from(u16::from_le_bytes([c[0], c[1]])))
             .collect(),
         "32FC1" => raw
             .chunks_exact(4)
-            .map(|c| f64::from(f32::from_le_bytes([c[0], c[1], c[2], c[3]])))
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
             .collect(),
         other => return Err(format!("RawImage encoding `{other}` is not supported")),
     };
     if px.len() != w * h || w * h == 0 {
         return Err(format!("RawImage of {w} x {h} holds {} pixels", px.len()));
     }
-    Array2::from_shape_vec((h, w), px).map_err(|e| e.to_string())
+    Array2::from_shape_vec((h, w), px)
+        .map(Pixels::F32)
+        .map_err(|e| e.to_string())
 }
 
 #[cfg(test)]
@@ -455,12 +470,12 @@ mod tests {
                 .to_string()
         };
         let m8 = decode_raw_image(msg("mono8", 2, 1, &[3, 250]).as_bytes()).unwrap();
-        assert_eq!(m8[[0, 1]], 250.0);
+        assert_eq!(m8.at((0, 1)), 250.0);
         let m16 = decode_raw_image(msg("mono16", 1, 2, &[1, 1, 0, 2]).as_bytes()).unwrap();
-        assert_eq!((m16[[0, 0]], m16[[1, 0]]), (257.0, 512.0));
+        assert_eq!((m16.at((0, 0)), m16.at((1, 0))), (257.0, 512.0));
         let f = 1.5f32.to_le_bytes();
         let f32c1 = decode_raw_image(msg("32FC1", 1, 1, &f).as_bytes()).unwrap();
-        assert_eq!(f32c1[[0, 0]], 1.5);
+        assert_eq!(f32c1.at((0, 0)), 1.5);
         let e = decode_raw_image(msg("rgb8", 1, 1, &[1, 2, 3]).as_bytes()).unwrap_err();
         assert!(e.contains("rgb8"), "{e}");
         let e = decode_raw_image(msg("mono16", 4, 4, &[0, 0]).as_bytes()).unwrap_err();

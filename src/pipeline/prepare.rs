@@ -10,6 +10,7 @@ use super::PipelineError;
 use crate::design::{Design, Sensor};
 use crate::io::frames::FitsCube;
 use crate::io::json::from_text;
+use crate::io::pixels::Pixel;
 use crate::products::schema::ResponseJson;
 use crate::reduce::reduction::{GeometrySource, Model, Setup};
 use crate::reduce::register::{
@@ -51,7 +52,7 @@ fn read_mean_image(path: &Path) -> Result<Array2<f64>, PipelineError> {
     let n = planes.len() as f64;
     let mut sum = Array2::<f64>::zeros((c.ny, c.nx));
     for p in &planes {
-        sum += p;
+        crate::with_pixels!(p, a => sum.zip_mut_with(a, |s, v| *s += v.adu()));
     }
     Ok(sum / n)
 }
@@ -301,7 +302,8 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
             }
             // shift-and-add on the zeroth order's centroid (whole pixels), so the jitter
             // does not blur the copies the geometry is fitted to
-            let img = f.image.mapv(|v| v - f.background);
+            let bg = f.background;
+            let img = crate::with_pixels!(&f.image, px => px.mapv(|v| v.adu() - bg));
             let (ny, nx) = img.dim();
             let centre = Geometry {
                 scale_px_per_lod: 1.0,

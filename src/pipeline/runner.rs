@@ -174,6 +174,7 @@ pub fn run_shard(
                     group: r.group.or(info.group),
                 };
                 let mut record = FrameRecord::new(origin, r.image);
+                record.summary = r.summary;
                 // a frame without the key joins no stack (a lab's unaberrated reference has
                 // no SLM setting); one whose key is not a number is flagged
                 if let (Some(k), Some(text)) = (&group_key, r.bad_group.or(info.bad_group.clone()))
@@ -194,6 +195,10 @@ pub fn run_shard(
                 if let Some((from, done)) = previous {
                     let n = done.len();
                     filing.file(from, done);
+                    filing
+                        .take_spare()
+                        .into_iter()
+                        .for_each(|p| reader.recycle(p));
                     on_chunk(n);
                 }
                 work.join().expect("reduction workers do not panic");

@@ -395,7 +395,10 @@ fn bad_frames_are_flagged_and_bad_files_stop_the_run_with_nothing_written() {
     let good = crate::io::frames::FitsCube::open(&arch.join("focus_04.fits"))
         .unwrap()
         .read(0, 1)
-        .unwrap();
+        .unwrap()
+        .iter()
+        .map(crate::io::pixels::Pixels::to_f64)
+        .collect::<Vec<_>>();
     let mut nan = good[0].clone();
     nan[[10, 10]] = f64::NAN;
     let bad = dir.path().join("bad");
@@ -472,7 +475,10 @@ fn a_dark_frame_and_a_bad_pixel_mask_are_applied() {
     let mut raw = crate::io::frames::FitsCube::open(&arch.join("focus_04.fits"))
         .unwrap()
         .read(0, 2)
-        .unwrap();
+        .unwrap()
+        .iter()
+        .map(crate::io::pixels::Pixels::to_f64)
+        .collect::<Vec<_>>();
     let hot = (60usize, 30usize);
     for p in &mut raw {
         p[hot] = 4095.0;

@@ -2,6 +2,7 @@
 //! all-zero readout), subtract a dark (bias included) or the electronic offset, and repair
 //! masked bad pixels from their good neighbours.
 
+use crate::io::pixels::{Pixel, Summary};
 use ndarray::Array2;
 
 /// One pass over a raw frame: what the detrending needs to know.
@@ -15,12 +16,12 @@ pub struct Survey {
     pub sum: f64,
 }
 
-pub fn survey(image: &Array2<f64>, saturation: f64) -> Survey {
+pub fn survey<P: Pixel>(image: &Array2<P>, saturation: f64) -> Survey {
     let owned;
-    let data: &[f64] = match image.as_slice() {
+    let data: &[P] = match image.as_slice() {
         Some(d) => d,
         None => {
-            owned = image.iter().copied().collect::<Vec<f64>>();
+            owned = image.iter().copied().collect::<Vec<P>>();
             &owned
         }
     };
@@ -32,12 +33,14 @@ pub fn survey(image: &Array2<f64>, saturation: f64) -> Survey {
     let tail = chunks.remainder();
     for c in chunks {
         for i in 0..LANES {
-            sum[i] += c[i];
-            max[i] = max[i].max(c[i]);
-            abs[i] += c[i].abs();
+            let v = c[i].adu();
+            sum[i] += v;
+            max[i] = max[i].max(v);
+            abs[i] += v.abs();
         }
     }
     for (i, &v) in tail.iter().enumerate() {
+        let v = v.adu();
         sum[i] += v;
         max[i] = max[i].max(v);
         abs[i] += v.abs();
@@ -52,17 +55,34 @@ pub fn survey(image: &Array2<f64>, saturation: f64) -> Survey {
         sum: total,
     };
     if !total.is_finite() || !peak.is_finite() {
-        s.non_finite = data.iter().filter(|v| !v.is_finite()).count();
-        s.sum = data.iter().filter(|v| v.is_finite()).sum();
+        s.non_finite = data.iter().filter(|v| !v.adu().is_finite()).count();
+        s.sum = data.iter().map(|v| v.adu()).filter(|v| v.is_finite()).sum();
         s.all_zero = false;
     }
     if peak >= saturation || s.non_finite > 0 {
         s.saturated = data
             .iter()
+            .map(|v| v.adu())
             .enumerate()
-            .filter(|(_, &v)| v.is_finite() && v >= saturation)
+            .filter(|&(_, v)| v.is_finite() && v >= saturation)
             .map(|(i, _)| (i / nx, i % nx))
             .collect();
+    }
+    s
+}
+
+/// [`survey`] of a frame of whole numbers whose sum and range the reader found as it
+/// decoded them: the same survey (the sum of whole numbers is exact in any order), with only
+/// the rare saturated frame looked at again.
+pub fn survey_summarised<P: Pixel>(image: &Array2<P>, summary: Summary, saturation: f64) -> Survey {
+    let mut s = Survey {
+        non_finite: 0,
+        all_zero: summary.min == 0.0 && summary.max == 0.0,
+        saturated: Vec::new(),
+        sum: summary.sum,
+    };
+    if summary.max >= saturation {
+        s.saturated = survey(image, saturation).saturated;
     }
     s
 }
@@ -81,7 +101,7 @@ impl Survey {
 }
 
 /// Why a frame cannot be reduced at all, or `None` if it can.
-pub fn unusable(image: &Array2<f64>) -> Option<String> {
+pub fn unusable<P: Pixel>(image: &Array2<P>) -> Option<String> {
     survey(image, f64::INFINITY).unusable()
 }
 
@@ -94,25 +114,64 @@ const BORDER_TRIM: f64 = 0.1;
 /// the top and bottom tenth dropped. Not the median: a frame of whole ADUs has a whole-ADU
 /// median, which flips between neighbouring values from frame to frame, and one ADU over a
 /// 256 x 256 frame is a third of a bright star's flux.
-pub fn border_level(image: &Array2<f64>, width: usize) -> f64 {
+pub fn border_level<P: Pixel>(image: &Array2<P>, width: usize) -> f64 {
     let (ny, nx) = image.dim();
     let w = width.min(ny / 2).min(nx / 2);
     let mut v: Vec<f64> = Vec::with_capacity(2 * w * (nx + ny));
     for (y, row) in image.rows().into_iter().enumerate() {
         if y < w || y + w >= ny {
-            v.extend(row.iter().copied());
+            v.extend(row.iter().map(|p| p.adu()));
         } else {
-            v.extend(row.iter().take(w).copied());
-            v.extend(row.iter().skip(nx - w).copied());
+            v.extend(row.iter().take(w).map(|p| p.adu()));
+            v.extend(row.iter().skip(nx - w).map(|p| p.adu()));
         }
     }
     if v.is_empty() {
         return 0.0;
     }
-    v.sort_unstable_by(f64::total_cmp);
     let cut = (BORDER_TRIM * v.len() as f64) as usize;
-    let kept = &v[cut..v.len() - cut];
-    kept.iter().sum::<f64>() / kept.len() as f64
+    let n = v.len() - 2 * cut;
+    let sum = sorted_sum_of_whole(&v, cut, n).unwrap_or_else(|| {
+        v.sort_unstable_by(f64::total_cmp);
+        v[cut..cut + n].iter().sum::<f64>()
+    });
+    sum / n as f64
+}
+
+/// Widest range of whole-number values [`sorted_sum_of_whole`] counts.
+const COUNTED_RANGE: f64 = 65_536.0;
+
+/// The sum, in ascending order, of the `n` values after the `skip` smallest, when every
+/// value is a whole number within [`COUNTED_RANGE`] of the smallest (a raw integer readout)
+/// and no sum of them reaches 2^53: a count per value replaces the sort. Such whole numbers
+/// add exactly in any order, so the count-weighted sum is the sorted sum to the bit.
+fn sorted_sum_of_whole(v: &[f64], skip: usize, n: usize) -> Option<f64> {
+    let (lo, hi) = v
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| {
+            (l.min(x), h.max(x))
+        });
+    // every partial sum, in any order, a whole number below 2^53: exact
+    let exact = lo.abs().max(hi.abs()) * (v.len() as f64) < 9_007_199_254_740_992.0;
+    if !(hi - lo < COUNTED_RANGE && exact) || v.iter().any(|x| x.fract() != 0.0) {
+        return None;
+    }
+    let mut counts = vec![0u32; (hi - lo) as usize + 1];
+    for &x in v {
+        counts[(x - lo) as usize] += 1;
+    }
+    let (mut to_skip, mut left, mut sum) = (skip, n, 0.0);
+    for (k, &c) in counts.iter().enumerate() {
+        let s = (c as usize).min(to_skip);
+        to_skip -= s;
+        let take = (c as usize - s).min(left);
+        sum += take as f64 * (lo + k as f64);
+        left -= take;
+        if left == 0 {
+            break;
+        }
+    }
+    Some(sum)
 }
 
 /// The offset under a border `level` that also holds the star's diffracted light, `h` of the
@@ -179,13 +238,48 @@ mod tests {
     }
 
     #[test]
+    fn the_counted_border_sum_is_the_sorted_sum_to_the_bit() {
+        // whole-ADU noise about a bias with hot pixels: counted; a fraction: sorted
+        let mut img = Array2::from_shape_fn((64, 64), |(y, x)| {
+            (100 + (x * 7919 + y * 104_729) % 23) as f64
+        });
+        img[[0, 3]] = 60_000.0;
+        img[[63, 1]] = 0.0;
+        let mut strip = Vec::new();
+        for (y, row) in img.rows().into_iter().enumerate() {
+            if !(8..56).contains(&y) {
+                strip.extend(row.iter().copied());
+            } else {
+                strip.extend(row.iter().take(8).copied());
+                strip.extend(row.iter().skip(56).copied());
+            }
+        }
+        strip.sort_unstable_by(f64::total_cmp);
+        let cut = (BORDER_TRIM * strip.len() as f64) as usize;
+        let kept = &strip[cut..strip.len() - cut];
+        let by_sort = kept.iter().sum::<f64>() / kept.len() as f64;
+        assert_eq!(border_level(&img, 8).to_bits(), by_sort.to_bits());
+        assert!(
+            sorted_sum_of_whole(&strip, cut, kept.len()).is_some(),
+            "counted"
+        );
+        assert_eq!(
+            border_level(&img.mapv(|v| v as f32), 8).to_bits(),
+            by_sort.to_bits(),
+            "f32 frames too"
+        );
+        img[[1, 1]] += 0.5;
+        assert!(sorted_sum_of_whole(&img.iter().copied().collect::<Vec<_>>(), 0, 1).is_none());
+    }
+
+    #[test]
     fn nan_and_empty_frames_are_named_and_good_ones_pass() {
         let mut img = Array2::from_elem((8, 8), 64.0);
         assert_eq!(unusable(&img), None);
         img[[2, 3]] = f64::NAN;
         img[[4, 4]] = f64::INFINITY;
         assert_eq!(unusable(&img).unwrap(), "2 non-finite pixels");
-        assert!(unusable(&Array2::zeros((4, 4)))
+        assert!(unusable(&Array2::<f64>::zeros((4, 4)))
             .unwrap()
             .contains("every pixel is zero"));
     }

@@ -2,9 +2,11 @@
 //! 1-sigma spread of the estimate over the complete set of 1-pixel translations of the mask
 //! (dx, dy in {-1, 0, 1}) and the two rotations that move the outermost aperture by one pixel.
 
-use super::photometry::{copy_discs, disc_fluxes, metric, Disc};
+use super::masks::{MaskSet, PlacedMasks};
+use super::photometry::{disc_fluxes, metric};
 use super::register::Geometry;
 use crate::design::Sensor;
+use crate::io::pixels::Pixel;
 use crate::sensing::ResponseMatrix;
 use ndarray::Array2;
 
@@ -33,50 +35,52 @@ pub fn perturbations(sensor: &Sensor, geometry: &Geometry) -> Vec<(Geometry, (f6
     out
 }
 
-/// Per-mode 1-sigma spread (rad RMS) of the estimate of `img` over [`perturbations`]. The
-/// nine translations reuse one set of disc masks moved by whole pixels; only the two
-/// rotations need masks of their own.
-pub fn spread(
-    img: &Array2<f64>,
+/// Per-mode 1-sigma spread (rad RMS) of the estimate of `img` over [`perturbations`], the
+/// masks built at `shift_px`.
+pub fn spread<P: Pixel>(
+    img: &Array2<P>,
     sensor: &Sensor,
     rm: &ResponseMatrix,
     geometry: &Geometry,
     shift_px: (f64, f64),
     background: f64,
 ) -> Vec<f64> {
-    let base = copy_discs(
-        &sensor.aperture_centres_lod(),
-        geometry,
-        shift_px,
-        sensor.aperture_radius_lod(),
-    );
-    spread_from(img, &base, sensor, rm, geometry, shift_px, background)
+    let masks = PlacedMasks {
+        set: std::sync::Arc::new(MaskSet::build(sensor, geometry, shift_px)),
+        offset: (0, 0),
+    };
+    spread_placed(img, &masks, sensor, rm, geometry, background)
 }
 
-/// [`spread`] with the unperturbed mask's discs already made (by the photometry).
-pub fn spread_from(
-    img: &Array2<f64>,
-    base: &[Disc],
+/// [`spread`] with the frame's masks already placed (by the photometry). The nine
+/// translations move the unrotated discs by whole pixels; the two rotations have their own.
+pub fn spread_placed<P: Pixel>(
+    img: &Array2<P>,
+    masks: &PlacedMasks,
     sensor: &Sensor,
     rm: &ResponseMatrix,
     geometry: &Geometry,
-    shift_px: (f64, f64),
     background: f64,
 ) -> Vec<f64> {
-    let positions = sensor.aperture_centres_lod();
-    let r = sensor.aperture_radius_lod();
-    let estimate = |discs: &[Disc], dx: i64, dy: i64| {
-        rm.reconstruct(&metric(&disc_fluxes(img, discs, dx, dy, background)))
-    };
-    let mut estimates: Vec<Vec<f64>> = Vec::with_capacity(11);
-    for (g, d) in perturbations(sensor, geometry) {
-        if g == *geometry {
-            estimates.push(estimate(base, d.0 as i64, d.1 as i64));
-        } else {
-            let rotated = copy_discs(&positions, &g, (shift_px.0 + d.0, shift_px.1 + d.1), r);
-            estimates.push(estimate(&rotated, 0, 0));
-        }
-    }
+    let (ox, oy) = masks.offset;
+    let mut rotated = masks.set.rotated.iter();
+    let estimates: Vec<Vec<f64>> = perturbations(sensor, geometry)
+        .into_iter()
+        .map(|(g, d)| {
+            let (discs, dx, dy) = if g == *geometry {
+                (&masks.set.base, d.0 as i64, d.1 as i64)
+            } else {
+                (rotated.next().expect("a mask per rotation"), 0, 0)
+            };
+            rm.reconstruct(&metric(&disc_fluxes(
+                img,
+                discs,
+                dx + ox,
+                dy + oy,
+                background,
+            )))
+        })
+        .collect();
     let n = estimates.len() as f64;
     (0..sensor.basis.len())
         .map(|k| {

@@ -1,7 +1,8 @@
 //! Reduction of frame archives (paper Sec. 4): detrending, registration of the detector
-//! geometry and frame jitter, aperture photometry with reconstruction, the mask-jitter
-//! error, Strehl, stacking and the focus-scan fit. Everything here is pure computation on
-//! in-memory frames and rows; reading and writing belong to [`crate::pipeline`].
+//! geometry and frame jitter, aperture photometry with reconstruction (on masks kept per
+//! sub-pixel position, [`masks`]), the mask-jitter error, Strehl, stacking and the
+//! focus-scan fit. Everything here is pure computation on in-memory frames and rows;
+//! reading and writing belong to [`crate::pipeline`].
 //!
 //! [`stages`] is the registry of stage kinds, one module per per-frame stage (parameters,
 //! checks, construction, `run`, columns); the numerics they call live in the modules named
@@ -16,6 +17,7 @@ pub mod detrend;
 pub mod focus;
 pub mod focus_fit;
 pub mod jitter;
+pub mod masks;
 pub mod outliers;
 pub mod photometry;
 pub mod reduction;

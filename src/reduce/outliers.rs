@@ -94,7 +94,7 @@ mod tests {
                 time_s: k as f64 * 0.02,
                 group: None,
             },
-            Array2::zeros((1, 1)),
+            Array2::<f64>::zeros((1, 1)),
         );
         f.put(Flux(flux));
         f

@@ -3,7 +3,8 @@
 //! not resampled), then the sensor's metric and reconstruction.
 
 use super::register::Geometry;
-use crate::optics::focal::pixel_coverage;
+use crate::io::pixels::Pixel;
+use crate::optics::focal::RowCoverage;
 use ndarray::Array2;
 
 /// Sub-samples per pixel side for the fractional disc weights.
@@ -28,14 +29,8 @@ impl Disc {
         let side = (2 * r + 1) as usize;
         let mut weights = Vec::with_capacity(side * side);
         for y in cy - r..=cy + r {
-            for x in cx - r..=cx + r {
-                weights.push(pixel_coverage(
-                    x as f64 - centre.0,
-                    y as f64 - centre.1,
-                    radius_px,
-                    SUB,
-                ));
-            }
+            let row = RowCoverage::new(y as f64 - centre.1, radius_px, SUB);
+            weights.extend((cx - r..=cx + r).map(|x| row.at(x as f64 - centre.0)));
         }
         Self {
             x0: cx - r,
@@ -47,7 +42,7 @@ impl Disc {
 
     /// Flux above `background` per pixel with the disc moved by `(dx, dy)` whole pixels;
     /// pixels off the image count nothing.
-    pub fn flux(&self, img: &Array2<f64>, dx: i64, dy: i64, background: f64) -> f64 {
+    pub fn flux<P: Pixel>(&self, img: &Array2<P>, dx: i64, dy: i64, background: f64) -> f64 {
         let (ny, nx) = img.dim();
         let mut sum = 0.0;
         for (row, w) in self.weights.chunks_exact(self.side).enumerate() {
@@ -59,7 +54,7 @@ impl Disc {
             for (col, &wt) in w.iter().enumerate() {
                 let x = self.x0 + dx + col as i64;
                 if wt > 0.0 && x >= 0 && x < nx as i64 {
-                    sum += (line[x as usize] - background) * wt;
+                    sum += (line[x as usize].adu() - background) * wt;
                 }
             }
         }
@@ -69,7 +64,12 @@ impl Disc {
 
 /// Flux in a disc of `radius_px` at pixel `centre` above `background` per pixel, with
 /// fractional edge weights.
-pub fn disc_flux(img: &Array2<f64>, centre: (f64, f64), radius_px: f64, background: f64) -> f64 {
+pub fn disc_flux<P: Pixel>(
+    img: &Array2<P>,
+    centre: (f64, f64),
+    radius_px: f64,
+    background: f64,
+) -> f64 {
     Disc::new(centre, radius_px).flux(img, 0, 0, background)
 }
 
@@ -92,8 +92,8 @@ pub fn copy_discs(
 }
 
 /// `(I_k+, I_k-)` per mode measured with `discs` moved by whole pixels `(dx, dy)`.
-pub fn disc_fluxes(
-    img: &Array2<f64>,
+pub fn disc_fluxes<P: Pixel>(
+    img: &Array2<P>,
     discs: &[Disc],
     dx: i64,
     dy: i64,
@@ -112,8 +112,8 @@ pub fn disc_fluxes(
 
 /// `(I_k+, I_k-)` per mode for copies ordered `[mode 0 +, mode 0 -, ...]` at `positions`
 /// (lambda0/D), the mask shifted by `shift_px`.
-pub fn copy_fluxes(
-    img: &Array2<f64>,
+pub fn copy_fluxes<P: Pixel>(
+    img: &Array2<P>,
     positions: &[(f64, f64)],
     geometry: &Geometry,
     shift_px: (f64, f64),
@@ -131,8 +131,8 @@ pub fn metric(fluxes: &[(f64, f64)]) -> Vec<f64> {
 
 /// Coefficients (rad RMS at lambda0) of one detector frame with the design's simulated
 /// response: photometry at the sensor's copies placed by `geometry` and moved by `shift_px`.
-pub fn reconstruct(
-    img: &Array2<f64>,
+pub fn reconstruct<P: Pixel>(
+    img: &Array2<P>,
     sensor: &crate::design::Sensor,
     rm: &crate::sensing::ResponseMatrix,
     geometry: &Geometry,

@@ -4,7 +4,8 @@
 //!
 //! Pixel coordinates are `(x, y) = (column, row)` of the array, pixel centres at integers.
 
-use crate::optics::focal::pixel_coverage;
+use crate::io::pixels::Pixel;
+use crate::optics::focal::RowCoverage;
 use ndarray::Array2;
 
 /// `pixel = offset + scale R(rotation) u` for a focal position `u` in lambda0/D.
@@ -287,15 +288,41 @@ impl Window {
         }
     }
 
-    /// The share of the pixel `(dx, dy)` from the centre that the window holds.
-    fn coverage(&self, dx: f64, dy: f64) -> f64 {
+    /// The window along the row of pixels `dy` from its centre.
+    fn row(&self, dy: f64) -> WindowRow {
         const SUB: usize = 4;
-        let mut w = pixel_coverage(dx, dy, self.radius_px, SUB);
-        for &(hx, hy) in &self.holes_px {
-            for s in [1.0, -1.0] {
-                if w > 0.0 {
-                    w *= 1.0 - pixel_coverage(dx - s * hx, dy - s * hy, self.hole_radius_px, SUB);
-                }
+        WindowRow {
+            disc: RowCoverage::new(dy, self.radius_px, SUB),
+            holes: self
+                .holes_px
+                .iter()
+                .flat_map(|&(hx, hy)| {
+                    [1.0, -1.0].map(|s| {
+                        (
+                            s * hx,
+                            RowCoverage::new(dy - s * hy, self.hole_radius_px, SUB),
+                        )
+                    })
+                })
+                .collect(),
+        }
+    }
+}
+
+/// A [`Window`] along one row of pixels: its disc's and its holes' coverage there.
+struct WindowRow {
+    disc: RowCoverage,
+    /// Each hole (and mirror image) as its x offset and its coverage along the row.
+    holes: Vec<(f64, RowCoverage)>,
+}
+
+impl WindowRow {
+    /// The share of the pixel `dx` from the centre along this row that the window holds.
+    fn coverage(&self, dx: f64) -> f64 {
+        let mut w = self.disc.at(dx);
+        for (hx, hole) in &self.holes {
+            if w > 0.0 {
+                w *= 1.0 - hole.at(dx - hx);
             }
         }
         w
@@ -304,8 +331,8 @@ impl Window {
 
 /// A frame's tip-tilt shift (pixels) from its zeroth-order centroid relative to `geometry`,
 /// above `background` per pixel, in a disc of `radius_lod`.
-pub fn frame_shift(
-    frame: &Array2<f64>,
+pub fn frame_shift<P: Pixel>(
+    frame: &Array2<P>,
     geometry: &Geometry,
     radius_lod: f64,
     background: f64,
@@ -315,8 +342,8 @@ pub fn frame_shift(
 }
 
 /// [`frame_shift`] in any [`Window`].
-pub fn frame_shift_in(
-    frame: &Array2<f64>,
+pub fn frame_shift_in<P: Pixel>(
+    frame: &Array2<P>,
     geometry: &Geometry,
     window: &Window,
     background: f64,
@@ -332,8 +359,8 @@ const RECENTRINGS: usize = 5;
 
 /// The centroid of `window` re-centred [`RECENTRINGS`] times from `start`; `None` if the
 /// window holds no light.
-fn recentred(
-    img: &Array2<f64>,
+fn recentred<P: Pixel>(
+    img: &Array2<P>,
     start: (f64, f64),
     window: &Window,
     background: f64,
@@ -350,8 +377,8 @@ fn recentred(
 /// within `reach` pixels of `guess` and its peak refined by a parabola through its
 /// neighbours on each axis. Unlike the zeroth-order centroid it follows the whole PSF's
 /// shape, so aberrations that move the centroid (coma) pull it far less.
-pub fn xcorr_shift(
-    frame: &Array2<f64>,
+pub fn xcorr_shift<P: Pixel>(
+    frame: &Array2<P>,
     reference: &Array2<f64>,
     centre: (f64, f64),
     half: usize,
@@ -375,7 +402,7 @@ pub fn xcorr_shift(
                 if y >= ny || x >= nx || fy >= ny || fx >= nx {
                     return None;
                 }
-                sum += (frame[[fy, fx]] - background) * reference[[y, x]];
+                sum += (frame[[fy, fx]].adu() - background) * reference[[y, x]];
             }
         }
         Some(sum)
@@ -415,8 +442,8 @@ pub fn xcorr_shift(
 
 /// Centroid of the positive, background-subtracted light in `window` centred exactly on
 /// `guess` (fractional pixel weights at the edges), so that re-centring converges smoothly.
-fn centroid_in(
-    img: &Array2<f64>,
+fn centroid_in<P: Pixel>(
+    img: &Array2<P>,
     guess: (f64, f64),
     window: &Window,
     background: f64,
@@ -426,9 +453,10 @@ fn centroid_in(
     let (gx, gy) = (guess.0.round() as i64, guess.1.round() as i64);
     let (mut sw, mut sx, mut sy) = (0.0, 0.0, 0.0);
     for y in (gy - r).max(0)..=(gy + r).min(ny as i64 - 1) {
+        let row = window.row(y as f64 - guess.1);
         for x in (gx - r).max(0)..=(gx + r).min(nx as i64 - 1) {
-            let cover = window.coverage(x as f64 - guess.0, y as f64 - guess.1);
-            let w = (img[[y as usize, x as usize]] - background).max(0.0) * cover;
+            let cover = row.coverage(x as f64 - guess.0);
+            let w = (img[[y as usize, x as usize]].adu() - background).max(0.0) * cover;
             sw += w;
             sx += w * x as f64;
             sy += w * y as f64;

@@ -14,6 +14,8 @@ use super::stages::photometry::Reading;
 use super::stages::register::shift_of;
 use super::stages::strehl::StrehlReading;
 use super::stages::{no_columns, Invalid, Kind, Measure, Params};
+use crate::io::pixels::Pixel;
+use crate::with_pixels;
 use ndarray::Array2;
 use serde::{Deserialize, Serialize};
 
@@ -179,7 +181,8 @@ impl Stacker {
         let s = shift_of(f);
         let (ix, iy) = (s.0.round(), s.1.round());
         let img = o.image.get_or_insert_with(|| Array2::zeros(f.image.dim()));
-        add_shifted(img, &f.image, -(ix as i64), -(iy as i64), f.background);
+        let (dx, dy) = (-(ix as i64), -(iy as i64));
+        with_pixels!(&f.image, frame => add_shifted(img, frame, dx, dy, f.background));
         o.background += f.background;
         if let Some(sigma_s) = f
             .get::<StrehlReading>()
@@ -269,7 +272,7 @@ impl Stacker {
 
 /// Adds `img` moved by whole pixels (`dx` columns, `dy` rows) to `acc`; where the moved
 /// image does not reach, `fill` is added instead.
-pub fn add_shifted(acc: &mut Array2<f64>, img: &Array2<f64>, dx: i64, dy: i64, fill: f64) {
+pub fn add_shifted<P: Pixel>(acc: &mut Array2<f64>, img: &Array2<P>, dx: i64, dy: i64, fill: f64) {
     let (ny, nx) = img.dim();
     let x0 = dx.clamp(0, nx as i64) as usize;
     let x1 = (nx as i64 + dx.min(0)).clamp(x0 as i64, nx as i64) as usize;
@@ -291,7 +294,7 @@ pub fn add_shifted(acc: &mut Array2<f64>, img: &Array2<f64>, dx: i64, dy: i64, f
         let (left, rest) = dst.split_at_mut(x0);
         let (mid, right) = rest.split_at_mut(x1 - x0);
         left.iter_mut().for_each(|v| *v += fill);
-        mid.iter_mut().zip(src).for_each(|(d, s)| *d += s);
+        mid.iter_mut().zip(src).for_each(|(d, s)| *d += s.adu());
         right.iter_mut().for_each(|v| *v += fill);
     }
 }

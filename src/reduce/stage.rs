@@ -4,6 +4,7 @@
 //! merely suspect (a saturated aperture, a metric outside [-1, 1]) is flagged instead: it
 //! keeps its values and is marked rejected in the products, never silently dropped.
 
+use crate::io::pixels::{Pixels, Summary};
 use ndarray::Array2;
 use std::any::Any;
 
@@ -25,8 +26,11 @@ pub struct Origin {
 /// [`FrameRecord::put`]). A stage that did not reach the frame left no value.
 pub struct FrameRecord {
     pub origin: Origin,
-    /// Pixel values (ADU), detrended in place by the first stage.
-    pub image: Array2<f64>,
+    /// Pixel values (ADU) as read; a dark or a bad-pixel repair is applied in place by the
+    /// first stage (which makes them `f64`), the offset is not (see `background`).
+    pub image: Pixels,
+    /// What the reader found while decoding the pixels (their sum and range), when it could.
+    pub summary: Option<Summary>,
     /// Per-pixel level still to subtract (the electronic offset when no dark frame is given).
     pub background: f64,
     /// Why the frame is not used for stacks and statistics.
@@ -40,10 +44,11 @@ pub struct FrameRecord {
 }
 
 impl FrameRecord {
-    pub fn new(origin: Origin, image: Array2<f64>) -> Self {
+    pub fn new(origin: Origin, image: impl Into<Pixels>) -> Self {
         Self {
             origin,
-            image,
+            image: image.into(),
+            summary: None,
             background: 0.0,
             rejection: None,
             stopped: false,
@@ -84,11 +89,12 @@ impl FrameRecord {
             .find_map(|v| v.downcast_ref::<T>())
     }
 
-    /// Drops the image and the working values once the frame is filed: the row keeps its
-    /// origin, its rejection and the stages' kept results.
-    pub fn shed(&mut self) {
-        self.image = Array2::zeros((0, 0));
+    /// Takes the image (for its buffer to be reused) and drops the working values once the
+    /// frame is filed: the row keeps its origin, its rejection and the stages' kept results.
+    pub fn shed(&mut self) -> Pixels {
         self.scratch = Vec::new();
+        self.summary = None;
+        std::mem::replace(&mut self.image, Pixels::F64(Array2::zeros((0, 0))))
     }
 }
 
@@ -164,7 +170,7 @@ mod tests {
             time_s: 0.06,
             group: None,
         };
-        let mut f = FrameRecord::new(origin.clone(), Array2::zeros((2, 2)));
+        let mut f = FrameRecord::new(origin.clone(), Array2::<f64>::zeros((2, 2)));
         let stages: Vec<Box<dyn Stage>> = vec![Box::new(Marks), Box::new(Fails), Box::new(Marks)];
         run_all(&stages, &mut f);
         assert_eq!(
@@ -174,7 +180,7 @@ mod tests {
         );
         assert_eq!(f.rejection.as_deref(), Some("check: empty frame"));
         assert!(f.stopped);
-        let mut g = FrameRecord::new(origin, Array2::zeros((2, 2)));
+        let mut g = FrameRecord::new(origin, Array2::<f64>::zeros((2, 2)));
         g.flag("saturated aperture 4+");
         g.flag("|I_5| = 1.2 > 1");
         assert_eq!(

@@ -7,12 +7,13 @@
 //! counted, which a peak-over-local-flux ratio would miss.
 
 use crate::design::{Optics, Sensor};
+use crate::io::pixels::Pixel;
 use crate::optics::focal::FocalGrid;
 use crate::optics::modes::ModeBasis;
 use ndarray::Array2;
 
 /// The brightest background-subtracted pixel within `radius_px` of `centre`.
-pub fn peak(img: &Array2<f64>, centre: (f64, f64), radius_px: f64, background: f64) -> f64 {
+pub fn peak<P: Pixel>(img: &Array2<P>, centre: (f64, f64), radius_px: f64, background: f64) -> f64 {
     let (ny, nx) = img.dim();
     let r = radius_px.ceil() as i64;
     let (cx, cy) = (centre.0.round() as i64, centre.1.round() as i64);
@@ -20,7 +21,7 @@ pub fn peak(img: &Array2<f64>, centre: (f64, f64), radius_px: f64, background: f
     for y in (cy - r).max(0)..=(cy + r).min(ny as i64 - 1) {
         for x in (cx - r).max(0)..=(cx + r).min(nx as i64 - 1) {
             if (x as f64 - centre.0).hypot(y as f64 - centre.1) <= radius_px {
-                best = best.max(img[[y as usize, x as usize]] - background);
+                best = best.max(img[[y as usize, x as usize]].adu() - background);
             }
         }
     }
@@ -30,12 +31,34 @@ pub fn peak(img: &Array2<f64>, centre: (f64, f64), radius_px: f64, background: f
 /// The sensor's unaberrated PSF on `grid`, moved by `shift_px` (through a pupil tilt, so the
 /// reference falls on the pixels exactly as a shifted star would).
 pub fn reference_psf(sensor: &Sensor, grid: &FocalGrid, shift_px: (f64, f64)) -> Array2<f64> {
-    let tilt = ModeBasis::zernike(&sensor.grid, &[2, 3]).orthonormalised(&sensor.aperture);
-    sensor.psf(
-        Some(&shift_phase(&tilt, grid.q, shift_px)),
-        grid,
-        Optics::Full,
-    )
+    ShiftedReference::new(sensor, grid).psf(shift_px)
+}
+
+/// [`reference_psf`] on one grid for many shifts: the tilt basis and the propagator are made
+/// once.
+pub struct ShiftedReference<'a> {
+    sensor: &'a Sensor,
+    tilt: ModeBasis,
+    propagator: crate::optics::propagate::Propagator,
+    q: f64,
+}
+
+impl<'a> ShiftedReference<'a> {
+    pub fn new(sensor: &'a Sensor, grid: &FocalGrid) -> Self {
+        Self {
+            sensor,
+            tilt: ModeBasis::zernike(&sensor.grid, &[2, 3]).orthonormalised(&sensor.aperture),
+            propagator: sensor.propagator(std::slice::from_ref(grid)),
+            q: grid.q,
+        }
+    }
+
+    /// The reference moved by `shift_px`.
+    pub fn psf(&self, shift_px: (f64, f64)) -> Array2<f64> {
+        let phase = shift_phase(&self.tilt, self.q, shift_px);
+        self.sensor
+            .psf_through(&self.propagator, Some(&phase), Optics::Full)
+    }
 }
 
 /// The pupil tilt (over the orthonormal Noll tip and tilt `tilt`) that moves the image by
@@ -108,11 +131,12 @@ impl ReferenceTable {
             nx: (2 * r + 1) as usize,
             ny: (2 * r + 1) as usize,
         };
+        let reference = ShiftedReference::new(sensor, &grid);
         let ratios = (0..n * n)
             .into_par_iter()
             .map(|k| {
                 let f = ((k % n) as f64 / n as f64, (k / n) as f64 / n as f64);
-                let psf = reference_psf(sensor, &grid, f);
+                let psf = reference.psf(f);
                 peak(&psf, (r as f64 + f.0, r as f64 + f.1), radius_px, 0.0) / total
             })
             .collect();

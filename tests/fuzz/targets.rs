@@ -148,7 +148,9 @@ fn read_frames(path: &Path) -> bool {
                 Ok(c) if c.is_empty() => break,
                 Ok(c) => {
                     for f in c {
-                        let _ = cmws::reduce::detrend::survey(&f.image, 4095.0);
+                        let _ = cmws::with_pixels!(&f.image, img => {
+                            cmws::reduce::detrend::survey(img, 4095.0)
+                        });
                     }
                 }
                 Err(_) => return false,

@@ -27,7 +27,12 @@ fn scan(dir: &Path) -> PathBuf {
 
 /// The first frame of `cube`.
 fn frame(cube: &Path) -> ndarray::Array2<f64> {
-    FitsCube::open(cube).unwrap().read(0, 1).unwrap().remove(0)
+    FitsCube::open(cube)
+        .unwrap()
+        .read(0, 1)
+        .unwrap()
+        .remove(0)
+        .to_f64()
 }
 
 /// `cmws reduce` of the focus-scan pipeline on `input` with `set`: exit 2, `needles` in the

@@ -100,7 +100,10 @@ fn corrupt_frames_are_flagged_with_their_reason_and_the_rest_are_not() {
     let mut planes = FitsCube::open(&arch.join("focus_04.fits"))
         .unwrap()
         .read(0, 24)
-        .unwrap();
+        .unwrap()
+        .iter()
+        .map(cmws::io::pixels::Pixels::to_f64)
+        .collect::<Vec<_>>();
     // one pixel a 12-bit camera cannot read, outside every aperture: it moved the flux by
     // 38 % and the Strehl from 0.50 to 0.36 with exit 0 before
     planes[5][[3, 200]] = 60000.0;

@@ -15,6 +15,7 @@ use crate::design::Sensor;
 use crate::reduce::register::Geometry;
 use crate::reduce::stage::{FrameRecord, Rejection, Stage};
 use crate::reduce::strehl::peak;
+use crate::with_pixels;
 use serde::{Deserialize, Serialize};
 
 pub const KIND: Kind = Kind {
@@ -153,7 +154,8 @@ impl Stage for Contrast {
             self.geometry.offset_px.0 + shift.0,
             self.geometry.offset_px.1 + shift.1,
         );
-        let top = peak(&f.image, star, self.peak_radius_px, f.background);
+        let bg = f.background;
+        let top = with_pixels!(&f.image, img => peak(img, star, self.peak_radius_px, bg));
         let (ny, nx) = f.image.dim();
         let reach = self.app.outer_lod * self.wavelength_ratio * self.geometry.scale_px_per_lod;
         let span = |c: f64, n: usize| {
@@ -165,7 +167,7 @@ impl Stage for Contrast {
         for y in span(star.1, ny) {
             for x in span(star.0, nx) {
                 if self.counts(self.focal(x as f64, y as f64, star)) {
-                    let v = (f.image[[y, x]] - f.background) / top;
+                    let v = (f.image.at((y, x)) - bg) / top;
                     sum += v;
                     sq += v * v;
                     n += 1;

@@ -8,6 +8,7 @@ use crate::reduce::detrend;
 use crate::reduce::outliers::{FluxOutliers, MIN_FRAMES};
 use crate::reduce::register::Geometry;
 use crate::reduce::stage::{FrameRecord, Rejection, Stage};
+use crate::with_pixels;
 use ndarray::Array2;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::path::{Path, PathBuf};
@@ -256,7 +257,11 @@ impl Stage for Detrend {
     }
 
     fn run(&self, f: &mut FrameRecord) -> Result<(), Rejection> {
-        let survey = detrend::survey(&f.image, self.saturation_adu);
+        let sat = self.saturation_adu;
+        let survey = match f.summary {
+            Some(s) => with_pixels!(&f.image, img => detrend::survey_summarised(img, s, sat)),
+            None => with_pixels!(&f.image, img => detrend::survey(img, sat)),
+        };
         if let Some(why) = survey.unusable() {
             return Err(Rejection(why));
         }
@@ -271,7 +276,7 @@ impl Stage for Detrend {
             // or impossible level there makes them wrong by an unknown amount
             let top = saturated
                 .iter()
-                .map(|&i| f.image[i])
+                .map(|&i| f.image.at(i))
                 .fold(f64::MIN, f64::max);
             let (y, x) = saturated[0];
             f.flag(format!(
@@ -282,24 +287,27 @@ impl Stage for Detrend {
         }
         f.put_scratch(Saturated(saturated));
         if let Some(d) = &self.dark {
-            f.image -= &**d;
-            sum = f.image.sum();
+            let img = f.image.make_f64();
+            *img -= &**d;
+            sum = img.sum();
         }
         if let Some(b) = &self.bad_pixels {
-            let before: f64 = b.list.iter().map(|&i| f.image[i]).sum();
-            detrend::repair(&mut f.image, &b.list, &b.mask);
-            sum += b.list.iter().map(|&i| f.image[i]).sum::<f64>() - before;
+            let img = f.image.make_f64();
+            let before: f64 = b.list.iter().map(|&i| img[i]).sum();
+            detrend::repair(img, &b.list, &b.mask);
+            sum += b.list.iter().map(|&i| img[i]).sum::<f64>() - before;
         }
+        let n = f.image.len();
         f.background = match self.offset {
             Offset::Fixed(v) => v,
             Offset::Border(w) => detrend::offset_below_halo(
-                detrend::border_level(&f.image, w),
+                with_pixels!(&f.image, img => detrend::border_level(img, w)),
                 sum,
-                f.image.len(),
+                n,
                 self.halo_per_flux,
             ),
         };
-        let flux = sum - f.background * f.image.len() as f64;
+        let flux = sum - f.background * n as f64;
         f.put(Flux(flux));
         if flux <= 0.0 {
             return Err(Rejection("no light above the offset".into()));

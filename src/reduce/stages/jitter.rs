@@ -2,12 +2,13 @@
 //! modal estimates over small translations and rotations of the photometric mask. Written to
 //! `jitter.parquet`, not to `frames.parquet`.
 
-use super::photometry::PlacedDiscs;
 use super::register::shift_of;
 use super::{no_columns, Context, Invalid, Kind, Params};
 use crate::reduce::jitter;
+use crate::reduce::masks::PlacedMasks;
 use crate::reduce::reduction::Model;
 use crate::reduce::stage::{FrameRecord, Rejection, Stage};
+use crate::with_pixels;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -50,11 +51,11 @@ impl Stage for Jitter {
     fn run(&self, f: &mut FrameRecord) -> Result<(), Rejection> {
         let m = &self.model;
         let shift = shift_of(f);
-        let (img, bg) = (&f.image, f.background);
-        let spread = match f.get::<PlacedDiscs>() {
-            Some(d) => jitter::spread_from(img, &d.0, &m.sensor, &m.rm, &m.geometry, shift, bg),
+        let bg = f.background;
+        let spread = with_pixels!(&f.image, img => match f.get::<PlacedMasks>() {
+            Some(p) => jitter::spread_placed(img, p, &m.sensor, &m.rm, &m.geometry, bg),
             None => jitter::spread(img, &m.sensor, &m.rm, &m.geometry, shift, bg),
-        };
+        });
         f.put(MaskJitter(spread));
         Ok(())
     }

@@ -7,9 +7,11 @@
 use super::detrend::Saturated;
 use super::register::shift_of;
 use super::{Column, Context, Invalid, Kind, Params};
-use crate::reduce::photometry::{copy_discs, disc_fluxes, metric, Disc};
+use crate::reduce::masks::MaskCache;
+use crate::reduce::photometry::{disc_fluxes, metric};
 use crate::reduce::reduction::Model;
 use crate::reduce::stage::{FrameRecord, Rejection, Stage};
+use crate::with_pixels;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -22,13 +24,31 @@ pub const KIND: Kind = Kind {
     measures: &[],
 };
 
-#[derive(Debug, Clone, Default, Deserialize, Serialize)]
+#[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct PhotometryParams {
     /// `"simulated"` (the design's own G) or the path of a `response.json` from
     /// `cmws calibrate`.
     #[serde(default)]
     pub response: Response,
+    /// The masks are placed at the frame's shift rounded to this step (px) and kept per
+    /// sub-pixel position ([`crate::reduce::masks`]); 0 builds them at every frame's exact
+    /// shift.
+    #[serde(default = "default_mask_step")]
+    pub mask_step_px: f64,
+}
+
+fn default_mask_step() -> f64 {
+    1.0 / 16.0
+}
+
+impl Default for PhotometryParams {
+    fn default() -> Self {
+        Self {
+            response: Response::default(),
+            mask_step_px: default_mask_step(),
+        }
+    }
 }
 
 /// The response matrix the coefficients are reconstructed with.
@@ -62,6 +82,17 @@ impl Serialize for Response {
 }
 
 impl Params for PhotometryParams {
+    fn check(&self) -> Result<(), Invalid> {
+        if !(0.0..=0.5).contains(&self.mask_step_px) {
+            return Err(Invalid::new(
+                "mask_step_px",
+                self.mask_step_px,
+                "must be 0 (exact placement) or a step of at most 0.5 px",
+            ));
+        }
+        Ok(())
+    }
+
     fn resolve_paths(&mut self, base: &Path) {
         if let Response::File(p) = &mut self.response {
             *p = base.join(&*p);
@@ -79,6 +110,7 @@ impl Params for PhotometryParams {
         Ok(Some(Box::new(Photometry {
             label: label.into(),
             model: ctx.setup.model.clone(),
+            masks: MaskCache::new(self.mask_step_px),
         })))
     }
 }
@@ -100,13 +132,12 @@ impl Reading {
     }
 }
 
-/// The photometric discs as placed on the frame (the jitter stage reuses them).
-pub struct PlacedDiscs(pub Vec<Disc>);
-
 /// The stage.
 pub struct Photometry {
     pub label: String,
     pub model: Arc<Model>,
+    /// The frames' masks by sub-pixel position (the jitter stage measures with them too).
+    pub masks: MaskCache,
 }
 
 impl Stage for Photometry {
@@ -117,11 +148,12 @@ impl Stage for Photometry {
     fn run(&self, f: &mut FrameRecord) -> Result<(), Rejection> {
         let m = &self.model;
         let shift = shift_of(f);
-        let discs = copy_discs(&m.positions, &m.geometry, shift, m.radius_lod);
-        let fluxes = disc_fluxes(&f.image, &discs, 0, 0, f.background);
+        let placed = self.masks.place(m, shift);
+        let (bg, (dx, dy)) = (f.background, placed.offset);
+        let fluxes = with_pixels!(&f.image, img => disc_fluxes(img, &placed.set.base, dx, dy, bg));
         let metric = metric(&fluxes);
         let coeffs = m.rm.reconstruct(&metric);
-        f.put_scratch(PlacedDiscs(discs));
+        f.put_scratch(placed);
         let r_px = m.radius_lod * m.geometry.scale_px_per_lod + 1.0;
         let saturated = f.get::<Saturated>().map_or(&[][..], |s| &s.0);
         let mut flags = Vec::new();

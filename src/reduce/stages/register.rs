@@ -7,6 +7,7 @@
 use super::{column, Column, Context, Invalid, Kind, Params};
 use crate::reduce::register::{frame_shift_in, xcorr_shift, Geometry, Window};
 use crate::reduce::stage::{FrameRecord, Rejection, Stage};
+use crate::with_pixels;
 use ndarray::Array2;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -183,13 +184,16 @@ impl Stage for Register {
             f.put(Shift(0.0, 0.0));
             return Ok(());
         }
-        let c = frame_shift_in(&f.image, &self.geometry, &self.window, f.background)
-            .ok_or_else(|| Rejection("no zeroth order near the expected position".into()))?;
+        let bg = f.background;
+        let c =
+            with_pixels!(&f.image, img => frame_shift_in(img, &self.geometry, &self.window, bg))
+                .ok_or_else(|| Rejection("no zeroth order near the expected position".into()))?;
         let shift = match (&self.reference, self.method) {
             (Some(r), ShiftMethod::Xcorr) => {
                 let half = self.window.radius_px.ceil() as usize;
                 let centre = self.geometry.offset_px;
-                xcorr_shift(&f.image, r, centre, half, c, 2, f.background).unwrap_or(c)
+                with_pixels!(&f.image, img => xcorr_shift(img, r, centre, half, c, 2, bg))
+                    .unwrap_or(c)
             }
             _ => c,
         };

@@ -10,6 +10,7 @@ use crate::reduce::reduction::Model;
 use crate::reduce::register::Geometry;
 use crate::reduce::spectral::bin_centres;
 use crate::reduce::stage::{FrameRecord, Rejection, Stage};
+use crate::with_pixels;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -115,7 +116,7 @@ impl Stage for SpectralBins {
                 let k = l / self.lambda0_nm;
                 let at: Vec<(f64, f64)> = m.positions.iter().map(|u| (u.0 * k, u.1 * k)).collect();
                 let discs = copy_discs(&at, &self.geometry, shift, m.radius_lod * k);
-                disc_fluxes(&f.image, &discs, 0, 0, f.background)
+                with_pixels!(&f.image, img => disc_fluxes(img, &discs, 0, 0, f.background))
             })
             .collect();
         f.put(BinFluxes(bins));

@@ -9,6 +9,7 @@ use super::{column, Column, Context, Invalid, Kind, Params};
 use crate::reduce::register::Geometry;
 use crate::reduce::stage::{FrameRecord, Rejection, Stage};
 use crate::reduce::strehl::{marechal, peak, ReferenceTable};
+use crate::with_pixels;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -131,7 +132,8 @@ impl Stage for Strehl {
             self.geometry.offset_px.1 + shift.1,
         );
         let flux = f.get::<Flux>().map_or(f64::NAN, |x| x.0);
-        let top = peak(&f.image, at, self.table.radius_px, f.background);
+        let (r, bg) = (self.table.radius_px, f.background);
+        let top = with_pixels!(&f.image, img => peak(img, at, r, bg));
         let (strehl, sigma_s) = marechal(top / flux / self.table.ratio(at));
         // Poisson: relative variances 1/N of the peak's and the flux's electrons
         let error = strehl * (1.0 / (self.gain * top) + 1.0 / (self.gain * flux)).sqrt();

@@ -58,7 +58,7 @@ fn a_frame_keeps_results_and_sheds_working_values_with_its_image() {
         time_s: 0.0,
         group: None,
     };
-    let mut f = FrameRecord::new(origin, Array2::zeros((4, 4)));
+    let mut f = FrameRecord::new(origin, Array2::<f64>::zeros((4, 4)));
     f.put(detrend::Flux(2.0));
     f.put(detrend::Flux(3.0));
     f.put_scratch(detrend::Saturated(vec![(1, 1)]));

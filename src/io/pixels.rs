@@ -1,0 +1,120 @@
+//! A frame's pixels as the reduction holds them: `f32` where that type holds the file's
+//! physical values exactly (8- and 16-bit integers with whole-number BZERO, 32-bit floats,
+//! mono8/mono16/32FC1 MCAP images), `f64` otherwise or once a dark or a bad-pixel repair has
+//! changed them. The stages' kernels are generic over [`Pixel`]: they convert a pixel to
+//! `f64` where they read it, so an `f32` frame reduces to the very bits an `f64` copy of it
+//! would, at half the memory traffic.
+
+use ndarray::Array2;
+
+/// A pixel type the kernels read.
+pub trait Pixel: Copy + Send + Sync + 'static {
+    /// The pixel's value (ADU).
+    fn adu(self) -> f64;
+}
+
+impl Pixel for f32 {
+    #[inline(always)]
+    fn adu(self) -> f64 {
+        f64::from(self)
+    }
+}
+
+impl Pixel for f64 {
+    #[inline(always)]
+    fn adu(self) -> f64 {
+        self
+    }
+}
+
+/// What the reader found while decoding a frame of whole-number pixels (ADU): enough for
+/// detrend's survey without another pass over the frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Summary {
+    /// The pixels' sum (exact: whole numbers far below 2^53).
+    pub sum: f64,
+    pub min: f64,
+    pub max: f64,
+}
+
+/// A frame's pixels, `(rows, columns)`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Pixels {
+    F32(Array2<f32>),
+    F64(Array2<f64>),
+}
+
+/// Runs `$body` with `$img` bound to the frame's pixel array, whichever its type.
+#[macro_export]
+macro_rules! with_pixels {
+    ($pixels:expr, $img:ident => $body:expr) => {
+        match $pixels {
+            $crate::io::pixels::Pixels::F32($img) => $body,
+            $crate::io::pixels::Pixels::F64($img) => $body,
+        }
+    };
+}
+
+impl Pixels {
+    pub fn dim(&self) -> (usize, usize) {
+        with_pixels!(self, a => a.dim())
+    }
+
+    pub fn len(&self) -> usize {
+        with_pixels!(self, a => a.len())
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    pub fn nrows(&self) -> usize {
+        self.dim().0
+    }
+
+    pub fn ncols(&self) -> usize {
+        self.dim().1
+    }
+
+    /// The pixel at `(row, column)` (ADU).
+    pub fn at(&self, i: (usize, usize)) -> f64 {
+        with_pixels!(self, a => a[i].adu())
+    }
+
+    /// The pixels as `f64`, converted in place on first use (a dark subtracted or a bad
+    /// pixel repaired is no longer exact in `f32`).
+    pub fn make_f64(&mut self) -> &mut Array2<f64> {
+        if let Self::F32(a) = self {
+            *self = Self::F64(a.mapv(f64::from));
+        }
+        match self {
+            Self::F64(a) => a,
+            Self::F32(_) => unreachable!("converted above"),
+        }
+    }
+
+    /// A copy as `f64`.
+    pub fn to_f64(&self) -> Array2<f64> {
+        with_pixels!(self, a => a.mapv(Pixel::adu))
+    }
+
+    /// The buffer, for reuse by the reader once the frame is filed.
+    pub fn into_f32_buffer(self) -> Option<Vec<f32>> {
+        match self {
+            Self::F32(a) if a.is_standard_layout() => Some(a.into_raw_vec_and_offset().0),
+            _ => None,
+        }
+    }
+}
+
+impl From<Array2<f64>> for Pixels {
+    fn from(a: Array2<f64>) -> Self {
+        Self::F64(a)
+    }
+}
+
+impl From<Array2<f32>> for Pixels {
+    fn from(a: Array2<f32>) -> Self {
+        Self::F32(a)
+    }
+}

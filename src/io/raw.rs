@@ -1,0 +1,205 @@
+//! Planes of an uncompressed FITS image read straight from the file: one positioned read per
+//! chunk into a reused byte buffer, then one pass that swaps the big-endian bytes, applies
+//! BZERO/BSCALE and writes `f32` where that holds the values exactly (8- and 16-bit integers
+//! with whole-number BZERO and BSCALE 1, unscaled 32-bit floats), `f64` otherwise. cfitsio
+//! still reads the header; tile-compressed and gzipped files keep its general path.
+
+use super::pixels::{Pixels, Summary};
+use ndarray::Array2;
+use std::fs::File;
+use std::os::unix::fs::FileExt;
+
+/// Where and how an uncompressed image's data lie in its file.
+#[derive(Debug)]
+pub struct RawImage {
+    pub file: File,
+    /// Byte offset of the first pixel.
+    pub offset: u64,
+    pub bitpix: i32,
+    pub zero: f64,
+    pub scale: f64,
+    /// Pixels per plane.
+    pub plane: usize,
+    pub dims: (usize, usize),
+}
+
+/// The largest magnitude below which every integer is exact in `f32`.
+const F32_EXACT: f64 = 16_777_216.0;
+
+impl RawImage {
+    fn bytes_per_pixel(&self) -> usize {
+        (self.bitpix.unsigned_abs() / 8) as usize
+    }
+
+    /// Whether the physical values are exact in `f32`.
+    fn exact_in_f32(&self) -> bool {
+        let whole = self.zero.fract() == 0.0 && self.scale == 1.0;
+        match self.bitpix {
+            8 => whole && self.zero.abs() + 255.0 <= F32_EXACT,
+            16 => whole && self.zero.abs() + 32_768.0 <= F32_EXACT,
+            -32 => self.zero == 0.0 && self.scale == 1.0,
+            _ => false,
+        }
+    }
+
+    /// Planes `start..start + count` (already clipped to the cube), reading through `bytes`
+    /// and filling buffers from `spare` where it has them; integer planes come with their
+    /// [`Summary`], found in the same pass.
+    pub fn read(
+        &self,
+        start: usize,
+        count: usize,
+        bytes: &mut Vec<u8>,
+        spare: &mut Vec<Vec<f32>>,
+    ) -> std::io::Result<Vec<(Pixels, Option<Summary>)>> {
+        let per_plane = self.plane * self.bytes_per_pixel();
+        bytes.resize(per_plane * count, 0);
+        self.file
+            .read_exact_at(bytes, self.offset + (start * per_plane) as u64)?;
+        let f32_out = self.exact_in_f32();
+        Ok(bytes
+            .chunks_exact(per_plane)
+            .map(|raw| {
+                if f32_out {
+                    let mut out = spare.pop().unwrap_or_default();
+                    out.resize(self.plane, 0.0);
+                    let summary = self.decode_f32(raw, &mut out);
+                    let px = Array2::from_shape_vec(self.dims, out).expect("plane size");
+                    (Pixels::F32(px), summary)
+                } else {
+                    let mut out = vec![0.0; self.plane];
+                    self.decode_f64(raw, &mut out);
+                    let px = Array2::from_shape_vec(self.dims, out).expect("plane size");
+                    (Pixels::F64(px), None)
+                }
+            })
+            .collect())
+    }
+
+    fn decode_f32(&self, raw: &[u8], out: &mut [f32]) -> Option<Summary> {
+        let (zero, n) = (self.zero as f32, out.len());
+        let stats = match self.bitpix {
+            8 => decode_whole(Job {
+                raw,
+                out,
+                zero,
+                value: |c: [u8; 1]| c[0],
+            }),
+            16 => decode_whole(Job {
+                raw,
+                out,
+                zero,
+                value: i16::from_be_bytes,
+            }),
+            -32 => {
+                out.iter_mut()
+                    .zip(raw.chunks_exact(4))
+                    .for_each(|(o, c)| *o = f32::from_be_bytes([c[0], c[1], c[2], c[3]]));
+                return None;
+            }
+            b => unreachable!("BITPIX {b} is not read as f32"),
+        };
+        // whole numbers: the sum is exact, as any order of adding them would give it
+        let z = self.zero;
+        Some(Summary {
+            sum: stats.0 as f64 + z * n as f64,
+            min: f64::from(stats.1) + z,
+            max: f64::from(stats.2) + z,
+        })
+    }
+
+    /// As cfitsio scales: `raw * BSCALE + BZERO` in double precision, the raw value alone
+    /// when there is no scaling.
+    fn decode_f64(&self, raw: &[u8], out: &mut [f64]) {
+        let (scale, zero) = (self.scale, self.zero);
+        let plain = scale == 1.0 && zero == 0.0;
+        let put = |o: &mut f64, v: f64| *o = if plain { v } else { v * scale + zero };
+        match self.bitpix {
+            8 => out
+                .iter_mut()
+                .zip(raw)
+                .for_each(|(o, &b)| put(o, f64::from(b))),
+            16 => out
+                .iter_mut()
+                .zip(raw.chunks_exact(2))
+                .for_each(|(o, c)| put(o, f64::from(i16::from_be_bytes([c[0], c[1]])))),
+            32 => out
+                .iter_mut()
+                .zip(raw.chunks_exact(4))
+                .for_each(|(o, c)| put(o, f64::from(i32::from_be_bytes([c[0], c[1], c[2], c[3]])))),
+            -32 => out
+                .iter_mut()
+                .zip(raw.chunks_exact(4))
+                .for_each(|(o, c)| put(o, f64::from(f32::from_be_bytes([c[0], c[1], c[2], c[3]])))),
+            -64 => out
+                .iter_mut()
+                .zip(raw.chunks_exact(8))
+                .for_each(|(o, c)| put(o, f64::from_be_bytes(c.try_into().expect("8 bytes")))),
+            b => unreachable!("BITPIX {b} is not a FITS pixel type"),
+        }
+    }
+}
+
+/// `N`-byte big-endian integers to decode (`value` of each) into `out`, plus `zero`.
+struct Job<'a, const N: usize, T> {
+    raw: &'a [u8],
+    out: &'a mut [f32],
+    zero: f32,
+    value: fn([u8; N]) -> T,
+}
+
+/// An integer pixel type [`decode_whole`] reads.
+trait Whole: Copy + Ord + Into<i32> + Into<f32> + Bounded {}
+impl<T: Copy + Ord + Into<i32> + Into<f32> + Bounded> Whole for T {}
+
+/// Decodes `job`, returning the sum, least and greatest raw values: one pass, in blocks
+/// whose sums fit an `i32`, so the compiler vectorises it (with AVX2 where the CPU has it).
+fn decode_whole<const N: usize, T: Whole>(job: Job<N, T>) -> (i64, i32, i32) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2
+        return unsafe { decode_whole_avx2(job) };
+    }
+    decode_whole_any(job)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn decode_whole_avx2<const N: usize, T: Whole>(job: Job<N, T>) -> (i64, i32, i32) {
+    decode_whole_any(job)
+}
+
+#[inline(always)]
+fn decode_whole_any<const N: usize, T: Whole>(job: Job<N, T>) -> (i64, i32, i32) {
+    // 2^15 values below 2^16 each: a block's sum fits an i32
+    const BLOCK: usize = 1 << 15;
+    let (mut sum, mut lo, mut hi) = (0i64, T::MAX, T::MIN);
+    for (o, r) in job.out.chunks_mut(BLOCK).zip(job.raw.chunks(BLOCK * N)) {
+        let mut s = 0i32;
+        for (o, c) in o.iter_mut().zip(r.chunks_exact(N)) {
+            let v = (job.value)(c.try_into().expect("N bytes"));
+            *o = Into::<f32>::into(v) + job.zero;
+            s += Into::<i32>::into(v);
+            lo = lo.min(v);
+            hi = hi.max(v);
+        }
+        sum += i64::from(s);
+    }
+    (sum, lo.into(), hi.into())
+}
+
+/// The extreme values of an integer pixel type.
+trait Bounded {
+    const MIN: Self;
+    const MAX: Self;
+}
+
+impl Bounded for u8 {
+    const MIN: Self = u8::MIN;
+    const MAX: Self = u8::MAX;
+}
+
+impl Bounded for i16 {
+    const MIN: Self = i16::MIN;
+    const MAX: Self = i16::MAX;
+}
