@@ -89,7 +89,7 @@ impl RawImage {
                 raw,
                 out,
                 zero,
-                value: i16::from_be_bytes,
+                value: |c: [u8; 2]| i16::from_be_bytes(c),
             }),
             -32 => {
                 out.iter_mut()
@@ -141,11 +141,11 @@ impl RawImage {
 }
 
 /// `N`-byte big-endian integers to decode (`value` of each) into `out`, plus `zero`.
-struct Job<'a, const N: usize, T> {
+struct Job<'a, F> {
     raw: &'a [u8],
     out: &'a mut [f32],
     zero: f32,
-    value: fn([u8; N]) -> T,
+    value: F,
 }
 
 /// An integer pixel type [`decode_whole`] reads.
@@ -154,7 +154,7 @@ impl<T: Copy + Ord + Into<i32> + Into<f32> + Bounded> Whole for T {}
 
 /// Decodes `job`, returning the sum, least and greatest raw values: one pass, in blocks
 /// whose sums fit an `i32`, so the compiler vectorises it (with AVX2 where the CPU has it).
-fn decode_whole<const N: usize, T: Whole>(job: Job<N, T>) -> (i64, i32, i32) {
+fn decode_whole<const N: usize, T: Whole>(job: Job<impl Fn([u8; N]) -> T>) -> (i64, i32, i32) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2
@@ -165,12 +165,14 @@ fn decode_whole<const N: usize, T: Whole>(job: Job<N, T>) -> (i64, i32, i32) {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn decode_whole_avx2<const N: usize, T: Whole>(job: Job<N, T>) -> (i64, i32, i32) {
+unsafe fn decode_whole_avx2<const N: usize, T: Whole>(
+    job: Job<impl Fn([u8; N]) -> T>,
+) -> (i64, i32, i32) {
     decode_whole_any(job)
 }
 
 #[inline(always)]
-fn decode_whole_any<const N: usize, T: Whole>(job: Job<N, T>) -> (i64, i32, i32) {
+fn decode_whole_any<const N: usize, T: Whole>(job: Job<impl Fn([u8; N]) -> T>) -> (i64, i32, i32) {
     // 2^15 values below 2^16 each: a block's sum fits an i32
     const BLOCK: usize = 1 << 15;
     let (mut sum, mut lo, mut hi) = (0i64, T::MAX, T::MIN);

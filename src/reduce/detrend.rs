@@ -153,7 +153,8 @@ fn sorted_sum_of_whole(v: &[f64], skip: usize, n: usize) -> Option<f64> {
         });
     // every partial sum, in any order, a whole number below 2^53: exact
     let exact = lo.abs().max(hi.abs()) * (v.len() as f64) < 9_007_199_254_740_992.0;
-    if !(hi - lo < COUNTED_RANGE && exact) || v.iter().any(|x| x.fract() != 0.0) {
+    // whole: the integer conversion (exact below 2^53) gives the value back
+    if !(hi - lo < COUNTED_RANGE && exact) || v.iter().any(|&x| (x as i64) as f64 != x) {
         return None;
     }
     let mut counts = vec![0u32; (hi - lo) as usize + 1];

@@ -19,6 +19,8 @@ pub struct Disc {
     y0: i64,
     side: usize,
     weights: Vec<f64>,
+    /// Per row, the columns from its first to its last non-zero weight (`start..end`).
+    spans: Vec<(usize, usize)>,
 }
 
 impl Disc {
@@ -32,11 +34,19 @@ impl Disc {
             let row = RowCoverage::new(y as f64 - centre.1, radius_px, SUB);
             weights.extend((cx - r..=cx + r).map(|x| row.at(x as f64 - centre.0)));
         }
+        let spans = weights
+            .chunks_exact(side)
+            .map(|w| match w.iter().position(|&v| v > 0.0) {
+                Some(a) => (a, side - w.iter().rev().position(|&v| v > 0.0).unwrap_or(0)),
+                None => (0, 0),
+            })
+            .collect();
         Self {
             x0: cx - r,
             y0: cy - r,
             side,
             weights,
+            spans,
         }
     }
 
@@ -45,16 +55,32 @@ impl Disc {
     pub fn flux<P: Pixel>(&self, img: &Array2<P>, dx: i64, dy: i64, background: f64) -> f64 {
         let (ny, nx) = img.dim();
         let mut sum = 0.0;
-        for (row, w) in self.weights.chunks_exact(self.side).enumerate() {
+        let rows = self.weights.chunks_exact(self.side).zip(&self.spans);
+        for (row, (w, &(a, b))) in rows.enumerate() {
             let y = self.y0 + dy + row as i64;
             if y < 0 || y >= ny as i64 {
                 continue;
             }
             let line = img.row(y as usize);
-            for (col, &wt) in w.iter().enumerate() {
-                let x = self.x0 + dx + col as i64;
-                if wt > 0.0 && x >= 0 && x < nx as i64 {
-                    sum += (line[x as usize].adu() - background) * wt;
+            // the non-zero weights' columns that fall on the image, in order
+            let left = self.x0 + dx;
+            let a = (a as i64).max(-left).max(0) as usize;
+            let b = (b as i64).min(nx as i64 - left).max(a as i64) as usize;
+            let from = (left + a as i64).max(0) as usize;
+            match line.as_slice() {
+                Some(line) => {
+                    for (&wt, v) in w[a..b].iter().zip(&line[from..from + (b - a)]) {
+                        if wt > 0.0 {
+                            sum += (v.adu() - background) * wt;
+                        }
+                    }
+                }
+                None => {
+                    for (k, &wt) in w[a..b].iter().enumerate() {
+                        if wt > 0.0 {
+                            sum += (line[from + k].adu() - background) * wt;
+                        }
+                    }
                 }
             }
         }
