@@ -119,11 +119,18 @@ pub fn border_level<P: Pixel>(image: &Array2<P>, width: usize) -> f64 {
     let w = width.min(ny / 2).min(nx / 2);
     let mut v: Vec<f64> = Vec::with_capacity(2 * w * (nx + ny));
     for (y, row) in image.rows().into_iter().enumerate() {
-        if y < w || y + w >= ny {
-            v.extend(row.iter().map(|p| p.adu()));
-        } else {
-            v.extend(row.iter().take(w).map(|p| p.adu()));
-            v.extend(row.iter().skip(nx - w).map(|p| p.adu()));
+        let whole_row = y < w || y + w >= ny;
+        match row.as_slice() {
+            Some(r) if whole_row => v.extend(r.iter().map(|p| p.adu())),
+            Some(r) => {
+                v.extend(r[..w].iter().map(|p| p.adu()));
+                v.extend(r[nx - w..].iter().map(|p| p.adu()));
+            }
+            None if whole_row => v.extend(row.iter().map(|p| p.adu())),
+            None => {
+                v.extend(row.iter().take(w).map(|p| p.adu()));
+                v.extend(row.iter().skip(nx - w).map(|p| p.adu()));
+            }
         }
     }
     if v.is_empty() {
@@ -146,15 +153,17 @@ const COUNTED_RANGE: f64 = 65_536.0;
 /// and no sum of them reaches 2^53: a count per value replaces the sort. Such whole numbers
 /// add exactly in any order, so the count-weighted sum is the sorted sum to the bit.
 fn sorted_sum_of_whole(v: &[f64], skip: usize, n: usize) -> Option<f64> {
-    let (lo, hi) = v
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| {
-            (l.min(x), h.max(x))
-        });
+    // one pass: the range, and whether every value is whole (its integer conversion, exact
+    // below 2^53, gives it back; a NaN is not whole)
+    let (mut lo, mut hi, mut whole) = (f64::INFINITY, f64::NEG_INFINITY, true);
+    for &x in v {
+        lo = if x < lo { x } else { lo };
+        hi = if x > hi { x } else { hi };
+        whole &= (x as i64) as f64 == x;
+    }
     // every partial sum, in any order, a whole number below 2^53: exact
     let exact = lo.abs().max(hi.abs()) * (v.len() as f64) < 9_007_199_254_740_992.0;
-    // whole: the integer conversion (exact below 2^53) gives the value back
-    if !(hi - lo < COUNTED_RANGE && exact) || v.iter().any(|&x| (x as i64) as f64 != x) {
+    if !(whole && hi - lo < COUNTED_RANGE && exact) {
         return None;
     }
     let mut counts = vec![0u32; (hi - lo) as usize + 1];

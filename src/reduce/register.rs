@@ -454,9 +454,14 @@ fn centroid_in<P: Pixel>(
     let (mut sw, mut sx, mut sy) = (0.0, 0.0, 0.0);
     for y in (gy - r).max(0)..=(gy + r).min(ny as i64 - 1) {
         let row = window.row(y as f64 - guess.1);
+        let line = img.row(y as usize);
         for x in (gx - r).max(0)..=(gx + r).min(nx as i64 - 1) {
             let cover = row.coverage(x as f64 - guess.0);
-            let w = (img[[y as usize, x as usize]].adu() - background).max(0.0) * cover;
+            // a pixel outside the window adds +0 to every sum: leaving it out changes no bit
+            if cover == 0.0 {
+                continue;
+            }
+            let w = (line[x as usize].adu() - background).max(0.0) * cover;
             sw += w;
             sx += w * x as f64;
             sy += w * y as f64;
