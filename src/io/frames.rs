@@ -102,11 +102,14 @@ impl FitsCube {
                 .read(start, end - start, &mut self.bytes, &mut self.spare)
                 .map_err(|e| {
                     let why = if e.kind() == std::io::ErrorKind::UnexpectedEof {
-                        "the file is shorter than its header says".to_string()
+                        format!(
+                            "frame {} ends beyond the end of the file (it is shorter than its header says)",
+                            end - 1
+                        )
                     } else {
                         e.to_string()
                     };
-                    err(&self.path, format!("frames {start}..{end}: {why}"))
+                    err(&self.path, why)
                 });
         }
         let plane = self.ny * self.nx;

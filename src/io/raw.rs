@@ -1,8 +1,9 @@
 //! Planes of an uncompressed FITS image read straight from the file: one positioned read per
 //! chunk into a reused byte buffer, then one pass that swaps the big-endian bytes, applies
 //! BZERO/BSCALE and writes `f32` where that holds the values exactly (8- and 16-bit integers
-//! with whole-number BZERO and BSCALE 1, unscaled 32-bit floats), `f64` otherwise. cfitsio
-//! still reads the header; tile-compressed and gzipped files keep its general path.
+//! with whole-number BZERO and BSCALE 1, unscaled 32-bit floats), `f64` otherwise, summing
+//! whole-number frames as it goes (detrend's survey reads the [`Summary`]). cfitsio still
+//! reads the header; tile-compressed and gzipped files keep its general path.
 
 use super::pixels::{Pixels, Summary};
 use ndarray::Array2;
