@@ -14,26 +14,9 @@ t0 = time.perf_counter()
 import numpy as np  # noqa: E402
 import hcipy as hc  # noqa: E402
 
-N, Q, R, B, S = 128, 4, 12.0, 0.7, np.pi / 2
-pupil_grid = hc.make_pupil_grid(N, 1.0)
-aperture = hc.evaluate_supersampled(hc.make_circular_aperture(1.0), pupil_grid, 1) > 0
-raw = hc.make_zernike_basis(6, 1.0, pupil_grid, starting_mode=4)
-modes = []
-for m in raw:
-    m = np.asarray(m) * aperture
-    for o in modes:
-        m = m - np.mean(m[aperture] * o[aperture]) * o
-    modes.append(m / np.sqrt(np.mean(m[aperture] ** 2)))
-modes = np.array(modes)
-x, y = pupil_grid.x, pupil_grid.y
-angles = np.deg2rad(15) + np.pi * np.arange(6) / 6
-carriers = [(R * np.cos(t), R * np.sin(t)) for t in angles]
-H = sum(2 * np.cos(2 * np.pi * (ux * x + uy * y) + B * m) for (ux, uy), m in zip(carriers, modes))
-phi_h = np.where((H < 0) & aperture, S, 0.0)
-focal_grid = hc.make_focal_grid(Q, 14)
-prop = hc.FraunhoferPropagator(pupil_grid, focal_grid)
-masks = np.array([hc.make_circular_aperture(2 * 1.22, (sg * ux, sg * uy))(focal_grid)
-                  for ux, uy in carriers for sg in (1, -1)])
+from hcipy_hmws6 import hmws6  # noqa: E402
+
+aperture, modes, phi_h, prop, masks = hmws6(14)
 
 
 def measure(coeffs):

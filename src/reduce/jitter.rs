@@ -2,7 +2,7 @@
 //! 1-sigma spread of the estimate over the complete set of 1-pixel translations of the mask
 //! (dx, dy in {-1, 0, 1}) and the two rotations that move the outermost aperture by one pixel.
 
-use super::masks::{MaskSet, PlacedMasks};
+use super::masks::PlacedMasks;
 use super::photometry::{disc_fluxes, metric};
 use super::register::Geometry;
 use crate::design::Sensor;
@@ -45,10 +45,7 @@ pub fn spread<P: Pixel>(
     shift_px: (f64, f64),
     background: f64,
 ) -> Vec<f64> {
-    let masks = PlacedMasks {
-        set: std::sync::Arc::new(MaskSet::build(sensor, geometry, shift_px)),
-        offset: (0, 0),
-    };
+    let masks = PlacedMasks::exact(sensor, geometry, shift_px);
     spread_placed(img, &masks, sensor, rm, geometry, background)
 }
 

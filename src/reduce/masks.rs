@@ -48,6 +48,16 @@ pub struct PlacedMasks {
     pub offset: (i64, i64),
 }
 
+impl PlacedMasks {
+    /// The masks built at exactly `shift_px`, not moved.
+    pub fn exact(sensor: &Sensor, geometry: &Geometry, shift_px: (f64, f64)) -> Self {
+        Self {
+            set: Arc::new(MaskSet::build(sensor, geometry, shift_px)),
+            offset: (0, 0),
+        }
+    }
+}
+
 /// Masks by sub-pixel position (see the module's docs).
 pub struct MaskCache {
     /// Steps per pixel (0: exact placement, nothing kept).
@@ -72,10 +82,7 @@ impl MaskCache {
     /// The masks of `model` for a frame shifted by `shift_px`.
     pub fn place(&self, model: &Model, shift_px: (f64, f64)) -> PlacedMasks {
         if self.steps == 0 {
-            return PlacedMasks {
-                set: Arc::new(MaskSet::build(&model.sensor, &model.geometry, shift_px)),
-                offset: (0, 0),
-            };
+            return PlacedMasks::exact(&model.sensor, &model.geometry, shift_px);
         }
         let n = self.steps as i64;
         let (qx, qy) = (
