@@ -6,7 +6,7 @@
 //! tip-tilt (0.6 px RMS), 10^6 photons, a bias of 100 ADU, rounded to whole ADU and written
 //! as a uint16 cube so they are read as the reduction reads them. Each design's frames are
 //! reduced once to warm the caches, then `ROUNDS` times, every frame timed alone: p50, p99,
-//! max and the mean (the CPU cost per frame) are printed.
+//! max and the mean (the CPU cost per frame) are printed, and each stage's mean share.
 //!
 //! `cargo bench --bench latency`
 
@@ -16,7 +16,7 @@ use cmws::optics::modes::ModeBasis;
 use cmws::pipeline::config::{Overrides, PipelineConfig};
 use cmws::pipeline::inputs::{resolve, Reader};
 use cmws::pipeline::prepare::prepare;
-use cmws::reduce::stage::{run_all, FrameRecord, Origin};
+use cmws::reduce::stage::{FrameRecord, Origin};
 use fitsio::images::{ImageDescription, ImageType};
 use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, Normal};
@@ -124,9 +124,7 @@ fn main() {
                     time_s: 0.0,
                     group: None,
                 };
-                let mut f = FrameRecord::new(origin, r.image);
-                f.summary = r.summary;
-                f
+                r.into_record(origin)
             })
             .collect();
         let copy = |f: &FrameRecord| {
@@ -135,15 +133,29 @@ fn main() {
             c
         };
         let mut times = Vec::with_capacity(frames.len() * rounds);
+        let mut per_stage = vec![0.0; prepared.stages.len()];
         for round in 0..=rounds {
             for f in &frames {
                 let mut g = copy(f);
-                let t = Instant::now();
-                run_all(&prepared.stages, &mut g);
-                let dt = t.elapsed().as_secs_f64();
+                // each stage timed as it runs; the frame's latency is their sum
+                let mut lap = Instant::now();
+                let mut total = 0.0;
+                for (k, s) in prepared.stages.iter().enumerate() {
+                    let outcome = s.run(&mut g);
+                    let now = Instant::now();
+                    let dt = (now - lap).as_secs_f64() * 1e6;
+                    lap = now;
+                    total += dt;
+                    if round > 0 {
+                        per_stage[k] += dt;
+                    }
+                    if outcome.is_err() {
+                        break;
+                    }
+                }
                 std::hint::black_box(&g);
                 if round > 0 {
-                    times.push(dt * 1e6);
+                    times.push(total);
                 }
             }
         }
@@ -157,5 +169,12 @@ fn main() {
             mean,
             times.len()
         );
+        let stages: Vec<String> = prepared
+            .stages
+            .iter()
+            .zip(&per_stage)
+            .map(|(s, t)| format!("{} {:.1}", s.label(), t / times.len() as f64))
+            .collect();
+        println!("           mean per stage (us): {}", stages.join(", "));
     }
 }

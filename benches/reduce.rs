@@ -56,7 +56,9 @@ fn reduction(c: &mut Criterion) {
                         break;
                     }
                     n += chunk.len();
-                    black_box(&chunk);
+                    for f in chunk {
+                        black_box(f.plane.decode());
+                    }
                 }
             }
             assert_eq!(n, frames);

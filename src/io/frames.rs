@@ -5,7 +5,7 @@
 //! where that type holds their values exactly; the rest go through cfitsio as `f64`.
 
 use super::pixels::{Pixels, Summary};
-use super::raw::RawImage;
+use super::raw::{Format, Plane, RawImage};
 use super::IoError;
 use fitsio::hdu::{FitsHdu, HduInfo};
 use fitsio::FitsFile;
@@ -29,8 +29,8 @@ pub struct FitsCube {
     path: PathBuf,
     /// The data as they lie in the file, when uncompressed.
     raw: Option<RawImage>,
-    /// The byte buffer of [`RawImage::read`], kept between chunks.
-    bytes: Vec<u8>,
+    /// The byte buffers of [`RawImage::read`], kept between chunks.
+    bytes: Vec<std::sync::Arc<Vec<u8>>>,
     /// Frame buffers handed back for reuse ([`Self::recycle`]).
     spare: Vec<Vec<f32>>,
 }
@@ -93,6 +93,16 @@ impl FitsCube {
         start: usize,
         count: usize,
     ) -> Result<Vec<(Pixels, Option<Summary>)>, IoError> {
+        Ok(self
+            .read_planes(start, count)?
+            .into_iter()
+            .map(Plane::decode)
+            .collect())
+    }
+
+    /// Planes `start..start + count` (clipped to the cube), those read directly from the
+    /// file left for the caller to decode ([`Plane::decode`]).
+    pub fn read_planes(&mut self, start: usize, count: usize) -> Result<Vec<Plane>, IoError> {
         let end = (start + count).min(self.planes);
         if start >= end {
             return Ok(Vec::new());
@@ -121,7 +131,7 @@ impl FitsCube {
                     .read_section(&mut self.file, p * plane, (p + 1) * plane)
                     .map_err(|e| err(&self.path, e))?;
                 let px = Array2::from_shape_vec((self.ny, self.nx), data).expect("plane size");
-                Ok((Pixels::F64(px), None))
+                Ok(Plane::Decoded(Pixels::F64(px), None))
             })
             .collect()
     }
@@ -187,11 +197,13 @@ fn raw_image(
     Some(RawImage {
         file: disk,
         offset: start as u64,
-        bitpix,
-        zero,
-        scale,
-        plane: dims.0 * dims.1,
-        dims,
+        format: Format {
+            bitpix,
+            zero,
+            scale,
+            plane: dims.0 * dims.1,
+            dims,
+        },
     })
 }
 

@@ -10,7 +10,7 @@ pub mod json;
 pub mod limits;
 pub mod mcap;
 pub mod pixels;
-mod raw;
+pub mod raw;
 pub mod table;
 pub mod time;
 

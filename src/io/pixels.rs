@@ -11,21 +11,69 @@ use ndarray::Array2;
 pub trait Pixel: Copy + Send + Sync + 'static {
     /// The pixel's value (ADU).
     fn adu(self) -> f64;
+
+    /// The range of `values` and whether every one is a whole number, in one pass in the
+    /// pixels' own type.
+    fn survey_whole(values: &[Self]) -> WholeRange;
 }
 
-impl Pixel for f32 {
-    #[inline(always)]
-    fn adu(self) -> f64 {
-        f64::from(self)
-    }
+/// What [`Pixel::survey_whole`] finds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WholeRange {
+    /// The smallest and largest values (NaN left out; +-infinity for no values).
+    pub lo: f64,
+    pub hi: f64,
+    /// Every value a whole number. Never `true` of a fraction or a NaN; may be `false` of a
+    /// whole number too large for the test (2^22 in `f32`, 2^51 in `f64`).
+    pub whole: bool,
 }
 
-impl Pixel for f64 {
-    #[inline(always)]
-    fn adu(self) -> f64 {
-        self
-    }
+/// [`Pixel`] for a float type, `$rounder` being 1.5 times 2 to its mantissa's width: adding
+/// and subtracting it rounds any value below a third of itself to a whole number, so a value
+/// it gives back is whole, and a fraction is never given back whatever its size.
+macro_rules! float_pixel {
+    ($t:ty, $rounder:expr) => {
+        impl Pixel for $t {
+            #[inline(always)]
+            fn adu(self) -> f64 {
+                f64::from(self)
+            }
+
+            fn survey_whole(values: &[Self]) -> WholeRange {
+                // eight lanes kept apart so that the loop vectorises
+                const LANES: usize = 8;
+                let mut lo = [<$t>::INFINITY; LANES];
+                let mut hi = [<$t>::NEG_INFINITY; LANES];
+                let mut fraction = [false; LANES];
+                let chunks = values.chunks_exact(LANES);
+                let rest = chunks.remainder();
+                for c in chunks {
+                    for k in 0..LANES {
+                        let x = c[k];
+                        lo[k] = if x < lo[k] { x } else { lo[k] };
+                        hi[k] = if x > hi[k] { x } else { hi[k] };
+                        fraction[k] |= (x + $rounder) - $rounder != x;
+                    }
+                }
+                for (k, &x) in rest.iter().enumerate() {
+                    lo[k] = if x < lo[k] { x } else { lo[k] };
+                    hi[k] = if x > hi[k] { x } else { hi[k] };
+                    fraction[k] |= (x + $rounder) - $rounder != x;
+                }
+                WholeRange {
+                    lo: lo.iter().fold(f64::INFINITY, |a, &b| a.min(f64::from(b))),
+                    hi: hi
+                        .iter()
+                        .fold(f64::NEG_INFINITY, |a, &b| a.max(f64::from(b))),
+                    whole: !fraction.contains(&true),
+                }
+            }
+        }
+    };
 }
+
+float_pixel!(f32, 12_582_912.0f32);
+float_pixel!(f64, 6_755_399_441_055_744.0f64);
 
 /// What the reader found while decoding a frame of whole-number pixels (ADU): enough for
 /// detrend's survey without another pass over the frame.

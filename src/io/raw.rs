@@ -1,21 +1,29 @@
 //! Planes of an uncompressed FITS image read straight from the file: one positioned read per
-//! chunk into a reused byte buffer, then one pass that swaps the big-endian bytes, applies
-//! BZERO/BSCALE and writes `f32` where that holds the values exactly (8- and 16-bit integers
-//! with whole-number BZERO and BSCALE 1, unscaled 32-bit floats), `f64` otherwise, summing
-//! whole-number frames as it goes (detrend's survey reads the [`Summary`]). cfitsio still
-//! reads the header; tile-compressed and gzipped files keep its general path.
+//! chunk into a pooled byte buffer, then, per plane and on whichever thread will reduce it, one
+//! pass that swaps the big-endian bytes, applies BZERO/BSCALE and writes `f32` where that holds
+//! the values exactly (8- and 16-bit integers with whole-number BZERO and BSCALE 1, unscaled
+//! 32-bit floats), `f64` otherwise, summing whole-number frames as it goes (detrend's survey
+//! reads the [`Summary`]). cfitsio still reads the header; tile-compressed and gzipped files
+//! keep its general path.
 
 use super::pixels::{Pixels, Summary};
 use ndarray::Array2;
 use std::fs::File;
 use std::os::unix::fs::FileExt;
+use std::sync::Arc;
 
-/// Where and how an uncompressed image's data lie in its file.
+/// Where an uncompressed image's data lie in its file, and how they are stored.
 #[derive(Debug)]
 pub struct RawImage {
     pub file: File,
     /// Byte offset of the first pixel.
     pub offset: u64,
+    pub format: Format,
+}
+
+/// How an uncompressed image's pixels are stored.
+#[derive(Debug, Clone, Copy)]
+pub struct Format {
     pub bitpix: i32,
     pub zero: f64,
     pub scale: f64,
@@ -27,7 +35,103 @@ pub struct RawImage {
 /// The largest magnitude below which every integer is exact in `f32`.
 const F32_EXACT: f64 = 16_777_216.0;
 
+/// A plane as it was read: decoded, or its bytes still waiting for [`Plane::decode`]. The
+/// reduction decodes a plane on the worker that reduces it, so that the frame is still in
+/// that core's cache when the stages read it.
+#[derive(Debug)]
+pub enum Plane {
+    Decoded(Pixels, Option<Summary>),
+    Encoded(Encoded),
+}
+
+impl Plane {
+    /// `(rows, columns)`.
+    pub fn dim(&self) -> (usize, usize) {
+        match self {
+            Self::Decoded(p, _) => p.dim(),
+            Self::Encoded(e) => e.format.dims,
+        }
+    }
+
+    /// The pixels, with their [`Summary`] when the decoding found one.
+    pub fn decode(self) -> (Pixels, Option<Summary>) {
+        match self {
+            Self::Decoded(p, s) => (p, s),
+            Self::Encoded(e) => e.decode(),
+        }
+    }
+}
+
+/// A plane's bytes in its chunk's buffer (shared by the chunk's planes), and the buffer it
+/// is to be decoded into.
+#[derive(Debug)]
+pub struct Encoded {
+    bytes: Arc<Vec<u8>>,
+    at: usize,
+    format: Format,
+    out: Vec<f32>,
+}
+
+impl Encoded {
+    /// Decodes the plane (see the module's docs).
+    pub fn decode(self) -> (Pixels, Option<Summary>) {
+        let f = self.format;
+        let per_plane = f.plane * f.bytes_per_pixel();
+        let raw = &self.bytes[self.at..self.at + per_plane];
+        if f.exact_in_f32() {
+            let mut out = self.out;
+            out.resize(f.plane, 0.0);
+            let summary = f.decode_f32(raw, &mut out);
+            let px = Array2::from_shape_vec(f.dims, out).expect("plane size");
+            (Pixels::F32(px), summary)
+        } else {
+            let mut out = vec![0.0; f.plane];
+            f.decode_f64(raw, &mut out);
+            let px = Array2::from_shape_vec(f.dims, out).expect("plane size");
+            (Pixels::F64(px), None)
+        }
+    }
+}
+
 impl RawImage {
+    /// Planes `start..start + count` (already clipped to the cube), read with one positioned
+    /// read into a buffer of `pool` that no plane still holds (or a new one), each to be
+    /// decoded into a buffer from `spare` where it has them.
+    pub fn read(
+        &self,
+        start: usize,
+        count: usize,
+        pool: &mut Vec<Arc<Vec<u8>>>,
+        spare: &mut Vec<Vec<f32>>,
+    ) -> std::io::Result<Vec<Plane>> {
+        let per_plane = self.format.plane * self.format.bytes_per_pixel();
+        pool.retain(|b| Arc::strong_count(b) == 1);
+        let mut bytes = pool.pop().unwrap_or_default();
+        let buffer = Arc::get_mut(&mut bytes).expect("a buffer no plane holds");
+        buffer.resize(per_plane * count, 0);
+        self.file
+            .read_exact_at(buffer, self.offset + (start * per_plane) as u64)?;
+        let f32_out = self.format.exact_in_f32();
+        let planes = (0..count)
+            .map(|k| {
+                Plane::Encoded(Encoded {
+                    bytes: bytes.clone(),
+                    at: k * per_plane,
+                    format: self.format,
+                    out: if f32_out {
+                        spare.pop().unwrap_or_default()
+                    } else {
+                        Vec::new()
+                    },
+                })
+            })
+            .collect();
+        pool.push(bytes);
+        Ok(planes)
+    }
+}
+
+impl Format {
     fn bytes_per_pixel(&self) -> usize {
         (self.bitpix.unsigned_abs() / 8) as usize
     }
@@ -42,41 +146,6 @@ impl RawImage {
             _ => false,
         }
     }
-
-    /// Planes `start..start + count` (already clipped to the cube), reading through `bytes`
-    /// and filling buffers from `spare` where it has them; integer planes come with their
-    /// [`Summary`], found in the same pass.
-    pub fn read(
-        &self,
-        start: usize,
-        count: usize,
-        bytes: &mut Vec<u8>,
-        spare: &mut Vec<Vec<f32>>,
-    ) -> std::io::Result<Vec<(Pixels, Option<Summary>)>> {
-        let per_plane = self.plane * self.bytes_per_pixel();
-        bytes.resize(per_plane * count, 0);
-        self.file
-            .read_exact_at(bytes, self.offset + (start * per_plane) as u64)?;
-        let f32_out = self.exact_in_f32();
-        Ok(bytes
-            .chunks_exact(per_plane)
-            .map(|raw| {
-                if f32_out {
-                    let mut out = spare.pop().unwrap_or_default();
-                    out.resize(self.plane, 0.0);
-                    let summary = self.decode_f32(raw, &mut out);
-                    let px = Array2::from_shape_vec(self.dims, out).expect("plane size");
-                    (Pixels::F32(px), summary)
-                } else {
-                    let mut out = vec![0.0; self.plane];
-                    self.decode_f64(raw, &mut out);
-                    let px = Array2::from_shape_vec(self.dims, out).expect("plane size");
-                    (Pixels::F64(px), None)
-                }
-            })
-            .collect())
-    }
-
     fn decode_f32(&self, raw: &[u8], out: &mut [f32]) -> Option<Summary> {
         let (zero, n) = (self.zero as f32, out.len());
         let stats = match self.bitpix {

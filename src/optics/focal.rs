@@ -131,6 +131,96 @@ impl RowCoverage {
     pub fn at(&self, dx: f64) -> f64 {
         wholly(dx, self.dy, self.radius_px).unwrap_or_else(|| partial(dx, &self.halves, self.sub))
     }
+
+    /// The coverage of a pixel that [`Self::spans`] put on the disc's edge (in `outer`, not
+    /// in `inner`): [`Self::at`]'s value, without its test for wholly inside or outside.
+    #[inline]
+    pub fn at_edge(&self, dx: f64) -> f64 {
+        partial(dx, &self.halves, self.sub)
+    }
+
+    /// Of the pixels `x` in `lo..=hi` along this row, the disc centred at column `centre`
+    /// (each pixel at `dx = x - centre`), the columns whose coverage [`Self::at`] may make
+    /// non-zero (`outer`, all others are exactly 0) and the columns it makes exactly 1
+    /// (`inner`, within `outer`). Both are decided by the very test `at` makes, started
+    /// from the chords' analytic ends and moved a pixel at a time.
+    pub fn spans(&self, centre: f64, lo: i64, hi: i64) -> RowSpans {
+        let (r, ay) = (self.radius_px, self.dy.abs());
+        let outside = |x: i64| wholly(x as f64 - centre, self.dy, r) == Some(0.0);
+        let inside = |x: i64| wholly(x as f64 - centre, self.dy, r) == Some(1.0);
+        let near_y = (ay - 0.5).max(0.0);
+        if near_y >= r || lo > hi {
+            return RowSpans::EMPTY;
+        }
+        // outer: the nearest point within the radius, |dx| < sqrt(r^2 - near_y^2) + 1/2
+        let reach = (r * r - near_y * near_y).sqrt() + 0.5;
+        let Some(outer) = span_where(&|x| !outside(x), centre, reach, lo, hi) else {
+            return RowSpans::EMPTY;
+        };
+        // inner: the farthest corner within it, |dx| <= sqrt(r^2 - (ay + 1/2)^2) - 1/2
+        let far_y = ay + 0.5;
+        let inner = if far_y < r {
+            let reach = (r * r - far_y * far_y).sqrt() - 0.5;
+            span_where(&inside, centre, reach, outer.0, outer.1)
+        } else {
+            None
+        };
+        RowSpans {
+            outer: Some(outer),
+            inner,
+        }
+    }
+}
+
+/// Where along a row a disc's pixels are partly or wholly inside: inclusive column ranges.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RowSpans {
+    /// Columns whose coverage may be non-zero.
+    pub outer: Option<(i64, i64)>,
+    /// Columns wholly inside (coverage exactly 1).
+    pub inner: Option<(i64, i64)>,
+}
+
+impl RowSpans {
+    const EMPTY: Self = Self {
+        outer: None,
+        inner: None,
+    };
+}
+
+/// The columns in `lo..=hi` where `holds` is true, `holds` being true on one run of
+/// columns about `centre` (a disc's chord): started from `centre -+ reach` and moved a column
+/// at a time until `holds` says where the run ends.
+fn span_where(
+    holds: &dyn Fn(i64) -> bool,
+    centre: f64,
+    reach: f64,
+    lo: i64,
+    hi: i64,
+) -> Option<(i64, i64)> {
+    if reach.is_nan() || reach < 0.0 {
+        return None;
+    }
+    // the column nearest the centre (either, at a tie), then the chord's analytic ends
+    let mid = floor_small((centre + 0.5).clamp(lo as f64, hi as f64)).clamp(lo, hi);
+    if !holds(mid) {
+        return None;
+    }
+    let mut a = ceil_small((centre - reach).clamp(lo as f64, mid as f64)).clamp(lo, mid);
+    while a < mid && !holds(a) {
+        a += 1;
+    }
+    while a > lo && holds(a - 1) {
+        a -= 1;
+    }
+    let mut b = floor_small((centre + reach).clamp(mid as f64, hi as f64)).clamp(mid, hi);
+    while b > mid && !holds(b) {
+        b -= 1;
+    }
+    while b < hi && holds(b + 1) {
+        b += 1;
+    }
+    Some((a, b))
 }
 
 /// 1 or 0 for a pixel wholly inside or outside the disc (its farthest corner inside, its
@@ -223,6 +313,42 @@ mod tests {
         assert_eq!(g.nx, 25);
         assert_eq!(g.index_of(0.0, 0.0), Some((12, 12)));
         assert_eq!(g.u(0), -3.0);
+    }
+
+    #[test]
+    fn row_spans_hold_exactly_the_pixels_the_coverage_does() {
+        // every row of discs of several radii and centres: outside the outer span the
+        // coverage is 0, inside the inner span 1, and the spans are as wide as they can be
+        for &(r, cx, cy) in &[
+            (16.0, 128.3, 127.61),
+            (4.88, 10.5, 10.5),
+            (0.7, 3.2, 3.9),
+            (2.0, 0.1, 0.0),
+            (6.25, 7.0, 251.0),
+        ] {
+            for y in (cy as i64 - 20)..=(cy as i64 + 20) {
+                let row = RowCoverage::new(y as f64 - cy, r, 4);
+                let (lo, hi) = (0, 255);
+                let spans = row.spans(cx, lo, hi);
+                let test = |x: i64| wholly(x as f64 - cx, y as f64 - cy, r);
+                let covered: Vec<i64> = (lo..=hi).filter(|&x| test(x) != Some(0.0)).collect();
+                let whole: Vec<i64> = (lo..=hi).filter(|&x| test(x) == Some(1.0)).collect();
+                let (o, i) = (spans.outer, spans.inner);
+                for x in lo..=hi {
+                    let w = row.at(x as f64 - cx);
+                    let in_outer = o.is_some_and(|(a, b)| (a..=b).contains(&x));
+                    let in_inner = i.is_some_and(|(a, b)| (a..=b).contains(&x));
+                    assert!(in_outer || w == 0.0, "r {r} y {y} x {x}: {w} outside {o:?}");
+                    assert!(!in_inner || w == 1.0, "r {r} y {y} x {x}: {w} inside {i:?}");
+                    assert!(!in_inner || in_outer, "inner within outer");
+                }
+                // as wide as the test allows: the first and last pixels it finds wholly
+                // inside end the inner span, the first and last not wholly outside the outer
+                let ends = |v: &[i64]| v.first().map(|&a| (a, *v.last().unwrap()));
+                assert_eq!(i, ends(&whole), "r {r} y {y}");
+                assert_eq!(o, ends(&covered), "r {r} y {y}");
+            }
+        }
     }
 
     #[test]

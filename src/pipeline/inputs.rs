@@ -6,7 +6,9 @@
 
 use super::PipelineError;
 use crate::io::frames::FitsCube;
-use crate::io::pixels::{Pixels, Summary};
+use crate::io::pixels::Pixels;
+pub use crate::io::raw::Plane;
+use crate::reduce::stage::{FrameRecord, Origin};
 use base64::Engine;
 use ndarray::Array2;
 use std::path::{Path, PathBuf};
@@ -175,9 +177,18 @@ pub struct RawFrame {
     pub group: Option<f64>,
     /// The stacking key's text when it is there but not a finite number.
     pub bad_group: Option<String>,
-    pub image: Pixels,
-    /// What the reader found while decoding the pixels, when it could.
-    pub summary: Option<Summary>,
+    /// The pixels, decoded or still to be ([`Plane::decode`]).
+    pub plane: Plane,
+}
+
+impl RawFrame {
+    /// The frame as a record for the stages, its pixels decoded.
+    pub fn into_record(self, origin: Origin) -> FrameRecord {
+        let (image, summary) = self.plane.decode();
+        let mut record = FrameRecord::new(origin, image);
+        record.summary = summary;
+        record
+    }
 }
 
 impl Reader {
@@ -305,20 +316,19 @@ impl Reader {
                 cube, next, path, ..
             } => {
                 let planes = cube
-                    .read_summarised(*next, n)
+                    .read_planes(*next, n)
                     .map_err(|e| input_err(path, format!("frames {}..: {e}", *next)))?;
                 let start = *next;
                 *next += planes.len();
                 Ok(planes
                     .into_iter()
                     .enumerate()
-                    .map(|(k, (image, summary))| RawFrame {
+                    .map(|(k, plane)| RawFrame {
                         frame: start + k,
                         time_s: f64::NAN,
                         group: None,
                         bad_group: None,
-                        image,
-                        summary,
+                        plane,
                     })
                     .collect())
             }
@@ -374,8 +384,7 @@ fn emit(
             time_s: t as f64 * 1e-9,
             group,
             bad_group,
-            image,
-            summary: None,
+            plane: Plane::Decoded(image, None),
         });
         *next += 1;
     }

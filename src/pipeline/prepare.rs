@@ -17,7 +17,7 @@ use crate::reduce::register::{
     frame_shift, placed_on_zeroth_order, reference_centroids, solve_geometry, Geometry,
 };
 use crate::reduce::stacks::add_shifted;
-use crate::reduce::stage::{FrameRecord, Origin, Stage};
+use crate::reduce::stage::{Origin, Stage};
 use crate::reduce::stages::detrend::Detrend;
 use crate::reduce::stages::photometry::Response;
 use crate::reduce::stages::{Context, Images, Invalid};
@@ -270,7 +270,7 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
                 time_s: 0.0,
                 group: None,
             };
-            let mut f = FrameRecord::new(origin, raw.image);
+            let mut f = raw.into_record(origin);
             if frame_dims.is_none() {
                 check_image_shapes(cfg, &images, f.image.dim())?;
                 for spec in cfg.stages.iter().filter(|s| !s.skip) {
@@ -297,7 +297,8 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
             read_here += 1;
             let refused = detrend.run(&mut f).err().map(|r| r.0);
             if let Some(why) = refused.or(f.rejection.take()) {
-                unusable.get_or_insert_with(|| format!("{} frame {}: {why}", s.name, raw.frame));
+                unusable
+                    .get_or_insert_with(|| format!("{} frame {}: {why}", s.name, f.origin.frame));
                 continue;
             }
             // shift-and-add on the zeroth order's centroid (whole pixels), so the jitter

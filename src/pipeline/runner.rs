@@ -8,7 +8,7 @@
 
 use super::config::PipelineConfig;
 use super::filing::{Filing, SourceRef};
-use super::inputs::{resolve, Reader, Source};
+use super::inputs::{resolve, RawFrame, Reader, Source};
 use super::prepare::prepare;
 use super::products;
 use super::shard::{plan, Shard};
@@ -139,7 +139,7 @@ pub fn run_shard(
         if let Some(r) = &range {
             reader.seek(r.start);
         }
-        let read = |reader: &mut Reader| -> Result<Vec<super::inputs::RawFrame>, PipelineError> {
+        let read = |reader: &mut Reader| -> Result<Vec<RawFrame>, PipelineError> {
             let mut c = reader.chunk(cfg.chunk_frames)?;
             c.retain(|f| f.frame < end);
             Ok(c)
@@ -147,18 +147,15 @@ pub fn run_shard(
         // the next chunk is read while the current one is reduced
         let mut raw = read(&mut reader)?;
         while !raw.is_empty() {
-            let mut chunk: Vec<FrameRecord> = Vec::with_capacity(raw.len());
+            let mut chunk: Vec<(RawFrame, Origin)> = Vec::with_capacity(raw.len());
             for r in raw {
-                if r.image.dim() != prepared.setup.dims {
+                if r.plane.dim() != prepared.setup.dims {
+                    let (ny, nx) = r.plane.dim();
                     return Err(PipelineError::Input {
                         path: source.path.display().to_string(),
                         message: format!(
-                            "frame {} is {} x {} px, the reduction's frames are {} x {}",
-                            r.frame,
-                            r.image.ncols(),
-                            r.image.nrows(),
-                            prepared.setup.dims.1,
-                            prepared.setup.dims.0
+                            "frame {} is {nx} x {ny} px, the reduction's frames are {} x {}",
+                            r.frame, prepared.setup.dims.1, prepared.setup.dims.0
                         ),
                     });
                 }
@@ -173,23 +170,35 @@ pub fn run_shard(
                     time_s,
                     group: r.group.or(info.group),
                 };
-                let mut record = FrameRecord::new(origin, r.image);
-                record.summary = r.summary;
-                // a frame without the key joins no stack (a lab's unaberrated reference has
-                // no SLM setting); one whose key is not a number is flagged
-                if let (Some(k), Some(text)) = (&group_key, r.bad_group.or(info.bad_group.clone()))
-                {
-                    record.flag(format!("{k} = {text} is not a finite number: in no stack"));
-                }
-                chunk.push(record);
+                chunk.push((r, origin));
             }
-            // while the workers reduce this chunk, this thread reads the next one and files
-            // the previous one (stack, rows) in archive order
+            // while the workers decode and reduce this chunk (each frame on the thread that
+            // reduces it, so it is still in that core's cache), this thread reads the next
+            // one and files the previous one (stack, rows) in archive order
             let stages = &prepared.stages;
             let previous = finished.take();
-            let next = std::thread::scope(|scope| {
+            let bad_group_of = |r: &RawFrame| r.bad_group.clone().or(info.bad_group.clone());
+            let (next, reduced) = std::thread::scope(|scope| {
                 let work = scope.spawn(|| {
-                    workers.install(|| chunk.par_iter_mut().for_each(|f| run_all(stages, f)))
+                    workers.install(|| {
+                        chunk
+                            .into_par_iter()
+                            .map(|(r, origin)| {
+                                let bad_group = bad_group_of(&r);
+                                let mut record = r.into_record(origin);
+                                // a frame without the key joins no stack (a lab's unaberrated
+                                // reference has no SLM setting); one whose key is not a
+                                // number is flagged
+                                if let (Some(k), Some(text)) = (&group_key, bad_group) {
+                                    record.flag(format!(
+                                        "{k} = {text} is not a finite number: in no stack"
+                                    ));
+                                }
+                                run_all(stages, &mut record);
+                                record
+                            })
+                            .collect::<Vec<FrameRecord>>()
+                    })
                 });
                 let next = read(&mut reader);
                 if let Some((from, done)) = previous {
@@ -201,11 +210,10 @@ pub fn run_shard(
                         .for_each(|p| reader.recycle(p));
                     on_chunk(n);
                 }
-                work.join().expect("reduction workers do not panic");
-                next
-            })?;
-            finished = Some((here, chunk));
-            raw = next;
+                (next, work.join().expect("reduction workers do not panic"))
+            });
+            finished = Some((here, reduced));
+            raw = next?;
         }
     }
     if let Some((from, done)) = finished.take() {

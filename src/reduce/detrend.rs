@@ -117,28 +117,31 @@ const BORDER_TRIM: f64 = 0.1;
 pub fn border_level<P: Pixel>(image: &Array2<P>, width: usize) -> f64 {
     let (ny, nx) = image.dim();
     let w = width.min(ny / 2).min(nx / 2);
-    let mut v: Vec<f64> = Vec::with_capacity(2 * w * (nx + ny));
-    for (y, row) in image.rows().into_iter().enumerate() {
-        let whole_row = y < w || y + w >= ny;
-        match row.as_slice() {
-            Some(r) if whole_row => v.extend(r.iter().map(|p| p.adu())),
-            Some(r) => {
-                v.extend(r[..w].iter().map(|p| p.adu()));
-                v.extend(r[nx - w..].iter().map(|p| p.adu()));
-            }
-            None if whole_row => v.extend(row.iter().map(|p| p.adu())),
-            None => {
-                v.extend(row.iter().take(w).map(|p| p.adu()));
-                v.extend(row.iter().skip(nx - w).map(|p| p.adu()));
-            }
+    let image = image.as_standard_layout();
+    let data = image
+        .as_slice()
+        .expect("a standard-layout array is contiguous");
+    // the border as row segments: whole rows at the top and bottom, both ends of the others
+    let mut segments: Vec<&[P]> = Vec::with_capacity(2 * ny);
+    for (y, row) in data.chunks_exact(nx.max(1)).enumerate().take(ny) {
+        if y < w || y + w >= ny {
+            segments.push(row);
+        } else {
+            segments.push(&row[..w]);
+            segments.push(&row[nx - w..]);
         }
     }
-    if v.is_empty() {
+    let len: usize = segments.iter().map(|s| s.len()).sum();
+    if len == 0 {
         return 0.0;
     }
-    let cut = (BORDER_TRIM * v.len() as f64) as usize;
-    let n = v.len() - 2 * cut;
-    let sum = sorted_sum_of_whole(&v, cut, n).unwrap_or_else(|| {
+    let cut = (BORDER_TRIM * len as f64) as usize;
+    let n = len - 2 * cut;
+    let sum = sorted_sum_of_whole(&segments, cut, n).unwrap_or_else(|| {
+        let mut v: Vec<f64> = segments
+            .iter()
+            .flat_map(|s| s.iter().map(|p| p.adu()))
+            .collect();
         v.sort_unstable_by(f64::total_cmp);
         v[cut..cut + n].iter().sum::<f64>()
     });
@@ -148,33 +151,50 @@ pub fn border_level<P: Pixel>(image: &Array2<P>, width: usize) -> f64 {
 /// Widest range of whole-number values [`sorted_sum_of_whole`] counts.
 const COUNTED_RANGE: f64 = 65_536.0;
 
-/// The sum, in ascending order, of the `n` values after the `skip` smallest, when every
-/// value is a whole number within [`COUNTED_RANGE`] of the smallest (a raw integer readout)
-/// and no sum of them reaches 2^53: a count per value replaces the sort. Such whole numbers
-/// add exactly in any order, so the count-weighted sum is the sorted sum to the bit.
-fn sorted_sum_of_whole(v: &[f64], skip: usize, n: usize) -> Option<f64> {
-    // one pass: the range, and whether every value is whole (its integer conversion, exact
-    // below 2^53, gives it back; a NaN is not whole)
+/// Histograms kept side by side by [`sorted_sum_of_whole`], so that runs of equal values do
+/// not wait on one counter.
+const LANES: usize = 4;
+
+/// The sum, in ascending order, of the `n` values after the `skip` smallest of `segments`,
+/// when every value is a whole number within [`COUNTED_RANGE`] of the smallest (a raw integer
+/// readout) and no sum of them reaches 2^53: a count per value replaces the sort. Such whole
+/// numbers add exactly in any order, so the count-weighted sum is the sorted sum to the bit.
+fn sorted_sum_of_whole<P: Pixel>(segments: &[&[P]], skip: usize, n: usize) -> Option<f64> {
+    // one pass: the range, and whether every value is whole (a whole value too large for the
+    // test, reported as not whole, fails the exactness test below anyway)
     let (mut lo, mut hi, mut whole) = (f64::INFINITY, f64::NEG_INFINITY, true);
-    for &x in v {
-        lo = if x < lo { x } else { lo };
-        hi = if x > hi { x } else { hi };
-        whole &= (x as i64) as f64 == x;
+    let mut len = 0usize;
+    for s in segments {
+        len += s.len();
+        let r = P::survey_whole(s);
+        lo = lo.min(r.lo);
+        hi = hi.max(r.hi);
+        whole &= r.whole;
     }
     // every partial sum, in any order, a whole number below 2^53: exact
-    let exact = lo.abs().max(hi.abs()) * (v.len() as f64) < 9_007_199_254_740_992.0;
+    let exact = lo.abs().max(hi.abs()) * (len as f64) < 9_007_199_254_740_992.0;
     if !(whole && hi - lo < COUNTED_RANGE && exact) {
         return None;
     }
-    let mut counts = vec![0u32; (hi - lo) as usize + 1];
-    for &x in v {
-        counts[(x - lo) as usize] += 1;
+    let bins = (hi - lo) as usize + 1;
+    let mut counts = vec![0u32; bins * LANES];
+    for s in segments {
+        let mut lanes = s.chunks_exact(LANES);
+        for group in &mut lanes {
+            for (lane, p) in group.iter().enumerate() {
+                counts[(p.adu() - lo) as usize * LANES + lane] += 1;
+            }
+        }
+        for p in lanes.remainder() {
+            counts[(p.adu() - lo) as usize * LANES] += 1;
+        }
     }
     let (mut to_skip, mut left, mut sum) = (skip, n, 0.0);
-    for (k, &c) in counts.iter().enumerate() {
-        let s = (c as usize).min(to_skip);
+    for (k, c) in counts.chunks_exact(LANES).enumerate() {
+        let c = c.iter().sum::<u32>() as usize;
+        let s = c.min(to_skip);
         to_skip -= s;
-        let take = (c as usize - s).min(left);
+        let take = (c - s).min(left);
         sum += take as f64 * (lo + k as f64);
         left -= take;
         if left == 0 {
@@ -270,7 +290,7 @@ mod tests {
         let by_sort = kept.iter().sum::<f64>() / kept.len() as f64;
         assert_eq!(border_level(&img, 8).to_bits(), by_sort.to_bits());
         assert!(
-            sorted_sum_of_whole(&strip, cut, kept.len()).is_some(),
+            sorted_sum_of_whole(&[&strip[..]], cut, kept.len()).is_some(),
             "counted"
         );
         assert_eq!(
@@ -279,7 +299,7 @@ mod tests {
             "f32 frames too"
         );
         img[[1, 1]] += 0.5;
-        assert!(sorted_sum_of_whole(&img.iter().copied().collect::<Vec<_>>(), 0, 1).is_none());
+        assert!(sorted_sum_of_whole(&[img.as_slice().unwrap()], 0, 1).is_none());
     }
 
     #[test]

@@ -46,7 +46,7 @@ pub fn spread<P: Pixel>(
     background: f64,
 ) -> Vec<f64> {
     let masks = PlacedMasks::exact(sensor, geometry, shift_px);
-    spread_placed(img, &masks, sensor, rm, geometry, background)
+    spread_placed(img, &masks, sensor, rm, background)
 }
 
 /// [`spread`] with the frame's masks already placed (by the photometry). The nine
@@ -56,28 +56,28 @@ pub fn spread_placed<P: Pixel>(
     masks: &PlacedMasks,
     sensor: &Sensor,
     rm: &ResponseMatrix,
-    geometry: &Geometry,
     background: f64,
 ) -> Vec<f64> {
     let (ox, oy) = masks.offset;
-    let mut rotated = masks.set.rotated.iter();
-    let estimates: Vec<Vec<f64>> = perturbations(sensor, geometry)
-        .into_iter()
-        .map(|(g, d)| {
-            let (discs, dx, dy) = if g == *geometry {
-                (&masks.set.base, d.0 as i64, d.1 as i64)
-            } else {
-                (rotated.next().expect("a mask per rotation"), 0, 0)
-            };
-            rm.reconstruct(&metric(&disc_fluxes(
-                img,
-                discs,
-                dx + ox,
-                dy + oy,
-                background,
-            )))
-        })
+    let reading = |fluxes: Vec<(f64, f64)>| rm.reconstruct(&metric(&fluxes));
+    // the nine translations (perturbations' first nine, in its order), measured together
+    let around: Vec<[f64; 9]> = masks
+        .set
+        .base
+        .iter()
+        .map(|d| d.flux_around(img, ox, oy, background))
         .collect();
+    let mut estimates: Vec<Vec<f64>> = (0..9)
+        .map(|k| reading(around.chunks(2).map(|p| (p[0][k], p[1][k])).collect()))
+        .collect();
+    // then the rotations, with their own discs
+    estimates.extend(
+        masks
+            .set
+            .rotated
+            .iter()
+            .map(|discs| reading(disc_fluxes(img, discs, ox, oy, background))),
+    );
     let n = estimates.len() as f64;
     (0..sensor.basis.len())
         .map(|k| {

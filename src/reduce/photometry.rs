@@ -10,6 +10,11 @@ use ndarray::Array2;
 /// Sub-samples per pixel side for the fractional disc weights.
 const SUB: usize = 8;
 
+/// A pixel's weight per sub-sample inside the disc: weights are kept as counts of
+/// sub-samples (a byte each, so that the many masks of [`super::masks::MaskCache`] stay in
+/// cache), and a count times this power of two is the coverage's own value to the bit.
+const PER_COUNT: f64 = 1.0 / (SUB * SUB) as f64;
+
 /// A photometric disc on the pixel grid: the fractional weight of every pixel it touches.
 /// Moving the disc by whole pixels leaves the weights unchanged, so one mask serves every
 /// integer translation (the jitter analysis's nine).
@@ -18,7 +23,9 @@ pub struct Disc {
     x0: i64,
     y0: i64,
     side: usize,
-    weights: Vec<f64>,
+    /// Per pixel, row by row, the sub-samples inside the disc (the weight is this times
+    /// [`PER_COUNT`]).
+    counts: Vec<u8>,
     /// Per row, the columns from its first to its last non-zero weight (`start..end`).
     spans: Vec<(usize, usize)>,
 }
@@ -29,15 +36,20 @@ impl Disc {
         let r = radius_px.ceil() as i64 + 1;
         let (cx, cy) = (centre.0.round() as i64, centre.1.round() as i64);
         let side = (2 * r + 1) as usize;
-        let mut weights = Vec::with_capacity(side * side);
+        let mut counts = Vec::with_capacity(side * side);
         for y in cy - r..=cy + r {
             let row = RowCoverage::new(y as f64 - centre.1, radius_px, SUB);
-            weights.extend((cx - r..=cx + r).map(|x| row.at(x as f64 - centre.0)));
+            counts.extend((cx - r..=cx + r).map(|x| {
+                let w = row.at(x as f64 - centre.0);
+                let count = (w / PER_COUNT).round() as u8;
+                debug_assert_eq!(f64::from(count) * PER_COUNT, w);
+                count
+            }));
         }
-        let spans = weights
+        let spans = counts
             .chunks_exact(side)
-            .map(|w| match w.iter().position(|&v| v > 0.0) {
-                Some(a) => (a, side - w.iter().rev().position(|&v| v > 0.0).unwrap_or(0)),
+            .map(|w| match w.iter().position(|&v| v > 0) {
+                Some(a) => (a, side - w.iter().rev().position(|&v| v > 0).unwrap_or(0)),
                 None => (0, 0),
             })
             .collect();
@@ -45,7 +57,7 @@ impl Disc {
             x0: cx - r,
             y0: cy - r,
             side,
-            weights,
+            counts,
             spans,
         }
     }
@@ -55,7 +67,7 @@ impl Disc {
     pub fn flux<P: Pixel>(&self, img: &Array2<P>, dx: i64, dy: i64, background: f64) -> f64 {
         let (ny, nx) = img.dim();
         let mut sum = 0.0;
-        let rows = self.weights.chunks_exact(self.side).zip(&self.spans);
+        let rows = self.counts.chunks_exact(self.side).zip(&self.spans);
         for (row, (w, &(a, b))) in rows.enumerate() {
             let y = self.y0 + dy + row as i64;
             if y < 0 || y >= ny as i64 {
@@ -69,22 +81,70 @@ impl Disc {
             let from = (left + a as i64).max(0) as usize;
             match line.as_slice() {
                 Some(line) => {
-                    for (&wt, v) in w[a..b].iter().zip(&line[from..from + (b - a)]) {
-                        if wt > 0.0 {
-                            sum += (v.adu() - background) * wt;
+                    for (&c, v) in w[a..b].iter().zip(&line[from..from + (b - a)]) {
+                        if c > 0 {
+                            sum += (v.adu() - background) * (f64::from(c) * PER_COUNT);
                         }
                     }
                 }
                 None => {
-                    for (k, &wt) in w[a..b].iter().enumerate() {
-                        if wt > 0.0 {
-                            sum += (line[from + k].adu() - background) * wt;
+                    for (k, &c) in w[a..b].iter().enumerate() {
+                        if c > 0 {
+                            sum += (line[from + k].adu() - background) * (f64::from(c) * PER_COUNT);
                         }
                     }
                 }
             }
         }
         sum
+    }
+}
+
+impl Disc {
+    /// [`Self::flux`] with the disc moved by `(dx + ox, dy + oy)` for each of the nine
+    /// `ox, oy` in -1..=1, ordered `(oy + 1) * 3 + ox + 1`: the mask-jitter analysis's
+    /// translations. Each of the nine sums takes its terms in the order `flux` does, so the
+    /// values are `flux`'s to the bit; they are only kept side by side, so that one pixel
+    /// read serves three of them and the nine additions do not wait on each other.
+    pub fn flux_around<P: Pixel>(
+        &self,
+        img: &Array2<P>,
+        dx: i64,
+        dy: i64,
+        background: f64,
+    ) -> [f64; 9] {
+        let (ny, nx) = img.dim();
+        let (left, top) = (self.x0 + dx - 1, self.y0 + dy - 1);
+        let fits = left >= 0
+            && top >= 0
+            && left + self.side as i64 + 2 <= nx as i64
+            && top + self.side as i64 + 2 <= ny as i64;
+        let data = img.as_slice().filter(|_| fits);
+        let Some(data) = data else {
+            // near the frame's edge: each placement clipped on its own
+            return std::array::from_fn(|k| {
+                let (ox, oy) = ((k % 3) as i64 - 1, (k / 3) as i64 - 1);
+                self.flux(img, dx + ox, dy + oy, background)
+            });
+        };
+        let (left, top) = (left as usize, top as usize);
+        let mut sums = [0.0; 9];
+        let rows = self.counts.chunks_exact(self.side).zip(&self.spans);
+        for (row, (w, &(a, b))) in rows.enumerate() {
+            for (oy, s) in sums.chunks_exact_mut(3).enumerate() {
+                let start = (top + row + oy) * nx + left;
+                let line = &data[start..start + self.side + 2];
+                for j in a..b {
+                    if w[j] > 0 {
+                        let wt = f64::from(w[j]) * PER_COUNT;
+                        for (ox, acc) in s.iter_mut().enumerate() {
+                            *acc += (line[j + ox].adu() - background) * wt;
+                        }
+                    }
+                }
+            }
+        }
+        sums
     }
 }
 
@@ -125,15 +185,69 @@ pub fn disc_fluxes<P: Pixel>(
     dy: i64,
     background: f64,
 ) -> Vec<(f64, f64)> {
-    discs
-        .chunks(2)
-        .map(|pair| {
-            (
-                pair[0].flux(img, dx, dy, background),
-                pair[1].flux(img, dx, dy, background),
-            )
-        })
-        .collect()
+    let f = fluxes_together(img, discs, dx, dy, background);
+    f.chunks(2).map(|p| (p[0], p[1])).collect()
+}
+
+/// Discs measured side by side by [`fluxes_together`].
+const TOGETHER: usize = 4;
+
+/// [`Disc::flux`] of each of `discs` moved by `(dx, dy)`, to the bit. Discs of one size that
+/// lie wholly on the frame are measured [`TOGETHER`] at a time, row by row in step: each sum
+/// still takes its own terms in `flux`'s order, but the sums no longer wait on each other.
+pub fn fluxes_together<P: Pixel>(
+    img: &Array2<P>,
+    discs: &[Disc],
+    dx: i64,
+    dy: i64,
+    background: f64,
+) -> Vec<f64> {
+    let (ny, nx) = img.dim();
+    let mut out = vec![0.0; discs.len()];
+    for (group, sums) in discs.chunks(TOGETHER).zip(out.chunks_mut(TOGETHER)) {
+        let side = group[0].side;
+        let on_frame = |d: &Disc| {
+            let (left, top) = (d.x0 + dx, d.y0 + dy);
+            d.side == side
+                && left >= 0
+                && top >= 0
+                && left + side as i64 <= nx as i64
+                && top + side as i64 <= ny as i64
+        };
+        let data = img.as_slice().filter(|_| group.iter().all(on_frame));
+        let (Some(data), [a0, a1, a2, a3]) = (data, group) else {
+            for (s, d) in sums.iter_mut().zip(group) {
+                *s = d.flux(img, dx, dy, background);
+            }
+            continue;
+        };
+        let group = [a0, a1, a2, a3];
+        let start = group.map(|d| ((d.y0 + dy) as usize) * nx + (d.x0 + dx) as usize);
+        let mut acc = [0.0f64; TOGETHER];
+        for row in 0..side {
+            // the columns any of the four has a weight in along this row
+            let (a, b) = group.iter().fold((side, 0), |(a, b), d| {
+                let (s, e) = d.spans[row];
+                if s < e {
+                    (a.min(s), b.max(e))
+                } else {
+                    (a, b)
+                }
+            });
+            let at = row * side;
+            for j in a..b {
+                for k in 0..TOGETHER {
+                    let c = group[k].counts[at + j];
+                    if c > 0 {
+                        let wt = f64::from(c) * PER_COUNT;
+                        acc[k] += (data[start[k] + row * nx + j].adu() - background) * wt;
+                    }
+                }
+            }
+        }
+        sums.copy_from_slice(&acc);
+    }
+    out
 }
 
 /// `(I_k+, I_k-)` per mode for copies ordered `[mode 0 +, mode 0 -, ...]` at `positions`
@@ -192,6 +306,42 @@ mod tests {
         let corner = Disc::new((0.0, 0.0), 3.0).flux(&Array2::from_elem((10, 10), 1.0), 0, 0, 0.0);
         let full = std::f64::consts::PI * 9.0;
         assert!(corner > 0.3 * full && corner < 0.4 * full, "{corner}");
+    }
+
+    #[test]
+    fn the_nine_translations_side_by_side_are_the_single_fluxes_to_the_bit() {
+        let img = Array2::from_shape_fn((48, 40), |(y, x)| ((x * 7919 + y * 104_729) % 97) as f32);
+        for (centre, (dx, dy)) in [
+            ((17.3, 21.8), (0, 0)),
+            ((20.0, 24.5), (2, -3)),
+            ((1.2, 46.0), (0, 1)),
+        ] {
+            let d = Disc::new(centre, 4.88);
+            let nine = d.flux_around(&img, dx, dy, 3.5);
+            for (k, v) in nine.iter().enumerate() {
+                let (ox, oy) = ((k % 3) as i64 - 1, (k / 3) as i64 - 1);
+                let one = d.flux(&img, dx + ox, dy + oy, 3.5);
+                assert_eq!(v.to_bits(), one.to_bits(), "{centre:?} k {k}: {v} vs {one}");
+            }
+        }
+    }
+
+    #[test]
+    fn discs_measured_together_are_the_single_fluxes_to_the_bit() {
+        let img = Array2::from_shape_fn((64, 60), |(y, x)| ((x * 7919 + y * 104_729) % 97) as f64);
+        // nine discs: two groups of four on the frame, and one left over; then a set with
+        // one disc off the edge, measured one by one
+        let centres: Vec<(f64, f64)> = (0..9)
+            .map(|k| (8.3 + 5.1 * k as f64, 10.7 + 4.6 * (k % 4) as f64))
+            .collect();
+        let discs: Vec<Disc> = centres.iter().map(|&c| Disc::new(c, 4.88)).collect();
+        for (dx, dy) in [(0, 0), (1, -2), (-9, 30)] {
+            let together = fluxes_together(&img, &discs, dx, dy, 2.5);
+            for (d, t) in discs.iter().zip(&together) {
+                let one = d.flux(&img, dx, dy, 2.5);
+                assert_eq!(t.to_bits(), one.to_bits(), "({dx}, {dy}): {t} vs {one}");
+            }
+        }
     }
 
     #[test]

@@ -367,7 +367,14 @@ fn recentred<P: Pixel>(
 ) -> Option<(f64, f64)> {
     let mut c = start;
     for _ in 0..RECENTRINGS {
-        c = centroid_in(img, c, window, background)?;
+        let next = centroid_in(img, c, window, background)?;
+        // the window's weights count sub-samples, so the centroid is a step function of
+        // where the window sits: once it gives back its own centre it always will, and the
+        // remaining re-centrings would return this very value
+        if next == c {
+            break;
+        }
+        c = next;
     }
     Some(c)
 }
@@ -440,6 +447,23 @@ pub fn xcorr_shift<P: Pixel>(
     ))
 }
 
+/// Light-weighted sums over pixels: the weight, and the weight times the column and row.
+#[derive(Default)]
+struct Moments {
+    w: f64,
+    x: f64,
+    y: f64,
+}
+
+impl Moments {
+    #[inline]
+    fn add(&mut self, w: f64, x: i64, y: i64) {
+        self.w += w;
+        self.x += w * x as f64;
+        self.y += w * y as f64;
+    }
+}
+
 /// Centroid of the positive, background-subtracted light in `window` centred exactly on
 /// `guess` (fractional pixel weights at the edges), so that re-centring converges smoothly.
 fn centroid_in<P: Pixel>(
@@ -451,22 +475,45 @@ fn centroid_in<P: Pixel>(
     let (ny, nx) = img.dim();
     let r = window.radius_px.ceil() as i64 + 1;
     let (gx, gy) = (guess.0.round() as i64, guess.1.round() as i64);
-    let (mut sw, mut sx, mut sy) = (0.0, 0.0, 0.0);
+    let mut m = Moments::default();
+    let (x_lo, x_hi) = ((gx - r).max(0), (gx + r).min(nx as i64 - 1));
     for y in (gy - r).max(0)..=(gy + r).min(ny as i64 - 1) {
         let row = window.row(y as f64 - guess.1);
         let line = img.row(y as usize);
-        for x in (gx - r).max(0)..=(gx + r).min(nx as i64 - 1) {
+        let light = |x: i64| (line[x as usize].adu() - background).max(0.0);
+        // a pixel outside the window adds +0 to every sum: leaving it out changes no bit
+        let edge = |m: &mut Moments, x: i64| {
             let cover = row.coverage(x as f64 - guess.0);
-            // a pixel outside the window adds +0 to every sum: leaving it out changes no bit
-            if cover == 0.0 {
-                continue;
+            if cover != 0.0 {
+                m.add(light(x) * cover, x, y);
             }
-            let w = (line[x as usize].adu() - background).max(0.0) * cover;
-            sw += w;
-            sx += w * x as f64;
-            sy += w * y as f64;
+        };
+        if !row.holes.is_empty() {
+            (x_lo..=x_hi).for_each(|x| edge(&mut m, x));
+            continue;
         }
+        // a plain disc: the pixels wholly inside weigh exactly 1, so only the edge pixels
+        // need their coverage, and the sums take the same terms in the same order
+        let spans = row.disc.spans(guess.0, x_lo, x_hi);
+        let Some((a, b)) = spans.outer else {
+            continue;
+        };
+        let rim = |m: &mut Moments, x: i64| {
+            let cover = row.disc.at_edge(x as f64 - guess.0);
+            if cover != 0.0 {
+                m.add(light(x) * cover, x, y);
+            }
+        };
+        let (i, j) = spans.inner.unwrap_or((b + 1, b));
+        (a..i).for_each(|x| rim(&mut m, x));
+        (i..=j).for_each(|x| m.add(light(x), x, y));
+        (j + 1..=b).for_each(|x| rim(&mut m, x));
     }
+    let Moments {
+        w: sw,
+        x: sx,
+        y: sy,
+    } = m;
     (sw > 0.0).then(|| (sx / sw, sy / sw))
 }
 

@@ -148,7 +148,8 @@ fn read_frames(path: &Path) -> bool {
                 Ok(c) if c.is_empty() => break,
                 Ok(c) => {
                     for f in c {
-                        let _ = cmws::with_pixels!(&f.image, img => {
+                        let (image, _) = f.plane.decode();
+                        let _ = cmws::with_pixels!(&image, img => {
                             cmws::reduce::detrend::survey(img, 4095.0)
                         });
                     }

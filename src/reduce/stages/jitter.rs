@@ -53,7 +53,7 @@ impl Stage for Jitter {
         let shift = shift_of(f);
         let bg = f.background;
         let spread = with_pixels!(&f.image, img => match f.get::<PlacedMasks>() {
-            Some(p) => jitter::spread_placed(img, p, &m.sensor, &m.rm, &m.geometry, bg),
+            Some(p) => jitter::spread_placed(img, p, &m.sensor, &m.rm, bg),
             None => jitter::spread(img, &m.sensor, &m.rm, &m.geometry, shift, bg),
         });
         f.put(MaskJitter(spread));
