@@ -124,7 +124,7 @@ fn main() {
                     time_s: 0.0,
                     group: None,
                 };
-                r.into_record(origin)
+                r.into_record(origin).expect("decodes")
             })
             .collect();
         let copy = |f: &FrameRecord| {

@@ -57,7 +57,7 @@ fn reduction(c: &mut Criterion) {
                     }
                     n += chunk.len();
                     for f in chunk {
-                        black_box(f.plane.decode());
+                        black_box(f.plane.decode().expect("decodes"));
                     }
                 }
             }

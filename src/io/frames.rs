@@ -29,8 +29,6 @@ pub struct FitsCube {
     path: PathBuf,
     /// The data as they lie in the file, when uncompressed.
     raw: Option<RawImage>,
-    /// The byte buffers of [`RawImage::read`], kept between chunks.
-    bytes: Vec<std::sync::Arc<Vec<u8>>>,
     /// Frame buffers handed back for reuse ([`Self::recycle`]).
     spare: Vec<Vec<f32>>,
 }
@@ -70,7 +68,6 @@ impl FitsCube {
                     nx,
                     path: path.to_path_buf(),
                     raw,
-                    bytes: Vec::new(),
                     spare: Vec::new(),
                 });
             }
@@ -93,11 +90,10 @@ impl FitsCube {
         start: usize,
         count: usize,
     ) -> Result<Vec<(Pixels, Option<Summary>)>, IoError> {
-        Ok(self
-            .read_planes(start, count)?
+        self.read_planes(start, count)?
             .into_iter()
-            .map(Plane::decode)
-            .collect())
+            .map(|p| p.decode().map_err(|e| err(&self.path, e)))
+            .collect()
     }
 
     /// Planes `start..start + count` (clipped to the cube), those read directly from the
@@ -109,7 +105,7 @@ impl FitsCube {
         }
         if let Some(raw) = &self.raw {
             return raw
-                .read(start, end - start, &mut self.bytes, &mut self.spare)
+                .read(start, end - start, &mut self.spare)
                 .map_err(|e| {
                     let why = if e.kind() == std::io::ErrorKind::UnexpectedEof {
                         format!(
@@ -195,7 +191,7 @@ fn raw_image(
         return None;
     }
     Some(RawImage {
-        file: disk,
+        file: std::sync::Arc::new(disk),
         offset: start as u64,
         format: Format {
             bitpix,

@@ -1,6 +1,5 @@
-//! Planes of an uncompressed FITS image read straight from the file: one positioned read per
-//! chunk into a pooled byte buffer, then, per plane and on whichever thread will reduce it, one
-//! pass that swaps the big-endian bytes, applies BZERO/BSCALE and writes `f32` where that holds
+//! Planes of an uncompressed FITS image read straight from the file, each on whichever thread
+//! will reduce it: one positioned read into that thread's byte buffer, then one pass that swaps the big-endian bytes, applies BZERO/BSCALE and writes `f32` where that holds
 //! the values exactly (8- and 16-bit integers with whole-number BZERO and BSCALE 1, unscaled
 //! 32-bit floats), `f64` otherwise, summing whole-number frames as it goes (detrend's survey
 //! reads the [`Summary`]). cfitsio still reads the header; tile-compressed and gzipped files
@@ -8,6 +7,7 @@
 
 use super::pixels::{Pixels, Summary};
 use ndarray::Array2;
+use std::cell::RefCell;
 use std::fs::File;
 use std::os::unix::fs::FileExt;
 use std::sync::Arc;
@@ -15,7 +15,7 @@ use std::sync::Arc;
 /// Where an uncompressed image's data lie in its file, and how they are stored.
 #[derive(Debug)]
 pub struct RawImage {
-    pub file: File,
+    pub file: Arc<File>,
     /// Byte offset of the first pixel.
     pub offset: u64,
     pub format: Format,
@@ -35,9 +35,9 @@ pub struct Format {
 /// The largest magnitude below which every integer is exact in `f32`.
 const F32_EXACT: f64 = 16_777_216.0;
 
-/// A plane as it was read: decoded, or its bytes still waiting for [`Plane::decode`]. The
-/// reduction decodes a plane on the worker that reduces it, so that the frame is still in
-/// that core's cache when the stages read it.
+/// A plane as it was read: decoded, or still in its file waiting for [`Plane::decode`]. The
+/// reduction reads and decodes a plane on the worker that reduces it, so that the frame is
+/// still in that core's cache when the stages read it.
 #[derive(Debug)]
 pub enum Plane {
     Decoded(Pixels, Option<Summary>),
@@ -54,32 +54,79 @@ impl Plane {
     }
 
     /// The pixels, with their [`Summary`] when the decoding found one.
-    pub fn decode(self) -> (Pixels, Option<Summary>) {
+    pub fn decode(self) -> std::io::Result<(Pixels, Option<Summary>)> {
         match self {
-            Self::Decoded(p, s) => (p, s),
+            Self::Decoded(p, s) => Ok((p, s)),
             Self::Encoded(e) => e.decode(),
         }
     }
 }
 
-/// A plane's bytes in its chunk's buffer (shared by the chunk's planes), and the buffer it
-/// is to be decoded into.
+/// A plane's place in its file, and the buffer it is to be decoded into.
 #[derive(Debug)]
 pub struct Encoded {
-    bytes: Arc<Vec<u8>>,
-    at: usize,
+    file: Arc<File>,
+    /// Byte offset of the plane's first pixel.
+    at: u64,
     format: Format,
     out: Vec<f32>,
 }
 
+thread_local! {
+    /// Each thread's buffer for the bytes of the plane it decodes.
+    static BYTES: RefCell<Vec<u8>> = const { RefCell::new(Vec::new()) };
+}
+
 impl Encoded {
-    /// Decodes the plane (see the module's docs).
-    pub fn decode(self) -> (Pixels, Option<Summary>) {
-        let f = self.format;
-        let per_plane = f.plane * f.bytes_per_pixel();
-        let raw = &self.bytes[self.at..self.at + per_plane];
+    /// Reads and decodes the plane (see the module's docs).
+    pub fn decode(self) -> std::io::Result<(Pixels, Option<Summary>)> {
+        BYTES.with_borrow_mut(|raw| {
+            raw.resize(self.format.plane * self.format.bytes_per_pixel(), 0);
+            self.file.read_exact_at(raw, self.at)?;
+            Ok(self.format.decode(raw, self.out))
+        })
+    }
+}
+
+impl RawImage {
+    /// Planes `start..start + count` (already clipped to the cube), each to be read and
+    /// decoded into a buffer from `spare` where it has them; refused if the file is shorter
+    /// than the last of them needs.
+    pub fn read(
+        &self,
+        start: usize,
+        count: usize,
+        spare: &mut Vec<Vec<f32>>,
+    ) -> std::io::Result<Vec<Plane>> {
+        let per_plane = (self.format.plane * self.format.bytes_per_pixel()) as u64;
+        let end = self.offset + (start + count) as u64 * per_plane;
+        if self.file.metadata()?.len() < end {
+            return Err(std::io::ErrorKind::UnexpectedEof.into());
+        }
+        let f32_out = self.format.exact_in_f32();
+        Ok((start..start + count)
+            .map(|p| {
+                Plane::Encoded(Encoded {
+                    file: self.file.clone(),
+                    at: self.offset + p as u64 * per_plane,
+                    format: self.format,
+                    out: if f32_out {
+                        spare.pop().unwrap_or_default()
+                    } else {
+                        Vec::new()
+                    },
+                })
+            })
+            .collect())
+    }
+}
+
+impl Format {
+    /// `raw`, the bytes of one plane, as pixels (in `out`, when `f32`).
+    fn decode(&self, raw: &[u8], out: Vec<f32>) -> (Pixels, Option<Summary>) {
+        let f = self;
         if f.exact_in_f32() {
-            let mut out = self.out;
+            let mut out = out;
             out.resize(f.plane, 0.0);
             let summary = f.decode_f32(raw, &mut out);
             let px = Array2::from_shape_vec(f.dims, out).expect("plane size");
@@ -91,47 +138,7 @@ impl Encoded {
             (Pixels::F64(px), None)
         }
     }
-}
 
-impl RawImage {
-    /// Planes `start..start + count` (already clipped to the cube), read with one positioned
-    /// read into a buffer of `pool` that no plane still holds (or a new one), each to be
-    /// decoded into a buffer from `spare` where it has them.
-    pub fn read(
-        &self,
-        start: usize,
-        count: usize,
-        pool: &mut Vec<Arc<Vec<u8>>>,
-        spare: &mut Vec<Vec<f32>>,
-    ) -> std::io::Result<Vec<Plane>> {
-        let per_plane = self.format.plane * self.format.bytes_per_pixel();
-        pool.retain(|b| Arc::strong_count(b) == 1);
-        let mut bytes = pool.pop().unwrap_or_default();
-        let buffer = Arc::get_mut(&mut bytes).expect("a buffer no plane holds");
-        buffer.resize(per_plane * count, 0);
-        self.file
-            .read_exact_at(buffer, self.offset + (start * per_plane) as u64)?;
-        let f32_out = self.format.exact_in_f32();
-        let planes = (0..count)
-            .map(|k| {
-                Plane::Encoded(Encoded {
-                    bytes: bytes.clone(),
-                    at: k * per_plane,
-                    format: self.format,
-                    out: if f32_out {
-                        spare.pop().unwrap_or_default()
-                    } else {
-                        Vec::new()
-                    },
-                })
-            })
-            .collect();
-        pool.push(bytes);
-        Ok(planes)
-    }
-}
-
-impl Format {
     fn bytes_per_pixel(&self) -> usize {
         (self.bitpix.unsigned_abs() / 8) as usize
     }

@@ -182,12 +182,19 @@ pub struct RawFrame {
 }
 
 impl RawFrame {
-    /// The frame as a record for the stages, its pixels decoded.
-    pub fn into_record(self, origin: Origin) -> FrameRecord {
-        let (image, summary) = self.plane.decode();
+    /// The frame as a record for the stages, its pixels read and decoded (the message
+    /// names the frame when they cannot be).
+    pub fn into_record(self, origin: Origin) -> Result<FrameRecord, String> {
+        let frame = self.frame;
+        let (image, summary) = self.plane.decode().map_err(|e| match e.kind() {
+            std::io::ErrorKind::UnexpectedEof => {
+                format!("frame {frame} ends beyond the end of the file (it is shorter than its header says)")
+            }
+            _ => format!("frame {frame}: {e}"),
+        })?;
         let mut record = FrameRecord::new(origin, image);
         record.summary = summary;
-        record
+        Ok(record)
     }
 }
 

@@ -270,7 +270,7 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
                 time_s: 0.0,
                 group: None,
             };
-            let mut f = raw.into_record(origin);
+            let mut f = raw.into_record(origin).map_err(|e| input_err(&s.path, e))?;
             if frame_dims.is_none() {
                 check_image_shapes(cfg, &images, f.image.dim())?;
                 for spec in cfg.stages.iter().filter(|s| !s.skip) {

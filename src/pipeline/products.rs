@@ -207,6 +207,49 @@ pub fn write_all(
     fingerprint: &str,
     stage: &StagedDir,
 ) -> Result<(), PipelineError> {
+    // the pictures are drawn on one core while the tables and analyses are written on the
+    // other
+    let (written, drawn) = rayon::join(
+        || write_tables(cfg, red, stage),
+        || crate::products::reduction_plots::write(&red.archive, stage),
+    );
+    written?;
+    drawn?;
+    let config = ConfigJson {
+        cmws_version: crate::VERSION.into(),
+        pipeline: cfg.to_json(),
+        pipeline_file: cfg.file.clone(),
+        design: std::fs::read_to_string(&cfg.design).unwrap_or_default(),
+        response: red.archive.setup.response.clone(),
+        inputs: red
+            .sources
+            .iter()
+            .map(|s| InputJson {
+                name: s.name.clone(),
+                path: s.path.display().to_string(),
+            })
+            .collect(),
+    };
+    write_typed(stage, "config.json", &config)?;
+    let manifest = ReductionManifest {
+        product: Some(ProductKind::Reduction.name().into()),
+        fingerprint: fingerprint.into(),
+        frames: red.archive.rows.len(),
+        rejected: Some(red.archive.rejected()),
+        stacks: Some(red.archive.stacks.len()),
+        shard: red.shard.map(|s| s.to_string()),
+        merged_from: None,
+        products: stage.files()?,
+    };
+    write_typed(stage, "manifest.json", &manifest)
+}
+
+/// The tables, the analyses' products and `geometry.json`.
+fn write_tables(
+    cfg: &PipelineConfig,
+    red: &Reduction,
+    stage: &StagedDir,
+) -> Result<(), PipelineError> {
     table(&mut frames_table(cfg, red), stage, "frames", cfg.csv)?;
     let stacked = saved::<StackParams>(cfg).is_some() && !red.archive.stacks.is_empty();
     if stacked {
@@ -252,34 +295,7 @@ pub fn write_all(
         frame_px: [setup.dims.1, setup.dims.0],
     };
     write_typed(stage, "geometry.json", &geometry)?;
-    crate::products::reduction_plots::write(archive, stage)?;
-    let config = ConfigJson {
-        cmws_version: crate::VERSION.into(),
-        pipeline: cfg.to_json(),
-        pipeline_file: cfg.file.clone(),
-        design: std::fs::read_to_string(&cfg.design).unwrap_or_default(),
-        response: red.archive.setup.response.clone(),
-        inputs: red
-            .sources
-            .iter()
-            .map(|s| InputJson {
-                name: s.name.clone(),
-                path: s.path.display().to_string(),
-            })
-            .collect(),
-    };
-    write_typed(stage, "config.json", &config)?;
-    let manifest = ReductionManifest {
-        product: Some(ProductKind::Reduction.name().into()),
-        fingerprint: fingerprint.into(),
-        frames: red.archive.rows.len(),
-        rejected: Some(red.archive.rejected()),
-        stacks: Some(red.archive.stacks.len()),
-        shard: red.shard.map(|s| s.to_string()),
-        merged_from: None,
-        products: stage.files()?,
-    };
-    write_typed(stage, "manifest.json", &manifest)
+    Ok(())
 }
 
 fn write_typed<T: serde::Serialize>(

@@ -185,7 +185,7 @@ pub fn run_shard(
                             .into_par_iter()
                             .map(|(r, origin)| {
                                 let bad_group = bad_group_of(&r);
-                                let mut record = r.into_record(origin);
+                                let mut record = r.into_record(origin)?;
                                 // a frame without the key joins no stack (a lab's unaberrated
                                 // reference has no SLM setting); one whose key is not a
                                 // number is flagged
@@ -195,9 +195,9 @@ pub fn run_shard(
                                     ));
                                 }
                                 run_all(stages, &mut record);
-                                record
+                                Ok(record)
                             })
-                            .collect::<Vec<FrameRecord>>()
+                            .collect::<Result<Vec<FrameRecord>, String>>()
                     })
                 });
                 let next = read(&mut reader);
@@ -212,6 +212,10 @@ pub fn run_shard(
                 }
                 (next, work.join().expect("reduction workers do not panic"))
             });
+            let reduced = reduced.map_err(|message| PipelineError::Input {
+                path: source.path.display().to_string(),
+                message,
+            })?;
             finished = Some((here, reduced));
             raw = next?;
         }
@@ -266,7 +270,12 @@ pub fn reduce(cfg: &PipelineConfig, opts: &RunOptions) -> Result<Outcome, Pipeli
         &input_paths(cfg, &sources),
     )?;
     let red = run_shard(cfg, sources, opts.shard, opts.on_chunk)?;
+    let started = std::time::Instant::now();
     products::write_all(cfg, &red, &fingerprint, &stage)?;
+    log::info!(
+        "products written in {:.2} s",
+        started.elapsed().as_secs_f64()
+    );
     let rejected = red.archive.rejected();
     let (frames, stacks, workers) = (
         red.archive.rows.len(),

@@ -148,7 +148,9 @@ fn read_frames(path: &Path) -> bool {
                 Ok(c) if c.is_empty() => break,
                 Ok(c) => {
                     for f in c {
-                        let (image, _) = f.plane.decode();
+                        let Ok((image, _)) = f.plane.decode() else {
+                            return false;
+                        };
                         let _ = cmws::with_pixels!(&image, img => {
                             cmws::reduce::detrend::survey(img, 4095.0)
                         });
