@@ -172,6 +172,25 @@ impl RowCoverage {
     }
 }
 
+/// Per row of a row-major `side`-wide block of weights, the columns from its first to its
+/// last non-zero weight (`start..end`; `(0, 0)` for a row without one).
+pub fn weighted_spans<T: Copy + PartialOrd + Default>(
+    weights: &[T],
+    side: usize,
+) -> Vec<(usize, usize)> {
+    let zero = T::default();
+    weights
+        .chunks_exact(side)
+        .map(|w| match w.iter().position(|&v| v > zero) {
+            Some(a) => (
+                a,
+                side - w.iter().rev().position(|&v| v > zero).unwrap_or(0),
+            ),
+            None => (0, 0),
+        })
+        .collect()
+}
+
 /// Where along a row a disc's pixels are partly or wholly inside: inclusive column ranges.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct RowSpans {

@@ -1,7 +1,8 @@
 //! Filing reduced frames, in archive order: each block of a file is held until it is
 //! complete and the flux-outlier test has judged it ([`crate::reduce::outliers`]), then its
 //! frames go into the stacker (which co-adds their images) and the row list (the images
-//! dropped). Without the test a frame is filed as soon as it arrives.
+//! handed back for reuse; without a stacker, as soon as they arrive). Without the test a
+//! frame is filed as soon as it arrives.
 
 use crate::io::pixels::Pixels;
 use crate::reduce::outliers::FluxOutliers;
@@ -47,7 +48,7 @@ impl<'a> Filing<'a> {
             frames.into_iter().for_each(|f| self.commit(f));
             return;
         };
-        for f in frames {
+        for mut f in frames {
             let key = (
                 source.index,
                 outliers.block_of(f.origin.frame, source.planes),
@@ -56,6 +57,11 @@ impl<'a> Filing<'a> {
                 self.close_block();
             }
             self.pending_key = Some(key);
+            if self.stacker.is_none() {
+                // the test reads the stages' results, and only a stacker reads the pixels:
+                // without one they are free for the reader now, not once the block is judged
+                self.spare.push(f.shed());
+            }
             self.pending.push(f);
         }
     }
@@ -85,7 +91,9 @@ impl<'a> Filing<'a> {
         if let Some(s) = self.stacker.as_mut() {
             s.add(&f, self.model);
         }
-        self.spare.push(f.shed());
+        if !f.image.is_empty() {
+            self.spare.push(f.shed());
+        }
         self.rows.push(f);
     }
 }

@@ -23,6 +23,7 @@ use crate::reduce::stages::photometry::Response;
 use crate::reduce::stages::{Context, Images, Invalid};
 use crate::sensing::{Calibrator, ResponseMatrix};
 use ndarray::Array2;
+use rayon::prelude::*;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -442,13 +443,21 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
         setup: &setup,
         images: &images,
     };
+    // the stages are built side by side (the Strehl reference and the border halo each
+    // propagate the design's PSF), kept in the pipeline's order
+    let built: Vec<Result<Option<Box<dyn Stage>>, PipelineError>> = cfg
+        .stages
+        .par_iter()
+        .filter(|s| !s.skip)
+        .map(|spec| {
+            spec.params
+                .build(&spec.label, &ctx)
+                .map_err(|e| invalid_in(cfg, &spec.label, e))
+        })
+        .collect();
     let mut stages: Vec<Box<dyn Stage>> = Vec::new();
-    for spec in cfg.stages.iter().filter(|s| !s.skip) {
-        let built = spec
-            .params
-            .build(&spec.label, &ctx)
-            .map_err(|e| invalid_in(cfg, &spec.label, e))?;
-        stages.extend(built);
+    for b in built {
+        stages.extend(b?);
     }
     Ok(Prepared {
         setup,

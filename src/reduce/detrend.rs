@@ -121,27 +121,24 @@ pub fn border_level<P: Pixel>(image: &Array2<P>, width: usize) -> f64 {
     let data = image
         .as_slice()
         .expect("a standard-layout array is contiguous");
-    // the border as row segments: whole rows at the top and bottom, both ends of the others
-    let mut segments: Vec<&[P]> = Vec::with_capacity(2 * ny);
+    // the border gathered in one run: whole rows at the top and bottom, both ends of the
+    // others (a multiset: its order does not matter below)
+    let mut border: Vec<P> = Vec::with_capacity(2 * w * (nx + ny));
     for (y, row) in data.chunks_exact(nx.max(1)).enumerate().take(ny) {
         if y < w || y + w >= ny {
-            segments.push(row);
+            border.extend_from_slice(row);
         } else {
-            segments.push(&row[..w]);
-            segments.push(&row[nx - w..]);
+            border.extend_from_slice(&row[..w]);
+            border.extend_from_slice(&row[nx - w..]);
         }
     }
-    let len: usize = segments.iter().map(|s| s.len()).sum();
-    if len == 0 {
+    if border.is_empty() {
         return 0.0;
     }
-    let cut = (BORDER_TRIM * len as f64) as usize;
-    let n = len - 2 * cut;
-    let sum = sorted_sum_of_whole(&segments, cut, n).unwrap_or_else(|| {
-        let mut v: Vec<f64> = segments
-            .iter()
-            .flat_map(|s| s.iter().map(|p| p.adu()))
-            .collect();
+    let cut = (BORDER_TRIM * border.len() as f64) as usize;
+    let n = border.len() - 2 * cut;
+    let sum = sorted_sum_of_whole(&border, cut, n).unwrap_or_else(|| {
+        let mut v: Vec<f64> = border.iter().map(|p| p.adu()).collect();
         v.sort_unstable_by(f64::total_cmp);
         v[cut..cut + n].iter().sum::<f64>()
     });
@@ -155,39 +152,35 @@ const COUNTED_RANGE: f64 = 65_536.0;
 /// not wait on one counter.
 const LANES: usize = 4;
 
-/// The sum, in ascending order, of the `n` values after the `skip` smallest of `segments`,
+/// 2^52: a whole number below it, added to it, is the low bits of the sum's representation.
+const TWO_52: f64 = 4_503_599_627_370_496.0;
+
+/// The sum, in ascending order, of the `n` values after the `skip` smallest of `values`,
 /// when every value is a whole number within [`COUNTED_RANGE`] of the smallest (a raw integer
 /// readout) and no sum of them reaches 2^53: a count per value replaces the sort. Such whole
 /// numbers add exactly in any order, so the count-weighted sum is the sorted sum to the bit.
-fn sorted_sum_of_whole<P: Pixel>(segments: &[&[P]], skip: usize, n: usize) -> Option<f64> {
+fn sorted_sum_of_whole<P: Pixel>(values: &[P], skip: usize, n: usize) -> Option<f64> {
     // one pass: the range, and whether every value is whole (a whole value too large for the
     // test, reported as not whole, fails the exactness test below anyway)
-    let (mut lo, mut hi, mut whole) = (f64::INFINITY, f64::NEG_INFINITY, true);
-    let mut len = 0usize;
-    for s in segments {
-        len += s.len();
-        let r = P::survey_whole(s);
-        lo = lo.min(r.lo);
-        hi = hi.max(r.hi);
-        whole &= r.whole;
-    }
+    let r = P::survey_whole(values);
+    let (lo, hi) = (r.lo, r.hi);
     // every partial sum, in any order, a whole number below 2^53: exact
-    let exact = lo.abs().max(hi.abs()) * (len as f64) < 9_007_199_254_740_992.0;
-    if !(whole && hi - lo < COUNTED_RANGE && exact) {
+    let exact = lo.abs().max(hi.abs()) * (values.len() as f64) < 9_007_199_254_740_992.0;
+    if !(r.whole && hi - lo < COUNTED_RANGE && exact) {
         return None;
     }
     let bins = (hi - lo) as usize + 1;
     let mut counts = vec![0u32; bins * LANES];
-    for s in segments {
-        let mut lanes = s.chunks_exact(LANES);
-        for group in &mut lanes {
-            for (lane, p) in group.iter().enumerate() {
-                counts[(p.adu() - lo) as usize * LANES + lane] += 1;
-            }
+    // a value's bin, v - lo (whole, below 2^16), read from the bits of v - lo + 2^52
+    let bin = |p: &P| ((p.adu() - lo + TWO_52).to_bits() - TWO_52.to_bits()) as usize * LANES;
+    let mut lanes = values.chunks_exact(LANES);
+    for group in &mut lanes {
+        for (lane, p) in group.iter().enumerate() {
+            counts[bin(p) + lane] += 1;
         }
-        for p in lanes.remainder() {
-            counts[(p.adu() - lo) as usize * LANES] += 1;
-        }
+    }
+    for p in lanes.remainder() {
+        counts[bin(p)] += 1;
     }
     let (mut to_skip, mut left, mut sum) = (skip, n, 0.0);
     for (k, c) in counts.chunks_exact(LANES).enumerate() {
@@ -290,7 +283,7 @@ mod tests {
         let by_sort = kept.iter().sum::<f64>() / kept.len() as f64;
         assert_eq!(border_level(&img, 8).to_bits(), by_sort.to_bits());
         assert!(
-            sorted_sum_of_whole(&[&strip[..]], cut, kept.len()).is_some(),
+            sorted_sum_of_whole(&strip, cut, kept.len()).is_some(),
             "counted"
         );
         assert_eq!(
@@ -299,7 +292,7 @@ mod tests {
             "f32 frames too"
         );
         img[[1, 1]] += 0.5;
-        assert!(sorted_sum_of_whole(&[img.as_slice().unwrap()], 0, 1).is_none());
+        assert!(sorted_sum_of_whole(img.as_slice().unwrap(), 0, 1).is_none());
     }
 
     #[test]

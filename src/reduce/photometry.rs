@@ -4,7 +4,7 @@
 
 use super::register::Geometry;
 use crate::io::pixels::Pixel;
-use crate::optics::focal::RowCoverage;
+use crate::optics::focal::{weighted_spans, RowCoverage};
 use ndarray::Array2;
 
 /// Sub-samples per pixel side for the fractional disc weights.
@@ -39,20 +39,24 @@ impl Disc {
         let mut counts = Vec::with_capacity(side * side);
         for y in cy - r..=cy + r {
             let row = RowCoverage::new(y as f64 - centre.1, radius_px, SUB);
+            // only the rim's pixels need their sub-samples counted
+            let spans = row.spans(centre.0, cx - r, cx + r);
+            let (a, b) = spans.outer.unwrap_or((cx + r + 1, cx + r));
+            let (i, j) = spans.inner.unwrap_or((b + 1, b));
             counts.extend((cx - r..=cx + r).map(|x| {
-                let w = row.at(x as f64 - centre.0);
-                let count = (w / PER_COUNT).round() as u8;
-                debug_assert_eq!(f64::from(count) * PER_COUNT, w);
-                count
+                if x < a || x > b {
+                    0
+                } else if (i..=j).contains(&x) {
+                    (SUB * SUB) as u8
+                } else {
+                    // a share of SUB^2 sub-samples, times SUB^2: a whole number, exactly
+                    let count = (row.at_edge(x as f64 - centre.0) / PER_COUNT) as u8;
+                    debug_assert_eq!(f64::from(count) * PER_COUNT, row.at(x as f64 - centre.0));
+                    count
+                }
             }));
         }
-        let spans = counts
-            .chunks_exact(side)
-            .map(|w| match w.iter().position(|&v| v > 0) {
-                Some(a) => (a, side - w.iter().rev().position(|&v| v > 0).unwrap_or(0)),
-                None => (0, 0),
-            })
-            .collect();
+        let spans = weighted_spans(&counts, side);
         Self {
             x0: cx - r,
             y0: cy - r,

@@ -517,5 +517,7 @@ fn centroid_in<P: Pixel>(
     (sw > 0.0).then(|| (sx / sw, sy / sw))
 }
 
+pub mod windows;
+
 #[cfg(test)]
 mod tests;

@@ -5,7 +5,8 @@
 //! `shift_y_px`.
 
 use super::{column, Column, Context, Invalid, Kind, Params};
-use crate::reduce::register::{frame_shift_in, xcorr_shift, Geometry, Window};
+use crate::reduce::register::windows::WindowCache;
+use crate::reduce::register::{xcorr_shift, Geometry, Window};
 use crate::reduce::stage::{FrameRecord, Rejection, Stage};
 use crate::with_pixels;
 use ndarray::Array2;
@@ -43,6 +44,10 @@ pub struct RegisterParams {
     /// Radius (lambda0/D) of the discs left out at `exclude_lod`.
     #[serde(default = "default_radius")]
     pub exclude_radius_lod: f64,
+    /// Step (px) the centroid window's position is rounded to, its weights kept per step
+    /// (0: placed exactly; see `reduce::register::windows`).
+    #[serde(default = "default_window_step")]
+    pub window_step_px: f64,
     /// A detector geometry known beforehand (a lab measurement), used instead of solving
     /// one on the co-add.
     pub geometry: Option<KnownGeometry>,
@@ -54,6 +59,9 @@ pub struct RegisterParams {
 
 fn default_radius() -> f64 {
     1.5
+}
+fn default_window_step() -> f64 {
+    1.0 / 16.0
 }
 fn default_geometry_frames() -> usize {
     16
@@ -96,6 +104,13 @@ impl Params for RegisterParams {
         Invalid::unless_positive("exclude_radius_lod", self.exclude_radius_lod)?;
         if self.geometry_frames == 0 {
             return Err(Invalid::new("geometry_frames", 0, "must be at least 1"));
+        }
+        if !(0.0..=0.5).contains(&self.window_step_px) {
+            return Err(Invalid::new(
+                "window_step_px",
+                self.window_step_px,
+                "must be 0 (exact placement) or a step of at most 0.5 px",
+            ));
         }
         if let Some(h) = self.exclude_lod.iter().find(|h| {
             let r = h[0].hypot(h[1]);
@@ -143,7 +158,10 @@ impl Params for RegisterParams {
             method: self.method,
             reference: Some(Arc::new(ctx.setup.stacked.clone())),
             max_shift_px: self.max_shift_px,
-            window: Window::about_star(&g, self.radius_lod, &holes, self.exclude_radius_lod),
+            windows: WindowCache::new(
+                Window::about_star(&g, self.radius_lod, &holes, self.exclude_radius_lod),
+                self.window_step_px,
+            ),
         })))
     }
 }
@@ -169,9 +187,9 @@ pub struct Register {
     pub reference: Option<Arc<Array2<f64>>>,
     /// Frames that moved further than this are rejected (the star left the mask).
     pub max_shift_px: f64,
-    /// The centroid window (a disc less any ghosts' discs); its radius also sets the
-    /// cross-correlation's patch.
-    pub window: Window,
+    /// The centroid window (a disc less any ghosts' discs) as placed on frames; its radius
+    /// also sets the cross-correlation's patch.
+    pub windows: WindowCache,
 }
 
 impl Stage for Register {
@@ -185,12 +203,11 @@ impl Stage for Register {
             return Ok(());
         }
         let bg = f.background;
-        let c =
-            with_pixels!(&f.image, img => frame_shift_in(img, &self.geometry, &self.window, bg))
-                .ok_or_else(|| Rejection("no zeroth order near the expected position".into()))?;
+        let c = with_pixels!(&f.image, img => self.windows.frame_shift(img, &self.geometry, bg))
+            .ok_or_else(|| Rejection("no zeroth order near the expected position".into()))?;
         let shift = match (&self.reference, self.method) {
             (Some(r), ShiftMethod::Xcorr) => {
-                let half = self.window.radius_px.ceil() as usize;
+                let half = self.windows.window().radius_px.ceil() as usize;
                 let centre = self.geometry.offset_px;
                 with_pixels!(&f.image, img => xcorr_shift(img, r, centre, half, c, 2, bg))
                     .unwrap_or(c)
