@@ -30,7 +30,7 @@ pub struct FitsCube {
     /// The data as they lie in the file, when uncompressed.
     raw: Option<RawImage>,
     /// Frame buffers handed back for reuse ([`Self::recycle`]).
-    spare: Vec<Vec<f32>>,
+    spare: Vec<super::pixels::Buffer>,
 }
 
 impl FitsCube {
@@ -135,7 +135,7 @@ impl FitsCube {
     /// Hands a filed frame's buffer back, so the next chunk reuses it.
     pub fn recycle(&mut self, pixels: Pixels) {
         if self.spare.len() < MAX_SPARE {
-            self.spare.extend(pixels.into_f32_buffer());
+            self.spare.extend(pixels.into_buffer());
         }
     }
 
@@ -289,29 +289,30 @@ mod tests {
     }
 
     #[test]
-    fn the_direct_read_gives_cfitsios_values_in_f32_only_where_exact() {
+    fn the_direct_read_gives_cfitsios_values_as_stored_or_in_f32_only_where_exact() {
         let dir = tempfile::tempdir().unwrap();
         let wild: Vec<f64> = (0..24)
             .map(|v| (v as f64 * 2654.435).sin() * 30000.0)
             .collect();
-        type Case<'a> = (&'a str, ImageType, &'a [(&'a str, f64)], bool);
+        // the type each is held in: as stored (unsigned 16-bit), f32 where exact, else f64
+        type Case<'a> = (&'a str, ImageType, &'a [(&'a str, f64)], &'a str);
         let cases: [Case; 9] = [
-            ("u8", ImageType::UnsignedByte, &[], true),
-            ("u16", ImageType::UnsignedShort, &[], true),
-            ("i16", ImageType::Short, &[], true),
+            ("u8", ImageType::UnsignedByte, &[], "f32"),
+            ("u16", ImageType::UnsignedShort, &[], "u16"),
+            ("i16", ImageType::Short, &[], "f32"),
             (
                 "i16-scaled",
                 ImageType::Short,
                 &[("BSCALE", 0.25), ("BZERO", 7.5)],
-                false,
+                "f64",
             ),
-            ("i16-half-zero", ImageType::Short, &[("BZERO", 0.5)], false),
-            ("i32", ImageType::Long, &[], false),
-            ("f32", ImageType::Float, &[], true),
-            ("f32-scaled", ImageType::Float, &[("BSCALE", 3.0)], false),
-            ("f64", ImageType::Double, &[], false),
+            ("i16-half-zero", ImageType::Short, &[("BZERO", 0.5)], "f64"),
+            ("i32", ImageType::Long, &[], "f64"),
+            ("f32", ImageType::Float, &[], "f32"),
+            ("f32-scaled", ImageType::Float, &[("BSCALE", 3.0)], "f64"),
+            ("f64", ImageType::Double, &[], "f64"),
         ];
-        for (name, ty, keys, f32_expected) in cases {
+        for (name, ty, keys, held) in cases {
             let p = dir.path().join(format!("{name}.fits"));
             match ty {
                 ImageType::UnsignedByte => {
@@ -338,13 +339,26 @@ mod tests {
             }
             let mut c = FitsCube::open(&p).unwrap();
             assert!(c.raw.is_some(), "{name}: read directly");
-            let planes = c.read(0, 2).unwrap();
+            let read = c.read_summarised(0, 2).unwrap();
+            let kind = match &read[0].0 {
+                Pixels::U16(_) => "u16",
+                Pixels::F32(_) => "f32",
+                Pixels::F64(_) => "f64",
+            };
             assert_eq!(
-                matches!(planes[0], Pixels::F32(_)),
-                f32_expected,
-                "{name}: f32 exactly where every value fits"
+                kind, held,
+                "{name}: held as stored, in f32 where exact, or f64"
             );
-            let ours: Vec<f64> = planes.iter().flat_map(|p| p.to_f64()).collect();
+            for (p, summary) in &read {
+                if let Some(s) = summary {
+                    let v = p.to_f64();
+                    let (lo, hi) = v
+                        .iter()
+                        .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+                    assert_eq!((s.sum, s.min, s.max), (v.sum(), lo, hi), "{name}: summary");
+                }
+            }
+            let ours: Vec<f64> = read.iter().flat_map(|(p, _)| p.to_f64()).collect();
             assert_eq!(
                 ours,
                 through_cfitsio(&p),
@@ -389,16 +403,16 @@ mod tests {
         write(&p, ImageType::UnsignedShort, &[7u16; 24], &[]);
         let mut c = FitsCube::open(&p).unwrap();
         let first = c.read(0, 1).unwrap().remove(0);
-        let Pixels::F32(a) = &first else {
-            panic!("u16 frames are f32")
+        let Pixels::U16(a) = &first else {
+            panic!("u16 frames are kept as stored")
         };
         let at = a.as_ptr();
         c.recycle(first);
-        let Pixels::F32(b) = &c.read(1, 1).unwrap()[0] else {
-            panic!("u16 frames are f32")
+        let Pixels::U16(b) = &c.read(1, 1).unwrap()[0] else {
+            panic!("u16 frames are kept as stored")
         };
         assert_eq!(b.as_ptr(), at, "the same buffer");
-        assert!(b.iter().all(|&v| v == 7.0));
+        assert!(b.iter().all(|v| v.value() == 7));
     }
 
     #[test]

@@ -1,7 +1,8 @@
-//! A frame's pixels as the reduction holds them: `f32` where that type holds the file's
-//! physical values exactly (8- and 16-bit integers with whole-number BZERO, 32-bit floats,
-//! mono8/mono16/32FC1 MCAP images), `f64` otherwise or once a dark or a bad-pixel repair has
-//! changed them. The stages' kernels are generic over [`Pixel`]: they convert a pixel to
+//! A frame's pixels as the reduction holds them: unsigned 16-bit FITS pixels as the file
+//! stores them ([`U16Be`], big-endian with BZERO 32768, turned into a value where a stage
+//! reads one), `f32` where that type holds the file's physical values exactly (other 8- and
+//! 16-bit integers with whole-number BZERO, 32-bit floats, mono8/mono16/32FC1 MCAP images),
+//! `f64` otherwise or once a dark or a bad-pixel repair has changed them. The stages' kernels are generic over [`Pixel`]: they convert a pixel to
 //! `f64` where they read it, so an `f32` frame reduces to the very bits an `f64` copy of it
 //! would, at half the memory traffic.
 
@@ -75,6 +76,46 @@ macro_rules! float_pixel {
 float_pixel!(f32, 12_582_912.0f32);
 float_pixel!(f64, 6_755_399_441_055_744.0f64);
 
+/// An unsigned 16-bit FITS pixel as stored: a big-endian signed integer with BZERO 32768
+/// (the standard's unsigned convention), so the value is the bytes read as `u16` with the top
+/// bit flipped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(transparent)]
+pub struct U16Be(pub [u8; 2]);
+
+impl U16Be {
+    /// The pixel's value.
+    #[inline(always)]
+    pub fn value(self) -> u16 {
+        u16::from_be_bytes(self.0) ^ 0x8000
+    }
+}
+
+impl Pixel for U16Be {
+    #[inline(always)]
+    fn adu(self) -> f64 {
+        f64::from(self.value())
+    }
+
+    fn survey_whole(values: &[Self]) -> WholeRange {
+        let (lo, hi) = values.iter().fold((u16::MAX, u16::MIN), |(lo, hi), p| {
+            (lo.min(p.value()), hi.max(p.value()))
+        });
+        match values.is_empty() {
+            true => WholeRange {
+                lo: f64::INFINITY,
+                hi: f64::NEG_INFINITY,
+                whole: true,
+            },
+            false => WholeRange {
+                lo: f64::from(lo),
+                hi: f64::from(hi),
+                whole: true,
+            },
+        }
+    }
+}
+
 /// What the reader found while decoding a frame of whole-number pixels (ADU): enough for
 /// detrend's survey without another pass over the frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -88,8 +129,16 @@ pub struct Summary {
 /// A frame's pixels, `(rows, columns)`.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Pixels {
+    U16(Array2<U16Be>),
     F32(Array2<f32>),
     F64(Array2<f64>),
+}
+
+/// A filed frame's buffer, for the reader to read the next frames into.
+#[derive(Debug)]
+pub enum Buffer {
+    U16(Vec<U16Be>),
+    F32(Vec<f32>),
 }
 
 /// Runs `$body` with `$img` bound to the frame's pixel array, whichever its type.
@@ -97,6 +146,7 @@ pub enum Pixels {
 macro_rules! with_pixels {
     ($pixels:expr, $img:ident => $body:expr) => {
         match $pixels {
+            $crate::io::pixels::Pixels::U16($img) => $body,
             $crate::io::pixels::Pixels::F32($img) => $body,
             $crate::io::pixels::Pixels::F64($img) => $body,
         }
@@ -132,12 +182,12 @@ impl Pixels {
     /// The pixels as `f64`, converted in place on first use (a dark subtracted or a bad
     /// pixel repaired is no longer exact in `f32`).
     pub fn make_f64(&mut self) -> &mut Array2<f64> {
-        if let Self::F32(a) = self {
-            *self = Self::F64(a.mapv(f64::from));
+        if !matches!(self, Self::F64(_)) {
+            *self = Self::F64(self.to_f64());
         }
         match self {
             Self::F64(a) => a,
-            Self::F32(_) => unreachable!("converted above"),
+            Self::U16(_) | Self::F32(_) => unreachable!("converted above"),
         }
     }
 
@@ -147,9 +197,14 @@ impl Pixels {
     }
 
     /// The buffer, for reuse by the reader once the frame is filed.
-    pub fn into_f32_buffer(self) -> Option<Vec<f32>> {
+    pub fn into_buffer(self) -> Option<Buffer> {
         match self {
-            Self::F32(a) if a.is_standard_layout() => Some(a.into_raw_vec_and_offset().0),
+            Self::U16(a) if a.is_standard_layout() => {
+                Some(Buffer::U16(a.into_raw_vec_and_offset().0))
+            }
+            Self::F32(a) if a.is_standard_layout() => {
+                Some(Buffer::F32(a.into_raw_vec_and_offset().0))
+            }
             _ => None,
         }
     }

@@ -1,11 +1,14 @@
 //! Planes of an uncompressed FITS image read straight from the file, each on whichever thread
-//! will reduce it: one positioned read into that thread's byte buffer, then one pass that swaps the big-endian bytes, applies BZERO/BSCALE and writes `f32` where that holds
+//! will reduce it. Unsigned 16-bit planes (BITPIX 16, BZERO 32768, BSCALE 1: most cameras')
+//! are read straight into the frame's buffer and kept as stored ([`U16Be`]), one pass finding
+//! their sum and range. Others go through one positioned read into that thread's byte buffer,
+//! then one pass that swaps the big-endian bytes, applies BZERO/BSCALE and writes `f32` where that holds
 //! the values exactly (8- and 16-bit integers with whole-number BZERO and BSCALE 1, unscaled
 //! 32-bit floats), `f64` otherwise, summing whole-number frames as it goes (detrend's survey
 //! reads the [`Summary`]). cfitsio still reads the header; tile-compressed and gzipped files
 //! keep its general path.
 
-use super::pixels::{Pixels, Summary};
+use super::pixels::{Buffer, Pixels, Summary, U16Be};
 use ndarray::Array2;
 use std::cell::RefCell;
 use std::fs::File;
@@ -69,7 +72,8 @@ pub struct Encoded {
     /// Byte offset of the plane's first pixel.
     at: u64,
     format: Format,
-    out: Vec<f32>,
+    /// A filed frame's buffer to decode into, if the reader had one.
+    out: Option<Buffer>,
 }
 
 thread_local! {
@@ -80,10 +84,27 @@ thread_local! {
 impl Encoded {
     /// Reads and decodes the plane (see the module's docs).
     pub fn decode(self) -> std::io::Result<(Pixels, Option<Summary>)> {
+        let f = self.format;
+        if f.native_u16() {
+            let mut out = match self.out {
+                Some(Buffer::U16(v)) => v,
+                _ => Vec::new(),
+            };
+            out.resize(f.plane, U16Be::default());
+            self.file
+                .read_exact_at(bytemuck::cast_slice_mut(&mut out), self.at)?;
+            let summary = summarise(&out);
+            let px = Array2::from_shape_vec(f.dims, out).expect("plane size");
+            return Ok((Pixels::U16(px), Some(summary)));
+        }
+        let out = match self.out {
+            Some(Buffer::F32(v)) => v,
+            _ => Vec::new(),
+        };
         BYTES.with_borrow_mut(|raw| {
-            raw.resize(self.format.plane * self.format.bytes_per_pixel(), 0);
+            raw.resize(f.plane * f.bytes_per_pixel(), 0);
             self.file.read_exact_at(raw, self.at)?;
-            Ok(self.format.decode(raw, self.out))
+            Ok(f.decode(raw, out))
         })
     }
 }
@@ -96,25 +117,20 @@ impl RawImage {
         &self,
         start: usize,
         count: usize,
-        spare: &mut Vec<Vec<f32>>,
+        spare: &mut Vec<Buffer>,
     ) -> std::io::Result<Vec<Plane>> {
         let per_plane = (self.format.plane * self.format.bytes_per_pixel()) as u64;
         let end = self.offset + (start + count) as u64 * per_plane;
         if self.file.metadata()?.len() < end {
             return Err(std::io::ErrorKind::UnexpectedEof.into());
         }
-        let f32_out = self.format.exact_in_f32();
         Ok((start..start + count)
             .map(|p| {
                 Plane::Encoded(Encoded {
                     file: self.file.clone(),
                     at: self.offset + p as u64 * per_plane,
                     format: self.format,
-                    out: if f32_out {
-                        spare.pop().unwrap_or_default()
-                    } else {
-                        Vec::new()
-                    },
+                    out: spare.pop(),
                 })
             })
             .collect())
@@ -137,6 +153,11 @@ impl Format {
             let px = Array2::from_shape_vec(f.dims, out).expect("plane size");
             (Pixels::F64(px), None)
         }
+    }
+
+    /// Whether the planes are unsigned 16-bit integers, kept as stored.
+    fn native_u16(&self) -> bool {
+        self.bitpix == 16 && self.zero == 32_768.0 && self.scale == 1.0
     }
 
     fn bytes_per_pixel(&self) -> usize {
@@ -217,6 +238,50 @@ impl Format {
     }
 }
 
+/// The sum and range of a plane of [`U16Be`] pixels: one pass, in blocks whose sums fit a
+/// `u32`, so the compiler vectorises it.
+fn summarise(values: &[U16Be]) -> Summary {
+    vectorised(|| summarise_any(values))
+}
+
+/// Runs `f` compiled for AVX2 where the CPU has it: `f`, inlined into the AVX2 function, is
+/// vectorised with its wider registers.
+#[inline(always)]
+fn vectorised<R>(f: impl FnOnce() -> R) -> R {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        #[target_feature(enable = "avx2")]
+        unsafe fn avx2<R>(f: impl FnOnce() -> R) -> R {
+            f()
+        }
+        // SAFETY: the CPU has AVX2
+        return unsafe { avx2(f) };
+    }
+    f()
+}
+
+#[inline(always)]
+fn summarise_any(values: &[U16Be]) -> Summary {
+    // 2^16 values below 2^16 each: a block's sum fits a u32
+    const BLOCK: usize = 1 << 16;
+    let (mut sum, mut lo, mut hi) = (0u64, u16::MAX, u16::MIN);
+    for block in values.chunks(BLOCK) {
+        let mut s = 0u32;
+        for p in block {
+            let v = p.value();
+            s += u32::from(v);
+            lo = lo.min(v);
+            hi = hi.max(v);
+        }
+        sum += u64::from(s);
+    }
+    Summary {
+        sum: sum as f64,
+        min: f64::from(lo),
+        max: f64::from(hi),
+    }
+}
+
 /// `N`-byte big-endian integers to decode (`value` of each) into `out`, plus `zero`.
 struct Job<'a, F> {
     raw: &'a [u8],
@@ -230,22 +295,9 @@ trait Whole: Copy + Ord + Into<i32> + Into<f32> + Bounded {}
 impl<T: Copy + Ord + Into<i32> + Into<f32> + Bounded> Whole for T {}
 
 /// Decodes `job`, returning the sum, least and greatest raw values: one pass, in blocks
-/// whose sums fit an `i32`, so the compiler vectorises it (with AVX2 where the CPU has it).
+/// whose sums fit an `i32`, so the compiler vectorises it.
 fn decode_whole<const N: usize, T: Whole>(job: Job<impl Fn([u8; N]) -> T>) -> (i64, i32, i32) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2
-        return unsafe { decode_whole_avx2(job) };
-    }
-    decode_whole_any(job)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn decode_whole_avx2<const N: usize, T: Whole>(
-    job: Job<impl Fn([u8; N]) -> T>,
-) -> (i64, i32, i32) {
-    decode_whole_any(job)
+    vectorised(|| decode_whole_any(job))
 }
 
 #[inline(always)]

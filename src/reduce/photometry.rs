@@ -132,17 +132,27 @@ impl Disc {
             });
         };
         let (left, top) = (left as usize, top as usize);
+        // the light above the background under the nine placements, each pixel read once
+        let wide = self.side + 2;
+        let mut light = Vec::with_capacity(wide * wide);
+        for r in 0..wide {
+            let start = (top + r) * nx + left;
+            light.extend(
+                data[start..start + wide]
+                    .iter()
+                    .map(|v| v.adu() - background),
+            );
+        }
         let mut sums = [0.0; 9];
         let rows = self.counts.chunks_exact(self.side).zip(&self.spans);
         for (row, (w, &(a, b))) in rows.enumerate() {
             for (oy, s) in sums.chunks_exact_mut(3).enumerate() {
-                let start = (top + row + oy) * nx + left;
-                let line = &data[start..start + self.side + 2];
+                let line = &light[(row + oy) * wide..(row + oy + 1) * wide];
                 for j in a..b {
                     if w[j] > 0 {
                         let wt = f64::from(w[j]) * PER_COUNT;
                         for (ox, acc) in s.iter_mut().enumerate() {
-                            *acc += (line[j + ox].adu() - background) * wt;
+                            *acc += line[j + ox] * wt;
                         }
                     }
                 }

@@ -31,7 +31,10 @@ fn errors_name_the_key_and_the_value_as_written() {
     let e = (kind("detrend").unwrap().parse)(table("offset = \"bias\"")).unwrap_err();
     assert!(e.key == "offset" && e.reason.contains("border"), "{e:?}");
     // the masks' and the centroid window's steps: 0 (exact) up to half a pixel
-    for (k, key) in [("photometry", "mask_step_px"), ("register", "window_step_px")] {
+    for (k, key) in [
+        ("photometry", "mask_step_px"),
+        ("register", "window_step_px"),
+    ] {
         assert!((kind(k).unwrap().parse)(table(&format!("{key} = 0.0"))).is_ok());
         let e = (kind(k).unwrap().parse)(table(&format!("{key} = 0.7"))).unwrap_err();
         assert!(e.key == key && e.value == "0.7", "{e:?}");
