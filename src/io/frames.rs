@@ -106,17 +106,7 @@ impl FitsCube {
         if let Some(raw) = &self.raw {
             return raw
                 .read(start, end - start, &mut self.spare)
-                .map_err(|e| {
-                    let why = if e.kind() == std::io::ErrorKind::UnexpectedEof {
-                        format!(
-                            "frame {} ends beyond the end of the file (it is shorter than its header says)",
-                            end - 1
-                        )
-                    } else {
-                        e.to_string()
-                    };
-                    err(&self.path, why)
-                });
+                .map_err(|e| err(&self.path, e));
         }
         let plane = self.ny * self.nx;
         // one read per plane, straight into the plane's own buffer
@@ -391,7 +381,9 @@ mod tests {
         let mut c = FitsCube::open(&short).unwrap();
         let e = c.read(0, 2).unwrap_err().to_string();
         assert!(
-            e.contains("short.fits") && e.contains("shorter than its header"),
+            e.contains("short.fits")
+                && e.contains("frame 1 ends beyond")
+                && e.contains("shorter than its header"),
             "{e}"
         );
     }

@@ -46,6 +46,15 @@ pub enum IoError {
 }
 
 impl IoError {
+    /// What went wrong, without the path, for a caller that names the file itself.
+    pub fn reason(&self) -> String {
+        match self {
+            Self::File { source, .. } => source.to_string(),
+            Self::Fits { message, .. } | Self::Table { message, .. } => message.clone(),
+            other => other.to_string(),
+        }
+    }
+
     /// Bad input (exit code 2) rather than a failure while writing.
     pub fn is_bad_input(&self) -> bool {
         matches!(

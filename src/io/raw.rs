@@ -69,8 +69,9 @@ impl Plane {
 #[derive(Debug)]
 pub struct Encoded {
     file: Arc<File>,
-    /// Byte offset of the plane's first pixel.
+    /// Byte offsets of the plane's first pixel and of the image's.
     at: u64,
+    first: u64,
     format: Format,
     /// A filed frame's buffer to decode into, if the reader had one.
     out: Option<Buffer>,
@@ -81,29 +82,53 @@ thread_local! {
     static BYTES: RefCell<Vec<u8>> = const { RefCell::new(Vec::new()) };
 }
 
+/// The error of reading plane `frame` (zero-based) of a file that ends before it does.
+fn beyond_end(frame: usize) -> std::io::Error {
+    std::io::Error::new(
+        std::io::ErrorKind::UnexpectedEof,
+        format!(
+            "frame {frame} ends beyond the end of the file (it is shorter than its header says)"
+        ),
+    )
+}
+
 impl Encoded {
+    /// `e` from reading this plane, naming the plane (a short file here was cut after the
+    /// reader checked its length).
+    fn named(&self, e: std::io::Error) -> std::io::Error {
+        let per_plane = (self.format.plane * self.format.bytes_per_pixel()).max(1) as u64;
+        let frame = ((self.at - self.first) / per_plane) as usize;
+        match e.kind() {
+            std::io::ErrorKind::UnexpectedEof => beyond_end(frame),
+            kind => std::io::Error::new(kind, format!("frame {frame}: {e}")),
+        }
+    }
+
     /// Reads and decodes the plane (see the module's docs).
-    pub fn decode(self) -> std::io::Result<(Pixels, Option<Summary>)> {
+    pub fn decode(mut self) -> std::io::Result<(Pixels, Option<Summary>)> {
         let f = self.format;
         if f.native_u16() {
-            let mut out = match self.out {
+            let mut out = match self.out.take() {
                 Some(Buffer::U16(v)) => v,
                 _ => Vec::new(),
             };
             out.resize(f.plane, U16Be::default());
             self.file
-                .read_exact_at(bytemuck::cast_slice_mut(&mut out), self.at)?;
+                .read_exact_at(bytemuck::cast_slice_mut(&mut out), self.at)
+                .map_err(|e| self.named(e))?;
             let summary = summarise(&out);
             let px = Array2::from_shape_vec(f.dims, out).expect("plane size");
             return Ok((Pixels::U16(px), Some(summary)));
         }
-        let out = match self.out {
+        let out = match self.out.take() {
             Some(Buffer::F32(v)) => v,
             _ => Vec::new(),
         };
         BYTES.with_borrow_mut(|raw| {
             raw.resize(f.plane * f.bytes_per_pixel(), 0);
-            self.file.read_exact_at(raw, self.at)?;
+            self.file
+                .read_exact_at(raw, self.at)
+                .map_err(|e| self.named(e))?;
             Ok(f.decode(raw, out))
         })
     }
@@ -120,15 +145,17 @@ impl RawImage {
         spare: &mut Vec<Buffer>,
     ) -> std::io::Result<Vec<Plane>> {
         let per_plane = (self.format.plane * self.format.bytes_per_pixel()) as u64;
-        let end = self.offset + (start + count) as u64 * per_plane;
-        if self.file.metadata()?.len() < end {
-            return Err(std::io::ErrorKind::UnexpectedEof.into());
+        let len = self.file.metadata()?.len();
+        if len < self.offset + (start + count) as u64 * per_plane {
+            let first = len.saturating_sub(self.offset) / per_plane.max(1);
+            return Err(beyond_end(first as usize));
         }
         Ok((start..start + count)
             .map(|p| {
                 Plane::Encoded(Encoded {
                     file: self.file.clone(),
                     at: self.offset + p as u64 * per_plane,
+                    first: self.offset,
                     format: self.format,
                     out: spare.pop(),
                 })

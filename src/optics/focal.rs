@@ -139,6 +139,24 @@ impl RowCoverage {
         partial(dx, &self.halves, self.sub)
     }
 
+    /// [`Self::at`] of every pixel `x` in `lo..=hi` along this row, the disc centred at
+    /// column `centre` (each pixel at `dx = x - centre`), the same values with only the
+    /// rim's pixels given their sub-samples ([`Self::spans`]).
+    pub fn along(&self, centre: f64, lo: i64, hi: i64) -> impl Iterator<Item = f64> + '_ {
+        let spans = self.spans(centre, lo, hi);
+        let (a, b) = spans.outer.unwrap_or((hi + 1, hi));
+        let (i, j) = spans.inner.unwrap_or((b + 1, b));
+        (lo..=hi).map(move |x| {
+            if x < a || x > b {
+                0.0
+            } else if (i..=j).contains(&x) {
+                1.0
+            } else {
+                self.at_edge(x as f64 - centre)
+            }
+        })
+    }
+
     /// Of the pixels `x` in `lo..=hi` along this row, the disc centred at column `centre`
     /// (each pixel at `dx = x - centre`), the columns whose coverage [`Self::at`] may make
     /// non-zero (`outer`, all others are exactly 0) and the columns it makes exactly 1
@@ -366,6 +384,9 @@ mod tests {
                 let ends = |v: &[i64]| v.first().map(|&a| (a, *v.last().unwrap()));
                 assert_eq!(i, ends(&whole), "r {r} y {y}");
                 assert_eq!(o, ends(&covered), "r {r} y {y}");
+                let walked: Vec<f64> = row.along(cx, lo, hi).collect();
+                let each: Vec<f64> = (lo..=hi).map(|x| row.at(x as f64 - cx)).collect();
+                assert_eq!(walked, each, "r {r} y {y}: along is at, pixel by pixel");
             }
         }
     }

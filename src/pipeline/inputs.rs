@@ -182,16 +182,9 @@ pub struct RawFrame {
 }
 
 impl RawFrame {
-    /// The frame as a record for the stages, its pixels read and decoded (the message
-    /// names the frame when they cannot be).
+    /// The frame as a record for the stages, its pixels read and decoded.
     pub fn into_record(self, origin: Origin) -> Result<FrameRecord, String> {
-        let frame = self.frame;
-        let (image, summary) = self.plane.decode().map_err(|e| match e.kind() {
-            std::io::ErrorKind::UnexpectedEof => {
-                format!("frame {frame} ends beyond the end of the file (it is shorter than its header says)")
-            }
-            _ => format!("frame {frame}: {e}"),
-        })?;
+        let (image, summary) = self.plane.decode().map_err(|e| e.to_string())?;
         let mut record = FrameRecord::new(origin, image);
         record.summary = summary;
         Ok(record)
@@ -324,7 +317,7 @@ impl Reader {
             } => {
                 let planes = cube
                     .read_planes(*next, n)
-                    .map_err(|e| input_err(path, format!("frames {}..: {e}", *next)))?;
+                    .map_err(|e| input_err(path, format!("frames {}..: {}", *next, e.reason())))?;
                 let start = *next;
                 *next += planes.len();
                 Ok(planes

@@ -39,22 +39,11 @@ impl Disc {
         let mut counts = Vec::with_capacity(side * side);
         for y in cy - r..=cy + r {
             let row = RowCoverage::new(y as f64 - centre.1, radius_px, SUB);
-            // only the rim's pixels need their sub-samples counted
-            let spans = row.spans(centre.0, cx - r, cx + r);
-            let (a, b) = spans.outer.unwrap_or((cx + r + 1, cx + r));
-            let (i, j) = spans.inner.unwrap_or((b + 1, b));
-            counts.extend((cx - r..=cx + r).map(|x| {
-                if x < a || x > b {
-                    0
-                } else if (i..=j).contains(&x) {
-                    (SUB * SUB) as u8
-                } else {
-                    // a share of SUB^2 sub-samples, times SUB^2: a whole number, exactly
-                    let count = (row.at_edge(x as f64 - centre.0) / PER_COUNT) as u8;
-                    debug_assert_eq!(f64::from(count) * PER_COUNT, row.at(x as f64 - centre.0));
-                    count
-                }
-            }));
+            // a share of SUB^2 sub-samples, times SUB^2: a whole number, exactly
+            counts.extend(
+                row.along(centre.0, cx - r, cx + r)
+                    .map(|w| (w / PER_COUNT) as u8),
+            );
         }
         let spans = weighted_spans(&counts, side);
         Self {
@@ -102,9 +91,7 @@ impl Disc {
         }
         sum
     }
-}
 
-impl Disc {
     /// [`Self::flux`] with the disc moved by `(dx + ox, dy + oy)` for each of the nine
     /// `ox, oy` in -1..=1, ordered `(oy + 1) * 3 + ox + 1`: the mask-jitter analysis's
     /// translations. Each of the nine sums takes its terms in the order `flux` does, so the

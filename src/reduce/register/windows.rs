@@ -107,26 +107,15 @@ impl WindowCache {
             let mut weights = Vec::with_capacity(side * side);
             for j in 0..side {
                 let row = self.window.row((j as i64 - self.reach) as f64 - fy);
-                let coverage = |i: usize| row.coverage((i as i64 - self.reach) as f64 - fx);
-                if !row.holes.is_empty() {
-                    weights.extend((0..side).map(|i| coverage(i) as f32));
-                    continue;
+                if row.holes.is_empty() {
+                    // a plain disc: only the rim's pixels need their sub-samples counted
+                    let (last, centre) = (side as i64 - 1, self.reach as f64 + fx);
+                    weights.extend(row.disc.along(centre, 0, last).map(|w| w as f32));
+                } else {
+                    weights.extend(
+                        (0..side).map(|i| row.coverage((i as i64 - self.reach) as f64 - fx) as f32),
+                    );
                 }
-                // a plain disc: only the rim's pixels need their sub-samples counted
-                let (last, centre) = (side as i64 - 1, self.reach as f64 + fx);
-                let spans = row.disc.spans(centre, 0, last);
-                let (a, b) = spans.outer.unwrap_or((last + 1, last));
-                let (i0, i1) = spans.inner.unwrap_or((b + 1, b));
-                weights.extend((0..side).map(|i| {
-                    let x = i as i64;
-                    if x < a || x > b {
-                        0.0
-                    } else if (i0..=i1).contains(&x) {
-                        1.0
-                    } else {
-                        row.disc.at_edge((i as i64 - self.reach) as f64 - fx) as f32
-                    }
-                }));
             }
             let spans = weighted_spans(&weights, side);
             Weights {
