@@ -25,6 +25,7 @@ pub mod reduce;
 pub mod report;
 pub mod sensing;
 pub mod sim;
+mod vectorise;
 
 /// The cmws version recorded in every product.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");

@@ -13,8 +13,10 @@ use crate::optics::propagate::{Band, Propagator, PupilPhase};
 use crate::sensing::calibration::{Calibrator, ResponseMatrix};
 use crate::sensing::metric::normalised_difference;
 use crate::sensing::photometry::{Fluxes, Photometry};
+use crate::vectorise::vectorised;
 use ndarray::Array2;
 use rayon::prelude::*;
+use std::sync::OnceLock;
 
 /// A higher-order or cross term near a first-order copy, with its simulated intensity.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -66,6 +68,15 @@ pub struct Sensor {
     /// [`Sensor::observed_in_bins`]' discs) over the design's: copies land `ratio` times
     /// further out, and are `ratio` times wider, than at lambda0.
     observed_ratio: f64,
+    /// The geometric phase and the sensed modes on the lit pixels, made on first use.
+    lit: OnceLock<LitPupil>,
+}
+
+/// The sensor's pupil on its propagator's lit pixels ([`Propagator::lit_values`]).
+#[derive(Clone)]
+struct LitPupil {
+    geometric: Vec<f64>,
+    modes: Vec<Vec<f64>>,
 }
 
 impl Sensor {
@@ -147,6 +158,7 @@ impl Sensor {
             unbiased_scale: 1.0,
             app: None,
             observed_ratio: 1.0,
+            lit: OnceLock::new(),
         };
         sensor.update_unbiased_scale();
         if let Some(spec) = &design.app {
@@ -168,6 +180,7 @@ impl Sensor {
     pub fn with_coronagraph(mut self, phi_c: Array2<f64>) -> Self {
         self.geometric = &self.hologram + &phi_c;
         self.coronagraph = Some(phi_c);
+        self.lit = OnceLock::new();
         self.update_unbiased_scale();
         self
     }
@@ -236,6 +249,7 @@ impl Sensor {
             self.design.sampling_px_per_lod,
             |patches| Propagator::new(grid, ap, patches, band),
         );
+        self.lit = OnceLock::new();
         self.update_unbiased_scale();
         self
     }
@@ -303,10 +317,37 @@ impl Sensor {
 
     /// The metric for an aberration made of sensed modes.
     pub fn metric_for_modes(&self, coeffs: &[f64]) -> Vec<f64> {
-        if coeffs.iter().all(|c| *c == 0.0) {
-            return self.metric(None);
-        }
-        self.metric(Some(&self.modal_phase(coeffs)))
+        self.metric_from_fluxes(&self.fluxes_for_modes(coeffs))
+    }
+
+    /// Aperture fluxes for an aberration made of sensed modes: [`Self::fluxes`] of
+    /// [`Self::modal_phase`], with the phase summed on the lit pixels only.
+    pub fn fluxes_for_modes(&self, coeffs: &[f64]) -> Fluxes {
+        assert_eq!(
+            coeffs.len(),
+            self.basis.len(),
+            "one coefficient per sensed mode"
+        );
+        let lit = self.lit.get_or_init(|| {
+            let p = self.photometry.propagator();
+            LitPupil {
+                geometric: p.lit_values(&self.geometric),
+                modes: self.basis.maps().iter().map(|m| p.lit_values(m)).collect(),
+            }
+        });
+        let mut opd = vec![0.0; lit.geometric.len()];
+        // as ModeBasis::phase: the modes added in order, zero coefficients skipped
+        vectorised(
+            #[inline(always)]
+            || {
+                for (c, mode) in coeffs.iter().zip(&lit.modes).filter(|(c, _)| **c != 0.0) {
+                    for (o, m) in opd.iter_mut().zip(mode) {
+                        *o += c * m;
+                    }
+                }
+            },
+        );
+        self.photometry.measure_lit(&lit.geometric, &opd)
     }
 
     /// The simulated calibration with the design's amplitudes (`N * amplitudes + 1`

@@ -9,6 +9,7 @@
 //! keep its general path.
 
 use super::pixels::{Buffer, Pixels, Summary, U16Be};
+use crate::vectorise::vectorised;
 use ndarray::Array2;
 use std::cell::RefCell;
 use std::fs::File;
@@ -268,23 +269,10 @@ impl Format {
 /// The sum and range of a plane of [`U16Be`] pixels: one pass, in blocks whose sums fit a
 /// `u32`, so the compiler vectorises it.
 fn summarise(values: &[U16Be]) -> Summary {
-    vectorised(|| summarise_any(values))
-}
-
-/// Runs `f` compiled for AVX2 where the CPU has it: `f`, inlined into the AVX2 function, is
-/// vectorised with its wider registers.
-#[inline(always)]
-fn vectorised<R>(f: impl FnOnce() -> R) -> R {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        #[target_feature(enable = "avx2")]
-        unsafe fn avx2<R>(f: impl FnOnce() -> R) -> R {
-            f()
-        }
-        // SAFETY: the CPU has AVX2
-        return unsafe { avx2(f) };
-    }
-    f()
+    vectorised(
+        #[inline(always)]
+        || summarise_any(values),
+    )
 }
 
 #[inline(always)]
@@ -324,7 +312,10 @@ impl<T: Copy + Ord + Into<i32> + Into<f32> + Bounded> Whole for T {}
 /// Decodes `job`, returning the sum, least and greatest raw values: one pass, in blocks
 /// whose sums fit an `i32`, so the compiler vectorises it.
 fn decode_whole<const N: usize, T: Whole>(job: Job<impl Fn([u8; N]) -> T>) -> (i64, i32, i32) {
-    vectorised(|| decode_whole_any(job))
+    vectorised(
+        #[inline(always)]
+        || decode_whole_any(job),
+    )
 }
 
 #[inline(always)]

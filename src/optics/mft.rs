@@ -5,9 +5,14 @@
 //! lambda0/D and `s = lambda0/lambda`. The transform is separable: one product of the pupil
 //! with the union of all patches' columns, then one small product per patch. A plan holds
 //! the twiddle matrices for one (pupil grid, focal patches, wavelength) and is reused.
+//! The forward transform is computed folded about the axis ([`folded`]); the plain
+//! complex twiddles serve the adjoint and the tests.
+
+mod folded;
 
 use super::focal::FocalGrid;
 use super::grid::PupilGrid;
+use folded::Folded;
 use ndarray::{s, Array2};
 use num_complex::Complex64;
 use std::f64::consts::TAU;
@@ -23,8 +28,9 @@ struct PatchPlan {
 #[derive(Clone)]
 pub struct Mft {
     grids: Vec<FocalGrid>,
-    /// `N x Nu`: pupil columns against the union of patch columns.
+    /// `N x Nu`: pupil columns against the union of patch columns (for the adjoint).
     wx_t: Array2<Complex64>,
+    folded: Folded,
     patches: Vec<PatchPlan>,
 }
 
@@ -60,6 +66,7 @@ impl Mft {
         Self {
             grids: grids.to_vec(),
             wx_t,
+            folded: Folded::new(pupil, &cols, grids, q, scale),
             patches,
         }
     }
@@ -70,6 +77,12 @@ impl Mft {
 
     /// The (unnormalised) focal field on every patch.
     pub fn forward(&self, pupil_field: &Array2<Complex64>) -> Vec<Array2<Complex64>> {
+        self.folded.forward(pupil_field)
+    }
+
+    /// [`Mft::forward`] as the plain complex products, for the tests.
+    #[cfg(test)]
+    fn forward_plain(&self, pupil_field: &Array2<Complex64>) -> Vec<Array2<Complex64>> {
         let t = pupil_field.dot(&self.wx_t);
         self.patches
             .iter()
@@ -127,6 +140,32 @@ mod tests {
         let rhs: Complex64 = (&x * &mft.adjoint(&ys).mapv(|c| c.conj())).sum();
         // <F x, y> = <x, F^H y>: equal to rounding
         assert!((lhs - rhs).norm() < 1e-9 * lhs.norm());
+    }
+
+    #[test]
+    fn the_folded_transform_equals_the_plain_one_for_even_and_odd_grids() {
+        for n in [16, 17] {
+            let pupil = PupilGrid::new(n);
+            let grids = [
+                FocalGrid::patch(3.0, (2.4, -1.7), 1.22),
+                FocalGrid::patch(3.0, (-2.4, 1.7), 1.22),
+                FocalGrid::patch(3.0, (0.0, 4.0), 1.0),
+            ];
+            let mft = Mft::new(&pupil, &grids, 0.85);
+            let field = Array2::from_shape_fn((n, n), |(y, x)| {
+                Complex64::new((x * 7 + y * 3) as f64 % 5.0 - 2.0, (x * y) as f64 % 3.0)
+            });
+            let plain = mft.forward_plain(&field);
+            let folded = mft.forward(&field);
+            for (p, f) in plain.iter().zip(&folded) {
+                assert_eq!(p.dim(), f.dim());
+                let scale = p.iter().map(|c| c.norm()).fold(0.0, f64::max);
+                for (p, f) in p.iter().zip(f) {
+                    // sums of n^2 terms reordered: rounding of order n eps of the largest
+                    assert!((p - f).norm() < 1e-13 * scale, "n = {n}: {p} vs {f}");
+                }
+            }
+        }
     }
 
     #[test]

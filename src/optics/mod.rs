@@ -11,6 +11,7 @@ pub mod mft;
 pub mod modes;
 pub mod noll;
 pub mod propagate;
+pub mod trig;
 pub mod zernike;
 
 pub use num_complex::Complex64;

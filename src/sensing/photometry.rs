@@ -91,6 +91,12 @@ impl Photometry {
         self.integrate(&self.propagator.intensity(phase))
     }
 
+    /// [`Self::measure`] of phases given on the propagator's lit pixels
+    /// ([`Propagator::intensity_lit`]).
+    pub fn measure_lit(&self, geometric: &[f64], opd_rad: &[f64]) -> Fluxes {
+        self.integrate(&self.propagator.intensity_lit(geometric, opd_rad))
+    }
+
     /// Integrates precomputed patch intensities (same order as the patches).
     pub fn integrate(&self, patches: &[Array2<f64>]) -> Fluxes {
         let flux: Vec<f64> = patches

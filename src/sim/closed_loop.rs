@@ -55,8 +55,7 @@ pub fn run(
     let mut residual = initial.to_vec();
     let mut steps = Vec::with_capacity(iterations + 1);
     for iteration in 0..=iterations {
-        let phase = sensor.modal_phase(&residual);
-        let fluxes = sensor.fluxes(Some(&phase));
+        let fluxes = sensor.fluxes_for_modes(&residual);
         let estimates = rm.reconstruct(&sensor.metric_from_fluxes(&fluxes));
         let residual_rms = residual.iter().map(|r| r * r).sum::<f64>().sqrt();
         steps.push(LoopStep {

@@ -110,3 +110,15 @@ fn the_opposite_copy_collapses_to_an_airy_core_when_the_bias_is_applied() {
         assert!(t / airy < 0.6, "applied {applied}: twin {}", t / airy);
     }
 }
+
+#[test]
+fn fluxes_of_modes_on_the_lit_pixels_equal_those_of_the_whole_phase_map() {
+    let s = zernike6();
+    let c = [0.3, -0.2, 0.0, 0.15, -0.4, 0.05];
+    // the same sums in the same order on the lit pixels: the same bits
+    assert_eq!(s.fluxes_for_modes(&c), s.fluxes(Some(&s.modal_phase(&c))));
+    // the cache follows the coronagraph phase multiplexed in afterwards
+    let phi_c = s.grid.map(|x, y| 0.3 * (x * x - y * y));
+    let s = s.with_coronagraph(phi_c);
+    assert_eq!(s.fluxes_for_modes(&c), s.fluxes(Some(&s.modal_phase(&c))));
+}

@@ -1,0 +1,281 @@
+//! The MFT's forward products folded about the axis.
+//!
+//! Pupil pixel centres are symmetric (`x` and `-x`, `y` and `-y`), and `u`, `-u` share
+//! their twiddles up to the sign of the sine. So each separable product is two real
+//! products of half the length: `P(x) + P(-x)` against `cos` and `P(x) - P(-x)` against
+//! `sin`, on the distinct `|u|` only. The field is folded over rows and columns at once into
+//! four quarter-size parts; the column products then take an eighth of the complex product's
+//! arithmetic, the row products per patch half. Work buffers are kept per thread.
+
+use super::twiddle;
+use crate::optics::focal::FocalGrid;
+use crate::optics::grid::PupilGrid;
+use crate::vectorise::vectorised;
+use ndarray::linalg::general_mat_mul;
+use ndarray::{s, Array2, ArrayView2, ArrayViewMut2, Axis};
+use num_complex::Complex64;
+use std::cell::RefCell;
+
+/// The folded plan: pupil rows or columns in pairs `j <-> (n - pairs + j, pairs - 1 - j)` at
+/// `x_j > 0`, then the centre of an odd grid (`x = 0`) as the last slot.
+#[derive(Clone)]
+pub(super) struct Folded {
+    n: usize,
+    pairs: usize,
+    odd: bool,
+    /// `slots x Na`: `cos(2 pi s |u| x_j)` and `sin(2 pi s |u| x_j)`.
+    cos_x: Array2<f64>,
+    sin_x: Array2<f64>,
+    /// Per union column: its `|u|` index and the sign of `u`.
+    columns: Vec<(usize, f64)>,
+    patches: Vec<FoldedPatch>,
+}
+
+#[derive(Clone)]
+struct FoldedPatch {
+    col_offset: usize,
+    nx: usize,
+    /// `ny x slots`: `cos(2 pi s |v| y_j)`, `sin(2 pi s |v| y_j)`; the sign of each row's `v`.
+    cos_y: Array2<f64>,
+    sin_y: Array2<f64>,
+    signs: Vec<f64>,
+}
+
+/// Per-thread work buffers: the four folded parts of the field, their products with the
+/// column twiddles, and the row-even and row-odd column spectra.
+#[derive(Default)]
+struct Scratch {
+    parts: [Vec<f64>; 4],
+    products: [Vec<f64>; 4],
+    even: Vec<f64>,
+    odd: Vec<f64>,
+}
+
+thread_local! {
+    static SCRATCH: RefCell<Scratch> = RefCell::default();
+}
+
+/// A `shape` view of a reused buffer, holding what it last held: the caller writes every
+/// element.
+fn reused(buf: &mut Vec<f64>, shape: (usize, usize)) -> ArrayViewMut2<'_, f64> {
+    let len = shape.0 * shape.1;
+    if buf.len() < len {
+        buf.resize(len, 0.0);
+    }
+    ArrayViewMut2::from_shape(shape, &mut buf[..len]).expect("length matches shape")
+}
+
+/// A zeroed `shape` view of a reused buffer.
+fn zeroed(buf: &mut Vec<f64>, shape: (usize, usize)) -> ArrayViewMut2<'_, f64> {
+    let mut view = reused(buf, shape);
+    view.fill(0.0);
+    view
+}
+
+/// Row `r` of a row-major view.
+fn row(x: ArrayView2<'_, f64>, r: usize) -> &[f64] {
+    x.index_axis_move(Axis(0), r)
+        .to_slice()
+        .expect("standard layout")
+}
+
+/// Writes `v` at column `i` of a part's real and imaginary rows.
+#[inline(always)]
+fn put((re, im): &mut (&mut [f64], &mut [f64]), i: usize, v: Complex64) {
+    re[i] = v.re;
+    im[i] = v.im;
+}
+
+fn sign(k: i64) -> f64 {
+    if k < 0 {
+        -1.0
+    } else {
+        1.0
+    }
+}
+
+impl Folded {
+    /// `cols` is the sorted union of the patches' columns.
+    pub(super) fn new(
+        pupil: &PupilGrid,
+        cols: &[i64],
+        grids: &[FocalGrid],
+        q: f64,
+        scale: f64,
+    ) -> Self {
+        let n = pupil.n();
+        let pairs = n / 2;
+        let odd = n % 2 == 1;
+        let xs: Vec<f64> = (0..pairs)
+            .map(|j| pupil.coord(n - pairs + j))
+            .chain(odd.then_some(0.0))
+            .collect();
+        let mut magnitudes: Vec<i64> = cols.iter().map(|c| c.abs()).collect();
+        magnitudes.sort_unstable();
+        magnitudes.dedup();
+        // twiddle = cos - i sin of the plain product's angle
+        let cos = |k: i64, x: f64| twiddle(k.abs() as f64 / q, x, scale).re;
+        let sin = |k: i64, x: f64| -twiddle(k.abs() as f64 / q, x, scale).im;
+        let shape = (xs.len(), magnitudes.len());
+        let patches = grids
+            .iter()
+            .map(|g| {
+                let rows: Vec<i64> = (0..g.ny as i64).map(|j| g.y0 + j).collect();
+                let shape = (g.ny, xs.len());
+                FoldedPatch {
+                    col_offset: cols.binary_search(&g.x0).expect("patch column in union"),
+                    nx: g.nx,
+                    cos_y: Array2::from_shape_fn(shape, |(j, i)| cos(rows[j], xs[i])),
+                    sin_y: Array2::from_shape_fn(shape, |(j, i)| sin(rows[j], xs[i])),
+                    signs: rows.iter().map(|&k| sign(k)).collect(),
+                }
+            })
+            .collect();
+        Self {
+            n,
+            pairs,
+            odd,
+            cos_x: Array2::from_shape_fn(shape, |(j, k)| cos(magnitudes[k], xs[j])),
+            sin_x: Array2::from_shape_fn(shape, |(j, k)| sin(magnitudes[k], xs[j])),
+            columns: cols
+                .iter()
+                .map(|c| {
+                    let k = magnitudes.binary_search(&c.abs()).expect("listed");
+                    (k, sign(*c))
+                })
+                .collect(),
+            patches,
+        }
+    }
+
+    fn slots(&self) -> usize {
+        self.pairs + usize::from(self.odd)
+    }
+
+    /// The pupil rows (or columns) folded into slot `j`: `(x_j, -x_j)`, or the centre twice.
+    fn pair(&self, j: usize) -> (usize, usize) {
+        if j < self.pairs {
+            (self.n - self.pairs + j, self.pairs - 1 - j)
+        } else {
+            (self.pairs, self.pairs)
+        }
+    }
+
+    /// The focal field on every patch, as [`super::Mft::forward`].
+    pub(super) fn forward(&self, field: &Array2<Complex64>) -> Vec<Array2<Complex64>> {
+        assert_eq!(field.dim(), (self.n, self.n), "field on the planned grid");
+        SCRATCH.with(|cell| {
+            let Scratch {
+                parts,
+                products,
+                even,
+                odd,
+            } = &mut *cell.borrow_mut();
+            vectorised(
+                #[inline(always)]
+                || self.fold(field, parts),
+            );
+            let m = self.slots();
+            let (part, product) = ((2 * m, m), (2 * m, self.cos_x.ncols()));
+            let twiddles = [&self.cos_x, &self.sin_x, &self.cos_x, &self.sin_x];
+            for ((f, p), w) in parts.iter_mut().zip(products.iter_mut()).zip(twiddles) {
+                // zeroed: the product adds to what is there
+                general_mat_mul(1.0, &reused(f, part), w, 0.0, &mut zeroed(p, product));
+            }
+            let [ae, be, ao, bo] = products.each_mut().map(|p| reused(p, product));
+            let even = self.columns_spectrum(ae.view(), be.view(), even);
+            let odd = self.columns_spectrum(ao.view(), bo.view(), odd);
+            self.patches
+                .iter()
+                .map(|p| p.field(even.view(), odd.view()))
+                .collect()
+        })
+    }
+
+    /// The field folded over rows, then columns: with `a = P(y, x)`, `b = P(y, -x)`,
+    /// `c = P(-y, x)`, `d = P(-y, -x)` for slots `(j, i)`, the parts `a+b+c+d`, `a-b+c-d`,
+    /// `a+b-c-d` and `a-b-c+d`, each `2 slots x slots` with the real parts in the first
+    /// `slots` rows. A centre row or column has no partner: its partner's terms are zero.
+    #[inline(always)]
+    fn fold(&self, field: &Array2<Complex64>, parts: &mut [Vec<f64>; 4]) {
+        let (m, pairs) = (self.slots(), self.pairs);
+        let zeros = vec![Complex64::ZERO; self.n];
+        let [ee, eo, oe, oo] = parts.each_mut().map(|p| reused(p, (2 * m, m)));
+        let mut outs = [ee, eo, oe, oo];
+        for j in 0..m {
+            let (yr, yl) = self.pair(j);
+            let row = |y: usize| field.row(y).to_slice().expect("standard layout");
+            let (top, bottom) = (row(yr), if yl == yr { &zeros[..] } else { row(yl) });
+            // x_i > 0 runs right from the centre, -x_i left
+            let (right, left) = (&top[self.n - pairs..], &top[..pairs]);
+            let (right2, left2) = (&bottom[self.n - pairs..], &bottom[..pairs]);
+            let [mut ee, mut eo, mut oe, mut oo] = outs.each_mut().map(|o| {
+                let (re, im) = o.multi_slice_mut((s![j, ..], s![m + j, ..]));
+                (
+                    re.into_slice().expect("row of a standard array"),
+                    im.into_slice().expect("row of a standard array"),
+                )
+            });
+            for i in 0..pairs {
+                let (a, b, c, d) = (
+                    right[i],
+                    left[pairs - 1 - i],
+                    right2[i],
+                    left2[pairs - 1 - i],
+                );
+                let (e_r, e_l, o_r, o_l) = (a + c, b + d, a - c, b - d);
+                put(&mut ee, i, e_r + e_l);
+                put(&mut eo, i, e_r - e_l);
+                put(&mut oe, i, o_r + o_l);
+                put(&mut oo, i, o_r - o_l);
+            }
+            if self.odd {
+                // the centre column, unpaired: its odd parts are zero
+                let (a, c) = (top[pairs], bottom[pairs]);
+                put(&mut ee, pairs, a + c);
+                put(&mut eo, pairs, Complex64::ZERO);
+                put(&mut oe, pairs, a - c);
+                put(&mut oo, pairs, Complex64::ZERO);
+            }
+        }
+    }
+
+    /// `t(j, u) = A(j, |u|) - i sign(u) B(j, |u|)` for every union column, from a part
+    /// against `cos` (`A`) and its partner against `sin` (`B`): `slots x 2 Nu`, re and im
+    /// interleaved per column.
+    fn columns_spectrum<'s>(
+        &self,
+        a: ArrayView2<f64>,
+        b: ArrayView2<f64>,
+        buf: &'s mut Vec<f64>,
+    ) -> ArrayViewMut2<'s, f64> {
+        let m = self.slots();
+        let mut t = reused(buf, (m, 2 * self.columns.len()));
+        for (j, mut out) in t.rows_mut().into_iter().enumerate() {
+            let out = out.as_slice_mut().expect("standard layout");
+            let (ar, ai, br, bi) = (row(a, j), row(a, m + j), row(b, j), row(b, m + j));
+            for (pair, &(k, sg)) in out.chunks_exact_mut(2).zip(&self.columns) {
+                pair[0] = ar[k] + sg * bi[k];
+                pair[1] = ai[k] - sg * br[k];
+            }
+        }
+        t
+    }
+}
+
+impl FoldedPatch {
+    /// `E(v, u) = X - i sign(v) Y` with `X = cos_y . te` and `Y = sin_y . to` on this patch's
+    /// columns.
+    fn field(&self, te: ArrayView2<f64>, to: ArrayView2<f64>) -> Array2<Complex64> {
+        let cols = s![.., 2 * self.col_offset..2 * (self.col_offset + self.nx)];
+        let x = self.cos_y.dot(&te.slice(cols));
+        let y = self.sin_y.dot(&to.slice(cols));
+        Array2::from_shape_fn((self.signs.len(), self.nx), |(v, u)| {
+            let sg = self.signs[v];
+            Complex64::new(
+                x[[v, 2 * u]] + sg * y[[v, 2 * u + 1]],
+                x[[v, 2 * u + 1]] - sg * y[[v, 2 * u]],
+            )
+        })
+    }
+}
