@@ -11,6 +11,7 @@ pub mod limits;
 pub mod mcap;
 pub mod pixels;
 pub mod raw;
+pub mod shm;
 pub mod table;
 pub mod time;
 

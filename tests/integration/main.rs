@@ -7,6 +7,7 @@ mod flagged_frames;
 mod out_safety;
 mod reduce;
 mod response_curve;
+mod shm_interop;
 mod simulate;
 
 use std::path::PathBuf;

@@ -1,0 +1,199 @@
+/* A flat interface to the vendored ImageStreamIO for src/io/shm.rs: plain types in and
+ * out, so the Rust side needs no mirror of the IMAGE structures. Errors the library reports
+ * are kept (per thread) for the caller to read, not printed. */
+#include <errno.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include "ImageStreamIO.h"
+
+static __thread char last_error[512];
+
+static errno_t keep_error(const char *file, const char *func, int line, errno_t code,
+                          char *message) {
+    (void)file;
+    (void)line;
+    snprintf(last_error, sizeof last_error, "%s: %s (code %d)", func, message ? message : "",
+             (int)code);
+    return IMAGESTREAMIO_SUCCESS;
+}
+
+const char *cmws_isio_last_error(void) { return last_error; }
+
+void cmws_isio_quiet(void) { ImageStreamIO_set_printError(keep_error); }
+
+typedef struct {
+    char version[32];
+    char name[80];
+    uint8_t naxis;
+    uint32_t size[3];
+    uint8_t datatype;
+    uint8_t shared;
+    uint8_t write;
+    uint16_t sem;
+    uint16_t nbkw;
+    uint64_t nelement;
+    uint64_t cnt0;
+    uint64_t cnt1;
+    int64_t writetime_sec, writetime_nsec;
+    int64_t atime_sec, atime_nsec;
+    int32_t creator_pid;
+} cmws_isio_info;
+
+typedef struct {
+    char name[16];
+    char type; /* 'L', 'D' or 'S'; 'N' unused */
+    int64_t numl;
+    double numf;
+    char valstr[16];
+    char comment[80];
+} cmws_isio_keyword;
+
+IMAGE *cmws_isio_new(void) { return calloc(1, sizeof(IMAGE)); }
+
+void cmws_isio_free(IMAGE *image) { free(image); }
+
+int cmws_isio_create(IMAGE *image, const char *name, uint32_t nx, uint32_t ny,
+                     uint8_t datatype, int nsem, int nkw) {
+    uint32_t size[3] = {nx, ny, 1};
+    last_error[0] = 0;
+    return ImageStreamIO_createIm_gpu(image, name, ny > 1 ? 2 : 1, size, datatype, -1, 1, nsem,
+                                      nkw, MATH_DATA, 0);
+}
+
+int cmws_isio_open(IMAGE *image, const char *name) {
+    last_error[0] = 0;
+    return ImageStreamIO_openIm(image, name);
+}
+
+int cmws_isio_close(IMAGE *image) { return ImageStreamIO_closeIm(image); }
+
+int cmws_isio_destroy(IMAGE *image) { return ImageStreamIO_destroyIm(image); }
+
+void cmws_isio_info_of(const IMAGE *image, cmws_isio_info *out) {
+    const IMAGE_METADATA *md = image->md;
+    memset(out, 0, sizeof *out);
+    memcpy(out->version, md->version, sizeof out->version);
+    out->version[sizeof out->version - 1] = 0;
+    memcpy(out->name, md->name, sizeof out->name);
+    out->name[sizeof out->name - 1] = 0;
+    out->naxis = md->naxis;
+    memcpy(out->size, md->size, sizeof out->size);
+    out->datatype = md->datatype;
+    out->shared = md->shared;
+    out->write = md->write;
+    out->sem = md->sem;
+    out->nbkw = md->NBkw;
+    out->nelement = md->nelement;
+    out->cnt0 = md->cnt0;
+    out->cnt1 = md->cnt1;
+    out->writetime_sec = md->writetime.tv_sec;
+    out->writetime_nsec = md->writetime.tv_nsec;
+    out->atime_sec = md->atime.tv_sec;
+    out->atime_nsec = md->atime.tv_nsec;
+    out->creator_pid = md->creatorPID;
+}
+
+/* Bytes of the data array. */
+uint64_t cmws_isio_bytes(const IMAGE *image) {
+    return image->md->nelement * (uint64_t)ImageStreamIO_typesize(image->md->datatype);
+}
+
+/* The stream's clock (the one writetime is stamped with), nanoseconds. */
+int64_t cmws_isio_now_ns(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_ISIO, &ts);
+    return (int64_t)ts.tv_sec * 1000000000 + ts.tv_nsec;
+}
+
+/* The writer protocol: write = 1, copy, keywords, then UpdateIm (writetime, atime, cnt0++,
+ * write = 0, every semaphore posted). `atime_ns` < 0 stamps atime with writetime. */
+int cmws_isio_write(IMAGE *image, const void *data, uint64_t bytes,
+                    const cmws_isio_keyword *kws, int nkw, int64_t atime_ns) {
+    if (bytes != cmws_isio_bytes(image)) return -1;
+    if (nkw > image->md->NBkw) return -2;
+    image->md->write = 1;
+    memcpy(image->array.raw, data, bytes);
+    for (int k = 0; k < nkw; k++) {
+        IMAGE_KEYWORD *kw = &image->kw[k];
+        memcpy(kw->name, kws[k].name, sizeof kw->name);
+        kw->type = kws[k].type;
+        if (kws[k].type == 'L') kw->value.numl = kws[k].numl;
+        else if (kws[k].type == 'D') kw->value.numf = kws[k].numf;
+        else memcpy(kw->value.valstr, kws[k].valstr, sizeof kw->value.valstr);
+        memcpy(kw->comment, kws[k].comment, sizeof kw->comment);
+        kw->cnt++;
+    }
+    if (atime_ns >= 0) {
+        struct timespec at = {atime_ns / 1000000000, atime_ns % 1000000000};
+        ImageStreamIO_UpdateIm_atime(image, &at);
+    } else {
+        ImageStreamIO_UpdateIm(image);
+    }
+    return 0;
+}
+
+/* Sets `write` to 1 and leaves it there, as a writer that dies mid-write does (for tests). */
+void cmws_isio_mark_writing(IMAGE *image) { image->md->write = 1; }
+
+/* A semaphore for this reader: the first one no other live reader holds. */
+int cmws_isio_semindex(IMAGE *image) { return ImageStreamIO_getsemwaitindex(image, 0); }
+
+/* Waits on semaphore `index` for at most `timeout_ns`: 0 posted, 1 timed out, 2 interrupted
+ * by a signal, -1 error. */
+int cmws_isio_wait(IMAGE *image, int index, int64_t timeout_ns) {
+    struct timespec ts;
+    clock_gettime(CLOCK_REALTIME, &ts); /* sem_timedwait's clock */
+    int64_t ns = ts.tv_nsec + timeout_ns % 1000000000;
+    ts.tv_sec += timeout_ns / 1000000000 + ns / 1000000000;
+    ts.tv_nsec = ns % 1000000000;
+    if (sem_timedwait(image->semptr[index], &ts) == 0) return 0;
+    return errno == ETIMEDOUT ? 1 : errno == EINTR ? 2 : -1;
+}
+
+/* Drains semaphore `index` (frames posted before the reader started). */
+void cmws_isio_flush(IMAGE *image, int index) { ImageStreamIO_semflush(image, index); }
+
+/* Copies the data out if no write is under way and none began during the copy: 0 copied,
+ * 1 a write is under way (or began), -1 wrong size. `cnt0` and the write time of the copy. */
+int cmws_isio_read(IMAGE *image, void *dst, uint64_t bytes, uint64_t *cnt0,
+                   int64_t *writetime_ns, int64_t *atime_ns) {
+    if (bytes != cmws_isio_bytes(image)) return -1;
+    volatile IMAGE_METADATA *md = image->md;
+    uint64_t before = md->cnt0;
+    __sync_synchronize();
+    if (md->write) return 1;
+    int64_t wt = (int64_t)md->writetime.tv_sec * 1000000000 + md->writetime.tv_nsec;
+    int64_t at = (int64_t)md->atime.tv_sec * 1000000000 + md->atime.tv_nsec;
+    memcpy(dst, image->array.raw, bytes);
+    __sync_synchronize();
+    if (md->write || md->cnt0 != before) return 1;
+    *cnt0 = before;
+    *writetime_ns = wt;
+    *atime_ns = at;
+    return 0;
+}
+
+int cmws_isio_keyword_at(const IMAGE *image, int k, cmws_isio_keyword *out) {
+    if (k < 0 || k >= image->md->NBkw) return -1;
+    const IMAGE_KEYWORD *kw = &image->kw[k];
+    memset(out, 0, sizeof *out);
+    memcpy(out->name, kw->name, sizeof out->name);
+    out->name[sizeof out->name - 1] = 0;
+    out->type = kw->type;
+    if (kw->type == 'L') out->numl = kw->value.numl;
+    else if (kw->type == 'D') out->numf = kw->value.numf;
+    else if (kw->type == 'S') {
+        memcpy(out->valstr, kw->value.valstr, sizeof out->valstr);
+        out->valstr[sizeof out->valstr - 1] = 0;
+    }
+    memcpy(out->comment, kw->comment, sizeof out->comment);
+    out->comment[sizeof out->comment - 1] = 0;
+    return 0;
+}
+
+/* The file a stream of this name lives in ($MILK_SHM_DIR/<name>.im.shm). */
+int cmws_isio_filename(const char *name, char *out, size_t len) {
+    return ImageStreamIO_filename(out, len, name);
+}

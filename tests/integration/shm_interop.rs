@@ -1,0 +1,184 @@
+//! ImageStreamIO interop: the reference C library (vendor/ImageStreamIO, built here into
+//! `shm/reference_peer.c` with the system C compiler) writes frames that cmws reads, and
+//! reads the coefficients that cmws writes, field by field; each side waits on its own
+//! semaphore.
+
+use cmws::io::shm::{DataType, Keyword, Stream, Value, Wait, VERSION};
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+/// This process's stream directory, set before the library first reads `MILK_SHM_DIR` (it
+/// keeps the first directory it finds): every test calls this before any stream call, and
+/// the peers are given the same.
+fn shm_dir() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let d =
+            PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("shm-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        std::env::set_var("MILK_SHM_DIR", &d);
+        d
+    })
+}
+
+/// The reference peer, compiled once from the vendored sources.
+fn peer() -> &'static Path {
+    static PEER: OnceLock<PathBuf> = OnceLock::new();
+    PEER.get_or_init(|| {
+        let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("reference_peer");
+        let vendor = Path::new(ROOT).join("vendor/ImageStreamIO");
+        let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
+        let status = Command::new(&cc)
+            .args(["-O2", "-DNDEBUG", "-I"])
+            .arg(&vendor)
+            .arg(vendor.join("ImageStreamIO.c"))
+            .arg(Path::new(ROOT).join("tests/integration/shm/reference_peer.c"))
+            .arg("-o")
+            .arg(&out)
+            .args(["-lpthread", "-lm"])
+            .status()
+            .unwrap_or_else(|e| panic!("running the C compiler `{cc}`: {e}"));
+        assert!(status.success(), "building the reference peer");
+        out
+    })
+}
+
+fn peer_cmd() -> Command {
+    let mut c = Command::new(peer());
+    c.env("MILK_SHM_DIR", shm_dir());
+    c
+}
+
+#[test]
+fn frames_written_by_the_reference_library_are_read_field_by_field() {
+    shm_dir();
+    let name = format!("interop-frames-{}", std::process::id());
+    let mut writer = peer_cmd()
+        .args(["write", &name, "400", "10"])
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    let mut stream = loop {
+        match Stream::open(&name) {
+            Ok(s) if s.info().cnt0 > 0 => break s,
+            _ if start.elapsed() < Duration::from_secs(10) => {
+                std::thread::sleep(Duration::from_millis(5))
+            }
+            Err(e) => panic!("{e}"),
+            Ok(_) => panic!("no frame in 10 s"),
+        }
+    };
+    let info = stream.expect(&[DataType::U16], (32, 16)).unwrap();
+    assert_eq!(info.version, VERSION);
+    assert_eq!(info.name, name);
+    assert_eq!(
+        (info.naxis, info.nelement, info.semaphores, info.keywords),
+        (2, 512, 4, 2)
+    );
+    let mut frame = vec![0u8; 1024];
+    for _ in 0..5 {
+        assert_eq!(stream.wait(Duration::from_secs(5)).unwrap(), Wait::Posted);
+        let got = stream.read(&mut frame, Duration::from_millis(100)).unwrap();
+        let i = got.cnt0 - 1;
+        for (k, px) in frame.chunks_exact(2).enumerate() {
+            let v = u16::from_ne_bytes([px[0], px[1]]);
+            assert_eq!(
+                u64::from(v),
+                (i * 7 + k as u64) % 65536,
+                "frame {i} pixel {k}"
+            );
+        }
+        let kw = &stream.keywords()[0];
+        assert_eq!(
+            (kw.name.as_str(), &kw.value),
+            ("FRAME", &Value::Int(i as i64))
+        );
+        assert_eq!(kw.comment, "frame index");
+        assert!(got.writetime_ns > 0 && got.writetime_ns <= cmws::io::shm::now_ns());
+    }
+    writer.kill().ok();
+    writer.wait().unwrap();
+    drop(stream);
+    std::fs::remove_file(Stream::path_of(&name).unwrap()).ok();
+}
+
+#[test]
+fn coefficients_written_by_cmws_are_read_by_the_reference_library() {
+    shm_dir();
+    let name = format!("interop-modes-{}", std::process::id());
+    let mut stream = Stream::create(&name, (6, 1), DataType::F32, 3, 3).unwrap();
+    let mut reader = peer_cmd()
+        .args(["read", &name])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut out = BufReader::new(reader.stdout.take().unwrap());
+    let mut line = String::new();
+    out.read_line(&mut line).unwrap();
+    assert_eq!(line.trim(), "ready", "the peer claimed its semaphore");
+    let coeffs: [f32; 6] = [0.5, -0.25, 0.125, 1e-3, -7.5, 3.0];
+    let bytes: Vec<u8> = coeffs.iter().flat_map(|c| c.to_ne_bytes()).collect();
+    let kws = [
+        Keyword {
+            name: "FRAMECNT".into(),
+            value: Value::Int(1234),
+            comment: "input frame counter".into(),
+        },
+        Keyword {
+            name: "FRAMETS".into(),
+            value: Value::Float(1.5e9),
+            comment: "input frame time".into(),
+        },
+        Keyword {
+            name: "DESIGN".into(),
+            value: Value::Text("hmws-zernike6".into()),
+            comment: String::new(),
+        },
+    ];
+    let cnt0 = stream.write(&bytes, &kws, None).unwrap();
+    let wrote = stream.info();
+    let text: Vec<String> = out.lines().map(|l| l.unwrap()).collect();
+    assert!(reader.wait().unwrap().success(), "{text:?}");
+    let field = |k: &str| {
+        text.iter()
+            .find_map(|l| l.strip_prefix(&format!("{k}=")))
+            .unwrap_or_else(|| panic!("no {k} in {text:?}"))
+            .to_string()
+    };
+    assert_eq!(field("version"), VERSION);
+    assert_eq!(field("name"), name);
+    assert_eq!(field("datatype"), "9");
+    assert_eq!((field("naxis"), field("size")), ("1".into(), "6,0".into()));
+    assert_eq!(field("nelement"), "6");
+    assert_eq!(field("cnt0"), cnt0.to_string());
+    assert_eq!(
+        (field("write"), field("NBkw"), field("sem")),
+        ("0".into(), "3".into(), "3".into())
+    );
+    let ts = format!(
+        "{}.{:09}",
+        wrote.writetime_ns / 1_000_000_000,
+        wrote.writetime_ns % 1_000_000_000
+    );
+    assert_eq!(field("writetime"), ts);
+    let kw: Vec<&String> = text.iter().filter(|l| l.starts_with("kw=")).collect();
+    assert_eq!(
+        kw,
+        [
+            "kw=FRAMECNT:L:1234",
+            "kw=FRAMETS:D:1500000000",
+            "kw=DESIGN:S:hmws-zernike6"
+        ]
+    );
+    let data: Vec<f32> = field("data")
+        .split(',')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert_eq!(data, coeffs);
+    stream.destroy().unwrap();
+}
