@@ -139,6 +139,7 @@ fn message(e: &anyhow::Error) -> String {
 fn exit_code(e: &anyhow::Error) -> i32 {
     use crate::products::design_build::BuildError;
     use crate::products::layout_optimise::OptimiseError;
+    use crate::products::player::PlayError;
     let bad_input = e.chain().any(|c| {
         c.is::<UsageError>()
             || c.is::<crate::design::ConfigError>()
@@ -160,6 +161,11 @@ fn exit_code(e: &anyhow::Error) -> i32 {
                 c.downcast_ref::<crate::products::archive::ArchiveError>(),
                 Some(crate::products::archive::ArchiveError::Io(e)) if e.is_bad_input()
             )
+            || c.is::<crate::io::shm::ShmError>()
+            || c.downcast_ref::<PlayError>().is_some_and(|e| match e {
+                PlayError::Io(e) => e.is_bad_input(),
+                PlayError::Scenario(_) | PlayError::Stream(_) => true,
+            })
     });
     if bad_input {
         2

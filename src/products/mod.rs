@@ -10,6 +10,7 @@ pub mod focus_scan;
 pub mod layout_optimise;
 pub mod paper;
 pub mod pictures;
+pub mod player;
 pub mod reduction_plots;
 pub mod report;
 pub mod response_curve;

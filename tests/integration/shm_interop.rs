@@ -182,3 +182,87 @@ fn coefficients_written_by_cmws_are_read_by_the_reference_library() {
     assert_eq!(data, coeffs);
     stream.destroy().unwrap();
 }
+
+#[test]
+fn the_producer_plays_a_scenario_at_its_rate_with_counters_and_times() {
+    shm_dir();
+    let name = format!("interop-play-{}", std::process::id());
+    let scenario = Path::new(ROOT).join("data/scenarios/lab-calibration.toml");
+    let producer = Command::new(assert_cmd::cargo::cargo_bin("cmws"))
+        .env("MILK_SHM_DIR", shm_dir())
+        .args(["--no-progress", "simulate"])
+        .arg(&scenario)
+        .args([
+            "--frames",
+            "1",
+            "--to",
+            &format!("shm:{name}"),
+            "--rate",
+            "200",
+        ])
+        .args(["--seconds", "3"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    let mut stream = loop {
+        match Stream::open(&name) {
+            Ok(s) => break s,
+            Err(_) if start.elapsed() < Duration::from_secs(60) => {
+                std::thread::sleep(Duration::from_millis(10))
+            }
+            Err(e) => panic!("{e}"),
+        }
+    };
+    let info = stream.expect(&[DataType::U16], (256, 256)).unwrap();
+    assert_eq!(info.keywords, 3);
+    let mut frame = vec![0u8; stream.frame_bytes()];
+    let mut seen: Vec<(i64, i64, i64)> = Vec::new();
+    while seen.len() < 20 {
+        assert_eq!(stream.wait(Duration::from_secs(5)).unwrap(), Wait::Posted);
+        let got = stream.read(&mut frame, Duration::from_millis(100)).unwrap();
+        let count = match stream.keywords()[0].value {
+            Value::Int(k) => k,
+            ref v => panic!("FRAMECNT {v:?}"),
+        };
+        // posted no earlier than its deadline
+        assert!(got.writetime_ns >= got.atime_ns, "{got:?}");
+        seen.push((count, got.atime_ns, got.cnt0 as i64));
+    }
+    for w in seen.windows(2) {
+        let ((k0, t0, c0), (k1, t1, c1)) = (w[0], w[1]);
+        assert!(k1 > k0 && c1 - c0 == k1 - k0, "{seen:?}");
+        // deadlines k / 200 Hz after the start, to the nanosecond's rounding
+        assert!(((t1 - t0) - (k1 - k0) * 5_000_000).abs() <= 1, "{seen:?}");
+    }
+    let out = producer.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("600 frames played"), "{text}");
+    drop(stream);
+    std::fs::remove_file(Stream::path_of(&name).unwrap()).ok();
+}
+
+#[test]
+fn a_producer_asked_for_a_bad_rate_or_sink_stops_with_exit_2() {
+    let scenario = Path::new(ROOT).join("data/scenarios/lab-calibration.toml");
+    for (args, says) in [
+        (vec!["--to", "shm:x", "--rate", "5"], "--rate 5"),
+        (vec!["--to", "x"], "shm:NAME"),
+        (vec!["--out", "unused", "--rate", "100"], "go with --to"),
+    ] {
+        let out = crate::cmws()
+            .arg("simulate")
+            .arg(&scenario)
+            .args(&args)
+            .env("MILK_SHM_DIR", shm_dir())
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains(says),
+            "{args:?}"
+        );
+        assert!(!Path::new("unused").exists());
+    }
+}
