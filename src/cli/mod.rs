@@ -11,6 +11,7 @@ mod progress;
 mod reduce;
 mod response_curve;
 mod simulate;
+mod stream;
 
 use clap::{ArgAction, Parser, Subcommand};
 
@@ -60,6 +61,8 @@ enum Command {
     Merge(reduce::MergeArgs),
     /// Regenerate the paper's simulated figures (2-6) with an index of paper vs cmws.
     Paper(paper::PaperArgs),
+    /// Apply a pipeline's per-frame stages to frames as a shared-memory stream posts them.
+    Stream(stream::StreamArgs),
 }
 
 /// Bad input from the command line (as opposed to a failure while running).
@@ -104,6 +107,7 @@ pub fn main() -> i32 {
         Command::Merge(a) => reduce::merge(a),
         Command::Report(a) => reduce::report(a),
         Command::Simulate(a) => simulate::run(a, &ctx),
+        Command::Stream(a) => stream::run(a, &ctx),
         Command::Noll(a) => atmosphere::noll(a),
         Command::Atmosphere(a) => atmosphere::atmosphere(a),
     };

@@ -56,7 +56,7 @@ pub fn run(args: SimulateArgs, ctx: &Context) -> anyhow::Result<()> {
     let name = scenario.name.clone();
     let pb = progress::bar(total as u64, "frames", ctx.progress);
     let Some(out) = args.out else {
-        let stream = stream_name(args.to.as_deref().unwrap_or_default())?;
+        let stream = super::stream::stream_name("--to", args.to.as_deref().unwrap_or_default())?;
         let rate = args.rate.unwrap_or(scenario.cadence_hz);
         let (lo, hi) = player::RATES_HZ;
         if !(lo..=hi).contains(&rate) {
@@ -80,14 +80,4 @@ pub fn run(args: SimulateArgs, ctx: &Context) -> anyhow::Result<()> {
     pb.finish_and_clear();
     println!("{name}: {n} frames -> {}", dir.display());
     Ok(())
-}
-
-/// The stream name of a `shm:NAME` sink.
-fn stream_name(to: &str) -> Result<String, UsageError> {
-    match to.strip_prefix("shm:") {
-        Some(name) if !name.is_empty() => Ok(name.to_string()),
-        _ => Err(UsageError(format!(
-            "--to {to:?}: a stream is given as shm:NAME"
-        ))),
-    }
 }

@@ -51,10 +51,12 @@ pub enum ProductKind {
     Paper,
     /// `design optimise`.
     LayoutOptimisation,
+    /// `stream`.
+    Stream,
 }
 
 impl ProductKind {
-    const ALL: [Self; 7] = [
+    const ALL: [Self; 8] = [
         Self::Reduction,
         Self::Archive,
         Self::Design,
@@ -62,6 +64,7 @@ impl ProductKind {
         Self::ConvergenceMap,
         Self::Paper,
         Self::LayoutOptimisation,
+        Self::Stream,
     ];
 
     /// The name written to `manifest.json`.
@@ -74,6 +77,7 @@ impl ProductKind {
             Self::ConvergenceMap => "convergence-map",
             Self::Paper => "paper",
             Self::LayoutOptimisation => "layout-optimisation",
+            Self::Stream => "stream",
         }
     }
 

@@ -12,6 +12,7 @@ pub mod prepare;
 pub mod products;
 pub mod runner;
 pub mod shard;
+pub mod stream;
 pub mod truth;
 
 pub use config::{Overrides, PipelineConfig};
@@ -38,6 +39,8 @@ pub enum PipelineError {
     Design(#[from] crate::design::ConfigError),
     #[error(transparent)]
     Io(#[from] crate::io::IoError),
+    #[error(transparent)]
+    Stream(#[from] crate::io::shm::ShmError),
 }
 
 impl PipelineError {

@@ -27,6 +27,9 @@ use rayon::prelude::*;
 use std::path::Path;
 use std::sync::Arc;
 
+mod stream;
+pub use stream::prepare_stream;
+
 /// Everything the frame loop needs.
 pub struct Prepared {
     /// What the frames are reduced with (handed on to the analyses and writers).
@@ -224,29 +227,14 @@ const NO_SCALE: &str =
 const MIN_GEOMETRY_FRAMES: usize = 4;
 
 pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, PipelineError> {
-    let design = Design::from_file(&cfg.design)?;
-    let mut sensor = Sensor::build(&design)?;
-    if let Some(l) = cfg.wavelength_nm {
-        sensor = sensor.observed_at(l);
-    }
-    let sensor = Arc::new(sensor);
+    let sensor = sensor_of(cfg)?;
     let stack_by = cfg.params::<StackParams>().map(StackParams::by);
     let group_key = match &stack_by {
         Some(crate::reduce::stacks::StackBy::Key(k)) => Some(k.as_str()),
         _ => None,
     };
     let images = read_images(cfg)?;
-    let detrend_spec = cfg
-        .spec_of::<DetrendParams>()
-        .expect("checked: detrend runs");
-    let detrend = Detrend::new(
-        &detrend_spec.label,
-        detrend_spec
-            .params::<DetrendParams>()
-            .expect("found by type"),
-        &images,
-    )
-    .map_err(|e| invalid_in(cfg, &detrend_spec.label, e))?;
+    let detrend = detrend_of(cfg, &images)?;
     let register = cfg.params::<RegisterParams>();
     let per_file = register.map_or(16, |r| r.geometry_frames);
 
@@ -273,12 +261,7 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
             };
             let mut f = raw.into_record(origin).map_err(|e| input_err(&s.path, e))?;
             if frame_dims.is_none() {
-                check_image_shapes(cfg, &images, f.image.dim())?;
-                for spec in cfg.stages.iter().filter(|s| !s.skip) {
-                    spec.params
-                        .check_frames(f.image.dim())
-                        .map_err(|e| invalid_in(cfg, &spec.label, e))?;
-                }
+                check_frame_dims(cfg, &images, f.image.dim())?;
             }
             let dims = *frame_dims.get_or_insert(f.image.dim());
             if dims != f.image.dim() {
@@ -387,23 +370,9 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
         },
     };
     let geometry = match register {
-        Some(p) if p.geometry.is_some() => {
-            let g = p.geometry.expect("matched");
-            let rotation_rad = g.rotation_deg.to_radians();
-            match g.offset_px {
-                Some([x, y]) => Geometry {
-                    scale_px_per_lod: g.scale_px_per_lod,
-                    rotation_rad,
-                    offset_px: (x, y),
-                },
-                None => placed_on_zeroth_order(
-                    &stacked,
-                    g.scale_px_per_lod,
-                    rotation_rad,
-                    &reference_centroids(&sensor, g.scale_px_per_lod),
-                ),
-            }
-        }
+        Some(RegisterParams {
+            geometry: Some(g), ..
+        }) => given_geometry(&sensor, g, &stacked),
         Some(_) => {
             let copies = reference_centroids(&sensor, q);
             solve_geometry(&stacked, &copies, q, None).ok_or_else(|| {
@@ -417,23 +386,139 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
         }
         None => nominal,
     };
+    let night_start_s = infos
+        .iter()
+        .filter_map(|i| i.start_s)
+        .fold(f64::INFINITY, f64::min);
+    assemble(
+        cfg,
+        Known {
+            sensor,
+            images,
+            stack_by,
+            geometry,
+            geometry_source,
+            nominal_scale_px_per_lod: q,
+            stacked,
+            stacked_frames,
+        },
+        first,
+        infos,
+        if night_start_s.is_finite() {
+            night_start_s
+        } else {
+            0.0
+        },
+    )
+}
+
+/// A geometry given in the pipeline file; without an offset, placed on `image`'s zeroth
+/// order.
+fn given_geometry(
+    sensor: &Sensor,
+    g: &crate::reduce::stages::register::KnownGeometry,
+    image: &Array2<f64>,
+) -> Geometry {
+    let rotation_rad = g.rotation_deg.to_radians();
+    match g.offset_px {
+        Some([x, y]) => Geometry {
+            scale_px_per_lod: g.scale_px_per_lod,
+            rotation_rad,
+            offset_px: (x, y),
+        },
+        None => placed_on_zeroth_order(
+            image,
+            g.scale_px_per_lod,
+            rotation_rad,
+            &reference_centroids(sensor, g.scale_px_per_lod),
+        ),
+    }
+}
+
+/// The pipeline's sensor, observed at its wavelength.
+fn sensor_of(cfg: &PipelineConfig) -> Result<Arc<Sensor>, PipelineError> {
+    let design = Design::from_file(&cfg.design)?;
+    let mut sensor = Sensor::build(&design)?;
+    if let Some(l) = cfg.wavelength_nm {
+        sensor = sensor.observed_at(l);
+    }
+    Ok(Arc::new(sensor))
+}
+
+/// The pipeline's detrend stage, which the geometry's frames go through first.
+fn detrend_of(cfg: &PipelineConfig, images: &Images) -> Result<Detrend, PipelineError> {
+    let spec = cfg
+        .spec_of::<DetrendParams>()
+        .expect("checked: detrend runs");
+    Detrend::new(
+        &spec.label,
+        spec.params::<DetrendParams>().expect("found by type"),
+        images,
+    )
+    .map_err(|e| invalid_in(cfg, &spec.label, e))
+}
+
+/// Checks a frame's size against the images and every stage's needs.
+fn check_frame_dims(
+    cfg: &PipelineConfig,
+    images: &Images,
+    dims: (usize, usize),
+) -> Result<(), PipelineError> {
+    check_image_shapes(cfg, images, dims)?;
+    for spec in cfg.stages.iter().filter(|s| !s.skip) {
+        spec.params
+            .check_frames(dims)
+            .map_err(|e| invalid_in(cfg, &spec.label, e))?;
+    }
+    Ok(())
+}
+
+/// What the stages are built from once the geometry is known.
+pub(super) struct Known {
+    pub sensor: Arc<Sensor>,
+    pub images: Images,
+    pub stack_by: Option<crate::reduce::stacks::StackBy>,
+    pub geometry: crate::reduce::register::Geometry,
+    pub geometry_source: GeometrySource,
+    pub nominal_scale_px_per_lod: f64,
+    /// The offset-subtracted image the geometry was found on (its size is the frames').
+    pub stacked: Array2<f64>,
+    pub stacked_frames: usize,
+}
+
+/// Checks the geometry against the frame, makes the response matrix and the model, and
+/// builds the stages side by side.
+pub(super) fn assemble(
+    cfg: &PipelineConfig,
+    k: Known,
+    first: &Path,
+    infos: Vec<SourceInfo>,
+    night_start_s: f64,
+) -> Result<Prepared, PipelineError> {
+    let Known {
+        sensor,
+        images,
+        stack_by,
+        geometry,
+        geometry_source,
+        nominal_scale_px_per_lod,
+        stacked,
+        stacked_frames,
+    } = k;
+    let dims = stacked.dim();
     check_fits(&sensor, &geometry, dims, first)?;
     let (rm, response) = match cfg.params::<PhotometryParams>().map(|p| &p.response) {
         Some(Response::File(path)) => (read_response(path, &sensor)?, path.display().to_string()),
         _ => (sensor.calibrate(), "simulated".to_string()),
     };
     let model = Arc::new(Model::new(sensor.clone(), Arc::new(rm), geometry));
-    let night_start_s = infos
-        .iter()
-        .filter_map(|i| i.start_s)
-        .fold(f64::INFINITY, f64::min);
     let setup = Setup {
         geometry_source,
         sensor,
         model,
         stack_by,
         geometry,
-        nominal_scale_px_per_lod: q,
+        nominal_scale_px_per_lod,
         dims,
         stacked,
         stacked_frames,
@@ -463,11 +548,7 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
         setup,
         stages,
         infos,
-        night_start_s: if night_start_s.is_finite() {
-            night_start_s
-        } else {
-            0.0
-        },
+        night_start_s,
     })
 }
 

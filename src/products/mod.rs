@@ -16,3 +16,4 @@ pub mod report;
 pub mod response_curve;
 pub mod schema;
 pub mod spectral;
+pub mod stream_log;

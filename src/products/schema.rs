@@ -152,6 +152,26 @@ pub struct MapJson {
     pub smallest_amplitude_failing_at_every_gain: Option<f64>,
 }
 
+/// `stream.json` from `cmws stream`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StreamJson {
+    pub cmws_version: String,
+    pub design: String,
+    pub from: String,
+    pub to: String,
+    /// Frames reduced (the first, which placed the geometry, is not).
+    pub frames: u64,
+    /// Frames the source posted that were never read (gaps in its `cnt0`).
+    pub missed: u64,
+    /// Frames flagged by a stage: reduced, their coefficients not posted.
+    pub flagged: u64,
+    /// Posted coefficients' `writetime` minus their frame's (us): median, 99th percentile,
+    /// largest; `None` before any post.
+    pub latency_p50_us: Option<f64>,
+    pub latency_p99_us: Option<f64>,
+    pub latency_max_us: Option<f64>,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

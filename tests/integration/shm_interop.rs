@@ -54,6 +54,40 @@ fn peer_cmd() -> Command {
     c
 }
 
+/// `cmws simulate` of the lab scenario (one frame per setting) playing into stream `name`.
+fn producer(name: &str, rate: &str, seconds: &str, stdout: Stdio) -> std::process::Child {
+    Command::new(assert_cmd::cargo::cargo_bin("cmws"))
+        .env("MILK_SHM_DIR", shm_dir())
+        .args(["--no-progress", "simulate"])
+        .arg(Path::new(ROOT).join("data/scenarios/lab-calibration.toml"))
+        .args([
+            "--frames",
+            "1",
+            "--to",
+            &format!("shm:{name}"),
+            "--rate",
+            rate,
+        ])
+        .args(["--seconds", seconds])
+        .stdout(stdout)
+        .spawn()
+        .unwrap()
+}
+
+/// Stream `name` once its producer has made it (the frames are made first).
+fn opened(name: &str) -> Stream {
+    let start = Instant::now();
+    loop {
+        match Stream::open(name) {
+            Ok(s) => return s,
+            Err(_) if start.elapsed() < Duration::from_secs(60) => {
+                std::thread::sleep(Duration::from_millis(10))
+            }
+            Err(e) => panic!("{e}"),
+        }
+    }
+}
+
 #[test]
 fn frames_written_by_the_reference_library_are_read_field_by_field() {
     shm_dir();
@@ -187,33 +221,8 @@ fn coefficients_written_by_cmws_are_read_by_the_reference_library() {
 fn the_producer_plays_a_scenario_at_its_rate_with_counters_and_times() {
     shm_dir();
     let name = format!("interop-play-{}", std::process::id());
-    let scenario = Path::new(ROOT).join("data/scenarios/lab-calibration.toml");
-    let producer = Command::new(assert_cmd::cargo::cargo_bin("cmws"))
-        .env("MILK_SHM_DIR", shm_dir())
-        .args(["--no-progress", "simulate"])
-        .arg(&scenario)
-        .args([
-            "--frames",
-            "1",
-            "--to",
-            &format!("shm:{name}"),
-            "--rate",
-            "200",
-        ])
-        .args(["--seconds", "3"])
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let start = Instant::now();
-    let mut stream = loop {
-        match Stream::open(&name) {
-            Ok(s) => break s,
-            Err(_) if start.elapsed() < Duration::from_secs(60) => {
-                std::thread::sleep(Duration::from_millis(10))
-            }
-            Err(e) => panic!("{e}"),
-        }
-    };
+    let producer = producer(&name, "200", "3", Stdio::piped());
+    let mut stream = opened(&name);
     let info = stream.expect(&[DataType::U16], (256, 256)).unwrap();
     assert_eq!(info.keywords, 3);
     let mut frame = vec![0u8; stream.frame_bytes()];
@@ -265,4 +274,111 @@ fn a_producer_asked_for_a_bad_rate_or_sink_stops_with_exit_2() {
         );
         assert!(!Path::new("unused").exists());
     }
+}
+
+#[test]
+fn the_stream_reduces_frames_as_they_arrive_and_posts_their_coefficients() {
+    shm_dir();
+    let (frames_in, modes_out) = (
+        format!("interop-in-{}", std::process::id()),
+        format!("interop-out-{}", std::process::id()),
+    );
+    let mut producer = producer(&frames_in, "100", "20", Stdio::null());
+    drop(opened(&frames_in));
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("stream");
+    let run = crate::cmws()
+        .env("MILK_SHM_DIR", shm_dir())
+        .arg("stream")
+        .arg(Path::new(ROOT).join("pipelines/stream-lab.toml"))
+        .args([
+            "--from",
+            &format!("shm:{frames_in}"),
+            "--to",
+            &format!("shm:{modes_out}"),
+        ])
+        .args(["--frames", "30", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "{said} {}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    assert!(said.contains("30 frames from"), "{said}");
+    // the coefficients' stream: six float32 values of the last frame, its counter and time
+    let modes = Stream::open(&modes_out).unwrap();
+    let info = modes.expect(&[DataType::F32], (6, 1)).unwrap();
+    assert!(info.cnt0 >= 1 && info.cnt0 <= 30, "{info:?}");
+    let mut bytes = vec![0u8; 24];
+    modes.read(&mut bytes, Duration::from_millis(100)).unwrap();
+    let coeffs: Vec<f32> = bytes
+        .chunks_exact(4)
+        .map(|b| f32::from_ne_bytes([b[0], b[1], b[2], b[3]]))
+        .collect();
+    // the lab frames carry at most 0.3 rad per injected mode: a reading, not noise or NaN
+    assert!(
+        coeffs.iter().all(|c| c.is_finite() && c.abs() < 1.0),
+        "{coeffs:?}"
+    );
+    let kw = modes.keywords();
+    assert_eq!(kw[0].name, "FRAMECNT");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("stream.json")).unwrap()).unwrap();
+    assert_eq!(summary["frames"], 30);
+    assert!(
+        summary["latency_p50_us"].as_f64().unwrap() > 0.0,
+        "{summary}"
+    );
+    let latency = polars::prelude::ParquetReader::new(
+        std::fs::File::open(out.join("latency.parquet")).unwrap(),
+    );
+    use polars::prelude::SerReader;
+    assert_eq!(latency.finish().unwrap().height(), 30);
+    drop(modes);
+    producer.kill().ok();
+    producer.wait().unwrap();
+    for n in [&frames_in, &modes_out] {
+        std::fs::remove_file(Stream::path_of(n).unwrap()).ok();
+    }
+}
+
+#[test]
+fn a_stream_that_is_not_there_or_not_frames_is_named_with_exit_2() {
+    shm_dir();
+    let name = format!("interop-bad-{}", std::process::id());
+    let dir = tempfile::tempdir().unwrap();
+    let pipeline = Path::new(ROOT).join("pipelines/stream-lab.toml");
+    let stream = |from: &str| {
+        crate::cmws()
+            .env("MILK_SHM_DIR", shm_dir())
+            .arg("stream")
+            .arg(&pipeline)
+            .args([
+                "--from",
+                from,
+                "--to",
+                "shm:unused-out",
+                "--frames",
+                "1",
+                "--out",
+            ])
+            .arg(dir.path().join("out"))
+            .timeout(Duration::from_secs(30))
+            .output()
+            .unwrap()
+    };
+    let absent = stream(&format!("shm:{name}"));
+    assert_eq!(absent.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&absent.stderr).contains("no stream file"));
+    // a stream of 64-bit integers is not a frame stream
+    let s = Stream::create(&name, (16, 16), DataType::I64, 1, 0).unwrap();
+    let wrong = stream(&format!("shm:{name}"));
+    assert_eq!(wrong.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&wrong.stderr);
+    assert!(err.contains(&name) && err.contains("`datatype`"), "{err}");
+    assert!(!dir.path().join("out").exists(), "no half-written product");
+    s.destroy().unwrap();
 }
