@@ -10,7 +10,7 @@ PAPER   ?= reports/paper
 SCENARIOS := defocus-scan broadband-seeing lab-calibration cmws-ncpa
 CMWS    := target/release/cmws
 
-.PHONY: demo paper test bench compare lint build clean reduce reports fuzz fuzz-mutants cluster-test
+.PHONY: demo paper test bench compare lint build clean reduce reports fuzz fuzz-mutants cluster-test stream-demo
 
 build:
 	$(CARGO) build --release
@@ -109,6 +109,24 @@ bench:
 ## photutils, and the 15 x 10 x 20 convergence map by cmws and HCIPy; medians and ratios
 ## printed (reports/BENCHMARKS.md). Installs the Python packages it needs.
 COMPARE_DIR ?= /dev/shm/cmws-compare
+## The real-time path on one machine: the lab scenario played into a stream at STREAM_HZ
+## for STREAM_SECONDS, `cmws stream` reading it and posting the coefficients, then its
+## summary (reports/stream/). Streams live in STREAM_SHM (MILK_SHM_DIR).
+STREAM_HZ      ?= 1000
+STREAM_SECONDS ?= 60
+STREAM_SHM     ?= /dev/shm/cmws-streams
+stream-demo: build
+	@mkdir -p $(STREAM_SHM) && rm -f $(STREAM_SHM)/cmws-frames.im.shm
+	MILK_SHM_DIR=$(STREAM_SHM) $(CMWS) --no-progress simulate data/scenarios/lab-calibration.toml \
+	  --frames 1 --to shm:cmws-frames --rate $(STREAM_HZ) --seconds $$(( $(STREAM_SECONDS) + 15 )) & \
+	  producer=$$!; \
+	  until [ -e $(STREAM_SHM)/cmws-frames.im.shm ]; do sleep 0.2; done; \
+	  MILK_SHM_DIR=$(STREAM_SHM) $(CMWS) --no-progress stream pipelines/stream-lab.toml \
+	    --from shm:cmws-frames --to shm:cmws-modes --out reports/stream \
+	    --frames $$(( $(STREAM_HZ) * $(STREAM_SECONDS) )); status=$$?; \
+	  kill $$producer 2>/dev/null; wait $$producer 2>/dev/null; \
+	  cat reports/stream/stream.json; exit $$status
+
 compare: build
 	python3 -m pip install --quiet --disable-pip-version-check numpy astropy photutils hcipy
 	python3 benches/compare/compare.py --cmws $(CMWS) --dir $(COMPARE_DIR)
