@@ -84,6 +84,12 @@ float_pixel!(f64, 6_755_399_441_055_744.0f64);
 pub struct U16Be(pub [u8; 2]);
 
 impl U16Be {
+    /// The pixel stored for `value` (big-endian, offset by BZERO = 32768).
+    #[inline(always)]
+    pub fn stored(value: u16) -> Self {
+        Self((value ^ 0x8000).to_be_bytes())
+    }
+
     /// The pixel's value.
     #[inline(always)]
     pub fn value(self) -> u16 {
@@ -219,5 +225,20 @@ impl From<Array2<f64>> for Pixels {
 impl From<Array2<f32>> for Pixels {
     fn from(a: Array2<f32>) -> Self {
         Self::F32(a)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_value_stored_as_fits_16_bit_reads_back() {
+        for v in [0u16, 1, 100, 32767, 32768, 40000, 65535] {
+            let s = U16Be::stored(v);
+            assert_eq!(s.value(), v);
+            // as a FITS file holds it: big-endian signed, BZERO 32768
+            assert_eq!(i16::from_be_bytes(s.0) as i32 + 32768, v as i32);
+        }
     }
 }

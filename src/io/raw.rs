@@ -268,7 +268,7 @@ impl Format {
 
 /// The sum and range of a plane of [`U16Be`] pixels: one pass, in blocks whose sums fit a
 /// `u32`, so the compiler vectorises it.
-fn summarise(values: &[U16Be]) -> Summary {
+pub(crate) fn summarise(values: &[U16Be]) -> Summary {
     vectorised(
         #[inline(always)]
         || summarise_any(values),

@@ -11,10 +11,13 @@
 use super::config::PipelineConfig;
 use super::prepare::prepare_stream;
 use super::PipelineError;
+use crate::io::pixels::{Pixels, U16Be};
+use crate::io::raw::summarise;
 use crate::io::shm::{DataType, Frame, Keyword, ShmError, Stream, Value, Wait};
 use crate::products::stream_log::{FrameTimes, StreamLog};
 use crate::reduce::stage::{FrameRecord, Origin};
 use crate::reduce::stages::photometry::Reading;
+use crate::vectorise::vectorised;
 use ndarray::Array2;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -33,10 +36,11 @@ pub struct StreamSpec<'a> {
     pub stop: &'a AtomicBool,
 }
 
-/// The source stream and the buffer its frames are copied into.
+/// The source stream and the buffer its frames are copied into (4-byte words, so it can be
+/// viewed as `u16` or `f32` elements).
 struct Source {
     stream: Stream,
-    bytes: Vec<u8>,
+    words: Vec<u32>,
     datatype: DataType,
     dims: (usize, usize),
     last: Option<u64>,
@@ -51,7 +55,7 @@ impl Source {
         stream.expect(&types, (dims.1, dims.0))?;
         let datatype = DataType::from_code(info.datatype).expect("checked");
         Ok(Self {
-            bytes: vec![0; stream.frame_bytes()],
+            words: vec![0; stream.frame_bytes().div_ceil(4)],
             stream,
             datatype,
             dims: (dims.0 as usize, dims.1 as usize),
@@ -69,7 +73,9 @@ impl Source {
             if self.stream.wait(WAKE)? != Wait::Posted {
                 continue;
             }
-            let frame = self.stream.read(&mut self.bytes, WRITE_PATIENCE)?;
+            let len = self.stream.frame_bytes();
+            let bytes = &mut bytemuck::cast_slice_mut::<u32, u8>(&mut self.words)[..len];
+            let frame = self.stream.read(bytes, WRITE_PATIENCE)?;
             if self.last.is_some_and(|l| frame.cnt0 <= l) {
                 continue;
             }
@@ -81,28 +87,40 @@ impl Source {
         }
     }
 
-    /// The frame just read as a record (`f32` holds every 16-bit value exactly).
+    /// The frame just read as a record: 16-bit frames as [`U16Be`] with their sum and range
+    /// (as the FITS reader hands them on), `f32` frames as they are.
     fn record(&self, frame: &Frame) -> FrameRecord {
-        let values: Vec<f32> = match self.datatype {
-            DataType::U16 => self
-                .bytes
-                .chunks_exact(2)
-                .map(|b| f32::from(u16::from_ne_bytes([b[0], b[1]])))
-                .collect(),
-            _ => self
-                .bytes
-                .chunks_exact(4)
-                .map(|b| f32::from_ne_bytes([b[0], b[1], b[2], b[3]]))
-                .collect(),
-        };
-        let image = Array2::from_shape_vec(self.dims, values).expect("one value per pixel");
         let origin = Origin {
             file: self.stream.name().to_string(),
             frame: frame.cnt0 as usize,
             time_s: frame.writetime_ns as f64 * 1e-9,
             group: None,
         };
-        FrameRecord::new(origin, image)
+        let n = self.dims.0 * self.dims.1;
+        match self.datatype {
+            DataType::U16 => {
+                let values = &bytemuck::cast_slice::<u32, u16>(&self.words)[..n];
+                let mut stored = vec![U16Be::default(); n];
+                vectorised(
+                    #[inline(always)]
+                    || {
+                        for (s, v) in stored.iter_mut().zip(values) {
+                            *s = U16Be::stored(*v);
+                        }
+                    },
+                );
+                let summary = summarise(&stored);
+                let image = Array2::from_shape_vec(self.dims, stored).expect("one per pixel");
+                let mut record = FrameRecord::new(origin, Pixels::U16(image));
+                record.summary = Some(summary);
+                record
+            }
+            _ => {
+                let values = bytemuck::cast_slice::<u32, f32>(&self.words)[..n].to_vec();
+                let image = Array2::from_shape_vec(self.dims, values).expect("one per pixel");
+                FrameRecord::new(origin, image)
+            }
+        }
     }
 }
 
