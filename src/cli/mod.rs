@@ -6,6 +6,7 @@ mod atmosphere;
 mod closed_loop;
 mod convergence_map;
 mod design;
+mod dm;
 mod paper;
 mod progress;
 mod reduce;
@@ -63,6 +64,9 @@ enum Command {
     Paper(paper::PaperArgs),
     /// Apply a pipeline's per-frame stages to frames as a shared-memory stream posts them.
     Stream(stream::StreamArgs),
+    /// A deformable mirror for a loop through the streams: integrates the coefficients
+    /// `cmws stream` posts and posts the commands `cmws simulate --dm` applies.
+    Dm(dm::DmArgs),
 }
 
 /// Bad input from the command line (as opposed to a failure while running).
@@ -108,6 +112,7 @@ pub fn main() -> i32 {
         Command::Report(a) => reduce::report(a),
         Command::Simulate(a) => simulate::run(a, &ctx),
         Command::Stream(a) => stream::run(a, &ctx),
+        Command::Dm(a) => dm::run(a, &ctx),
         Command::Noll(a) => atmosphere::noll(a),
         Command::Atmosphere(a) => atmosphere::atmosphere(a),
     };
@@ -169,6 +174,7 @@ fn exit_code(e: &anyhow::Error) -> i32 {
             || c.downcast_ref::<PlayError>().is_some_and(|e| match e {
                 PlayError::Io(e) => e.is_bad_input(),
                 PlayError::Scenario(_) | PlayError::Stream(_) => true,
+                PlayError::NoReply { .. } | PlayError::Stopped => false,
             })
     });
     if bad_input {

@@ -1,8 +1,10 @@
 //! `cmws simulate SCENARIO.toml --out DIR [--frames N] [--seed S] [--format fits|mcap|both] [--full]`,
-//! or `--to shm:NAME [--rate HZ] [--seconds S]` to play the frames into a stream.
+//! or `--to shm:NAME [--rate HZ] [--seconds S]` to play the frames into a stream, or
+//! `--to shm:NAME --dm shm:DM [--iterations N] --out DIR` to close a loop through the streams.
 
 use super::{progress, Context, UsageError};
 use crate::products::archive::{self, Format};
+use crate::products::loop_player::{self, LoopSpec};
 use crate::products::player;
 use crate::sim::scenario::Scenario;
 use clap::Args;
@@ -12,8 +14,8 @@ use std::path::PathBuf;
 pub struct SimulateArgs {
     /// The scenario file (TOML).
     scenario: PathBuf,
-    /// Output directory (appears only once the archive is complete).
-    #[arg(long, required_unless_present = "to", conflicts_with = "to")]
+    /// Output directory (appears only once the archive, or the loop, is complete).
+    #[arg(long, required_unless_present = "to")]
     out: Option<PathBuf>,
     /// Play the frames into an ImageStreamIO stream instead, `shm:NAME` (created or
     /// replaced in `$MILK_SHM_DIR`).
@@ -25,6 +27,13 @@ pub struct SimulateArgs {
     /// Play for this many seconds, cycling through the frames (default: each frame once).
     #[arg(long)]
     seconds: Option<f64>,
+    /// Close a loop: each frame is made behind this mirror stream's command (`shm:NAME`, as
+    /// `cmws dm` posts it) and the next waits for the mirror's answer (needs --to and --out).
+    #[arg(long, requires_all = ["to", "out"], conflicts_with_all = ["rate", "seconds"])]
+    dm: Option<String>,
+    /// Corrections in a loop (--dm).
+    #[arg(long, requires = "dm", default_value_t = 20)]
+    iterations: usize,
     /// At most this many frames per file.
     #[arg(long)]
     frames: Option<usize>,
@@ -39,6 +48,9 @@ pub struct SimulateArgs {
 }
 
 pub fn run(args: SimulateArgs, ctx: &Context) -> anyhow::Result<()> {
+    if args.out.is_some() && args.to.is_some() && args.dm.is_none() {
+        return Err(UsageError("--out goes with --to only for a loop (--dm)".into()).into());
+    }
     if args.out.is_some() && (args.rate.is_some() || args.seconds.is_some()) {
         return Err(UsageError("--rate and --seconds go with --to shm:NAME".into()).into());
     }
@@ -52,8 +64,11 @@ pub fn run(args: SimulateArgs, ctx: &Context) -> anyhow::Result<()> {
     if let Some(s) = args.seed {
         scenario.seed = s;
     }
-    let total = scenario.total_frames();
     let name = scenario.name.clone();
+    if let (Some(dm), Some(to), Some(out)) = (&args.dm, &args.to, &args.out) {
+        return play_loop(scenario, (to, dm), args.iterations, out, ctx);
+    }
+    let total = scenario.total_frames();
     let pb = progress::bar(total as u64, "frames", ctx.progress);
     let Some(out) = args.out else {
         let stream = super::stream::stream_name("--to", args.to.as_deref().unwrap_or_default())?;
@@ -79,5 +94,54 @@ pub fn run(args: SimulateArgs, ctx: &Context) -> anyhow::Result<()> {
     let (dir, n) = archive::simulate(scenario, &out, args.format, &|k| pb.inc(k as u64))?;
     pb.finish_and_clear();
     println!("{name}: {n} frames -> {}", dir.display());
+    Ok(())
+}
+
+/// `--to shm:FRAMES --dm shm:DM --out DIR`: the loop through the streams.
+fn play_loop(
+    scenario: crate::sim::scenario::Scenario,
+    (to, dm): (&str, &str),
+    iterations: usize,
+    out: &std::path::Path,
+    ctx: &Context,
+) -> anyhow::Result<()> {
+    let frames = super::stream::stream_name("--to", to)?;
+    let dm = super::stream::stream_name("--dm", dm)?;
+    if frames == dm {
+        return Err(UsageError(format!("--to and --dm are both shm:{dm}")).into());
+    }
+    if iterations == 0 || iterations > 10_000 {
+        return Err(UsageError(format!(
+            "--iterations {iterations}: must be between 1 and 10000"
+        ))
+        .into());
+    }
+    let name = scenario.name.clone();
+    let stop = super::stream::stop_on_signals()?;
+    let spec = LoopSpec {
+        frames: &frames,
+        dm: &dm,
+        iterations,
+        stop: &stop,
+    };
+    let pb = progress::bar(iterations as u64 + 1, "frames", ctx.progress);
+    let (played, dir) = loop_player::play_loop(scenario, &spec, out, &|| pb.inc(1))?;
+    pb.finish_and_clear();
+    let run = &played.run;
+    let mut latency = played.loop_latency_us.clone();
+    latency.sort_by(f64::total_cmp);
+    println!(
+        "{name}: loop through shm:{frames} and shm:{dm} at gain {}: {}; residual {:.3} -> {:.2e} \
+         rad; frame to mirror {:.0} us median -> {}",
+        played.gain,
+        run.converged_at.map_or(
+            format!("not converged in {iterations} iterations"),
+            |i| format!("converged at iteration {i}")
+        ),
+        run.steps[0].residual_rms,
+        run.final_residual(),
+        latency[latency.len() / 2],
+        dir.display()
+    );
     Ok(())
 }

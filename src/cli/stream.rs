@@ -39,6 +39,15 @@ pub fn stream_name(flag: &str, value: &str) -> Result<String, UsageError> {
     }
 }
 
+/// A flag Ctrl-C (SIGINT) and SIGTERM set, for a loop to end cleanly on.
+pub fn stop_on_signals() -> std::io::Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, stop.clone())?;
+    }
+    Ok(stop)
+}
+
 pub fn run(args: StreamArgs, _ctx: &Context) -> anyhow::Result<()> {
     let from = stream_name("--from", &args.from)?;
     let to = stream_name("--to", &args.to)?;
@@ -50,10 +59,7 @@ pub fn run(args: StreamArgs, _ctx: &Context) -> anyhow::Result<()> {
     }
     let cfg = PipelineConfig::from_file(&args.pipeline, &Overrides::default())?;
     let stage = StagedDir::new(&args.out, ProductKind::Stream, &[args.pipeline.as_path()])?;
-    let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, stop.clone())?;
-    }
+    let stop = stop_on_signals()?;
     let spec = StreamSpec {
         from: &from,
         to: &to,

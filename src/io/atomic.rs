@@ -53,10 +53,12 @@ pub enum ProductKind {
     LayoutOptimisation,
     /// `stream`.
     Stream,
+    /// `simulate --dm` (a loop through the streams).
+    StreamLoop,
 }
 
 impl ProductKind {
-    const ALL: [Self; 8] = [
+    const ALL: [Self; 9] = [
         Self::Reduction,
         Self::Archive,
         Self::Design,
@@ -65,6 +67,7 @@ impl ProductKind {
         Self::Paper,
         Self::LayoutOptimisation,
         Self::Stream,
+        Self::StreamLoop,
     ];
 
     /// The name written to `manifest.json`.
@@ -78,6 +81,7 @@ impl ProductKind {
             Self::Paper => "paper",
             Self::LayoutOptimisation => "layout-optimisation",
             Self::Stream => "stream",
+            Self::StreamLoop => "stream-loop",
         }
     }
 

@@ -133,6 +133,7 @@ struct RawInfo {
     atime_sec: i64,
     atime_nsec: i64,
     creator_pid: i32,
+    cb_size: u32,
 }
 
 #[repr(C)]
@@ -158,6 +159,7 @@ extern "C" {
         datatype: u8,
         nsem: c_int,
         nkw: c_int,
+        history: u32,
     ) -> c_int;
     fn cmws_isio_open(image: *mut Image, name: *const c_char) -> c_int;
     fn cmws_isio_close(image: *mut Image) -> c_int;
@@ -172,6 +174,15 @@ extern "C" {
         kws: *const RawKeyword,
         nkw: c_int,
         atime_ns: i64,
+    ) -> c_int;
+    fn cmws_isio_cnt0(image: *const Image) -> u64;
+    fn cmws_isio_read_kept(
+        image: *mut Image,
+        cnt0: u64,
+        dst: *mut c_void,
+        bytes: u64,
+        writetime_ns: *mut i64,
+        atime_ns: *mut i64,
     ) -> c_int;
     fn cmws_isio_mark_writing(image: *mut Image);
     fn cmws_isio_semindex(image: *mut Image) -> c_int;
@@ -229,6 +240,8 @@ pub struct Info {
     pub writetime_ns: i64,
     pub atime_ns: i64,
     pub creator_pid: i32,
+    /// Frames kept in the circular buffer (`CBsize`; 0: none).
+    pub history: u32,
 }
 
 /// A keyword's value.
@@ -337,13 +350,15 @@ impl Stream {
     }
 
     /// Creates stream `name` of `nx x ny` elements (`ny = 1`: one axis), with `semaphores`
-    /// reader semaphores and room for `keywords` keywords, replacing any stream of that name.
+    /// reader semaphores, room for `keywords` keywords and the last `history` frames kept in
+    /// its circular buffer (0: none), replacing any stream of that name.
     pub fn create(
         name: &str,
         (nx, ny): (u32, u32),
         datatype: DataType,
         semaphores: u16,
         keywords: u16,
+        history: u32,
     ) -> Result<Self, ShmError> {
         let (image, c) = Self::handle(name)?;
         // SAFETY: image is a fresh IMAGE, c a C string
@@ -356,6 +371,7 @@ impl Stream {
                 datatype as u8,
                 c_int::from(semaphores),
                 c_int::from(keywords),
+                history,
             )
         };
         if code != 0 {
@@ -446,6 +462,7 @@ impl Stream {
             writetime_ns: raw.writetime_sec * 1_000_000_000 + raw.writetime_nsec,
             atime_ns: raw.atime_sec * 1_000_000_000 + raw.atime_nsec,
             creator_pid: raw.creator_pid,
+            history: raw.cb_size,
         }
     }
 
@@ -577,6 +594,40 @@ impl Stream {
         }
     }
 
+    /// The counter of the last frame written.
+    pub fn cnt0(&self) -> u64 {
+        // SAFETY: an open stream
+        unsafe { cmws_isio_cnt0(self.image) }
+    }
+
+    /// Copies frame `cnt0` out of the circular buffer into `dst`, or `None` when the buffer
+    /// does not hold it whole (no buffer, not yet written, overwritten or being overwritten,
+    /// or a writer that does not keep the buffer's per-frame metadata).
+    pub fn read_kept(&self, cnt0: u64, dst: &mut [u8]) -> Result<Option<Frame>, ShmError> {
+        self.check_length(dst.len(), "to read into")?;
+        let (mut wt, mut at) = (0, 0);
+        // SAFETY: sizes checked above
+        let code = unsafe {
+            cmws_isio_read_kept(
+                self.image,
+                cnt0,
+                dst.as_mut_ptr().cast(),
+                dst.len() as u64,
+                &mut wt,
+                &mut at,
+            )
+        };
+        match code {
+            0 => Ok(Some(Frame {
+                cnt0,
+                writetime_ns: wt,
+                atime_ns: at,
+            })),
+            1 => Ok(None),
+            code => Err(Self::refused(&self.name, "reading a kept frame", code)),
+        }
+    }
+
     /// Copies the current frame into `dst` once no write is under way; a `write` flag still
     /// up after `patience` is [`ShmError::WriterStuck`], and nothing is read.
     pub fn read(&self, dst: &mut [u8], patience: Duration) -> Result<Frame, ShmError> {
@@ -666,6 +717,8 @@ impl Drop for Stream {
         }
     }
 }
+
+pub mod follow;
 
 #[cfg(test)]
 mod tests;

@@ -1,31 +1,27 @@
 //! `cmws stream`: the pipeline's per-frame stages on each frame as an ImageStreamIO stream
 //! posts it, and the modal coefficients posted to another stream (float32, one element per
 //! sensed mode; keywords `FRAMECNT` = the frame's `cnt0`, `FRAMETS` = its `writetime` in s,
-//! `SIGMA` = the coefficients' quadrature sum). The set-up is done once, on the first frame
-//! ([`prepare_stream`]), and the frames posted meanwhile are passed over; after it, a gap in
-//! the source's `cnt0` counts as missed. The reader waits on its own semaphore, never
-//! spinning. A frame a
-//! stage flags is logged and its coefficients are not posted. Ends after `frames` frames,
-//! or when `stop` is set (Ctrl-C).
+//! `SIGMA` = the coefficients' quadrature sum; the last 256 posts kept in its circular buffer).
+//! The set-up is done once, on the first frame ([`prepare_stream`]), which is then reduced
+//! and posted; the frames posted during the set-up are passed over (counted). After that the
+//! frames are taken in `cnt0` order: while the reader is behind, from the source's circular
+//! buffer (as cmws's producer keeps it), and a frame no longer there counts as missed. The
+//! reader waits on its own semaphore, never spinning. A frame a stage flags is logged and its
+//! coefficients are not posted. Ends after `frames` frames, or when `stop` is set (Ctrl-C).
 
 use super::config::PipelineConfig;
 use super::prepare::prepare_stream;
 use super::PipelineError;
 use crate::io::pixels::{Pixels, U16Be};
 use crate::io::raw::summarise;
-use crate::io::shm::{DataType, Frame, Keyword, ShmError, Stream, Value, Wait};
+use crate::io::shm::follow::{Follower, Read, Start};
+use crate::io::shm::{DataType, Frame, Keyword, ShmError, Stream, Value};
 use crate::products::stream_log::{FrameTimes, StreamLog};
-use crate::reduce::stage::{FrameRecord, Origin};
+use crate::reduce::stage::{FrameRecord, Origin, Stage};
 use crate::reduce::stages::photometry::Reading;
 use crate::vectorise::vectorised;
 use ndarray::Array2;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
-
-/// How long a read waits for a write under way before naming its writer stuck.
-const WRITE_PATIENCE: Duration = Duration::from_millis(100);
-/// How often a wait wakes to look at `stop`.
-const WAKE: Duration = Duration::from_millis(100);
+use std::sync::atomic::AtomicBool;
 
 /// Where a stream run reads and writes, and when it ends.
 pub struct StreamSpec<'a> {
@@ -39,11 +35,10 @@ pub struct StreamSpec<'a> {
 /// The source stream and the buffer its frames are copied into (4-byte words, so it can be
 /// viewed as `u16` or `f32` elements).
 struct Source {
-    stream: Stream,
+    follower: Follower,
     words: Vec<u32>,
     datatype: DataType,
     dims: (usize, usize),
-    last: Option<u64>,
 }
 
 impl Source {
@@ -56,42 +51,24 @@ impl Source {
         let datatype = DataType::from_code(info.datatype).expect("checked");
         Ok(Self {
             words: vec![0; stream.frame_bytes().div_ceil(4)],
-            stream,
+            follower: Follower::new(stream, Start::Current),
             datatype,
             dims: (dims.0 as usize, dims.1 as usize),
-            last: None,
         })
     }
 
-    /// The next frame posted (skipping posts of a frame already read), or `None` once
-    /// `stop` is set; frames the source posted in between are counted in `missed`.
-    fn next(&mut self, stop: &AtomicBool, missed: &mut u64) -> Result<Option<Frame>, ShmError> {
-        loop {
-            if stop.load(Ordering::Relaxed) {
-                return Ok(None);
-            }
-            if self.stream.wait(WAKE)? != Wait::Posted {
-                continue;
-            }
-            let len = self.stream.frame_bytes();
-            let bytes = &mut bytemuck::cast_slice_mut::<u32, u8>(&mut self.words)[..len];
-            let frame = self.stream.read(bytes, WRITE_PATIENCE)?;
-            if self.last.is_some_and(|l| frame.cnt0 <= l) {
-                continue;
-            }
-            if let Some(l) = self.last {
-                *missed += frame.cnt0 - l - 1;
-            }
-            self.last = Some(frame.cnt0);
-            return Ok(Some(frame));
-        }
+    /// The next frame (see [`Follower::next`]), or `None` once `stop` is set.
+    fn next(&mut self, stop: &AtomicBool) -> Result<Option<Read>, ShmError> {
+        let len = self.follower.stream.frame_bytes();
+        let bytes = &mut bytemuck::cast_slice_mut::<u32, u8>(&mut self.words)[..len];
+        self.follower.next(bytes, stop, None)
     }
 
     /// The frame just read as a record: 16-bit frames as [`U16Be`] with their sum and range
     /// (as the FITS reader hands them on), `f32` frames as they are.
     fn record(&self, frame: &Frame) -> FrameRecord {
         let origin = Origin {
-            file: self.stream.name().to_string(),
+            file: self.follower.stream.name().to_string(),
             frame: frame.cnt0 as usize,
             time_s: frame.writetime_ns as f64 * 1e-9,
             group: None,
@@ -124,39 +101,80 @@ impl Source {
     }
 }
 
+/// Frames of coefficients the sink keeps in its circular buffer, for a reader (a DM loop)
+/// that falls behind.
+const SINK_HISTORY: u32 = 256;
+
 /// Runs the stream; returns the design's name and what was measured.
 pub fn run(cfg: &PipelineConfig, spec: &StreamSpec) -> Result<(String, StreamLog), PipelineError> {
     let mut source = Source::open(spec.from)?;
     let mut log = StreamLog::default();
-    let Some(first) = source.next(spec.stop, &mut log.missed)? else {
+    let Some(first) = source.next(spec.stop)? else {
         return Err(PipelineError::Input {
             path: format!("shm:{}", spec.from),
             message: "stopped before its first frame arrived".into(),
         });
     };
-    let mut record = source.record(&first);
-    let prepared = prepare_stream(cfg, &mut record, &format!("shm:{}", spec.from))?;
+    let prepared = prepare_stream(
+        cfg,
+        &mut source.record(&first.frame),
+        &format!("shm:{}", spec.from),
+    )?;
     let modes = prepared.setup.sensor.basis.len();
-    let mut sink = Stream::create(spec.to, (modes as u32, 1), DataType::F32, 10, 3)?;
-    // frames posted during the set-up are passed over, not missed
-    source.last = Some(source.stream.info().cnt0);
-    let mut out = vec![0u8; 4 * modes];
+    let mut sink = Sink {
+        stream: Stream::create(
+            spec.to,
+            (modes as u32, 1),
+            DataType::F32,
+            10,
+            3,
+            SINK_HISTORY,
+        )?,
+        bytes: vec![0u8; 4 * modes],
+    };
+    // the first frame, still in the buffer, is reduced once the set-up is done; the frames
+    // posted meanwhile are passed over (stale for a loop), and counted
+    let mut record = source.record(&first.frame);
+    log.first = Some(sink.reduce_and_post(&prepared.stages, &mut record, first)?);
+    log.passed_over = source.follower.skip_to_now();
     while spec.frames.is_none_or(|n| (log.frames.len() as u64) < n) {
-        let Some(frame) = source.next(spec.stop, &mut log.missed)? else {
+        let Some(read) = source.next(spec.stop)? else {
             break;
         };
-        let mut record = source.record(&frame);
-        for stage in &prepared.stages {
-            if stage.run(&mut record).is_err() {
+        let mut record = source.record(&read.frame);
+        let times = sink.reduce_and_post(&prepared.stages, &mut record, read)?;
+        log.frames.push(times);
+    }
+    log.missed = source.follower.missed;
+    Ok((prepared.setup.sensor.design.name.clone(), log))
+}
+
+/// The coefficients' stream and the bytes of one post.
+struct Sink {
+    stream: Stream,
+    bytes: Vec<u8>,
+}
+
+impl Sink {
+    /// Runs the stages on `record` and posts its coefficients, unless a stage flagged it.
+    fn reduce_and_post(
+        &mut self,
+        stages: &[Box<dyn Stage>],
+        record: &mut FrameRecord,
+        read: Read,
+    ) -> Result<FrameTimes, ShmError> {
+        for stage in stages {
+            if stage.run(record).is_err() {
                 break;
             }
         }
+        let frame = read.frame;
         let reading = record
             .get::<Reading>()
             .filter(|_| record.rejection.is_none() && !record.stopped);
         let posted_ns = match reading {
             Some(r) => {
-                for (o, c) in out.chunks_exact_mut(4).zip(&r.coeffs) {
+                for (o, c) in self.bytes.chunks_exact_mut(4).zip(&r.coeffs) {
                     o.copy_from_slice(&(*c as f32).to_ne_bytes());
                 }
                 let keywords = [
@@ -172,18 +190,19 @@ pub fn run(cfg: &PipelineConfig, spec: &StreamSpec) -> Result<(String, StreamLog
                     ),
                     keyword("SIGMA", Value::Float(r.sigma_wfs()), "sigma_wfs (rad RMS)"),
                 ];
-                sink.write(&out, &keywords, Some(frame.atime_ns))?;
-                Some(sink.info().writetime_ns)
+                self.stream
+                    .write(&self.bytes, &keywords, Some(frame.atime_ns))?;
+                Some(self.stream.info().writetime_ns)
             }
             None => None,
         };
-        log.frames.push(FrameTimes {
+        Ok(FrameTimes {
             cnt0: frame.cnt0,
             frame_ns: frame.writetime_ns,
             posted_ns,
-        });
+            kept: read.kept,
+        })
     }
-    Ok((prepared.setup.sensor.design.name.clone(), log))
 }
 
 fn keyword(name: &str, value: Value, comment: &str) -> Keyword {

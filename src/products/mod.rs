@@ -8,6 +8,8 @@ pub mod contrast;
 pub mod design_build;
 pub mod focus_scan;
 pub mod layout_optimise;
+pub mod loop_player;
+pub mod mirror;
 pub mod paper;
 pub mod pictures;
 pub mod player;

@@ -16,6 +16,10 @@ use std::time::{Duration, Instant};
 /// Rates a producer can be asked for (Hz): the issue's 50 Hz to 2 kHz.
 pub const RATES_HZ: (f64, f64) = (50.0, 2000.0);
 
+/// Frames kept in the stream's circular buffer: 64 ms at 1 kHz, for a reader off its core
+/// for longer than a period (the longest gap seen on the 2-core machine was 3.5 ms).
+pub const HISTORY: u32 = 64;
+
 #[derive(Debug, thiserror::Error)]
 pub enum PlayError {
     #[error(transparent)]
@@ -24,6 +28,19 @@ pub enum PlayError {
     Stream(#[from] ShmError),
     #[error(transparent)]
     Io(#[from] crate::io::IoError),
+    /// The mirror did not answer a frame of a loop.
+    #[error(
+        "stream `{stream}`: no mirror command answered frame {iteration} of the loop within \
+         {waited:?} (is `cmws dm` running, and `cmws stream` between them?)"
+    )]
+    NoReply {
+        stream: String,
+        iteration: usize,
+        waited: Duration,
+    },
+    /// Stopped (Ctrl-C) before the loop ended; nothing written.
+    #[error("stopped before the loop ended; no product written")]
+    Stopped,
 }
 
 /// What a play did.
@@ -72,7 +89,7 @@ pub fn play(
         global += seg.frames;
     }
     let (ny, nx) = (observer.grid.ny as u32, observer.grid.nx as u32);
-    let mut stream = Stream::create(name, (nx, ny), DataType::U16, 10, 3)?;
+    let mut stream = Stream::create(name, (nx, ny), DataType::U16, 10, 3, HISTORY)?;
     let total = match seconds {
         Some(s) => ((s * rate_hz).round() as u64).max(frames.len() as u64),
         None => frames.len() as u64,

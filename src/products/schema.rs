@@ -159,10 +159,19 @@ pub struct StreamJson {
     pub design: String,
     pub from: String,
     pub to: String,
-    /// Frames reduced (the first, which placed the geometry, is not).
+    /// Frames reduced after the first (which placed the geometry, and is reported apart).
     pub frames: u64,
-    /// Frames the source posted that were never read (gaps in its `cnt0`).
+    /// Frames the source posted that were never read (gone from its buffer when reached).
     pub missed: u64,
+    /// Frames posted during the set-up, not read.
+    #[serde(default)]
+    pub passed_over: u64,
+    /// Frames taken from the source's circular buffer because the reader was behind.
+    #[serde(default)]
+    pub kept: u64,
+    /// The first frame's latency (ms), set-up included; `None` when it was flagged.
+    #[serde(default)]
+    pub first_latency_ms: Option<f64>,
     /// Frames flagged by a stage: reduced, their coefficients not posted.
     pub flagged: u64,
     /// Posted coefficients' `writetime` minus their frame's (us): median, 99th percentile,
@@ -170,6 +179,29 @@ pub struct StreamJson {
     pub latency_p50_us: Option<f64>,
     pub latency_p99_us: Option<f64>,
     pub latency_max_us: Option<f64>,
+}
+
+/// `loop.json` of a loop through the streams (`cmws simulate --dm`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StreamLoopJson {
+    pub cmws_version: String,
+    pub design: String,
+    pub scenario: String,
+    pub frames_stream: String,
+    pub dm_stream: String,
+    /// The mirror's gain (its `GAIN` keyword).
+    pub gain: f64,
+    pub iterations: usize,
+    /// Quadrature sum of the true sensed-mode coefficients (rad), before any correction.
+    pub initial_residual_rms: f64,
+    /// First iteration with that residual below 0.01 rad.
+    pub converged_at: Option<usize>,
+    pub final_residual_rms: f64,
+    /// Strehl of the last frame's wavefront (tip and tilt removed).
+    pub final_strehl: Option<f64>,
+    /// Frame posted to the mirror's answer posted (us): median and largest.
+    pub loop_latency_median_us: f64,
+    pub loop_latency_max_us: f64,
 }
 
 #[cfg(test)]

@@ -200,8 +200,18 @@ impl Observer {
 
     /// Synthesises frame `index` (global, over the archive) of `segment`.
     pub fn frame(&self, segment: &Segment, index: usize) -> Frame {
+        self.frame_corrected(segment, index, None)
+    }
+
+    /// Frame `index` of `segment` behind a deformable mirror holding `dm`: coefficients of
+    /// the sensed modes (rad RMS at lambda0) taken off the upstream wavefront, as a mirror
+    /// ahead of the sensor applies them.
+    pub fn frame_corrected(&self, segment: &Segment, index: usize, dm: Option<&[f64]>) -> Frame {
         let t = index as f64 / self.scenario.cadence_hz;
-        let (upstream, slm) = self.phase(segment, t);
+        let (mut upstream, slm) = self.phase(segment, t);
+        if let Some(c) = dm {
+            upstream -= &self.sensor.basis.phase(c);
+        }
         let phase = match &slm {
             Some(s) => &upstream + s,
             None => upstream.clone(),

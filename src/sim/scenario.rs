@@ -729,6 +729,18 @@ impl Scenario {
         self.segments.iter().map(|s| s.frames).sum()
     }
 
+    /// The segment holding global frame `index` (`index < total_frames()`).
+    pub fn segment_of(&self, index: usize) -> &Segment {
+        let mut start = 0;
+        for s in &self.segments {
+            if index < start + s.frames {
+                return s;
+            }
+            start += s.frames;
+        }
+        panic!("frame {index} beyond the scenario's {start} frames")
+    }
+
     /// Caps every segment at `n` frames (the `--frames` override).
     pub fn limit_frames(&mut self, n: usize) {
         for s in &mut self.segments {

@@ -15,7 +15,7 @@ const ROOT: &str = env!("CARGO_MANIFEST_DIR");
 /// This process's stream directory, set before the library first reads `MILK_SHM_DIR` (it
 /// keeps the first directory it finds): every test calls this before any stream call, and
 /// the peers are given the same.
-fn shm_dir() -> &'static Path {
+pub fn shm_dir() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
         let d =
@@ -75,7 +75,7 @@ fn producer(name: &str, rate: &str, seconds: &str, stdout: Stdio) -> std::proces
 }
 
 /// Stream `name` once its producer has made it (the frames are made first).
-fn opened(name: &str) -> Stream {
+pub fn opened(name: &str) -> Stream {
     let start = Instant::now();
     loop {
         match Stream::open(name) {
@@ -145,7 +145,7 @@ fn frames_written_by_the_reference_library_are_read_field_by_field() {
 fn coefficients_written_by_cmws_are_read_by_the_reference_library() {
     shm_dir();
     let name = format!("interop-modes-{}", std::process::id());
-    let mut stream = Stream::create(&name, (6, 1), DataType::F32, 3, 3).unwrap();
+    let mut stream = Stream::create(&name, (6, 1), DataType::F32, 3, 3, 0).unwrap();
     let mut reader = peer_cmd()
         .args(["read", &name])
         .stdout(Stdio::piped())
@@ -311,7 +311,8 @@ fn the_stream_reduces_frames_as_they_arrive_and_posts_their_coefficients() {
     // the coefficients' stream: six float32 values of the last frame, its counter and time
     let modes = Stream::open(&modes_out).unwrap();
     let info = modes.expect(&[DataType::F32], (6, 1)).unwrap();
-    assert!(info.cnt0 >= 1 && info.cnt0 <= 30, "{info:?}");
+    // the first frame (after the set-up) and the thirty after it, less any flagged
+    assert!(info.cnt0 >= 1 && info.cnt0 <= 31, "{info:?}");
     let mut bytes = vec![0u8; 24];
     modes.read(&mut bytes, Duration::from_millis(100)).unwrap();
     let coeffs: Vec<f32> = bytes
@@ -328,6 +329,12 @@ fn the_stream_reduces_frames_as_they_arrive_and_posts_their_coefficients() {
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("stream.json")).unwrap()).unwrap();
     assert_eq!(summary["frames"], 30);
+    // at 100 Hz the producer's 64-frame buffer spans 0.64 s: a reader is never that far behind
+    assert_eq!(summary["missed"], 0, "{summary}");
+    assert!(
+        summary["first_latency_ms"].as_f64().unwrap() > 0.0,
+        "{summary}"
+    );
     assert!(
         summary["latency_p50_us"].as_f64().unwrap() > 0.0,
         "{summary}"
@@ -374,7 +381,7 @@ fn a_stream_that_is_not_there_or_not_frames_is_named_with_exit_2() {
     assert_eq!(absent.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&absent.stderr).contains("no stream file"));
     // a stream of 64-bit integers is not a frame stream
-    let s = Stream::create(&name, (16, 16), DataType::I64, 1, 0).unwrap();
+    let s = Stream::create(&name, (16, 16), DataType::I64, 1, 0, 0).unwrap();
     let wrong = stream(&format!("shm:{name}"));
     assert_eq!(wrong.status.code(), Some(2));
     let err = String::from_utf8_lossy(&wrong.stderr);

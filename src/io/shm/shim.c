@@ -39,6 +39,7 @@ typedef struct {
     int64_t writetime_sec, writetime_nsec;
     int64_t atime_sec, atime_nsec;
     int32_t creator_pid;
+    uint32_t cb_size;
 } cmws_isio_info;
 
 typedef struct {
@@ -54,12 +55,13 @@ IMAGE *cmws_isio_new(void) { return calloc(1, sizeof(IMAGE)); }
 
 void cmws_isio_free(IMAGE *image) { free(image); }
 
+/* `history`: frames kept in the circular buffer (0: none). */
 int cmws_isio_create(IMAGE *image, const char *name, uint32_t nx, uint32_t ny,
-                     uint8_t datatype, int nsem, int nkw) {
+                     uint8_t datatype, int nsem, int nkw, uint32_t history) {
     uint32_t size[3] = {nx, ny, 1};
     last_error[0] = 0;
     return ImageStreamIO_createIm_gpu(image, name, ny > 1 ? 2 : 1, size, datatype, -1, 1, nsem,
-                                      nkw, MATH_DATA, 0);
+                                      nkw, MATH_DATA, history);
 }
 
 int cmws_isio_open(IMAGE *image, const char *name) {
@@ -93,6 +95,7 @@ void cmws_isio_info_of(const IMAGE *image, cmws_isio_info *out) {
     out->atime_sec = md->atime.tv_sec;
     out->atime_nsec = md->atime.tv_nsec;
     out->creator_pid = md->creatorPID;
+    out->cb_size = md->CBsize;
 }
 
 /* Bytes of the data array. */
@@ -107,13 +110,21 @@ int64_t cmws_isio_now_ns(void) {
     return (int64_t)ts.tv_sec * 1000000000 + ts.tv_nsec;
 }
 
-/* The writer protocol: write = 1, copy, keywords, then UpdateIm (writetime, atime, cnt0++,
- * write = 0, every semaphore posted). `atime_ns` < 0 stamps atime with writetime. */
+static int64_t ns_of(struct timespec t) { return (int64_t)t.tv_sec * 1000000000 + t.tv_nsec; }
+
+/* The writer protocol, as ImageStreamIO_UpdateIm_atime keeps it: write = 1, copy, keywords,
+ * the copy into the circular buffer's next slot, writetime and atime, cnt0++, write = 0,
+ * every semaphore posted. One addition: the slot's CBFRAMEMD (which the layout reserves and
+ * the library leaves unset) gets the frame's cnt0, cnt1, atime and writetime, its cnt0 set to
+ * UINT64_MAX while the slot is overwritten, so a reader can take a frame it fell behind on
+ * from the buffer and know it whole. `atime_ns` < 0 stamps atime with writetime. */
 int cmws_isio_write(IMAGE *image, const void *data, uint64_t bytes,
                     const cmws_isio_keyword *kws, int nkw, int64_t atime_ns) {
     if (bytes != cmws_isio_bytes(image)) return -1;
     if (nkw > image->md->NBkw) return -2;
-    image->md->write = 1;
+    volatile IMAGE_METADATA *md = image->md;
+    md->write = 1;
+    __sync_synchronize();
     memcpy(image->array.raw, data, bytes);
     for (int k = 0; k < nkw; k++) {
         IMAGE_KEYWORD *kw = &image->kw[k];
@@ -125,13 +136,62 @@ int cmws_isio_write(IMAGE *image, const void *data, uint64_t bytes,
         memcpy(kw->comment, kws[k].comment, sizeof kw->comment);
         kw->cnt++;
     }
+    struct timespec now;
+    clock_gettime(CLOCK_ISIO, &now);
+    struct timespec at = now;
     if (atime_ns >= 0) {
-        struct timespec at = {atime_ns / 1000000000, atime_ns % 1000000000};
-        ImageStreamIO_UpdateIm_atime(image, &at);
-    } else {
-        ImageStreamIO_UpdateIm(image);
+        at.tv_sec = atime_ns / 1000000000;
+        at.tv_nsec = atime_ns % 1000000000;
     }
+    if (md->CBsize > 0) {
+        uint32_t slot = md->CBindex + 1 >= md->CBsize ? 0 : md->CBindex + 1;
+        volatile CBFRAMEMD *cb = &image->CircBuff_md[slot];
+        cb->cnt0 = UINT64_MAX;
+        __sync_synchronize();
+        memcpy((uint8_t *)image->CBimdata + md->imdatamemsize * slot, data, bytes);
+        cb->cnt1 = md->cnt1;
+        cb->atime = at;
+        cb->writetime = now;
+        __sync_synchronize();
+        cb->cnt0 = md->cnt0 + 1;
+        md->CBcycle += slot == 0;
+        md->CBindex = slot;
+    }
+    md->writetime = now;
+    md->atime = at;
+    __sync_synchronize();
+    md->cnt0++;
+    __sync_synchronize();
+    md->write = 0;
+    ImageStreamIO_sempost(image, -1);
     return 0;
+}
+
+/* The counter of the last frame written. */
+uint64_t cmws_isio_cnt0(const IMAGE *image) { return ((volatile IMAGE_METADATA *)image->md)->cnt0; }
+
+/* Copies frame `cnt0` out of the circular buffer: 0 copied (with its times), 1 not there
+ * (no buffer, not yet written, overwritten, or being overwritten), -1 wrong size. */
+int cmws_isio_read_kept(IMAGE *image, uint64_t cnt0, void *dst, uint64_t bytes,
+                        int64_t *writetime_ns, int64_t *atime_ns) {
+    if (bytes != cmws_isio_bytes(image)) return -1;
+    volatile IMAGE_METADATA *md = image->md;
+    uint32_t n = md->CBsize;
+    if (n == 0) return 1;
+    for (uint32_t slot = 0; slot < n; slot++) {
+        volatile CBFRAMEMD *cb = &image->CircBuff_md[slot];
+        if (cb->cnt0 != cnt0) continue;
+        __sync_synchronize();
+        int64_t wt = ns_of(cb->writetime);
+        int64_t at = ns_of(cb->atime);
+        memcpy(dst, (uint8_t *)image->CBimdata + md->imdatamemsize * slot, bytes);
+        __sync_synchronize();
+        if (cb->cnt0 != cnt0) return 1;
+        *writetime_ns = wt;
+        *atime_ns = at;
+        return 0;
+    }
+    return 1;
 }
 
 /* Sets `write` to 1 and leaves it there, as a writer that dies mid-write does (for tests). */
@@ -164,8 +224,8 @@ int cmws_isio_read(IMAGE *image, void *dst, uint64_t bytes, uint64_t *cnt0,
     uint64_t before = md->cnt0;
     __sync_synchronize();
     if (md->write) return 1;
-    int64_t wt = (int64_t)md->writetime.tv_sec * 1000000000 + md->writetime.tv_nsec;
-    int64_t at = (int64_t)md->atime.tv_sec * 1000000000 + md->atime.tv_nsec;
+    int64_t wt = ns_of(md->writetime);
+    int64_t at = ns_of(md->atime);
     memcpy(dst, image->array.raw, bytes);
     __sync_synchronize();
     if (md->write || md->cnt0 != before) return 1;

@@ -15,7 +15,7 @@ fn shm_dir() -> &'static std::path::Path {
     })
 }
 
-fn name(tag: &str) -> String {
+pub(super) fn name(tag: &str) -> String {
     shm_dir();
     format!("cmws-unit-{tag}-{}", std::process::id())
 }
@@ -29,7 +29,7 @@ fn u16_frame(nx: usize, ny: usize, seed: u16) -> Vec<u8> {
 #[test]
 fn a_frame_written_is_read_back_with_its_metadata_and_keywords() {
     let n = name("roundtrip");
-    let mut w = Stream::create(&n, (16, 8), DataType::U16, 3, 4).unwrap();
+    let mut w = Stream::create(&n, (16, 8), DataType::U16, 3, 4, 0).unwrap();
     let frame = u16_frame(16, 8, 7);
     let kws = [
         Keyword {
@@ -77,7 +77,7 @@ fn a_frame_written_is_read_back_with_its_metadata_and_keywords() {
 #[test]
 fn a_reader_sleeps_on_its_semaphore_until_a_frame_is_posted() {
     let n = name("wait");
-    let mut w = Stream::create(&n, (4, 1), DataType::F32, 2, 0).unwrap();
+    let mut w = Stream::create(&n, (4, 1), DataType::F32, 2, 0, 0).unwrap();
     w.write(&[0u8; 16], &[], None).unwrap();
     let mut r = Stream::open(&n).unwrap();
     // the frame posted before the reader claimed its semaphore is drained
@@ -96,9 +96,44 @@ fn a_reader_sleeps_on_its_semaphore_until_a_frame_is_posted() {
 }
 
 #[test]
+fn frames_a_reader_fell_behind_on_are_kept_in_the_circular_buffer_until_overwritten() {
+    let n = name("kept");
+    let mut w = Stream::create(&n, (4, 1), DataType::F32, 1, 0, 4).unwrap();
+    let r = Stream::open(&n).unwrap();
+    assert_eq!(r.info().history, 4);
+    let mut out = [0u8; 16];
+    assert_eq!(r.read_kept(1, &mut out).unwrap(), None, "not yet written");
+    let mut stamps = Vec::new();
+    for k in 1..=6u8 {
+        w.write(&[k; 16], &[], Some(1_000 * i64::from(k))).unwrap();
+        stamps.push(r.info().writetime_ns);
+    }
+    assert_eq!(r.cnt0(), 6);
+    // the last four of six writes are kept, each whole with its own times
+    for c in 3..=6u64 {
+        let f = r.read_kept(c, &mut out).unwrap().expect("kept");
+        assert_eq!(out, [c as u8; 16]);
+        assert_eq!(f.cnt0, c);
+        assert_eq!(f.atime_ns, 1_000 * c as i64);
+        assert_eq!(f.writetime_ns, stamps[c as usize - 1]);
+    }
+    for c in [1, 2, 7] {
+        assert_eq!(r.read_kept(c, &mut out).unwrap(), None, "frame {c}");
+    }
+    // a stream without a buffer keeps nothing
+    let m = name("unkept");
+    let mut plain = Stream::create(&m, (4, 1), DataType::F32, 1, 0, 0).unwrap();
+    plain.write(&[1; 16], &[], None).unwrap();
+    assert_eq!(plain.read_kept(1, &mut out).unwrap(), None);
+    plain.destroy().unwrap();
+    drop(r);
+    w.destroy().unwrap();
+}
+
+#[test]
 fn a_writer_that_died_mid_write_is_named_and_nothing_is_read() {
     let n = name("stuck");
-    let mut w = Stream::create(&n, (4, 1), DataType::U8, 1, 0).unwrap();
+    let mut w = Stream::create(&n, (4, 1), DataType::U8, 1, 0, 0).unwrap();
     w.write(&[9, 9, 9, 9], &[], None).unwrap();
     w.mark_writing();
     let r = Stream::open(&n).unwrap();
@@ -116,7 +151,7 @@ fn a_writer_that_died_mid_write_is_named_and_nothing_is_read() {
 #[test]
 fn wrong_type_size_version_and_name_are_named() {
     let n = name("checks");
-    let w = Stream::create(&n, (8, 8), DataType::F64, 1, 0).unwrap();
+    let w = Stream::create(&n, (8, 8), DataType::F64, 1, 0, 0).unwrap();
     let r = Stream::open(&n).unwrap();
     let e = r
         .expect(&[DataType::U16, DataType::F32], (8, 8))

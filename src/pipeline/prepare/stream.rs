@@ -14,7 +14,7 @@ use crate::reduce::stage::{FrameRecord, Stage};
 use std::path::Path;
 
 /// Prepares the stages for frames like `first` arriving from `source` (a name for
-/// messages); `first` goes through detrend here and is not reduced again.
+/// messages); `first` goes through detrend here (the caller reduces a fresh copy).
 pub fn prepare_stream(
     cfg: &PipelineConfig,
     first: &mut FrameRecord,

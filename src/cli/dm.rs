@@ -1,0 +1,58 @@
+//! `cmws dm --from shm:MODES --to shm:DM --gain G [--commands N]`: the deformable mirror of a
+//! loop through the streams.
+
+use super::stream::{stop_on_signals, stream_name};
+use super::{Context, UsageError};
+use crate::products::mirror::{self, MirrorSpec};
+use clap::Args;
+
+#[derive(Debug, Args)]
+pub struct DmArgs {
+    /// The coefficients' stream, `shm:NAME` (float32, one element per mode, as `cmws
+    /// stream` posts them); waited for if not yet there.
+    #[arg(long)]
+    from: String,
+    /// The mirror's command stream, `shm:NAME` (float32, one element per mode; created or
+    /// replaced).
+    #[arg(long)]
+    to: String,
+    /// Loop gain: each command adds `gain` times the coefficients measured.
+    #[arg(long)]
+    gain: f64,
+    /// Stop after this many commands (default: at Ctrl-C).
+    #[arg(long)]
+    commands: Option<u64>,
+}
+
+pub fn run(args: DmArgs, _ctx: &Context) -> anyhow::Result<()> {
+    let from = stream_name("--from", &args.from)?;
+    let to = stream_name("--to", &args.to)?;
+    if from == to {
+        return Err(UsageError(format!("--from and --to are both shm:{from}")).into());
+    }
+    if !args.gain.is_finite() || args.gain <= 0.0 || args.gain > 2.0 {
+        return Err(UsageError(format!("--gain {}: must be in (0, 2]", args.gain)).into());
+    }
+    if args.commands == Some(0) {
+        return Err(UsageError("--commands 0: at least one command".into()).into());
+    }
+    let stop = stop_on_signals()?;
+    let spec = MirrorSpec {
+        from: &from,
+        to: &to,
+        gain: args.gain,
+        commands: args.commands,
+        stop: &stop,
+    };
+    match mirror::run(&spec)? {
+        None => println!("stopped before {} appeared", args.from),
+        Some(m) => {
+            let rms = m.command.iter().map(|c| c * c).sum::<f64>().sqrt();
+            println!(
+                "{} commands from {} -> {} at gain {}, {} missed; last command {rms:.4} rad RMS",
+                m.commands, args.from, args.to, args.gain, m.missed
+            );
+        }
+    }
+    Ok(())
+}

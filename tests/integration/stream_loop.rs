@@ -1,0 +1,127 @@
+//! The loop through the streams: `cmws simulate --dm` (the bench), `cmws stream` (the
+//! sensor) and `cmws dm` (the mirror) as three processes, against `cmws closed-loop`'s loop
+//! from the same 0.5 rad per mode at the same gain.
+
+use crate::shm_interop::{opened, shm_dir};
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+fn cmws() -> Command {
+    let mut c = Command::new(assert_cmd::cargo::cargo_bin("cmws"));
+    c.env("MILK_SHM_DIR", shm_dir()).arg("--no-progress");
+    c
+}
+
+/// `iteration,residual_rms,...` of a `loop.csv`.
+fn residuals(loop_csv: &Path) -> Vec<f64> {
+    std::fs::read_to_string(loop_csv)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect()
+}
+
+fn converged_at(loop_json: &Path) -> Option<u64> {
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(loop_json).unwrap()).unwrap();
+    j["converged_at"].as_u64()
+}
+
+#[test]
+fn the_loop_through_the_streams_converges_in_the_iterations_of_the_closed_loop() {
+    // gain 0.7: the closed loop's residual crosses the 0.01 rad threshold between
+    // iterations 4 (0.016) and 5 (0.0046), far from it on both sides, so the frames' photon
+    // noise (a floor near 1e-3 rad) cannot move the crossing
+    let (gain, iterations) = ("0.7", "10");
+    let id = std::process::id();
+    let (frames, modes, dm) = (
+        format!("loop-frames-{id}"),
+        format!("loop-modes-{id}"),
+        format!("loop-dm-{id}"),
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let ideal = dir.path().join("closed-loop");
+    let status = cmws()
+        .arg("closed-loop")
+        .arg(Path::new(ROOT).join("data/designs/wht-hmws-zernike6.toml"))
+        .args(["--amplitude", "0.5", "--gain", gain, "--seed", "1"])
+        .args(["--iterations", iterations, "--out"])
+        .arg(&ideal)
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let bench = dir.path().join("bench");
+    let producer = cmws()
+        .arg("simulate")
+        .arg(Path::new(ROOT).join("data/scenarios/stream-loop.toml"))
+        .args([
+            "--to",
+            &format!("shm:{frames}"),
+            "--dm",
+            &format!("shm:{dm}"),
+        ])
+        .args(["--iterations", iterations, "--out"])
+        .arg(&bench)
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(opened(&frames));
+    let mut sensor = cmws()
+        .arg("stream")
+        .arg(Path::new(ROOT).join("pipelines/stream-loop.toml"))
+        .args([
+            "--from",
+            &format!("shm:{frames}"),
+            "--to",
+            &format!("shm:{modes}"),
+        ])
+        .args(["--frames", iterations, "--out"])
+        .arg(dir.path().join("sensor"))
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mirror = cmws()
+        .arg("dm")
+        .args([
+            "--from",
+            &format!("shm:{modes}"),
+            "--to",
+            &format!("shm:{dm}"),
+        ])
+        .args(["--gain", gain, "--commands", "11"])
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&mirror.stdout);
+    assert!(mirror.status.success(), "{said}");
+    assert!(
+        said.contains("11 commands") && said.contains("0 missed"),
+        "{said}"
+    );
+    assert!(sensor.wait().unwrap().success());
+    let out = producer.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(said.contains("at gain 0.7"), "{said}");
+
+    let expected = residuals(&ideal.join("loop.csv"));
+    let got = residuals(&bench.join("loop.csv"));
+    assert_eq!(got.len(), expected.len());
+    let at = converged_at(&ideal.join("loop.json")).expect("the closed loop converges");
+    assert_eq!(
+        converged_at(&bench.join("loop.json")),
+        Some(at),
+        "{got:?} vs {expected:?}"
+    );
+    // the residual falls as the closed loop's: within 10 % (the pipeline reads pixelated
+    // detector frames, not the model's fluxes) plus the 2e-3 rad of the photon-noise floor
+    for (k, (g, e)) in got.iter().zip(&expected).enumerate() {
+        assert!((g - e).abs() < 0.1 * e + 2e-3, "iteration {k}: {g} vs {e}");
+    }
+    for n in [&frames, &modes, &dm] {
+        std::fs::remove_file(cmws::io::shm::Stream::path_of(n).unwrap()).ok();
+    }
+}
