@@ -10,7 +10,7 @@ PAPER   ?= reports/paper
 SCENARIOS := defocus-scan broadband-seeing lab-calibration cmws-ncpa
 CMWS    := target/release/cmws
 
-.PHONY: demo paper test bench compare lint build clean reduce reports fuzz fuzz-mutants cluster-test stream-demo
+.PHONY: demo paper test bench compare lint build clean reduce reports fuzz fuzz-mutants cluster-test stream-demo layouts
 
 build:
 	$(CARGO) build --release
@@ -72,6 +72,22 @@ reports: build
 	  [ -f $$d/manifest.json ] && { $(CMWS) report $$d || exit $$?; }; \
 	done; true
 
+## Copy layouts, circular against optimised (reports/layouts/; reports/VALIDATION.md reads
+## them): `design optimise` of the 6- and 14-mode HMWS (before/after table, both PSFs), and
+## the 15 x 10 convergence maps of the 6-mode circular and optimised designs, all signs
+## positive and with the signs of seed 1.
+LAYOUT_MAP := --amplitudes 0.1:1.5:15 --gains 0.1:1.0:10 --iterations 20
+layouts: build
+	$(CMWS) design optimise data/designs/hmws-zernike6.toml --out reports/layouts/z6 \
+	  --max-radius-lod 12 --term-clearance-lod 3.5 --restarts 4
+	$(CMWS) design optimise data/designs/hmws-zernike14.toml --out reports/layouts/z14 \
+	  --max-radius-lod 20 --term-clearance-lod 2.2 --restarts 4
+	for d in hmws-zernike6 hmws-zernike6-optimised; do \
+	  $(CMWS) convergence-map data/designs/$$d.toml $(LAYOUT_MAP) --out reports/layouts/map-$$d && \
+	  $(CMWS) convergence-map data/designs/$$d.toml $(LAYOUT_MAP) --seed 1 \
+	    --out reports/layouts/map-$$d-seed1 || exit $$?; \
+	done
+
 ## The paper's simulated figures 2-6 and an index of paper vs cmws numbers.
 paper: build
 	$(CMWS) paper --designs data/designs --out $(PAPER)
@@ -109,23 +125,48 @@ bench:
 ## photutils, and the 15 x 10 x 20 convergence map by cmws and HCIPy; medians and ratios
 ## printed (reports/BENCHMARKS.md). Installs the Python packages it needs.
 COMPARE_DIR ?= /dev/shm/cmws-compare
-## The real-time path on one machine: the lab scenario played into a stream at STREAM_HZ
-## for STREAM_SECONDS, `cmws stream` reading it and posting the coefficients, then its
-## summary (reports/stream/). Streams live in STREAM_SHM (MILK_SHM_DIR).
+## The real-time path on one machine, in two parts. First the rate: the lab scenario (or,
+## with STREAM_MODES=14, the 14-mode one) played into a stream at STREAM_HZ for
+## STREAM_SECONDS, `cmws stream` reading it and posting the coefficients (reports/stream/:
+## latency.png, stream.json). Then the loop (reports/stream-loop/): the bench behind a mirror
+## (`simulate --dm`), `cmws stream` and the mirror (`cmws dm`) as three processes, 20
+## iterations from 0.5 rad per mode. Streams live in STREAM_SHM (MILK_SHM_DIR).
 STREAM_HZ      ?= 1000
 STREAM_SECONDS ?= 60
+STREAM_MODES   ?= 6
 STREAM_SHM     ?= /dev/shm/cmws-streams
+STREAM_GAIN    ?= 0.7
+ifeq ($(STREAM_MODES),14)
+STREAM_SCENARIO := data/scenarios/stream-zernike14.toml
+STREAM_PIPELINE := pipelines/stream-zernike14.toml
+else
+STREAM_SCENARIO := data/scenarios/lab-calibration.toml
+STREAM_PIPELINE := pipelines/stream-lab.toml
+endif
+SHM_ENV := MILK_SHM_DIR=$(STREAM_SHM)
 stream-demo: build
-	@mkdir -p $(STREAM_SHM) && rm -f $(STREAM_SHM)/cmws-frames.im.shm
-	MILK_SHM_DIR=$(STREAM_SHM) $(CMWS) --no-progress simulate data/scenarios/lab-calibration.toml \
-	  --frames 1 --to shm:cmws-frames --rate $(STREAM_HZ) --seconds $$(( $(STREAM_SECONDS) + 15 )) & \
+	@mkdir -p $(STREAM_SHM) && rm -f $(STREAM_SHM)/cmws-*.im.shm
+	$(SHM_ENV) $(CMWS) --no-progress simulate $(STREAM_SCENARIO) \
+	  --frames 4 --to shm:cmws-frames --rate $(STREAM_HZ) --seconds $$(( $(STREAM_SECONDS) + 15 )) & \
 	  producer=$$!; \
 	  until [ -e $(STREAM_SHM)/cmws-frames.im.shm ]; do sleep 0.2; done; \
-	  MILK_SHM_DIR=$(STREAM_SHM) $(CMWS) --no-progress stream pipelines/stream-lab.toml \
+	  $(SHM_ENV) $(CMWS) --no-progress stream $(STREAM_PIPELINE) \
 	    --from shm:cmws-frames --to shm:cmws-modes --out reports/stream \
 	    --frames $$(( $(STREAM_HZ) * $(STREAM_SECONDS) )); status=$$?; \
-	  kill $$producer 2>/dev/null; wait $$producer 2>/dev/null; \
-	  cat reports/stream/stream.json; exit $$status
+	  kill $$producer 2>/dev/null; wait $$producer 2>/dev/null; exit $$status
+	@rm -f $(STREAM_SHM)/cmws-*.im.shm
+	$(SHM_ENV) $(CMWS) --no-progress simulate data/scenarios/stream-loop.toml \
+	  --to shm:cmws-bench --dm shm:cmws-dm --iterations 20 --out reports/stream-loop & \
+	  bench=$$!; \
+	  until [ -e $(STREAM_SHM)/cmws-bench.im.shm ]; do sleep 0.2; done; \
+	  $(SHM_ENV) $(CMWS) --no-progress stream pipelines/stream-loop.toml --from shm:cmws-bench \
+	    --to shm:cmws-loop-modes --frames 20 --out reports/stream-loop-sensor & \
+	  sensor=$$!; \
+	  $(SHM_ENV) $(CMWS) dm --from shm:cmws-loop-modes --to shm:cmws-dm --gain $(STREAM_GAIN) \
+	    --commands 21; status=$$?; \
+	  wait $$sensor || status=1; wait $$bench || status=1; exit $$status
+	@rm -f $(STREAM_SHM)/cmws-*.im.shm
+	@echo "pictures: reports/stream/latency.png, reports/stream-loop/residual.png"
 
 compare: build
 	python3 -m pip install --quiet --disable-pip-version-check numpy astropy photutils hcipy

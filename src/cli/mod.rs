@@ -62,7 +62,7 @@ enum Command {
     Merge(reduce::MergeArgs),
     /// Regenerate the paper's simulated figures (2-6) with an index of paper vs cmws.
     Paper(paper::PaperArgs),
-    /// Apply a pipeline's per-frame stages to frames as a shared-memory stream posts them.
+    /// Apply a pipeline's per-frame stages to frames as they arrive (a shared-memory stream, a growing MCAP file, a directory of FITS files).
     Stream(stream::StreamArgs),
     /// A deformable mirror for a loop through the streams: integrates the coefficients
     /// `cmws stream` posts and posts the commands `cmws simulate --dm` applies.

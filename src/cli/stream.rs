@@ -1,7 +1,9 @@
-//! `cmws stream PIPELINE.toml --from shm:NAME --to shm:NAME --out DIR [--frames N]`.
+//! `cmws stream PIPELINE.toml --from SOURCE --to SINK... --out DIR [--frames N]`.
 
 use super::{Context, UsageError};
 use crate::io::atomic::{ProductKind, StagedDir};
+use crate::pipeline::stream::sink::SinkSpec;
+use crate::pipeline::stream::source::SourceSpec;
 use crate::pipeline::stream::{run as run_stream, StreamSpec};
 use crate::pipeline::{Overrides, PipelineConfig};
 use crate::products::stream_log;
@@ -14,14 +16,17 @@ use std::sync::Arc;
 pub struct StreamArgs {
     /// The pipeline file (TOML); its register stage must give the geometry.
     pipeline: PathBuf,
-    /// The frames' stream, `shm:NAME` (uint16 or float32 images).
+    /// Where frames come from: `shm:NAME` (an ImageStreamIO stream of uint16 or float32
+    /// images), `mcap:PATH` (an MCAP frame stream, followed as it is written) or `dir:PATH`
+    /// (a directory FITS files arrive in).
     #[arg(long)]
     from: String,
-    /// The coefficients' stream, `shm:NAME` (float32, one element per sensed mode; created
-    /// or replaced).
-    #[arg(long)]
-    to: String,
-    /// Output directory for `latency.parquet` and `stream.json` (appears when the run ends).
+    /// Where each frame's coefficients go, one or more: `shm:NAME` (float32, one element per
+    /// sensed mode; created or replaced) or `mcap:PATH` (a new MCAP log, `/cmws/modes`).
+    #[arg(long, num_args = 1.., required = true)]
+    to: Vec<String>,
+    /// Output directory for `frames/`, `latency.parquet`, `latency.png` and `stream.json`
+    /// (appears when the run ends).
     #[arg(long)]
     out: PathBuf,
     /// Stop after this many frames (default: at Ctrl-C).
@@ -48,11 +53,55 @@ pub fn stop_on_signals() -> std::io::Result<Arc<AtomicBool>> {
     Ok(stop)
 }
 
+/// A `--from` value.
+fn source_of(value: &str) -> Result<SourceSpec, UsageError> {
+    let path = |p: &str| (!p.is_empty()).then(|| PathBuf::from(p));
+    match value.split_once(':') {
+        Some(("shm", _)) => stream_name("--from", value).ok().map(SourceSpec::Shm),
+        Some(("mcap", p)) => path(p).map(SourceSpec::Mcap),
+        Some(("dir", p)) => path(p).map(SourceSpec::Dir),
+        _ => None,
+    }
+    .ok_or_else(|| {
+        UsageError(format!(
+            "--from {value:?}: a source is shm:NAME, mcap:PATH or dir:PATH"
+        ))
+    })
+}
+
+/// A `--to` value.
+fn sink_of(value: &str) -> Result<SinkSpec, UsageError> {
+    match value.split_once(':') {
+        Some(("shm", _)) => stream_name("--to", value).map(SinkSpec::Shm),
+        Some(("mcap", p)) if !p.is_empty() => Ok(SinkSpec::Mcap(PathBuf::from(p))),
+        _ => Err(UsageError(format!(
+            "--to {value:?}: a sink is shm:NAME or mcap:PATH"
+        ))),
+    }
+}
+
 pub fn run(args: StreamArgs, _ctx: &Context) -> anyhow::Result<()> {
-    let from = stream_name("--from", &args.from)?;
-    let to = stream_name("--to", &args.to)?;
-    if from == to {
-        return Err(UsageError(format!("--from and --to are both shm:{from}")).into());
+    let from = source_of(&args.from)?;
+    let to = args
+        .to
+        .iter()
+        .map(|v| sink_of(v))
+        .collect::<Result<Vec<_>, _>>()?;
+    if let SourceSpec::Shm(name) = &from {
+        if to.contains(&SinkSpec::Shm(name.clone())) {
+            return Err(UsageError(format!("--from and --to are both shm:{name}")).into());
+        }
+    }
+    for sink in &to {
+        if let SinkSpec::Mcap(path) = sink {
+            if path.exists() {
+                return Err(UsageError(format!(
+                    "--to mcap:{}: exists; an MCAP log is written to a new file",
+                    path.display()
+                ))
+                .into());
+            }
+        }
     }
     if args.frames == Some(0) {
         return Err(UsageError("--frames 0: at least one frame".into()).into());
@@ -61,13 +110,20 @@ pub fn run(args: StreamArgs, _ctx: &Context) -> anyhow::Result<()> {
     let stage = StagedDir::new(&args.out, ProductKind::Stream, &[args.pipeline.as_path()])?;
     let stop = stop_on_signals()?;
     let spec = StreamSpec {
-        from: &from,
-        to: &to,
+        from,
+        to,
+        frames_dir: stage.path("frames"),
         frames: args.frames,
-        stop: &stop,
+        stop,
     };
+    println!(
+        "reading {}; each frame's results in {} until the run ends",
+        args.from,
+        spec.frames_dir.display()
+    );
     let (design, log) = run_stream(&cfg, &spec)?;
-    stream_log::write(&log, &design, (&args.from, &args.to), &stage)?;
+    let to = args.to.join(" ");
+    stream_log::write(&log, &design, (&args.from, &to), &stage)?;
     let dir = stage.commit()?;
     let q = |p: f64| {
         log.latency_quantile_us(p)
@@ -78,7 +134,7 @@ pub fn run(args: StreamArgs, _ctx: &Context) -> anyhow::Result<()> {
          max {} us -> {}",
         log.frames.len(),
         args.from,
-        args.to,
+        to,
         log.missed,
         log.frames.iter().filter(|f| f.posted_ns.is_none()).count(),
         q(0.5),

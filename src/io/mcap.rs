@@ -15,7 +15,8 @@ pub const RAW_IMAGE_SCHEMA: &str = r#"{"title":"foxglove.RawImage","type":"objec
 
 const META_SCHEMA: &str = r#"{"title":"cmws.FrameMeta","type":"object"}"#;
 
-fn err(path: &Path, e: impl std::fmt::Display) -> IoError {
+/// An MCAP error on `path`.
+pub fn err(path: &Path, e: impl std::fmt::Display) -> IoError {
     IoError::Table {
         path: path.display().to_string(),
         message: format!("MCAP: {e}"),
@@ -31,14 +32,22 @@ pub struct FrameStream {
     path: std::path::PathBuf,
 }
 
+/// An MCAP writer on `file` (at `path`, for messages), cmws named as its library.
+pub fn writer(
+    file: std::fs::File,
+    path: &Path,
+) -> Result<mcap::Writer<BufWriter<std::fs::File>>, IoError> {
+    mcap::WriteOptions::new()
+        .profile("")
+        .library(format!("cmws {}", crate::VERSION))
+        .create(BufWriter::new(file))
+        .map_err(|e| err(path, e))
+}
+
 impl FrameStream {
     pub fn create(path: &Path) -> Result<Self, IoError> {
         let f = std::fs::File::create(path).map_err(|e| IoError::file(path, e))?;
-        let mut writer = mcap::WriteOptions::new()
-            .profile("")
-            .library(format!("cmws {}", crate::VERSION))
-            .create(BufWriter::new(f))
-            .map_err(|e| err(path, e))?;
+        let mut writer = writer(f, path)?;
         let s_img = writer
             .add_schema(
                 "foxglove.RawImage",

@@ -6,6 +6,7 @@
 pub mod atomic;
 pub mod fits;
 pub mod frames;
+pub mod growing;
 pub mod json;
 pub mod limits;
 pub mod mcap;

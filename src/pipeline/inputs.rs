@@ -11,6 +11,7 @@ pub use crate::io::raw::Plane;
 use crate::reduce::stage::{FrameRecord, Origin};
 use base64::Engine;
 use ndarray::Array2;
+use std::io::Read;
 use std::path::{Path, PathBuf};
 
 /// The largest MCAP record accepted (a 4k x 4k 32-bit frame in base64 JSON is ~90 MB).
@@ -32,7 +33,7 @@ pub struct Source {
     pub container: Container,
 }
 
-fn container_of(p: &Path) -> Option<Container> {
+pub(crate) fn container_of(p: &Path) -> Option<Container> {
     let n = p.file_name()?.to_string_lossy().to_lowercase();
     let fits = [".fits", ".fit", ".fts", ".fits.fz", ".fz", ".fits.gz"];
     if fits.iter().any(|e| n.ends_with(e)) {
@@ -160,7 +161,7 @@ pub enum Reader {
         path: PathBuf,
     },
     Mcap {
-        messages: Box<mcap::io::MessageReader<std::io::BufReader<std::fs::File>>>,
+        messages: Box<mcap::io::MessageReader<std::io::BufReader<Box<dyn Read + Send>>>>,
         next: usize,
         pending: Option<(u64, Pixels)>,
         group_key: Option<String>,
@@ -242,21 +243,26 @@ impl Reader {
             Container::Mcap => {
                 let f = std::fs::File::open(&source.path)
                     .map_err(|e| input_err(&source.path, format!("cannot open: {e}")))?;
-                let reader = Self::Mcap {
-                    messages: Box::new(mcap::io::MessageReader::new_with_options(
-                        std::io::BufReader::new(f),
-                        // a corrupt length field must be an error, not a huge allocation
-                        mcap::sans_io::LinearReaderOptions::default()
-                            .with_record_length_limit(MAX_MCAP_RECORD),
-                    )),
-                    next: 0,
-                    pending: None,
-                    group_key: group_key.map(str::to_lowercase),
-                    path: source.path.clone(),
-                    name: source.name.clone(),
-                };
+                let reader = Self::mcap(Box::new(f), source, group_key);
                 Ok((reader, SourceInfo::default()))
             }
+        }
+    }
+
+    /// An MCAP frame stream read from `bytes` (a file, or one still being written).
+    pub fn mcap(bytes: Box<dyn Read + Send>, source: &Source, group_key: Option<&str>) -> Self {
+        Self::Mcap {
+            messages: Box::new(mcap::io::MessageReader::new_with_options(
+                std::io::BufReader::new(bytes),
+                // a corrupt length field must be an error, not a huge allocation
+                mcap::sans_io::LinearReaderOptions::default()
+                    .with_record_length_limit(MAX_MCAP_RECORD),
+            )),
+            next: 0,
+            pending: None,
+            group_key: group_key.map(str::to_lowercase),
+            path: source.path.clone(),
+            name: source.name.clone(),
         }
     }
 

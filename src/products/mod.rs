@@ -10,6 +10,7 @@ pub mod focus_scan;
 pub mod layout_optimise;
 pub mod loop_player;
 pub mod mirror;
+pub mod modes_log;
 pub mod paper;
 pub mod pictures;
 pub mod player;

@@ -9,6 +9,7 @@ mod reduce;
 mod response_curve;
 mod shm_interop;
 mod simulate;
+mod stream_files;
 mod stream_loop;
 
 use std::path::PathBuf;

@@ -24,8 +24,8 @@ pub enum Start {
     First,
 }
 
-/// A frame read, and whether it came from the circular buffer (the reader was behind)
-/// rather than being the stream's current frame.
+/// A frame read, and whether the reader was behind (a later frame had been posted: it came
+/// from the circular buffer, not as the stream's current frame).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Read {
     pub frame: Frame,
@@ -91,9 +91,11 @@ impl Follower {
                 if self.stream.cnt0() <= l {
                     continue;
                 }
+                let now = self.stream.cnt0();
                 if let Some(frame) = self.stream.read_kept(l + 1, dst)? {
                     self.last = Some(frame.cnt0);
-                    return Ok(Some(Read { frame, kept: true }));
+                    let kept = frame.cnt0 < now;
+                    return Ok(Some(Read { frame, kept }));
                 }
                 // gone from the buffer: on from the oldest frame it still holds
                 let oldest = self.oldest_kept();
@@ -159,7 +161,7 @@ mod tests {
         let mut out = [0u8; 8];
         for k in 1..=5u64 {
             let r = from_first.next(&mut out, &stop, None).unwrap().unwrap();
-            assert_eq!((r.frame.cnt0, r.kept, out[0]), (k, true, k as u8));
+            assert_eq!((r.frame.cnt0, r.kept, out[0]), (k, k < 5, k as u8));
         }
         let r = current.next(&mut out, &stop, None).unwrap().unwrap();
         assert_eq!((r.frame.cnt0, out[0]), (5, 5));

@@ -1,0 +1,139 @@
+//! `cmws stream`: the pipeline's per-frame stages on each frame as it arrives from a source
+//! ([`source`]: an ImageStreamIO stream, an MCAP file being written, a directory FITS files
+//! arrive in), each frame's modal coefficients sent to the sinks ([`sink`]: coefficient
+//! streams, MCAP logs) and kept in `frames/` parts ([`FrameBatches`]). The set-up is done
+//! once, on the first frame ([`prepare_stream`]), which is then reduced and sent; frames a
+//! stream posted during the set-up are passed over (counted). A frame a stage flags, or a
+//! file that cannot be read, is logged and its coefficients are not sent. Ends after
+//! `frames` frames, when a file source ends, or when `stop` is set (Ctrl-C).
+
+pub mod sink;
+pub mod source;
+
+use super::config::PipelineConfig;
+use super::prepare::prepare_stream;
+use super::PipelineError;
+use crate::products::stream_log::{FrameBatches, FrameResult, FrameTimes, StreamLog};
+use crate::reduce::stage::{FrameRecord, Stage};
+use crate::reduce::stages::photometry::Reading;
+use sink::{SinkSpec, Sinks};
+use source::{Arrival, FrameSource, SourceSpec, Stamp};
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+/// Where a stream run reads and writes, and when it ends.
+pub struct StreamSpec {
+    pub from: SourceSpec,
+    pub to: Vec<SinkSpec>,
+    /// Where the `frames/` parts go (inside the product's staging directory).
+    pub frames_dir: PathBuf,
+    /// Frames to reduce (after the first); `None` until `stop` or the source's end.
+    pub frames: Option<u64>,
+    pub stop: Arc<AtomicBool>,
+}
+
+/// Runs the stream; returns the design's name and what was measured.
+pub fn run(cfg: &PipelineConfig, spec: &StreamSpec) -> Result<(String, StreamLog), PipelineError> {
+    let label = spec.from.to_string();
+    let mut source = FrameSource::open(&spec.from, &spec.stop)?;
+    let mut log = StreamLog::default();
+    let (mut first, stamp) = loop {
+        match source.next(&spec.stop)? {
+            Some(Arrival::Frame(record, stamp)) => break (record, stamp),
+            Some(Arrival::Unreadable(_, why)) => eprintln!("{label}: passed over: {why}"),
+            None => {
+                return Err(PipelineError::Input {
+                    path: label,
+                    message: "ended before its first frame arrived".into(),
+                })
+            }
+        }
+    };
+    let fresh = copy_of(&first);
+    let prepared = prepare_stream(cfg, &mut first, &label)?;
+    let ids = prepared.setup.sensor.basis.ids().to_vec();
+    let mut sinks = Sinks::open(&spec.to, &ids)?;
+    let mut batches = FrameBatches::new(spec.frames_dir.clone(), &ids)?;
+    let mut reduce = |arrival: Arrival| -> Result<FrameTimes, PipelineError> {
+        let result = match arrival {
+            Arrival::Frame(record, stamp) => {
+                reduce_and_send(&prepared.stages, *record, stamp, &mut sinks)?
+            }
+            Arrival::Unreadable(stamp, why) => {
+                eprintln!("{label}: flagged: {why}");
+                FrameResult {
+                    times: unsent(stamp),
+                    coeffs: Err(format!("unreadable: {why}")),
+                }
+            }
+        };
+        let times = result.times;
+        batches.push(result)?;
+        Ok(times)
+    };
+    log.first = Some(reduce(Arrival::Frame(Box::new(fresh), stamp))?);
+    log.passed_over = source.skip_to_now();
+    while spec.frames.is_none_or(|n| (log.frames.len() as u64) < n) {
+        let Some(arrival) = source.next(&spec.stop)? else {
+            break;
+        };
+        log.frames.push(reduce(arrival)?);
+    }
+    batches.finish()?;
+    sinks.finish()?;
+    log.missed = source.missed();
+    Ok((prepared.setup.sensor.design.name.clone(), log))
+}
+
+/// A record of the same frame, as it arrived (set-up works on the first frame in place).
+fn copy_of(r: &FrameRecord) -> FrameRecord {
+    let mut copy = FrameRecord::new(r.origin.clone(), r.image.clone());
+    copy.summary = r.summary;
+    copy
+}
+
+fn unsent(stamp: Stamp) -> FrameTimes {
+    FrameTimes {
+        cnt0: stamp.cnt0,
+        frame_ns: stamp.frame_ns,
+        posted_ns: None,
+        kept: stamp.kept,
+    }
+}
+
+/// Runs the stages on `record` and sends its coefficients, unless a stage flagged it.
+fn reduce_and_send(
+    stages: &[Box<dyn Stage>],
+    mut record: FrameRecord,
+    stamp: Stamp,
+    sinks: &mut Sinks,
+) -> Result<FrameResult, PipelineError> {
+    for stage in stages {
+        if stage.run(&mut record).is_err() {
+            break;
+        }
+    }
+    let reading = record
+        .get::<Reading>()
+        .filter(|_| record.rejection.is_none() && !record.stopped);
+    Ok(match reading {
+        Some(r) => {
+            let posted = sinks.post(&r.coeffs, stamp)?;
+            FrameResult {
+                times: FrameTimes {
+                    posted_ns: Some(posted),
+                    ..unsent(stamp)
+                },
+                coeffs: Ok(r.coeffs.clone()),
+            }
+        }
+        None => FrameResult {
+            times: unsent(stamp),
+            coeffs: Err(record
+                .rejection
+                .clone()
+                .unwrap_or_else(|| "stopped before photometry".into())),
+        },
+    })
+}

@@ -1,0 +1,155 @@
+//! `cmws stream` from file sources into an MCAP log: a directory FITS files arrive in, and an
+//! MCAP frame stream followed while it is still being written; the per-frame parts, the log
+//! and the latency picture; refused sources and sinks.
+
+use crate::cmws;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+fn stream(from: &str, log: &Path, out: &Path) -> Command {
+    let mut c = Command::new(assert_cmd::cargo::cargo_bin("cmws"));
+    c.arg("--no-progress")
+        .arg("stream")
+        .arg(Path::new(ROOT).join("pipelines/stream-lab.toml"))
+        .args(["--from", from, "--to"])
+        .arg(format!("mcap:{}", log.display()))
+        .arg("--out")
+        .arg(out)
+        .stdout(Stdio::null());
+    c
+}
+
+/// `(cnt0, sigma_wfs)` of every frame in a run's `frames/` parts.
+fn sigmas(out: &Path) -> Vec<(i64, f64)> {
+    let mut rows = Vec::new();
+    let mut parts: Vec<PathBuf> = std::fs::read_dir(out.join("frames"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    parts.sort();
+    for part in parts {
+        let df = cmws::io::table::read_parquet(&part).unwrap();
+        let cnt0 = df.column("cnt0").unwrap().i64().unwrap().clone();
+        let sigma = df.column("sigma_wfs").unwrap().f64().unwrap().clone();
+        rows.extend((0..df.height()).map(|i| (cnt0.get(i).unwrap(), sigma.get(i).unwrap())));
+    }
+    rows
+}
+
+/// `(cnt0, sigma_wfs)` of every `/cmws/modes` message of a log.
+fn logged(log: &Path) -> Vec<(i64, f64)> {
+    let bytes = std::fs::read(log).unwrap();
+    mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            assert_eq!(m.channel.topic, "/cmws/modes");
+            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            (
+                v["cnt0"].as_i64().unwrap(),
+                v["sigma_wfs"].as_f64().unwrap(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn frames_arriving_as_files_or_in_a_growing_mcap_are_reduced_and_logged() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = dir.path().join("arch");
+    cmws()
+        .arg("simulate")
+        .arg(Path::new(ROOT).join("data/scenarios/lab-calibration.toml"))
+        .args(["--frames", "2", "--format", "both", "--out"])
+        .arg(&arch)
+        .assert()
+        .success();
+    let mut cubes: Vec<PathBuf> = std::fs::read_dir(&arch)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "fits"))
+        .collect();
+    cubes.sort();
+    let frames = 2 * cubes.len();
+
+    // FITS files arrive one by one, each written under a dot name and then renamed
+    let incoming = dir.path().join("incoming");
+    std::fs::create_dir(&incoming).unwrap();
+    let (log, out) = (dir.path().join("dir.mcap"), dir.path().join("from-dir"));
+    let mut run = stream(&format!("dir:{}", incoming.display()), &log, &out)
+        .args(["--frames", &(frames - 1).to_string()])
+        .spawn()
+        .unwrap();
+    for cube in &cubes {
+        let name = cube.file_name().unwrap().to_string_lossy();
+        let hidden = incoming.join(format!(".{name}"));
+        std::fs::copy(cube, &hidden).unwrap();
+        std::fs::rename(&hidden, incoming.join(&*name)).unwrap();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(run.wait().unwrap().success());
+    let from_dir = sigmas(&out);
+    assert_eq!(from_dir.len(), frames, "the first frame and the rest");
+    assert!(from_dir.iter().all(|(_, s)| s.is_finite() && *s > 0.0));
+    assert_eq!(logged(&log), from_dir, "the log holds what the parts hold");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("stream.json")).unwrap()).unwrap();
+    assert_eq!(summary["frames"], frames as u64 - 1);
+    assert_eq!(summary["flagged"], 0);
+    assert!(std::fs::metadata(out.join("latency.png")).unwrap().len() > 1000);
+
+    // the same frames from the simulator's MCAP stream, half of it there when the run starts
+    let whole = std::fs::read(arch.join("archive.mcap")).unwrap();
+    let growing = dir.path().join("growing.mcap");
+    std::fs::write(&growing, &whole[..whole.len() / 2]).unwrap();
+    let (log2, out2) = (dir.path().join("mcap.mcap"), dir.path().join("from-mcap"));
+    let mut run = stream(&format!("mcap:{}", growing.display()), &log2, &out2)
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(run.try_wait().unwrap().is_none(), "follows the file");
+    let mut f = std::fs::OpenOptions::new()
+        .append(true)
+        .open(&growing)
+        .unwrap();
+    f.write_all(&whole[whole.len() / 2..]).unwrap();
+    drop(f);
+    assert!(run.wait().unwrap().success(), "ends at the MCAP footer");
+    let from_mcap = sigmas(&out2);
+    assert_eq!(from_mcap.len(), frames);
+    assert_eq!(logged(&log2), from_mcap);
+    // the same pixels, in whatever order the two containers hold the frames: the same
+    // coefficients, but for the summation order of u16 and f32 pixels (1e-9 rad)
+    let sorted = |v: &[(i64, f64)]| {
+        let mut s: Vec<f64> = v.iter().map(|r| r.1).collect();
+        s.sort_by(f64::total_cmp);
+        s
+    };
+    for (a, b) in sorted(&from_dir).iter().zip(sorted(&from_mcap)) {
+        assert!((a - b).abs() < 1e-9, "{a} vs {b}");
+    }
+
+    // refused: an existing log file, a missing directory; nothing written either way
+    for (from, log, why) in [
+        (format!("dir:{}", incoming.display()), &log, "exists"),
+        (
+            "dir:/nonexistent/in".to_string(),
+            &dir.path().join("new.mcap"),
+            "/nonexistent/in",
+        ),
+    ] {
+        let refused = dir.path().join("refused");
+        let o = stream(&from, log, &refused)
+            .stderr(Stdio::piped())
+            .output()
+            .unwrap();
+        let said = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{said}");
+        assert!(said.contains(why), "{said}");
+        assert!(!refused.exists());
+    }
+}
