@@ -1,6 +1,7 @@
 //! `cmws design build DESIGN.toml --out DIR` and `cmws design optimise DESIGN.toml --out DIR`.
 
 use super::{progress, Context, UsageError};
+use crate::design::config::{OptimiseKeys, DEFAULT_TERM_CLEARANCE_LOD};
 use crate::design::optimise::Constraints;
 use crate::design::Design;
 use crate::products::{design_build, layout_optimise};
@@ -31,16 +32,18 @@ enum DesignCommand {
         /// Output directory (replaced only once the optimisation has succeeded).
         #[arg(long)]
         out: PathBuf,
-        /// Copies within this radius of the zeroth order (lambda0/D).
-        #[arg(long, default_value_t = 20.0)]
-        max_radius_lod: f64,
+        /// Copies within this radius of the zeroth order (lambda0/D; default: the design's
+        /// `max_radius_lod` for `layout = "optimised"`, else 20).
+        #[arg(long)]
+        max_radius_lod: Option<f64>,
         /// Least copy-copy and copy-zeroth-order distance (lambda0/D; default: the design's
         /// `min_separation_lod`).
         #[arg(long)]
         min_separation_lod: Option<f64>,
-        /// Terms closer than this to a copy count against a layout (lambda0/D).
-        #[arg(long, default_value_t = 2.2)]
-        term_clearance_lod: f64,
+        /// Terms closer than this to a copy count against a layout (lambda0/D; default: the
+        /// design's `term_clearance_lod` for `layout = "optimised"`, else 2.2).
+        #[arg(long)]
+        term_clearance_lod: Option<f64>,
         /// Seeded starts (seed, seed + 1, ...); the best on the physical PSF is kept.
         #[arg(long, default_value_t = 4)]
         restarts: usize,
@@ -115,14 +118,24 @@ pub fn run(args: DesignArgs, ctx: &Context) -> anyhow::Result<()> {
             moves_per_mode,
             copy_weight,
         } => {
-            let d = Design::from_file(&design)?;
+            let d = Design::to_optimise(&design)?;
+            let keys = d.optimise.unwrap_or(OptimiseKeys {
+                max_radius_lod: Constraints::default().max_radius_lod,
+                term_clearance_lod: DEFAULT_TERM_CLEARANCE_LOD,
+            });
             let c = Constraints {
-                max_radius_lod: positive("--max-radius-lod", max_radius_lod)?,
+                max_radius_lod: positive(
+                    "--max-radius-lod",
+                    max_radius_lod.unwrap_or(keys.max_radius_lod),
+                )?,
                 min_separation_lod: positive(
                     "--min-separation-lod",
                     min_separation_lod.unwrap_or(d.min_separation_lod),
                 )?,
-                term_clearance_lod: positive("--term-clearance-lod", term_clearance_lod)?,
+                term_clearance_lod: positive(
+                    "--term-clearance-lod",
+                    term_clearance_lod.unwrap_or(keys.term_clearance_lod),
+                )?,
                 moves_per_mode,
                 seed,
                 copy_weight: positive("--copy-weight", copy_weight)?,

@@ -149,6 +149,8 @@ struct RawHologram {
     positions_lod: Option<Vec<[f64; 2]>>,
     #[serde(default = "default_min_sep")]
     min_separation_lod: f64,
+    max_radius_lod: Option<f64>,
+    term_clearance_lod: Option<f64>,
 }
 
 fn default_min_sep() -> f64 {
@@ -301,8 +303,21 @@ pub struct Design {
     pub picture_half_width_lod: Option<f64>,
     /// The APP coronagraph multiplexed with the hologram, if any.
     pub app: Option<AppSpec>,
+    /// `layout = "optimised"`: the optimiser's constraints; `layout` is then its starting
+    /// circle, and only `cmws design optimise` takes the file ([`Design::to_optimise`]).
+    pub optimise: Option<OptimiseKeys>,
     raw: RawDesign,
 }
+
+/// The constraints of a `layout = "optimised"` design (lambda0/D).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OptimiseKeys {
+    pub max_radius_lod: f64,
+    pub term_clearance_lod: f64,
+}
+
+/// A term this close to a copy counts against a layout, unless the file says (lambda0/D).
+pub const DEFAULT_TERM_CLEARANCE_LOD: f64 = 2.2;
 
 /// Validation helpers whose errors name the file, the key and the value.
 pub(crate) struct Checker<'a> {
@@ -361,6 +376,25 @@ impl Checker<'_> {
 impl Design {
     /// Reads and validates a design file.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let d = Self::to_optimise(path)?;
+        if d.optimise.is_some() {
+            return Err(ConfigError::Invalid {
+                file: d.source.clone(),
+                key: "hologram.layout".into(),
+                value: "\"optimised\"".into(),
+                reason: format!(
+                    "is the optimiser's input: `cmws design optimise {} --out DIR` writes the \
+                     design to use (explicit positions)",
+                    path.display()
+                ),
+            });
+        }
+        Ok(d)
+    }
+
+    /// Reads and validates a design file, `layout = "optimised"` included (its
+    /// [`Design::optimise`] constraints, its `layout` the starting circle).
+    pub fn to_optimise(path: &Path) -> Result<Self, ConfigError> {
         let file = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
             file: file.clone(),
@@ -391,8 +425,10 @@ impl Design {
         d.name = name.to_string();
         d.description = format!("{}; {note}", self.description);
         d.layout = LayoutSpec::Explicit(at.clone());
+        d.optimise = None;
         let h = &mut d.raw.hologram;
         h.layout = "explicit".into();
+        (h.max_radius_lod, h.term_clearance_lod) = (None, None);
         h.positions_lod = Some(at.iter().map(|p| [p.0, p.1]).collect());
         (h.radius_lod, h.start_angle_deg) = (None, None);
         (h.spacing_lod, h.row_lod, h.tooth_lod) = (None, None, None);
@@ -473,6 +509,7 @@ impl Design {
             ));
         }
         let layout = Self::layout(&c, h, modes.len())?;
+        let optimise = Self::optimise_keys(&c, h)?;
         let min_separation_lod =
             c.non_negative("hologram.min_separation_lod", h.min_separation_lod)?;
         let ph = &raw.photometry;
@@ -571,8 +608,47 @@ impl Design {
             picture_sampling_px_per_lod: picture_sampling,
             picture_half_width_lod,
             app,
+            optimise,
             raw,
         })
+    }
+
+    /// The constraints of `layout = "optimised"`, and no optimiser keys for other layouts.
+    fn optimise_keys(
+        c: &Checker<'_>,
+        h: &RawHologram,
+    ) -> Result<Option<OptimiseKeys>, ConfigError> {
+        if h.layout != "optimised" {
+            for (key, v) in [
+                ("max_radius_lod", h.max_radius_lod),
+                ("term_clearance_lod", h.term_clearance_lod),
+            ] {
+                if let Some(v) = v {
+                    return Err(c.invalid(
+                        &format!("hologram.{key}"),
+                        v,
+                        "is a constraint of layout \"optimised\" only",
+                    ));
+                }
+            }
+            return Ok(None);
+        }
+        let max_radius_lod = c.positive(
+            "hologram.max_radius_lod",
+            c.required(
+                "hologram.max_radius_lod",
+                h.max_radius_lod,
+                "is required for layout \"optimised\"",
+            )?,
+        )?;
+        let term_clearance_lod = c.positive(
+            "hologram.term_clearance_lod",
+            h.term_clearance_lod.unwrap_or(DEFAULT_TERM_CLEARANCE_LOD),
+        )?;
+        Ok(Some(OptimiseKeys {
+            max_radius_lod,
+            term_clearance_lod,
+        }))
     }
 
     fn app(c: &Checker<'_>, a: &RawApp) -> Result<AppSpec, ConfigError> {
@@ -684,7 +760,8 @@ impl Design {
             )
         };
         match h.layout.as_str() {
-            "circular" => Ok(LayoutSpec::Circular {
+            // the optimiser starts from the circle
+            "circular" | "optimised" => Ok(LayoutSpec::Circular {
                 radius_lod: c.positive("hologram.radius_lod", need("radius_lod", h.radius_lod)?)?,
                 start_angle_deg: h.start_angle_deg.unwrap_or(90.0 / n_modes as f64),
             }),
@@ -716,7 +793,7 @@ impl Design {
             other => Err(c.invalid(
                 "hologram.layout",
                 format!("\"{other}\""),
-                "must be \"circular\", \"sawtooth\" or \"explicit\"",
+                "must be \"circular\", \"sawtooth\", \"explicit\" or \"optimised\"",
             )),
         }
     }

@@ -81,3 +81,58 @@ fn the_used_configuration_round_trips_with_defaults_filled() {
     );
     assert_eq!(again.modes, d.modes);
 }
+
+#[test]
+fn an_optimised_layout_is_the_optimisers_input_only() {
+    let two = MINIMAL.replace("\"defocus\"", "\"Z5\"");
+    let optimised = two.replace(
+        "layout = \"circular\"",
+        "layout = \"optimised\"\nmax_radius_lod = 14.0",
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("o.toml");
+    std::fs::write(&path, &optimised).unwrap();
+    let d = Design::to_optimise(&path).unwrap();
+    let keys = d.optimise.expect("the constraints");
+    assert_eq!(keys.max_radius_lod, 14.0);
+    assert_eq!(keys.term_clearance_lod, DEFAULT_TERM_CLEARANCE_LOD);
+    // it starts from the circle of radius_lod
+    assert_eq!(
+        d.layout,
+        LayoutSpec::Circular {
+            radius_lod: 12.0,
+            start_angle_deg: 45.0
+        }
+    );
+    // every other command refuses it, saying what to run
+    let e = Design::from_file(&path).unwrap_err().to_string();
+    assert!(
+        e.contains("hologram.layout")
+            && e.contains("\"optimised\"")
+            && e.contains("design optimise"),
+        "{e}"
+    );
+    // the design the optimiser writes is an explicit one, which every command takes
+    let placed = d.with_carriers(&[(10.0, 2.0), (-3.0, 9.0)], "t-placed", "placed");
+    assert!(placed.optimise.is_none());
+    let back = Design::from_toml(&placed.to_toml(), "placed.toml").unwrap();
+    assert!(back.optimise.is_none());
+    assert_eq!(
+        back.layout,
+        LayoutSpec::Explicit(vec![(10.0, 2.0), (-3.0, 9.0)])
+    );
+    // its constraints are required where they belong, and only there
+    let e = err(&optimised.replace("max_radius_lod = 14.0", ""));
+    assert!(
+        e.contains("hologram.max_radius_lod") && e.contains("required"),
+        "{e}"
+    );
+    let e = err(&two.replace(
+        "radius_lod = 12.0",
+        "radius_lod = 12.0\nterm_clearance_lod = 3.0",
+    ));
+    assert!(
+        e.contains("hologram.term_clearance_lod") && e.contains("\"optimised\" only"),
+        "{e}"
+    );
+}
