@@ -213,6 +213,12 @@ impl Screen {
     }
 
     fn pair_cost(&self, t: usize, tp: (f64, f64), copy: (f64, f64)) -> f64 {
+        // most pairs lie beyond the clearance, where the overlap is 0: told by the squared
+        // distance, without the `hypot` that was 64 % of a 14-mode run
+        let (dx, dy) = (tp.0 - copy.0, tp.1 - copy.1);
+        if dx * dx + dy * dy >= self.clearance * self.clearance {
+            return 0.0;
+        }
         self.weight[t] * self.overlap(dist(tp, copy))
     }
 
