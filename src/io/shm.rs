@@ -262,6 +262,14 @@ pub struct Keyword {
 }
 
 impl Keyword {
+    pub fn new(name: &str, value: Value, comment: &str) -> Self {
+        Self {
+            name: name.into(),
+            value,
+            comment: comment.into(),
+        }
+    }
+
     fn raw(&self) -> RawKeyword {
         let (kind, numl, numf, valstr) = match &self.value {
             Value::Int(v) => (b'L', *v, 0.0, fixed("")),
@@ -442,12 +450,25 @@ impl Stream {
         &self.name
     }
 
-    /// The metadata as it is now.
-    pub fn info(&self) -> Info {
+    /// The metadata's plain fields, without building the name and version strings (what a
+    /// post needs per frame).
+    fn raw_info(&self) -> RawInfo {
         // SAFETY: plain integers and bytes, for which zero is a value
         let mut raw: RawInfo = unsafe { std::mem::zeroed() };
         // SAFETY: an open stream, a plain output struct
         unsafe { cmws_isio_info_of(self.image, &mut raw) };
+        raw
+    }
+
+    /// The `writetime` of the last frame written (ns).
+    pub fn writetime_ns(&self) -> i64 {
+        let raw = self.raw_info();
+        raw.writetime_sec * 1_000_000_000 + raw.writetime_nsec
+    }
+
+    /// The metadata as it is now.
+    pub fn info(&self) -> Info {
+        let raw = self.raw_info();
         Info {
             version: text(&raw.version),
             name: text(&raw.name),
@@ -525,13 +546,13 @@ impl Stream {
         keywords: &[Keyword],
         atime_ns: Option<i64>,
     ) -> Result<u64, ShmError> {
-        let info = self.info();
+        let room = self.raw_info().nbkw;
         self.check_length(data.len(), "given")?;
-        if keywords.len() > usize::from(info.keywords) {
+        if keywords.len() > usize::from(room) {
             return Err(ShmError::Field {
                 stream: self.name.clone(),
                 field: "NBkw",
-                found: info.keywords.to_string(),
+                found: room.to_string(),
                 expected: format!("at least {}", keywords.len()),
             });
         }
@@ -550,7 +571,7 @@ impl Stream {
         if code != 0 {
             return Err(Self::refused(&self.name, "writing a frame", code));
         }
-        Ok(self.info().cnt0)
+        Ok(self.cnt0())
     }
 
     /// Sets `write = 1` and leaves it, as a writer that dies mid-write does (for tests).

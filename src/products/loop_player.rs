@@ -68,11 +68,11 @@ pub fn play_loop(
         let segment = sc.segment_of(index);
         let frame = observer.frame_corrected(segment, index, Some(&command));
         let bytes: Vec<u8> = frame.image.iter().flat_map(|v| v.to_ne_bytes()).collect();
-        let keywords = [Keyword {
-            name: "LOOPITER".into(),
-            value: Value::Int(k as i64),
-            comment: "corrections applied to this frame".into(),
-        }];
+        let keywords = [Keyword::new(
+            "LOOPITER",
+            Value::Int(k as i64),
+            "corrections applied to this frame",
+        )];
         frames.write(&bytes, &keywords, None)?;
         let posted = frames.info();
         let follower = match &mut mirror {

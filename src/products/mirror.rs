@@ -62,16 +62,8 @@ pub fn run(spec: &MirrorSpec) -> Result<Option<Mirrored>, ShmError> {
         }
         posted += 1;
         let keywords = [
-            Keyword {
-                name: "GAIN".into(),
-                value: Value::Float(spec.gain),
-                comment: "loop gain".into(),
-            },
-            Keyword {
-                name: "ITER".into(),
-                value: Value::Int(posted as i64),
-                comment: "commands posted".into(),
-            },
+            Keyword::new("GAIN", Value::Float(spec.gain), "loop gain"),
+            Keyword::new("ITER", Value::Int(posted as i64), "commands posted"),
         ];
         output.write(&bytes, &keywords, Some(read.frame.atime_ns))?;
     }

@@ -60,21 +60,21 @@ impl ModesLog {
         })
     }
 
-    /// Appends one frame's coefficients, logged at `now_ns`.
+    /// Appends one frame's coefficients and their `sigma_wfs`, logged at `now_ns`.
     pub fn write(
         &mut self,
         cnt0: u64,
         frame_ns: i64,
         coeffs: &[f64],
+        sigma_wfs: f64,
         now_ns: i64,
     ) -> Result<(), IoError> {
-        let sigma = coeffs.iter().map(|a| a * a).sum::<f64>().sqrt();
         let body = serde_json::json!({
             "cnt0": cnt0,
             "frame_time_ns": frame_ns,
             "modes": self.modes,
             "coefficients": coeffs,
-            "sigma_wfs": sigma,
+            "sigma_wfs": sigma_wfs,
         });
         let header = MessageHeader {
             channel_id: self.channel,

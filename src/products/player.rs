@@ -108,21 +108,13 @@ pub fn play(
         }
         let (bytes, index, time_s) = &frames[(k % frames.len() as u64) as usize];
         let keywords = [
-            Keyword {
-                name: "FRAMECNT".into(),
-                value: Value::Int(k as i64),
-                comment: "frames played".into(),
-            },
-            Keyword {
-                name: "FRAMEIDX".into(),
-                value: Value::Int(*index as i64),
-                comment: "scenario frame".into(),
-            },
-            Keyword {
-                name: "TIME_S".into(),
-                value: Value::Float(*time_s),
-                comment: "scenario time of the frame (s)".into(),
-            },
+            Keyword::new("FRAMECNT", Value::Int(k as i64), "frames played"),
+            Keyword::new("FRAMEIDX", Value::Int(*index as i64), "scenario frame"),
+            Keyword::new(
+                "TIME_S",
+                Value::Float(*time_s),
+                "scenario time of the frame (s)",
+            ),
         ];
         let atime = start_ns + (k as f64 * 1e9 / rate_hz).round() as i64;
         stream.write(bytes, &keywords, Some(atime))?;

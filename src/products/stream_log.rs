@@ -14,6 +14,7 @@ use crate::io::table::{write_parquet, Table};
 use crate::io::IoError;
 use crate::optics::modes::ModeId;
 use crate::products::schema::StreamJson;
+use crate::reduce::stages::photometry::sigma_wfs;
 use crate::report::plots::{line_plot, LinePlot, Series};
 use plotters::style::RGBColor;
 use std::path::{Path, PathBuf};
@@ -289,11 +290,7 @@ impl PartWriter {
             .f64(
                 "sigma_wfs",
                 r.iter()
-                    .map(|row| {
-                        row.coeffs
-                            .as_ref()
-                            .map_or(f64::NAN, |c| c.iter().map(|a| a * a).sum::<f64>().sqrt())
-                    })
+                    .map(|row| row.coeffs.as_ref().map_or(f64::NAN, |c| sigma_wfs(c)))
                     .collect(),
             );
         for (k, name) in self.modes.iter().enumerate() {

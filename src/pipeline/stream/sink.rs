@@ -8,6 +8,7 @@ use super::source::Stamp;
 use crate::io::shm::{DataType, Keyword, Stream, Value};
 use crate::optics::modes::ModeId;
 use crate::products::modes_log::ModesLog;
+use crate::reduce::stages::photometry::sigma_wfs;
 use std::path::PathBuf;
 
 /// A sink, as given on the command line.
@@ -59,27 +60,27 @@ impl Sinks {
         for (o, c) in self.bytes.chunks_exact_mut(4).zip(coeffs) {
             o.copy_from_slice(&(*c as f32).to_ne_bytes());
         }
-        let sigma = coeffs.iter().map(|a| a * a).sum::<f64>().sqrt();
+        let sigma = sigma_wfs(coeffs);
         let keywords = [
-            keyword(
+            Keyword::new(
                 "FRAMECNT",
                 Value::Int(stamp.cnt0 as i64),
                 "input frame cnt0",
             ),
-            keyword(
+            Keyword::new(
                 "FRAMETS",
                 Value::Float(stamp.frame_ns as f64 * 1e-9),
                 "input frame writetime (s)",
             ),
-            keyword("SIGMA", Value::Float(sigma), "sigma_wfs (rad RMS)"),
+            Keyword::new("SIGMA", Value::Float(sigma), "sigma_wfs (rad RMS)"),
         ];
         let mut posted = None;
         for stream in &mut self.streams {
             stream.write(&self.bytes, &keywords, Some(stamp.atime_ns))?;
-            posted.get_or_insert(stream.info().writetime_ns);
+            posted.get_or_insert(stream.writetime_ns());
         }
         for log in &mut self.logs {
-            log.write(stamp.cnt0, stamp.frame_ns, coeffs, now_ns())?;
+            log.write(stamp.cnt0, stamp.frame_ns, coeffs, sigma, now_ns())?;
         }
         Ok(posted.unwrap_or_else(now_ns))
     }
@@ -98,12 +99,4 @@ fn now_ns() -> i64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos() as i64)
-}
-
-fn keyword(name: &str, value: Value, comment: &str) -> Keyword {
-    Keyword {
-        name: name.into(),
-        value,
-        comment: comment.into(),
-    }
 }

@@ -48,6 +48,18 @@ pub struct Stamp {
     pub kept: bool,
 }
 
+impl Stamp {
+    /// A frame from a file source: stamped and acquired at `ns`, never from a buffer.
+    fn of_file(cnt0: u64, ns: i64) -> Self {
+        Self {
+            cnt0,
+            frame_ns: ns,
+            atime_ns: ns,
+            kept: false,
+        }
+    }
+}
+
 /// What a source gave.
 pub enum Arrival {
     Frame(Box<FrameRecord>, Stamp),
@@ -113,12 +125,7 @@ impl FrameSource {
                         return Ok(None);
                     };
                     let ns = (raw.time_s * 1e9) as i64;
-                    let stamp = Stamp {
-                        cnt0: raw.frame as u64 + 1,
-                        frame_ns: ns,
-                        atime_ns: ns,
-                        kept: false,
-                    };
+                    let stamp = Stamp::of_file(raw.frame as u64 + 1, ns);
                     let origin = origin(label, raw.frame, ns);
                     Ok(Some(match raw.into_record(origin) {
                         Ok(record) => Arrival::Frame(Box::new(record), stamp),
@@ -258,12 +265,7 @@ impl DirSource {
                 match frames.map(|mut f| f.pop()) {
                     Ok(Some(raw)) => {
                         self.count += 1;
-                        let stamp = Stamp {
-                            cnt0: self.count,
-                            frame_ns: *ns,
-                            atime_ns: *ns,
-                            kept: false,
-                        };
+                        let stamp = Stamp::of_file(self.count, *ns);
                         let origin = origin(name, raw.frame, *ns);
                         return Ok(Some(match raw.into_record(origin) {
                             Ok(record) => Arrival::Frame(Box::new(record), stamp),
@@ -274,7 +276,10 @@ impl DirSource {
                     Err(e) => {
                         self.current = None;
                         self.count += 1;
-                        return Ok(Some(Arrival::Unreadable(self.stamp(0), e.to_string())));
+                        return Ok(Some(Arrival::Unreadable(
+                            Stamp::of_file(self.count, 0),
+                            e.to_string(),
+                        )));
                     }
                 }
                 continue;
@@ -284,7 +289,10 @@ impl DirSource {
                     Ok(opened) => self.current = Some(opened),
                     Err(why) => {
                         self.count += 1;
-                        return Ok(Some(Arrival::Unreadable(self.stamp(0), why)));
+                        return Ok(Some(Arrival::Unreadable(
+                            Stamp::of_file(self.count, 0),
+                            why,
+                        )));
                     }
                 }
                 continue;
@@ -299,15 +307,6 @@ impl DirSource {
             if self.queue.is_empty() {
                 std::thread::sleep(LOOK);
             }
-        }
-    }
-
-    fn stamp(&self, ns: i64) -> Stamp {
-        Stamp {
-            cnt0: self.count,
-            frame_ns: ns,
-            atime_ns: ns,
-            kept: false,
         }
     }
 

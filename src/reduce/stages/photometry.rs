@@ -125,10 +125,15 @@ pub struct Reading {
     pub coeffs: Vec<f64>,
 }
 
+/// `sigma_wfs` of modal coefficients: their quadrature sum (rad RMS).
+pub fn sigma_wfs(coeffs: &[f64]) -> f64 {
+    coeffs.iter().map(|a| a * a).sum::<f64>().sqrt()
+}
+
 impl Reading {
     /// `sigma_wfs`: the coefficients' quadrature sum (rad RMS).
     pub fn sigma_wfs(&self) -> f64 {
-        self.coeffs.iter().map(|a| a * a).sum::<f64>().sqrt()
+        sigma_wfs(&self.coeffs)
     }
 }
 
