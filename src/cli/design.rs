@@ -1,8 +1,10 @@
 //! `cmws design build DESIGN.toml --out DIR` and `cmws design optimise DESIGN.toml --out DIR`.
 
 use super::{progress, Context, UsageError};
-use crate::design::config::{OptimiseKeys, DEFAULT_TERM_CLEARANCE_LOD};
-use crate::design::optimise::Constraints;
+use crate::design::config::{
+    OptimiseKeys, DEFAULT_DARK_HOLE_TERM_LIMIT, DEFAULT_TERM_CLEARANCE_LOD,
+};
+use crate::design::optimise::{Constraints, DarkHole};
 use crate::design::Design;
 use crate::products::{design_build, layout_optimise};
 use clap::{Args, Subcommand};
@@ -55,6 +57,11 @@ enum DesignCommand {
         /// A neighbouring copy's wing at the least separation, in units of a term's strength.
         #[arg(long, default_value_t = 0.005)]
         copy_weight: f64,
+        /// Rounds of refinement of the best start on the built sensor (0: none; each round
+        /// builds and judges up to 16 trials per mode: seconds for 6 modes, a minute or
+        /// more for 14).
+        #[arg(long, default_value_t = 0)]
+        refine_rounds: usize,
     },
 }
 
@@ -117,11 +124,20 @@ pub fn run(args: DesignArgs, ctx: &Context) -> anyhow::Result<()> {
             seed,
             moves_per_mode,
             copy_weight,
+            refine_rounds,
         } => {
             let d = Design::to_optimise(&design)?;
             let keys = d.optimise.unwrap_or(OptimiseKeys {
                 max_radius_lod: Constraints::default().max_radius_lod,
                 term_clearance_lod: DEFAULT_TERM_CLEARANCE_LOD,
+                field_of_view_lod: None,
+                dark_hole_term_limit: d.app.as_ref().map(|_| DEFAULT_DARK_HOLE_TERM_LIMIT),
+            });
+            let dark_hole = d.app.clone().map(|spec| DarkHole {
+                spec,
+                term_limit: keys
+                    .dark_hole_term_limit
+                    .unwrap_or(DEFAULT_DARK_HOLE_TERM_LIMIT),
             });
             let c = Constraints {
                 max_radius_lod: positive(
@@ -139,14 +155,21 @@ pub fn run(args: DesignArgs, ctx: &Context) -> anyhow::Result<()> {
                 moves_per_mode,
                 seed,
                 copy_weight: positive("--copy-weight", copy_weight)?,
+                field_of_view_lod: keys.field_of_view_lod,
+                aperture_radius_lod: d.aperture_radius_lod,
+                dark_hole,
                 ..Constraints::default()
             };
             if restarts == 0 {
                 return Err(UsageError("--restarts 0: at least one start".into()).into());
             }
-            // the terms, each start's annealing, each candidate's judgement, the original
-            let pb = progress::bar(1 + 2 * restarts as u64, "layout", ctx.progress);
-            let o = layout_optimise::run(&d, &c, restarts, &out, &|what| {
+            // the terms, each start's annealing, each candidate's judgement, the refinement
+            let pb = progress::bar(
+                1 + 2 * restarts as u64 + refine_rounds as u64,
+                "layout",
+                ctx.progress,
+            );
+            let o = layout_optimise::run(&d, &c, restarts, refine_rounds, &out, &|what| {
                 pb.set_message(what.to_string());
                 pb.inc(1);
             })?;
@@ -165,6 +188,9 @@ pub fn run(args: DesignArgs, ctx: &Context) -> anyhow::Result<()> {
                     f.condition_number,
                     f.zeroth_order_transmission
                 );
+                if let Some(k) = f.dark_hole_mean_contrast {
+                    println!("{:>9}  mean dark-hole contrast {k:.2e}", "");
+                }
             }
             println!("{} -> {}", o.design.name, o.dir.display());
             Ok(())

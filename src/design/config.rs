@@ -151,6 +151,8 @@ struct RawHologram {
     min_separation_lod: f64,
     max_radius_lod: Option<f64>,
     term_clearance_lod: Option<f64>,
+    field_of_view_lod: Option<[f64; 2]>,
+    dark_hole_term_limit: Option<f64>,
 }
 
 fn default_min_sep() -> f64 {
@@ -314,7 +316,17 @@ pub struct Design {
 pub struct OptimiseKeys {
     pub max_radius_lod: f64,
     pub term_clearance_lod: f64,
+    /// `field_of_view_lod = [width, height]`: the detector window, centred on the zeroth
+    /// order, that every copy's photometric aperture must lie wholly inside.
+    pub field_of_view_lod: Option<(f64, f64)>,
+    /// With an APP: terms stronger than this fraction of a copy's peak kept off the dark
+    /// hole (copies always are).
+    pub dark_hole_term_limit: Option<f64>,
 }
+
+/// Terms stronger than this fraction of a copy's peak are kept off an APP's dark hole, unless
+/// the file says.
+pub const DEFAULT_DARK_HOLE_TERM_LIMIT: f64 = 1e-3;
 
 /// A term this close to a copy counts against a layout, unless the file says (lambda0/D).
 pub const DEFAULT_TERM_CLEARANCE_LOD: f64 = 2.2;
@@ -429,6 +441,7 @@ impl Design {
         let h = &mut d.raw.hologram;
         h.layout = "explicit".into();
         (h.max_radius_lod, h.term_clearance_lod) = (None, None);
+        (h.field_of_view_lod, h.dark_hole_term_limit) = (None, None);
         h.positions_lod = Some(at.iter().map(|p| [p.0, p.1]).collect());
         (h.radius_lod, h.start_angle_deg) = (None, None);
         (h.spacing_lod, h.row_lod, h.tooth_lod) = (None, None, None);
@@ -509,7 +522,7 @@ impl Design {
             ));
         }
         let layout = Self::layout(&c, h, modes.len())?;
-        let optimise = Self::optimise_keys(&c, h)?;
+        let optimise = Self::optimise_keys(&c, h, raw.app.is_some())?;
         let min_separation_lod =
             c.non_negative("hologram.min_separation_lod", h.min_separation_lod)?;
         let ph = &raw.photometry;
@@ -617,11 +630,14 @@ impl Design {
     fn optimise_keys(
         c: &Checker<'_>,
         h: &RawHologram,
+        has_app: bool,
     ) -> Result<Option<OptimiseKeys>, ConfigError> {
         if h.layout != "optimised" {
             for (key, v) in [
                 ("max_radius_lod", h.max_radius_lod),
                 ("term_clearance_lod", h.term_clearance_lod),
+                ("field_of_view_lod", h.field_of_view_lod.map(|f| f[0])),
+                ("dark_hole_term_limit", h.dark_hole_term_limit),
             ] {
                 if let Some(v) = v {
                     return Err(c.invalid(
@@ -645,9 +661,32 @@ impl Design {
             "hologram.term_clearance_lod",
             h.term_clearance_lod.unwrap_or(DEFAULT_TERM_CLEARANCE_LOD),
         )?;
+        let field_of_view_lod = match h.field_of_view_lod {
+            Some([w, hgt]) => Some((
+                c.positive("hologram.field_of_view_lod[0]", w)?,
+                c.positive("hologram.field_of_view_lod[1]", hgt)?,
+            )),
+            None => None,
+        };
+        let dark_hole_term_limit = match (h.dark_hole_term_limit, has_app) {
+            (Some(v), false) => {
+                return Err(c.invalid(
+                    "hologram.dark_hole_term_limit",
+                    v,
+                    "needs an [app] section: without a coronagraph there is no dark hole",
+                ))
+            }
+            (v, true) => Some(c.positive(
+                "hologram.dark_hole_term_limit",
+                v.unwrap_or(DEFAULT_DARK_HOLE_TERM_LIMIT),
+            )?),
+            (None, false) => None,
+        };
         Ok(Some(OptimiseKeys {
             max_radius_lod,
             term_clearance_lod,
+            field_of_view_lod,
+            dark_hole_term_limit,
         }))
     }
 

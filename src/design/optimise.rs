@@ -21,9 +21,17 @@
 //! pupil grid's field (`grid_px` lambda/D), where a pixelated pattern's terms alias to.
 //!
 //! Hard constraints: every copy within `max_radius_lod` of the zeroth order and at least
-//! `min_separation_lod` from every other copy and from the zeroth order. A layout that
-//! cannot meet them is an error naming the constraint and the best separation found.
+//! `min_separation_lod` from every other copy and from the zeroth order; with a detector
+//! window (`field_of_view_lod`), every copy's aperture inside it; with an APP, no copy and
+//! no term stronger than `dark_hole_term_limit` of a copy's peak within an aperture radius
+//! of the dark hole. Copies are held to the window and off the dark hole by the lattice of
+//! candidates itself; terms by a cost far above any overlap. A layout that cannot meet them
+//! is an error naming the constraint and the best the optimiser found.
+//!
+//! The screen is geometric; [`crate::products::layout_optimise`] then judges the starts on
+//! the built sensor's PSF and response and refines the best one there.
 
+use super::app::AppSpec;
 use super::layout;
 use super::Design;
 use crate::optics::grid::PupilGrid;
@@ -49,6 +57,55 @@ pub struct Constraints {
     /// Annealing moves per carrier.
     pub moves_per_mode: usize,
     pub seed: u64,
+    /// The detector window `(width, height)` centred on the zeroth order (lambda0/D).
+    pub field_of_view_lod: Option<(f64, f64)>,
+    /// The photometric apertures' radius: the margin of the window and of the dark hole.
+    pub aperture_radius_lod: f64,
+    /// An APP's dark hole, kept free of copies and of terms above its limit.
+    pub dark_hole: Option<DarkHole>,
+}
+
+/// An APP's dark hole and the strongest term (of a copy's peak) it tolerates.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DarkHole {
+    pub spec: AppSpec,
+    pub term_limit: f64,
+}
+
+impl Constraints {
+    /// Whether a copy at `p` has its aperture within the radius and the window.
+    pub fn in_field(&self, p: (f64, f64)) -> bool {
+        let inside_window = self.field_of_view_lod.is_none_or(|(w, h)| {
+            let r = self.aperture_radius_lod;
+            p.0.abs() <= 0.5 * w - r && p.1.abs() <= 0.5 * h - r
+        });
+        p.0.hypot(p.1) <= self.max_radius_lod && inside_window
+    }
+
+    /// Whether a light at `p` comes within an aperture radius of the dark hole.
+    pub fn touches_dark_hole(&self, p: (f64, f64)) -> bool {
+        let Some(d) = &self.dark_hole else {
+            return false;
+        };
+        let m = self.aperture_radius_lod;
+        // the points looked at lie within m of p: most terms are told by the radius alone
+        let (r2, far) = (p.0 * p.0 + p.1 * p.1, d.spec.outer_lod + m);
+        if r2 > far * far || r2.sqrt() < d.spec.inner_lod - m {
+            return false;
+        }
+        d.spec.in_dark_hole(p.0, p.1)
+            || (0..8).any(|k| {
+                let t = std::f64::consts::FRAC_PI_4 * k as f64;
+                d.spec.in_dark_hole(p.0 + m * t.cos(), p.1 + m * t.sin())
+            })
+    }
+
+    /// Whether a `+` carrier at `p` may hold its two copies: both in the field and off the
+    /// dark hole.
+    pub fn admits_carrier(&self, p: (f64, f64)) -> bool {
+        let twin = (-p.0, -p.1);
+        self.in_field(p) && !self.touches_dark_hole(p) && !self.touches_dark_hole(twin)
+    }
 }
 
 impl Default for Constraints {
@@ -61,6 +118,9 @@ impl Default for Constraints {
             copy_weight: 0.005,
             moves_per_mode: 6000,
             seed: 1,
+            field_of_view_lod: None,
+            aperture_radius_lod: 1.22,
+            dark_hole: None,
         }
     }
 }
@@ -153,6 +213,9 @@ struct Screen {
     field: f64,
     min_sep: f64,
     copy_weight: f64,
+    /// Per term, whether it is strong enough to be kept off the dark hole.
+    kept_off: Vec<bool>,
+    constraints: Constraints,
 }
 
 /// `p` moved into the grid's field `[-field/2, field/2)` (where a pixelated pattern aliases
@@ -179,7 +242,11 @@ impl Screen {
                 by_mode[m].push(t);
             }
         }
-        let weight = terms.iter().map(|t| strengths.of(t.kind)).collect();
+        let weight: Vec<f64> = terms.iter().map(|t| strengths.of(t.kind)).collect();
+        let kept_off = weight
+            .iter()
+            .map(|&w| c.dark_hole.as_ref().is_some_and(|d| w > d.term_limit))
+            .collect();
         Self {
             terms,
             by_mode,
@@ -188,7 +255,25 @@ impl Screen {
             field: grid_px as f64,
             min_sep: c.min_separation_lod,
             copy_weight: c.copy_weight,
+            kept_off,
+            constraints: c.clone(),
         }
+    }
+
+    /// The hard cost of term `t` at `tp` lying on the dark hole.
+    fn dark_cost(&self, t: usize, tp: (f64, f64)) -> f64 {
+        if self.kept_off[t] && self.constraints.touches_dark_hole(tp) {
+            HARD
+        } else {
+            0.0
+        }
+    }
+
+    /// The terms strong enough to be kept off the dark hole that lie on it.
+    fn terms_on_dark_hole(&self, u: &[(f64, f64)]) -> usize {
+        (0..self.terms.len())
+            .filter(|&t| self.dark_cost(t, self.position(t, u)) > 0.0)
+            .count()
     }
 
     fn position(&self, t: usize, u: &[(f64, f64)]) -> (f64, f64) {
@@ -248,6 +333,7 @@ impl Screen {
         }
         for &t in &self.by_mode[k] {
             let tp = self.position(t, u);
+            cost += self.dark_cost(t, tp);
             for &v in u {
                 cost += self.pair_cost(t, tp, v) + self.pair_cost(t, tp, (-v.0, -v.1));
             }
@@ -268,6 +354,7 @@ impl Screen {
         let mut cost = 0.0;
         for t in 0..self.terms.len() {
             let tp = self.position(t, u);
+            cost += self.dark_cost(t, tp);
             cost += copies
                 .iter()
                 .map(|&c| self.pair_cost(t, tp, c))
@@ -283,8 +370,24 @@ impl Screen {
     }
 }
 
+/// Whether `u` (one `+` carrier per mode) meets every hard constraint of `c`, terms weighed
+/// by `strengths` for the dark hole.
+pub fn admissible(
+    u: &[(f64, f64)],
+    strengths: &KindStrengths,
+    c: &Constraints,
+    grid_px: usize,
+) -> bool {
+    let copies = layout::copies(u);
+    u.iter().all(|&p| c.admits_carrier(p))
+        && layout::min_separation(&copies) >= c.min_separation_lod - 1e-9
+        && (c.dark_hole.is_none()
+            || Screen::new(u.len(), strengths, c, grid_px).terms_on_dark_hole(u) == 0)
+}
+
 /// The candidate `+` positions: a lattice over the upper half of the annulus between the
-/// least separation from the zeroth order and the largest radius.
+/// least separation from the zeroth order and the largest radius, where a carrier's copies
+/// are in the field and off the dark hole.
 fn lattice(c: &Constraints) -> Vec<(f64, f64)> {
     let s = c.lattice_lod;
     let n = (c.max_radius_lod / s).floor() as i64;
@@ -293,7 +396,7 @@ fn lattice(c: &Constraints) -> Vec<(f64, f64)> {
         for ix in -n..=n {
             let p = (ix as f64 * s, iy as f64 * s);
             let r = p.0.hypot(p.1);
-            if (iy > 0 || ix > 0) && r <= c.max_radius_lod && r >= c.min_separation_lod {
+            if (iy > 0 || ix > 0) && r >= c.min_separation_lod && c.admits_carrier(p) {
                 out.push(p);
             }
         }
@@ -316,16 +419,38 @@ pub struct Optimised {
 pub struct Infeasible {
     pub constraint: &'static str,
     pub required: f64,
-    /// What the best layout found reaches.
+    /// What the best layout found reaches: its least copy separation (lambda0/D), or the
+    /// terms it leaves on the dark hole.
     pub best: f64,
+}
+
+impl Infeasible {
+    /// The nearer of two failures to success: the wider separation, or the fewer terms on
+    /// the dark hole (a separation failure first).
+    pub fn nearer(self, other: Self) -> Self {
+        match (
+            self.constraint == "min_separation_lod",
+            other.constraint == "min_separation_lod",
+        ) {
+            (true, true) if other.best > self.best => other,
+            (false, false) if other.best < self.best => other,
+            (false, true) => other,
+            _ => self,
+        }
+    }
 }
 
 impl std::fmt::Display for Infeasible {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let found = match self.constraint {
+            "min_separation_lod" => format!("has copies {:.2} lambda/D apart", self.best),
+            "dark_hole_term_limit" => format!("leaves {} terms on the dark hole", self.best),
+            _ => "has no carrier position in the field and off the dark hole".into(),
+        };
         write!(
             f,
-            "{} = {} cannot be met within the other constraints: the best layout found has copies {:.2} lambda/D apart",
-            self.constraint, self.required, self.best
+            "{} = {} cannot be met within the other constraints: the best layout found {found}",
+            self.constraint, self.required
         )
     }
 }
@@ -437,6 +562,13 @@ pub fn optimise(
     let n = start.len();
     let screen = Screen::new(n, strengths, c, grid_px);
     let candidates = lattice(c);
+    if candidates.is_empty() {
+        return Err(Infeasible {
+            constraint: "max_radius_lod",
+            required: c.max_radius_lod,
+            best: 0.0,
+        });
+    }
     let snap = |p: (f64, f64)| -> (f64, f64) {
         *candidates
             .iter()
@@ -473,7 +605,7 @@ pub fn optimise(
         } else {
             proposal
         };
-        if proposal.0.hypot(proposal.1) > c.max_radius_lod {
+        if !c.admits_carrier(proposal) {
             continue;
         }
         u[k] = snap(proposal);
@@ -501,6 +633,14 @@ pub fn optimise(
             constraint: "min_separation_lod",
             required: c.min_separation_lod,
             best: sep,
+        });
+    }
+    let on_dark_hole = screen.terms_on_dark_hole(&carriers);
+    if let (Some(d), true) = (&c.dark_hole, on_dark_hole > 0) {
+        return Err(Infeasible {
+            constraint: "dark_hole_term_limit",
+            required: d.term_limit,
+            best: on_dark_hole as f64,
         });
     }
     Ok(Optimised {

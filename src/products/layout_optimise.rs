@@ -1,7 +1,8 @@
 //! `cmws design optimise`: a design's copy layout re-placed by the optimiser
 //! ([`crate::design::optimise`]) from several seeded starts, each candidate built and judged
-//! on its propagated PSF and calibrated response; the best written as an explicit-layout
-//! design beside a before/after table and both PSFs with their copies and nearby terms.
+//! on its propagated PSF and calibrated response, the best refined there
+//! ([`super::layout_refine`]); written as an explicit-layout design beside a before/after
+//! table (`comparison.csv`, `.json`, `.md`) and both PSFs with their copies and nearby terms.
 
 use crate::design::optimise::{self, Constraints, Infeasible};
 use crate::design::{hologram, layout, Design, Optics, Sensor};
@@ -29,6 +30,21 @@ pub struct LayoutFigures {
     pub crosstalk: f64,
     pub condition_number: f64,
     pub zeroth_order_transmission: f64,
+    /// With an APP: the mean contrast over the dark hole, hologram included (of the zeroth
+    /// order's peak).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dark_hole_mean_contrast: Option<f64>,
+}
+
+impl LayoutFigures {
+    /// How a candidate ranks, better first: fewest terms above 2 % of a copy peak near a
+    /// copy, then the least crosstalk, then the best conditioned.
+    pub fn rank(&self, other: &Self) -> std::cmp::Ordering {
+        self.terms_above_2_percent
+            .cmp(&other.terms_above_2_percent)
+            .then(self.crosstalk.total_cmp(&other.crosstalk))
+            .then(self.condition_number.total_cmp(&other.condition_number))
+    }
 }
 
 /// Why the optimisation did not run.
@@ -84,6 +100,11 @@ pub fn figures(sensor: &Sensor, label: &str, clearance: f64) -> LayoutFigures {
             sensor.pupil_phase(),
             &sensor.aperture,
         ),
+        dark_hole_mean_contrast: sensor
+            .design
+            .app
+            .as_ref()
+            .map(|spec| super::contrast::measure(sensor, spec, None).mean_cmws),
     }
 }
 
@@ -95,12 +116,14 @@ pub struct Outcome {
     pub dir: PathBuf,
 }
 
-/// Optimises `design`'s layout under `c` from `restarts` seeds (`c.seed`, `c.seed + 1`, ...)
-/// and writes the result into `out`; `tick` is told each step of the work.
+/// Optimises `design`'s layout under `c` from `restarts` seeds (`c.seed`, `c.seed + 1`, ...),
+/// refines the best start for up to `refine_rounds` rounds on the built sensor, and writes
+/// the result into `out`; `tick` is told each step of the work.
 pub fn run(
     design: &Design,
     c: &Constraints,
     restarts: usize,
+    refine_rounds: usize,
     out: &Path,
     tick: &(dyn Fn(&str) + Sync),
 ) -> Result<Outcome, OptimiseError> {
@@ -133,7 +156,7 @@ pub fn run(
         let why = runs
             .into_iter()
             .filter_map(Result::err)
-            .max_by(|a, b| a.best.total_cmp(&b.best))
+            .reduce(Infeasible::nearer)
             .expect("at least one start");
         return Err(OptimiseError::Infeasible {
             file: design.source.clone(),
@@ -145,29 +168,32 @@ pub fn run(
         "layout optimised by cmws design optimise (max_radius_lod {}, min_separation_lod {}, term_clearance_lod {}, seed {})",
         c.max_radius_lod, c.min_separation_lod, c.term_clearance_lod, c.seed
     );
-    // each candidate judged on its own sensor: fewest terms above 2 % of a copy peak near a
-    // copy, then the least crosstalk, then the best conditioned
-    let judged: Vec<(Design, LayoutFigures, Sensor)> = feasible
+    // each candidate judged on its own hologram's sensor (an APP's phase does not move the
+    // grating's terms, and designing it for each candidate would cost minutes)
+    let plain = super::layout_refine::plain(design);
+    let judged: Vec<(Vec<(f64, f64)>, LayoutFigures)> = feasible
         .par_iter()
         .map(|o| {
-            let d = design.with_carriers(&o.carriers, &name, &note);
-            let s = Sensor::build(&d)?;
-            let f = figures(&s, "optimised", c.term_clearance_lod);
+            let f = super::layout_refine::judge(&plain, &o.carriers, c.term_clearance_lod)?;
             tick("judged a candidate");
-            Ok((d, f, s))
+            Ok((o.carriers.clone(), f))
         })
         .collect::<Result<_, crate::design::ConfigError>>()?;
-    let (best, after, sensor) = judged
+    let (start, start_figures) = judged
         .into_iter()
-        .min_by(|a, b| {
-            let key =
-                |f: &LayoutFigures| (f.terms_above_2_percent, f.crosstalk, f.condition_number);
-            let (ka, kb) = (key(&a.1), key(&b.1));
-            ka.0.cmp(&kb.0)
-                .then(ka.1.total_cmp(&kb.1))
-                .then(ka.2.total_cmp(&kb.2))
-        })
+        .min_by(|a, b| a.1.rank(&b.1))
         .expect("at least one candidate");
+    let refined = super::layout_refine::refine(
+        &plain,
+        &strengths,
+        c,
+        (start, start_figures),
+        refine_rounds,
+        &|| tick("refined on the PSF"),
+    )?;
+    let best = design.with_carriers(&refined.0, &name, &note);
+    let sensor = Sensor::build(&best)?;
+    let after = figures(&sensor, "optimised", c.term_clearance_lod);
     let original = Sensor::build(design)?;
     let before = figures(&original, "before", c.term_clearance_lod);
     write(&stage, &best, &before, &after, &original, &sensor)?;
@@ -194,10 +220,10 @@ fn write(
     )?;
     let json = serde_json::to_string_pretty(&[before, after]).expect("figures serialise");
     atomic::write_file(&stage.path("comparison.json"), json.as_bytes())?;
-    let mut csv = String::from("layout,max_radius_lod,min_separation_lod,worst_term_relative,worst_term_distance_lod,terms_above_2_percent,crosstalk,condition_number,zeroth_order_transmission\n");
+    let mut csv = String::from("layout,max_radius_lod,min_separation_lod,worst_term_relative,worst_term_distance_lod,terms_above_2_percent,crosstalk,condition_number,zeroth_order_transmission,dark_hole_mean_contrast\n");
     for f in [before, after] {
         csv.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{}\n",
             f.layout,
             f.max_radius_lod,
             f.min_separation_lod,
@@ -206,9 +232,15 @@ fn write(
             f.terms_above_2_percent,
             f.crosstalk,
             f.condition_number,
-            f.zeroth_order_transmission
+            f.zeroth_order_transmission,
+            f.dark_hole_mean_contrast
+                .map_or(String::new(), |c| c.to_string())
         ));
     }
+    atomic::write_file(
+        &stage.path("comparison.md"),
+        comparison_page(best, before, after).as_bytes(),
+    )?;
     atomic::write_file(&stage.path("comparison.csv"), csv.as_bytes())?;
     for (s, file) in [(original, "psf_before.png"), (sensor, "psf_after.png")] {
         let grid = s.picture_grid();
@@ -224,6 +256,36 @@ fn write(
     Ok(())
 }
 
+/// The before/after table and the two PSFs, as a Markdown page.
+fn comparison_page(best: &Design, before: &LayoutFigures, after: &LayoutFigures) -> String {
+    let dark = |f: &LayoutFigures| {
+        f.dark_hole_mean_contrast
+            .map_or("-".to_string(), |c| format!("{c:.2e}"))
+    };
+    let mut page = format!(
+        "# {}\n\n{}\n\n| layout | max radius (lambda/D) | min separation (lambda/D) | worst term near a copy (of its peak, at lambda/D) | terms above 2 % within {} lambda/D | crosstalk max \\|G_ij/G_jj\\| | condition number | zeroth-order transmission | dark-hole mean contrast |\n|---|---|---|---|---|---|---|---|---|\n",
+        best.name, best.description, after.clearance_lod
+    );
+    for f in [before, after] {
+        page.push_str(&format!(
+            "| {} | {:.2} | {:.2} | {:.1} % at {:.2} ({}) | {} | {:.3} | {:.2} | {:.3} | {} |\n",
+            f.layout,
+            f.max_radius_lod,
+            f.min_separation_lod,
+            100.0 * f.worst_term_relative,
+            f.worst_term_distance_lod,
+            f.worst_term,
+            f.terms_above_2_percent,
+            f.crosstalk,
+            f.condition_number,
+            f.zeroth_order_transmission,
+            dark(f)
+        ));
+    }
+    page.push_str("\n| before | after |\n|---|---|\n| ![before](psf_before.png) | ![after](psf_after.png) |\n");
+    page
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -237,7 +299,7 @@ mod tests {
             term_clearance_lod: 3.5,
             ..Constraints::default()
         };
-        let o = run(&d, &c, 2, &dir.path().join("out"), &|_| {}).unwrap();
+        let o = run(&d, &c, 2, 1, &dir.path().join("out"), &|_| {}).unwrap();
         // the circle of radius 12 has 21 terms above 2 % of a copy peak within 3.5 lambda/D
         // (the worst 9.7 %, 3.2 lambda/D from Z7-), crosstalk 0.147, condition 2.56
         assert!(o.before.terms_above_2_percent > 10, "{:?}", o.before);

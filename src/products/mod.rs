@@ -8,6 +8,7 @@ pub mod contrast;
 pub mod design_build;
 pub mod focus_scan;
 pub mod layout_optimise;
+pub mod layout_refine;
 pub mod loop_player;
 pub mod mirror;
 pub mod modes_log;

@@ -96,6 +96,34 @@ fn an_optimised_layout_is_the_optimisers_input_only() {
     let keys = d.optimise.expect("the constraints");
     assert_eq!(keys.max_radius_lod, 14.0);
     assert_eq!(keys.term_clearance_lod, DEFAULT_TERM_CLEARANCE_LOD);
+    assert_eq!(
+        (keys.field_of_view_lod, keys.dark_hole_term_limit),
+        (None, None)
+    );
+    // a detector window is read; a dark hole's limit needs a dark hole
+    let windowed = optimised.replace(
+        "max_radius_lod = 14.0",
+        "max_radius_lod = 14.0\nfield_of_view_lod = [30.0, 20.0]",
+    );
+    let d = Design::from_toml(&windowed, "w.toml").unwrap();
+    assert_eq!(d.optimise.unwrap().field_of_view_lod, Some((30.0, 20.0)));
+    let limited = optimised.replace(
+        "max_radius_lod = 14.0",
+        "max_radius_lod = 14.0\ndark_hole_term_limit = 0.01",
+    );
+    let e = Design::from_toml(&limited, "l.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("l.toml") && e.contains("hologram.dark_hole_term_limit") && e.contains("[app]"),
+        "{e}"
+    );
+    let flat = optimised.replace(
+        "max_radius_lod = 14.0",
+        "max_radius_lod = 14.0\nfield_of_view_lod = [30.0, -1.0]",
+    );
+    let e = Design::from_toml(&flat, "f.toml").unwrap_err().to_string();
+    assert!(e.contains("hologram.field_of_view_lod[1]"), "{e}");
     // it starts from the circle of radius_lod
     assert_eq!(
         d.layout,

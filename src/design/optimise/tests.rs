@@ -62,3 +62,58 @@ fn the_same_seed_gives_the_same_layout_on_one_or_two_threads_and_a_lower_cost() 
         one.cost
     );
 }
+
+#[test]
+fn a_detector_window_and_an_app_dark_hole_keep_copies_and_strong_terms_where_they_belong() {
+    let d = design("cmws-zernike6-app180.toml");
+    let spec = d.app.clone().expect("an APP design");
+    let start = layout::carrier_positions(&d.layout, 6);
+    let strengths = kind_strengths(&d, &start).unwrap();
+    let c = Constraints {
+        max_radius_lod: 14.0,
+        term_clearance_lod: 2.2,
+        moves_per_mode: 3000,
+        field_of_view_lod: Some((36.0, 26.0)),
+        aperture_radius_lod: d.aperture_radius_lod,
+        dark_hole: Some(DarkHole {
+            spec: spec.clone(),
+            // the three-mode terms (about 6 % of a copy peak) kept off
+            term_limit: 0.02,
+        }),
+        ..Constraints::default()
+    };
+    let o = optimise(&start, &strengths, &c, d.grid_px, &|_| {}).unwrap();
+    let r = d.aperture_radius_lod;
+    // every aperture inside the 36 x 26 lambda/D window, to the lattice's exactness
+    for p in layout::copies(&o.carriers).iter().map(|c| c.position_lod) {
+        assert!(
+            p.0.abs() <= 18.0 - r + 1e-9 && p.1.abs() <= 13.0 - r + 1e-9,
+            "{p:?}"
+        );
+        // no copy within an aperture radius of the dark hole: its centre and rim are outside
+        assert!(!spec.in_dark_hole(p.0, p.1), "{p:?}");
+        assert!(!c.touches_dark_hole(p), "{p:?}");
+    }
+    // and no term stronger than the limit on it, by the terms' own positions
+    let screen = Screen::new(6, &strengths, &c, d.grid_px);
+    assert_eq!(screen.terms_on_dark_hole(&o.carriers), 0);
+    assert!(admissible(&o.carriers, &strengths, &c, d.grid_px));
+    // the circle of radius 12 puts copies in the dark hole's margin and terms on it
+    assert!(!admissible(&start, &strengths, &c, d.grid_px));
+}
+
+#[test]
+fn a_window_too_small_for_any_copy_is_named() {
+    let d = design("hmws-zernike6.toml");
+    let start = layout::carrier_positions(&d.layout, 6);
+    let strengths = KindStrengths(vec![(TermKind::DoublePlusOne, 0.05)]);
+    let c = Constraints {
+        field_of_view_lod: Some((8.0, 8.0)),
+        moves_per_mode: 10,
+        ..Constraints::default()
+    };
+    // a copy at least 5 lambda/D out with its 1.22 lambda/D aperture does not fit 4 each way
+    let e = optimise(&start, &strengths, &c, d.grid_px, &|_| {}).unwrap_err();
+    assert_eq!(e.constraint, "max_radius_lod");
+    assert!(e.to_string().contains("no carrier position"), "{e}");
+}

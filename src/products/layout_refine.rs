@@ -1,0 +1,92 @@
+//! The optimiser's best start refined on the physics: the annealing screen weighs terms by
+//! their kind's strength and a neighbouring copy by an Airy wing, so its ranking and the
+//! built sensor's disagree near the end (a term's real strength depends on the modes' shapes,
+//! crosstalk on more than distance). Here every carrier in turn is tried a step away in each
+//! of eight directions; each trial is built and judged as the candidates are (terms above 2 %
+//! of a copy peak near a copy, then crosstalk, then condition number:
+//! [`LayoutFigures::rank`]); the best trial that ranks above the layout is taken, and when
+//! none does the step is halved, from 1/2 down to 1/8 lambda/D. Trials are judged in
+//! parallel but chosen by rank and then by their place in the fixed trial order, so the
+//! result does not depend on the thread count. Judged on the hologram alone, as the
+//! candidates are.
+
+use super::layout_optimise::{figures, LayoutFigures};
+use crate::design::optimise::{admissible, Constraints, KindStrengths};
+use crate::design::{ConfigError, Design, Sensor};
+use rayon::prelude::*;
+
+/// The first and the last step of the refinement (lambda0/D).
+const FIRST_STEP_LOD: f64 = 0.5;
+const LAST_STEP_LOD: f64 = 0.125;
+
+/// `design` without its APP: the hologram whose terms and response the layout decides.
+pub fn plain(design: &Design) -> Design {
+    let mut d = design.clone();
+    d.app = None;
+    d
+}
+
+/// The figures of `design` with its `+` copies at `carriers`, terms counted within
+/// `clearance` lambda/D of a copy.
+pub fn judge(
+    design: &Design,
+    carriers: &[(f64, f64)],
+    clearance: f64,
+) -> Result<LayoutFigures, ConfigError> {
+    let d = design.with_carriers(carriers, &design.name, "");
+    Ok(figures(&Sensor::build(&d)?, "optimised", clearance))
+}
+
+/// `start` (carriers and their figures) refined for up to `rounds` rounds under `c`'s hard
+/// constraints (see the module's docs); `tick` is told each round.
+pub fn refine(
+    design: &Design,
+    strengths: &KindStrengths,
+    c: &Constraints,
+    start: (Vec<(f64, f64)>, LayoutFigures),
+    rounds: usize,
+    tick: &(dyn Fn() + Sync),
+) -> Result<(Vec<(f64, f64)>, LayoutFigures), ConfigError> {
+    let (mut u, mut at) = start;
+    let mut step = FIRST_STEP_LOD;
+    for _ in 0..rounds {
+        let trials: Vec<Vec<(f64, f64)>> = (0..u.len())
+            .flat_map(|k| (0..8).map(move |d| (k, d)))
+            .filter_map(|(k, d)| {
+                let t = std::f64::consts::FRAC_PI_4 * d as f64;
+                let mut v = u.clone();
+                let p = (u[k].0 + step * t.cos(), u[k].1 + step * t.sin());
+                // a point below the axis is its twin's mirror
+                v[k] = if p.1 < 0.0 { (-p.0, -p.1) } else { p };
+                admissible(&v, strengths, c, design.grid_px).then_some(v)
+            })
+            .collect();
+        let judged = trials
+            .par_iter()
+            .map(|v| judge(design, v, c.term_clearance_lod))
+            .collect::<Result<Vec<_>, _>>()?;
+        tick();
+        log::info!(
+            "refining at {step} lambda/D: {} trials, the best {:?}",
+            trials.len(),
+            judged.iter().min_by(|a, b| a.rank(b)).map(|f| (
+                f.terms_above_2_percent,
+                f.crosstalk,
+                f.condition_number
+            ))
+        );
+        let best = judged
+            .iter()
+            .enumerate()
+            .min_by(|a, b| a.1.rank(b.1).then(a.0.cmp(&b.0)));
+        match best {
+            Some((i, f)) if f.rank(&at).is_lt() => {
+                u = trials[i].clone();
+                at = f.clone();
+            }
+            _ if step > LAST_STEP_LOD => step *= 0.5,
+            _ => break,
+        }
+    }
+    Ok((u, at))
+}
