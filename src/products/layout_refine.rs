@@ -90,3 +90,39 @@ pub fn refine(
     }
     Ok((u, at))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::design::layout;
+    use crate::design::optimise::kind_strengths;
+
+    #[test]
+    fn a_round_of_refinement_ranks_no_worse_keeps_the_constraints_and_ignores_the_thread_count(
+    ) {
+        let d = plain(&crate::test_support::design("hmws-zernike6.toml"));
+        let start = layout::carrier_positions(&d.layout, 6);
+        let strengths = kind_strengths(&d, &start).unwrap();
+        let c = Constraints {
+            max_radius_lod: 12.5,
+            term_clearance_lod: 3.5,
+            ..Constraints::default()
+        };
+        let at = judge(&d, &start, c.term_clearance_lod).unwrap();
+        let run = |threads| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| refine(&d, &strengths, &c, (start.clone(), at.clone()), 1, &|| {}))
+                .unwrap()
+        };
+        let (one, two) = (run(1), run(2));
+        assert_eq!(one.0, two.0);
+        // the circle (21 terms above 2 % within 3.5 lambda/D) has a better neighbour a
+        // half lambda/D away, and the move keeps every hard constraint
+        assert!(one.1.rank(&at).is_lt(), "{:?} vs {:?}", one.1, at);
+        assert!(admissible(&one.0, &strengths, &c, d.grid_px));
+        assert_ne!(one.0, start);
+    }
+}
