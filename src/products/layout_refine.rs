@@ -98,8 +98,7 @@ mod tests {
     use crate::design::optimise::kind_strengths;
 
     #[test]
-    fn a_round_of_refinement_ranks_no_worse_keeps_the_constraints_and_ignores_the_thread_count(
-    ) {
+    fn a_round_of_refinement_ranks_no_worse_keeps_the_constraints_and_ignores_the_thread_count() {
         let d = plain(&crate::test_support::design("hmws-zernike6.toml"));
         let start = layout::carrier_positions(&d.layout, 6);
         let strengths = kind_strengths(&d, &start).unwrap();
