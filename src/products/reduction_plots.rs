@@ -14,7 +14,22 @@ use crate::report::plots::{
 };
 use plotters::style::RGBColor;
 
+/// Every picture of the reduction: the geometry's beside the curves.
 pub fn write(red: &ReducedArchive, stage: &StagedDir) -> Result<(), IoError> {
+    let (geometry, curves) = rayon::join(
+        || geometry_picture(red, stage),
+        || {
+            coefficient_panels(red, stage)?;
+            red.measures
+                .iter()
+                .try_for_each(|m| measure_plot(red, m, stage))
+        },
+    );
+    geometry.and(curves)
+}
+
+/// The co-add the geometry was solved on, with the solved aperture mask drawn over it.
+fn geometry_picture(red: &ReducedArchive, stage: &StagedDir) -> Result<(), IoError> {
     let p = &red.setup;
     let peak = p
         .stacked
@@ -58,12 +73,7 @@ pub fn write(red: &ReducedArchive, stage: &StagedDir) -> Result<(), IoError> {
             bar_label: "log10 intensity / peak".into(),
             annotations,
         },
-    )?;
-    coefficient_panels(red, stage)?;
-    for m in &red.measures {
-        measure_plot(red, m, stage)?;
-    }
-    Ok(())
+    )
 }
 
 /// Frames in the running mean of a coefficients panel: about a fiftieth of the run, at least 5.

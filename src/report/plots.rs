@@ -88,26 +88,37 @@ where
     let (lo, hi) = map.range;
     let (px, py) = chart.plotting_area().get_pixel_range();
     let (w, h) = ((px.end - px.start) as f64, (py.end - py.start) as f64);
+    // each screen pixel takes its data cell's colour: the cells' colours found once, the
+    // picture written into one buffer and blitted
+    let colour_of = |v: f64| {
+        if v.is_nan() {
+            (255, 255, 255)
+        } else {
+            map.colormap.rgb((v - lo) / (hi - lo))
+        }
+    };
+    let cells: Vec<(u8, u8, u8)> = map.data.iter().map(|&v| colour_of(v)).collect();
+    let cols: Vec<usize> = px
+        .clone()
+        .map(|sx| {
+            let fx = ((sx - px.start) as f64 + 0.5) / w;
+            ((fx * nx as f64) as usize).min(nx - 1)
+        })
+        .collect();
+    let mut buf = Vec::with_capacity(3 * cols.len() * py.len());
     for sy in py.clone() {
         // screen y grows downwards; data row 0 is at the bottom
         let fy = 1.0 - ((sy - py.start) as f64 + 0.5) / h;
         let row = ((fy * ny as f64) as usize).min(ny - 1);
-        for sx in px.clone() {
-            let fx = ((sx - px.start) as f64 + 0.5) / w;
-            let col = ((fx * nx as f64) as usize).min(nx - 1);
-            let v = map.data[[row, col]];
-            let colour = if v.is_nan() {
-                WHITE
-            } else {
-                let (r, g, b) = map.colormap.rgb((v - lo) / (hi - lo));
-                RGBColor(r, g, b)
-            };
-            main.draw_pixel(
-                (sx - main.get_base_pixel().0, sy - main.get_base_pixel().1),
-                &colour,
-            )?;
+        for &col in &cols {
+            let (r, g, b) = cells[row * nx + col];
+            buf.extend_from_slice(&[r, g, b]);
         }
     }
+    let base = main.get_base_pixel();
+    let size = (cols.len() as u32, py.len() as u32);
+    let at = (px.start - base.0, py.start - base.1);
+    main.draw(&BitMapElement::with_owned_buffer(at, size, buf).expect("the buffer fits"))?;
     for a in &map.annotations {
         match a {
             Annotation::Text { x, y, text } => {
