@@ -6,6 +6,7 @@ use super::register::Geometry;
 use crate::io::pixels::Pixel;
 use crate::optics::focal::{weighted_spans, RowCoverage};
 use ndarray::Array2;
+use std::sync::Arc;
 
 /// Sub-samples per pixel side for the fractional disc weights.
 const SUB: usize = 8;
@@ -15,11 +16,13 @@ const SUB: usize = 8;
 /// cache), and a count times this power of two is the coverage's own value to the bit.
 const PER_COUNT: f64 = 1.0 / (SUB * SUB) as f64;
 
-/// A photometric disc on the pixel grid: the fractional weight of every pixel it touches.
-/// Moving the disc by whole pixels leaves the weights unchanged, so one mask serves every
-/// integer translation (the jitter analysis's nine).
-#[derive(Debug, Clone)]
-pub struct Disc {
+/// A disc's fractional pixel weights, whatever whole pixel it sits on: the weights depend
+/// only on the radius and on where the centre falls within its pixel, so many discs share
+/// one ([`super::masks::MaskCache`]).
+#[derive(Debug)]
+pub struct DiscShape {
+    /// The top-left pixel of the weights' square relative to the pixel of the centre's
+    /// whole part.
     x0: i64,
     y0: i64,
     side: usize,
@@ -30,8 +33,8 @@ pub struct Disc {
     spans: Vec<(usize, usize)>,
 }
 
-impl Disc {
-    /// The disc of `radius_px` centred on pixel position `centre`.
+impl DiscShape {
+    /// The weights of a disc of `radius_px` centred on pixel position `centre`.
     pub fn new(centre: (f64, f64), radius_px: f64) -> Self {
         let r = radius_px.ceil() as i64 + 1;
         let (cx, cy) = (centre.0.round() as i64, centre.1.round() as i64);
@@ -52,6 +55,49 @@ impl Disc {
             side,
             counts,
             spans,
+        }
+    }
+}
+
+/// A photometric disc on the pixel grid: the fractional weight of every pixel it touches.
+/// Moving the disc by whole pixels leaves the weights unchanged, so one mask serves every
+/// integer translation (the jitter analysis's nine).
+#[derive(Debug, Clone)]
+pub struct Disc {
+    x0: i64,
+    y0: i64,
+    shape: Arc<DiscShape>,
+}
+
+impl std::ops::Deref for Disc {
+    type Target = DiscShape;
+    fn deref(&self) -> &DiscShape {
+        &self.shape
+    }
+}
+
+impl Disc {
+    /// The disc of `radius_px` centred on pixel position `centre`.
+    pub fn new(centre: (f64, f64), radius_px: f64) -> Self {
+        let shape = DiscShape::new(centre, radius_px);
+        Self {
+            x0: shape.x0,
+            y0: shape.y0,
+            shape: Arc::new(shape),
+        }
+    }
+
+    /// Whether the two discs have the same weights (one [`DiscShape`]).
+    pub fn shares_weights(&self, other: &Disc) -> bool {
+        Arc::ptr_eq(&self.shape, &other.shape)
+    }
+
+    /// `shape` (built for a centre whose whole part is `(0, 0)`) moved by `whole` pixels.
+    pub fn placed(shape: Arc<DiscShape>, whole: (i64, i64)) -> Self {
+        Self {
+            x0: shape.x0 + whole.0,
+            y0: shape.y0 + whole.1,
+            shape,
         }
     }
 
