@@ -31,9 +31,9 @@ pub struct PhotometryParams {
     /// `cmws calibrate`.
     #[serde(default)]
     pub response: Response,
-    /// The masks are placed at the frame's shift rounded to this step (px) and kept per
-    /// sub-pixel position ([`crate::reduce::masks`]); 0 builds them at every frame's exact
-    /// shift.
+    /// Every disc's centre is rounded to this step (px) and the weights of each sub-pixel
+    /// position are kept and shared ([`crate::reduce::masks`]); 0 builds the discs at every
+    /// frame's exact centres.
     #[serde(default = "default_mask_step")]
     pub mask_step_px: f64,
 }
