@@ -209,10 +209,7 @@ struct Screen {
     /// The terms that involve each mode.
     by_mode: Vec<Vec<usize>>,
     weight: Vec<f64>,
-    clearance: f64,
     field: f64,
-    min_sep: f64,
-    copy_weight: f64,
     /// Per term, whether it is strong enough to be kept off the dark hole.
     kept_off: Vec<bool>,
     constraints: Constraints,
@@ -251,10 +248,7 @@ impl Screen {
             terms,
             by_mode,
             weight,
-            clearance: c.term_clearance_lod,
             field: grid_px as f64,
-            min_sep: c.min_separation_lod,
-            copy_weight: c.copy_weight,
             kept_off,
             constraints: c.clone(),
         }
@@ -289,7 +283,7 @@ impl Screen {
     /// Overlap of a term at distance `d` from a copy: 1 on the copy, falling to 0 at the
     /// clearance.
     fn overlap(&self, d: f64) -> f64 {
-        let x = d / self.clearance;
+        let x = d / self.constraints.term_clearance_lod;
         if x >= 1.0 {
             0.0
         } else {
@@ -301,7 +295,8 @@ impl Screen {
         // most pairs lie beyond the clearance, where the overlap is 0: told by the squared
         // distance, without the `hypot` that was 64 % of a 14-mode run
         let (dx, dy) = (tp.0 - copy.0, tp.1 - copy.1);
-        if dx * dx + dy * dy >= self.clearance * self.clearance {
+        let clearance = self.constraints.term_clearance_lod;
+        if dx * dx + dy * dy >= clearance * clearance {
             return 0.0;
         }
         self.weight[t] * self.overlap(dist(tp, copy))
@@ -310,9 +305,13 @@ impl Screen {
     /// Two copies (or a copy and the zeroth order): the hard minimum, and the soft wing.
     fn hard(&self, a: (f64, f64), b: (f64, f64)) -> f64 {
         let d = dist(a, b);
-        let wing = self.copy_weight * (self.min_sep / d.max(1e-6)).powi(3);
-        if d < self.min_sep {
-            HARD * (self.min_sep - d).powi(2) + wing
+        let (min_sep, copy_weight) = (
+            self.constraints.min_separation_lod,
+            self.constraints.copy_weight,
+        );
+        let wing = copy_weight * (min_sep / d.max(1e-6)).powi(3);
+        if d < min_sep {
+            HARD * (min_sep - d).powi(2) + wing
         } else {
             wing
         }
@@ -414,10 +413,32 @@ pub struct Optimised {
     pub max_radius_lod: f64,
 }
 
+/// The hard constraint a layout could not meet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Violated {
+    /// No carrier position lies in the field and off the dark hole.
+    Field,
+    /// Copies closer than `min_separation_lod`.
+    Separation,
+    /// Terms above `dark_hole_term_limit` on the dark hole.
+    DarkHole,
+}
+
+impl Violated {
+    /// The constraint's key in a design file.
+    pub fn key(self) -> &'static str {
+        match self {
+            Violated::Field => "max_radius_lod",
+            Violated::Separation => "min_separation_lod",
+            Violated::DarkHole => "dark_hole_term_limit",
+        }
+    }
+}
+
 /// Why no layout meets the constraints.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Infeasible {
-    pub constraint: &'static str,
+    pub constraint: Violated,
     pub required: f64,
     /// What the best layout found reaches: its least copy separation (lambda0/D), or the
     /// terms it leaves on the dark hole.
@@ -428,13 +449,12 @@ impl Infeasible {
     /// The nearer of two failures to success: the wider separation, or the fewer terms on
     /// the dark hole (a separation failure first).
     pub fn nearer(self, other: Self) -> Self {
-        match (
-            self.constraint == "min_separation_lod",
-            other.constraint == "min_separation_lod",
-        ) {
-            (true, true) if other.best > self.best => other,
-            (false, false) if other.best < self.best => other,
-            (false, true) => other,
+        use Violated::Separation;
+        match (self.constraint, other.constraint) {
+            (Separation, Separation) if other.best > self.best => other,
+            (Separation, _) => self,
+            (_, Separation) => other,
+            _ if other.best < self.best => other,
             _ => self,
         }
     }
@@ -443,14 +463,15 @@ impl Infeasible {
 impl std::fmt::Display for Infeasible {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let found = match self.constraint {
-            "min_separation_lod" => format!("has copies {:.2} lambda/D apart", self.best),
-            "dark_hole_term_limit" => format!("leaves {} terms on the dark hole", self.best),
-            _ => "has no carrier position in the field and off the dark hole".into(),
+            Violated::Separation => format!("has copies {:.2} lambda/D apart", self.best),
+            Violated::DarkHole => format!("leaves {} terms on the dark hole", self.best),
+            Violated::Field => "has no carrier position in the field and off the dark hole".into(),
         };
         write!(
             f,
             "{} = {} cannot be met within the other constraints: the best layout found {found}",
-            self.constraint, self.required
+            self.constraint.key(),
+            self.required
         )
     }
 }
@@ -564,7 +585,7 @@ pub fn optimise(
     let candidates = lattice(c);
     if candidates.is_empty() {
         return Err(Infeasible {
-            constraint: "max_radius_lod",
+            constraint: Violated::Field,
             required: c.max_radius_lod,
             best: 0.0,
         });
@@ -630,7 +651,7 @@ pub fn optimise(
     let radius = carriers.iter().map(|p| p.0.hypot(p.1)).fold(0.0, f64::max);
     if sep < c.min_separation_lod - 1e-9 {
         return Err(Infeasible {
-            constraint: "min_separation_lod",
+            constraint: Violated::Separation,
             required: c.min_separation_lod,
             best: sep,
         });
@@ -638,7 +659,7 @@ pub fn optimise(
     let on_dark_hole = screen.terms_on_dark_hole(&carriers);
     if let (Some(d), true) = (&c.dark_hole, on_dark_hole > 0) {
         return Err(Infeasible {
-            constraint: "dark_hole_term_limit",
+            constraint: Violated::DarkHole,
             required: d.term_limit,
             best: on_dark_hole as f64,
         });

@@ -27,7 +27,7 @@ fn too_many_copies_for_the_radius_is_named_with_the_best_found() {
         ..Constraints::default()
     };
     let e = optimise(&start, &strengths, &c, d.grid_px, &|_| {}).unwrap_err();
-    assert_eq!(e.constraint, "min_separation_lod");
+    assert_eq!(e.constraint.key(), "min_separation_lod");
     // 28 copies and the zeroth order in a 9 lambda/D disc: no two 5 apart
     assert!(e.best < 5.0 && e.best > 0.0, "{e}");
     assert!(e.to_string().contains("best layout found"), "{e}");
@@ -114,6 +114,6 @@ fn a_window_too_small_for_any_copy_is_named() {
     };
     // a copy at least 5 lambda/D out with its 1.22 lambda/D aperture does not fit 4 each way
     let e = optimise(&start, &strengths, &c, d.grid_px, &|_| {}).unwrap_err();
-    assert_eq!(e.constraint, "max_radius_lod");
+    assert_eq!(e.constraint.key(), "max_radius_lod");
     assert!(e.to_string().contains("no carrier position"), "{e}");
 }
