@@ -288,7 +288,7 @@ mod tests {
         type Case<'a> = (&'a str, ImageType, &'a [(&'a str, f64)], &'a str);
         let cases: [Case; 9] = [
             ("u8", ImageType::UnsignedByte, &[], "f32"),
-            ("u16", ImageType::UnsignedShort, &[], "u16"),
+            ("u16", ImageType::UnsignedShort, &[], "u16 mapped"),
             ("i16", ImageType::Short, &[], "f32"),
             (
                 "i16-scaled",
@@ -332,6 +332,7 @@ mod tests {
             let read = c.read_summarised(0, 2).unwrap();
             let kind = match &read[0].0 {
                 Pixels::U16(_) => "u16",
+                Pixels::Mapped(_) => "u16 mapped",
                 Pixels::F32(_) => "f32",
                 Pixels::F64(_) => "f64",
             };
@@ -391,20 +392,44 @@ mod tests {
     #[test]
     fn recycled_buffers_are_reused() {
         let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("u16.fits");
-        write(&p, ImageType::UnsignedShort, &[7u16; 24], &[]);
+        let p = dir.path().join("i16.fits");
+        write(&p, ImageType::Short, &[7i16; 24], &[]);
         let mut c = FitsCube::open(&p).unwrap();
         let first = c.read(0, 1).unwrap().remove(0);
-        let Pixels::U16(a) = &first else {
-            panic!("u16 frames are kept as stored")
+        let Pixels::F32(a) = &first else {
+            panic!("i16 frames are held in f32")
         };
         let at = a.as_ptr();
         c.recycle(first);
-        let Pixels::U16(b) = &c.read(1, 1).unwrap()[0] else {
-            panic!("u16 frames are kept as stored")
+        let Pixels::F32(b) = &c.read(1, 1).unwrap()[0] else {
+            panic!("i16 frames are held in f32")
         };
         assert_eq!(b.as_ptr(), at, "the same buffer");
-        assert!(b.iter().all(|v| v.value() == 7));
+        assert!(b.iter().all(|&v| v == 7.0));
+    }
+
+    #[test]
+    fn unsigned_16_bit_planes_are_read_where_they_lie_in_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("u16.fits");
+        // two planes of 3 x 4
+        let data: Vec<u16> = (0..24).map(|v| v * 2700 + 1).collect();
+        write(&p, ImageType::UnsignedShort, &data, &[]);
+        let mut c = FitsCube::open(&p).unwrap();
+        let planes = c.read(0, 2).unwrap();
+        for (k, plane) in planes.iter().enumerate() {
+            let Pixels::Mapped(m) = plane else {
+                panic!("a u16 plane is mapped, not copied")
+            };
+            let values: Vec<u16> = m.pixels().iter().map(|v| v.value()).collect();
+            assert_eq!(values, data[12 * k..12 * (k + 1)], "plane {k}");
+            assert_eq!(m.view().dim(), (3, 4));
+        }
+        // the two planes share one map of their chunk
+        let (Pixels::Mapped(a), Pixels::Mapped(b)) = (&planes[0], &planes[1]) else {
+            unreachable!()
+        };
+        assert_eq!(a.pixels().as_ptr().wrapping_add(12), b.pixels().as_ptr());
     }
 
     #[test]

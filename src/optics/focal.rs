@@ -29,6 +29,18 @@ impl FocalGrid {
         }
     }
 
+    /// A whole detector of `dims` (rows, columns) at `q` pixels per lambda0/D, the optical
+    /// axis at pixel `axis_px` (x, y) rounded to the nearest pixel.
+    pub fn detector(q: f64, axis_px: (f64, f64), dims: (usize, usize)) -> Self {
+        Self {
+            q,
+            x0: -(axis_px.0.round() as i64),
+            y0: -(axis_px.1.round() as i64),
+            nx: dims.1,
+            ny: dims.0,
+        }
+    }
+
     /// The grid an FFT of an `m`-point padded array produces (`u = (i - m/2)/q`).
     pub fn fft_layout(q: f64, m: usize) -> Self {
         let h = (m / 2) as i64;

@@ -20,7 +20,7 @@ use crate::reduce::stacks::add_shifted;
 use crate::reduce::stage::{Origin, Stage};
 use crate::reduce::stages::detrend::Detrend;
 use crate::reduce::stages::photometry::Response;
-use crate::reduce::stages::{Context, Images, Invalid};
+use crate::reduce::stages::{detector_psf, Context, Images, Invalid};
 use crate::sensing::{Calibrator, ResponseMatrix};
 use ndarray::Array2;
 use rayon::prelude::*;
@@ -222,12 +222,11 @@ fn zeroth_order_sharpness(img: &Array2<f64>, q: f64) -> f64 {
 const NO_SCALE: &str =
     "no pixel scale: the frames have no SAMPLING keyword; set register.pixels_per_lod";
 
-/// Builds the run: design, calibration, geometry and stages.
 /// Usable frames a file's geometry co-add needs (or every frame read, when fewer).
 const MIN_GEOMETRY_FRAMES: usize = 4;
 
+/// Builds the run: design, calibration, geometry and stages.
 pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, PipelineError> {
-    let sensor = sensor_of(cfg)?;
     let stack_by = cfg.params::<StackParams>().map(StackParams::by);
     let group_key = match &stack_by {
         Some(crate::reduce::stacks::StackBy::Key(k)) => Some(k.as_str()),
@@ -238,88 +237,29 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
     let register = cfg.params::<RegisterParams>();
     let per_file = register.map_or(16, |r| r.geometry_frames);
 
-    // open every input: headers, and the first frames for the geometry co-add
-    let mut infos = Vec::new();
-    let mut sharpest = SharpestFiles::default();
     let given_scale = register.and_then(|r| r.pixels_per_lod);
-    // the first SAMPLING keyword seen: a file without one (an MCAP stream) takes it
-    let mut seen_sampling: Option<f64> = None;
-    let mut frame_dims: Option<(usize, usize)> = None;
-    // the first frame that could not be used for the geometry, and the files left out
-    let mut unusable = None::<String>;
-    for s in sources {
-        let (mut reader, info) = Reader::open(s, group_key)?;
-        reader.check_memory(per_file, 2, "register.geometry_frames")?;
-        let mut file: Option<(Array2<f64>, usize)> = None;
-        let mut read_here = 0usize;
-        for raw in reader.chunk(per_file)? {
-            let origin = Origin {
-                file: s.name.clone(),
-                frame: raw.frame,
-                time_s: 0.0,
-                group: None,
-            };
-            let mut f = raw.into_record(origin).map_err(|e| input_err(&s.path, e))?;
-            if frame_dims.is_none() {
-                check_frame_dims(cfg, &images, f.image.dim())?;
-            }
-            let dims = *frame_dims.get_or_insert(f.image.dim());
-            if dims != f.image.dim() {
-                return Err(input_err(
-                    &s.path,
-                    format!(
-                        "frames of {} x {} px, but the first input's are {} x {}",
-                        f.image.ncols(),
-                        f.image.nrows(),
-                        dims.1,
-                        dims.0
-                    ),
-                ));
-            }
-            // a frame detrend flags (a saturated or impossible pixel: a cosmic ray, a slipped
-            // byte) stays out of the co-add the geometry is solved on
-            read_here += 1;
-            let refused = detrend.run(&mut f).err().map(|r| r.0);
-            if let Some(why) = refused.or(f.rejection.take()) {
-                unusable
-                    .get_or_insert_with(|| format!("{} frame {}: {why}", s.name, f.origin.frame));
-                continue;
-            }
-            // shift-and-add on the zeroth order's centroid (whole pixels), so the jitter
-            // does not blur the copies the geometry is fitted to
-            let bg = f.background;
-            let img = crate::with_pixels!(&f.image, px => px.mapv(|v| v.adu() - bg));
-            let (ny, nx) = img.dim();
-            let centre = Geometry {
-                scale_px_per_lod: 1.0,
-                rotation_rad: 0.0,
-                offset_px: ((nx / 2) as f64, (ny / 2) as f64),
-            };
-            let reach = (ny.min(nx) / 16).max(2) as f64;
-            let (dx, dy) = frame_shift(&img, &centre, reach, 0.0).unwrap_or((0.0, 0.0));
-            let (acc, n) = file.get_or_insert_with(|| (Array2::zeros(img.dim()), 0));
-            add_shifted(acc, &img, -(dx.round() as i64), -(dy.round() as i64), 0.0);
-            *n += 1;
-        }
-        seen_sampling = seen_sampling.or(info.sampling);
-        // a geometry fitted to one or two frames' copies is off by a degree and percents of
-        // scale (a cube whose later frames are corrupt), which every frame would inherit:
-        // a file of which enough frames were read gives its co-add only when enough of them
-        // are usable (a shorter file gives what it has)
-        let enough = if read_here >= MIN_GEOMETRY_FRAMES {
-            MIN_GEOMETRY_FRAMES
-        } else {
-            1
-        };
-        if let Some((coadd, n)) = file.filter(|f| f.1 >= enough) {
-            let q_file = given_scale
-                .or(info.sampling)
-                .or(seen_sampling)
-                .ok_or_else(|| input_err(&s.path, NO_SCALE))?;
-            sharpest.offer(coadd, n, q_file);
-        }
-        infos.push(info);
-    }
+    // the design is built while the inputs are opened and their first frames co-added
+    let (sensor, survey) = rayon::join(
+        || sensor_of(cfg),
+        || {
+            survey_inputs(
+                cfg,
+                sources,
+                &images,
+                &detrend,
+                group_key,
+                per_file,
+                given_scale,
+            )
+        },
+    );
+    let sensor = sensor?;
+    let InputSurvey {
+        infos,
+        sharpest,
+        seen_sampling,
+        unusable,
+    } = survey?;
     if let Some(key) = group_key {
         let fits_only = sources.iter().all(|s| s.container == Container::Fits);
         if fits_only && infos.iter().all(|i| i.group.is_none()) {
@@ -410,6 +350,114 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
             0.0
         },
     )
+}
+
+/// What opening every input found: each file's facts, the co-adds the geometry is solved on,
+/// the first SAMPLING keyword seen and the first frame unusable for the geometry.
+struct InputSurvey {
+    infos: Vec<SourceInfo>,
+    sharpest: SharpestFiles,
+    seen_sampling: Option<f64>,
+    unusable: Option<String>,
+}
+
+/// Opens every input: its header, and its first `per_file` frames (through `detrend`) for
+/// the geometry co-add; `given_scale` (px per lambda0/D) overrides the files' SAMPLING.
+fn survey_inputs(
+    cfg: &PipelineConfig,
+    sources: &[Source],
+    images: &Images,
+    detrend: &Detrend,
+    group_key: Option<&str>,
+    per_file: usize,
+    given_scale: Option<f64>,
+) -> Result<InputSurvey, PipelineError> {
+    let mut infos = Vec::new();
+    let mut sharpest = SharpestFiles::default();
+    // the first SAMPLING keyword seen: a file without one (an MCAP stream) takes it
+    let mut seen_sampling: Option<f64> = None;
+    let mut frame_dims: Option<(usize, usize)> = None;
+    // the first frame that could not be used for the geometry, and the files left out
+    let mut unusable = None::<String>;
+    for s in sources {
+        let (mut reader, info) = Reader::open(s, group_key)?;
+        reader.check_memory(per_file, 2, "register.geometry_frames")?;
+        let mut file: Option<(Array2<f64>, usize)> = None;
+        let mut read_here = 0usize;
+        for raw in reader.chunk(per_file)? {
+            let origin = Origin {
+                file: s.name.clone(),
+                frame: raw.frame,
+                time_s: 0.0,
+                group: None,
+            };
+            let mut f = raw.into_record(origin).map_err(|e| input_err(&s.path, e))?;
+            if frame_dims.is_none() {
+                check_frame_dims(cfg, images, f.image.dim())?;
+            }
+            let dims = *frame_dims.get_or_insert(f.image.dim());
+            if dims != f.image.dim() {
+                return Err(input_err(
+                    &s.path,
+                    format!(
+                        "frames of {} x {} px, but the first input's are {} x {}",
+                        f.image.ncols(),
+                        f.image.nrows(),
+                        dims.1,
+                        dims.0
+                    ),
+                ));
+            }
+            // a frame detrend flags (a saturated or impossible pixel: a cosmic ray, a slipped
+            // byte) stays out of the co-add the geometry is solved on
+            read_here += 1;
+            let refused = detrend.run(&mut f).err().map(|r| r.0);
+            if let Some(why) = refused.or(f.rejection.take()) {
+                unusable
+                    .get_or_insert_with(|| format!("{} frame {}: {why}", s.name, f.origin.frame));
+                continue;
+            }
+            // shift-and-add on the zeroth order's centroid (whole pixels), so the jitter
+            // does not blur the copies the geometry is fitted to
+            let bg = f.background;
+            let img = crate::with_pixels!(&f.image, px => px.mapv(|v| v.adu() - bg));
+            let (ny, nx) = img.dim();
+            let centre = Geometry {
+                scale_px_per_lod: 1.0,
+                rotation_rad: 0.0,
+                offset_px: ((nx / 2) as f64, (ny / 2) as f64),
+            };
+            let reach = (ny.min(nx) / 16).max(2) as f64;
+            let (dx, dy) = frame_shift(&img, &centre, reach, 0.0).unwrap_or((0.0, 0.0));
+            let (acc, n) = file.get_or_insert_with(|| (Array2::zeros(img.dim()), 0));
+            add_shifted(acc, &img, -(dx.round() as i64), -(dy.round() as i64), 0.0);
+            *n += 1;
+        }
+        seen_sampling = seen_sampling.or(info.sampling);
+        // a geometry fitted to one or two frames' copies is off by a degree and percents of
+        // scale (a cube whose later frames are corrupt), which every frame would inherit:
+        // a file of which enough frames were read gives its co-add only when enough of them
+        // are usable (a shorter file gives what it has)
+        let enough = if read_here >= MIN_GEOMETRY_FRAMES {
+            MIN_GEOMETRY_FRAMES
+        } else {
+            1
+        };
+        if let Some((coadd, n)) = file.filter(|f| f.1 >= enough) {
+            let q_file = given_scale
+                .or(info.sampling)
+                .or(seen_sampling)
+                .ok_or_else(|| input_err(&s.path, NO_SCALE))?;
+            sharpest.offer(coadd, n, q_file);
+        }
+        infos.push(info);
+    }
+    Ok(InputSurvey {
+        infos,
+        sharpest,
+        seen_sampling,
+        unusable,
+    })
 }
 
 /// A geometry given in the pipeline file; without an offset, placed on `image`'s zeroth
@@ -507,10 +555,21 @@ pub(super) fn assemble(
     } = k;
     let dims = stacked.dim();
     check_fits(&sensor, &geometry, dims, first)?;
-    let (rm, response) = match cfg.params::<PhotometryParams>().map(|p| &p.response) {
-        Some(Response::File(path)) => (read_response(path, &sensor)?, path.display().to_string()),
-        _ => (sensor.calibrate(), "simulated".to_string()),
-    };
+    let uses_psf = cfg
+        .stages
+        .iter()
+        .any(|s| !s.skip && s.params.uses_detector_psf());
+    // the calibration and the detector PSF some stages read are propagated side by side
+    let (rm, detector_psf) = rayon::join(
+        || match cfg.params::<PhotometryParams>().map(|p| &p.response) {
+            Some(Response::File(path)) => {
+                read_response(path, &sensor).map(|rm| (rm, path.display().to_string()))
+            }
+            _ => Ok((sensor.calibrate(), "simulated".to_string())),
+        },
+        || uses_psf.then(|| detector_psf(&sensor, &geometry, dims)),
+    );
+    let (rm, response) = rm?;
     let model = Arc::new(Model::new(sensor.clone(), Arc::new(rm), geometry));
     let setup = Setup {
         geometry_source,
@@ -527,6 +586,7 @@ pub(super) fn assemble(
     let ctx = Context {
         setup: &setup,
         images: &images,
+        detector_psf,
     };
     // the stages are built side by side (the Strehl reference and the border halo each
     // propagate the design's PSF), kept in the pipeline's order

@@ -91,7 +91,7 @@ pub fn run_shard(
         None => None,
     };
     log::info!(
-        "prepared in {:.2} s: geometry {:.3} px per lambda/D, rotation {:.2} deg",
+        "prepared in {:.3} s: geometry {:.3} px per lambda/D, rotation {:.2} deg",
         started.elapsed().as_secs_f64(),
         prepared.setup.geometry.scale_px_per_lod,
         prepared.setup.geometry.rotation_rad.to_degrees()
@@ -227,7 +227,7 @@ pub fn run_shard(
     }
     let (rows, stacks) = filing.finish();
     log::info!(
-        "{} frames reduced in {:.2} s",
+        "{} frames reduced in {:.3} s",
         rows.len(),
         started.elapsed().as_secs_f64()
     );
@@ -273,7 +273,7 @@ pub fn reduce(cfg: &PipelineConfig, opts: &RunOptions) -> Result<Outcome, Pipeli
     let started = std::time::Instant::now();
     products::write_all(cfg, &red, &fingerprint, &stage)?;
     log::info!(
-        "products written in {:.2} s",
+        "products written in {:.3} s",
         started.elapsed().as_secs_f64()
     );
     let rejected = red.archive.rejected();

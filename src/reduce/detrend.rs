@@ -3,7 +3,7 @@
 //! masked bad pixels from their good neighbours.
 
 use crate::io::pixels::{Pixel, Summary};
-use ndarray::Array2;
+use ndarray::{Array2, ArrayRef2};
 
 /// One pass over a raw frame: what the detrending needs to know.
 #[derive(Debug, Clone, PartialEq)]
@@ -16,7 +16,7 @@ pub struct Survey {
     pub sum: f64,
 }
 
-pub fn survey<P: Pixel>(image: &Array2<P>, saturation: f64) -> Survey {
+pub fn survey<P: Pixel>(image: &ArrayRef2<P>, saturation: f64) -> Survey {
     let owned;
     let data: &[P] = match image.as_slice() {
         Some(d) => d,
@@ -74,7 +74,11 @@ pub fn survey<P: Pixel>(image: &Array2<P>, saturation: f64) -> Survey {
 /// [`survey`] of a frame of whole numbers whose sum and range the reader found as it
 /// decoded them: the same survey (the sum of whole numbers is exact in any order), with only
 /// the rare saturated frame looked at again.
-pub fn survey_summarised<P: Pixel>(image: &Array2<P>, summary: Summary, saturation: f64) -> Survey {
+pub fn survey_summarised<P: Pixel>(
+    image: &ArrayRef2<P>,
+    summary: Summary,
+    saturation: f64,
+) -> Survey {
     let mut s = Survey {
         non_finite: 0,
         all_zero: summary.min == 0.0 && summary.max == 0.0,
@@ -101,7 +105,7 @@ impl Survey {
 }
 
 /// Why a frame cannot be reduced at all, or `None` if it can.
-pub fn unusable<P: Pixel>(image: &Array2<P>) -> Option<String> {
+pub fn unusable<P: Pixel>(image: &ArrayRef2<P>) -> Option<String> {
     survey(image, f64::INFINITY).unusable()
 }
 
@@ -114,7 +118,7 @@ const BORDER_TRIM: f64 = 0.1;
 /// the top and bottom tenth dropped. Not the median: a frame of whole ADUs has a whole-ADU
 /// median, which flips between neighbouring values from frame to frame, and one ADU over a
 /// 256 x 256 frame is a third of a bright star's flux.
-pub fn border_level<P: Pixel>(image: &Array2<P>, width: usize) -> f64 {
+pub fn border_level<P: Pixel>(image: &ArrayRef2<P>, width: usize) -> f64 {
     let (ny, nx) = image.dim();
     let w = width.min(ny / 2).min(nx / 2);
     let image = image.as_standard_layout();

@@ -8,7 +8,7 @@ use super::register::Geometry;
 use crate::design::Sensor;
 use crate::io::pixels::Pixel;
 use crate::sensing::ResponseMatrix;
-use ndarray::Array2;
+use ndarray::ArrayRef2;
 
 /// The 11 perturbed mask placements: 9 translations and 2 rotations.
 pub fn perturbations(sensor: &Sensor, geometry: &Geometry) -> Vec<(Geometry, (f64, f64))> {
@@ -38,7 +38,7 @@ pub fn perturbations(sensor: &Sensor, geometry: &Geometry) -> Vec<(Geometry, (f6
 /// Per-mode 1-sigma spread (rad RMS) of the estimate of `img` over [`perturbations`], the
 /// masks built at `shift_px`.
 pub fn spread<P: Pixel>(
-    img: &Array2<P>,
+    img: &ArrayRef2<P>,
     sensor: &Sensor,
     rm: &ResponseMatrix,
     geometry: &Geometry,
@@ -52,7 +52,7 @@ pub fn spread<P: Pixel>(
 /// [`spread`] with the frame's masks already placed (by the photometry). The nine
 /// translations move the unrotated discs by whole pixels; the two rotations have their own.
 pub fn spread_placed<P: Pixel>(
-    img: &Array2<P>,
+    img: &ArrayRef2<P>,
     masks: &PlacedMasks,
     sensor: &Sensor,
     rm: &ResponseMatrix,

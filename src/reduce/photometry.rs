@@ -5,7 +5,7 @@
 use super::register::Geometry;
 use crate::io::pixels::Pixel;
 use crate::optics::focal::{weighted_spans, RowCoverage};
-use ndarray::Array2;
+use ndarray::ArrayRef2;
 use std::sync::Arc;
 
 /// Sub-samples per pixel side for the fractional disc weights.
@@ -103,7 +103,7 @@ impl Disc {
 
     /// Flux above `background` per pixel with the disc moved by `(dx, dy)` whole pixels;
     /// pixels off the image count nothing.
-    pub fn flux<P: Pixel>(&self, img: &Array2<P>, dx: i64, dy: i64, background: f64) -> f64 {
+    pub fn flux<P: Pixel>(&self, img: &ArrayRef2<P>, dx: i64, dy: i64, background: f64) -> f64 {
         let (ny, nx) = img.dim();
         let mut sum = 0.0;
         let rows = self.counts.chunks_exact(self.side).zip(&self.spans);
@@ -145,7 +145,7 @@ impl Disc {
     /// read serves three of them and the nine additions do not wait on each other.
     pub fn flux_around<P: Pixel>(
         &self,
-        img: &Array2<P>,
+        img: &ArrayRef2<P>,
         dx: i64,
         dy: i64,
         background: f64,
@@ -198,7 +198,7 @@ impl Disc {
 /// Flux in a disc of `radius_px` at pixel `centre` above `background` per pixel, with
 /// fractional edge weights.
 pub fn disc_flux<P: Pixel>(
-    img: &Array2<P>,
+    img: &ArrayRef2<P>,
     centre: (f64, f64),
     radius_px: f64,
     background: f64,
@@ -226,7 +226,7 @@ pub fn copy_discs(
 
 /// `(I_k+, I_k-)` per mode measured with `discs` moved by whole pixels `(dx, dy)`.
 pub fn disc_fluxes<P: Pixel>(
-    img: &Array2<P>,
+    img: &ArrayRef2<P>,
     discs: &[Disc],
     dx: i64,
     dy: i64,
@@ -243,7 +243,7 @@ const TOGETHER: usize = 4;
 /// lie wholly on the frame are measured [`TOGETHER`] at a time, row by row in step: each sum
 /// still takes its own terms in `flux`'s order, but the sums no longer wait on each other.
 pub fn fluxes_together<P: Pixel>(
-    img: &Array2<P>,
+    img: &ArrayRef2<P>,
     discs: &[Disc],
     dx: i64,
     dy: i64,
@@ -300,7 +300,7 @@ pub fn fluxes_together<P: Pixel>(
 /// `(I_k+, I_k-)` per mode for copies ordered `[mode 0 +, mode 0 -, ...]` at `positions`
 /// (lambda0/D), the mask shifted by `shift_px`.
 pub fn copy_fluxes<P: Pixel>(
-    img: &Array2<P>,
+    img: &ArrayRef2<P>,
     positions: &[(f64, f64)],
     geometry: &Geometry,
     shift_px: (f64, f64),
@@ -319,7 +319,7 @@ pub fn metric(fluxes: &[(f64, f64)]) -> Vec<f64> {
 /// Coefficients (rad RMS at lambda0) of one detector frame with the design's simulated
 /// response: photometry at the sensor's copies placed by `geometry` and moved by `shift_px`.
 pub fn reconstruct<P: Pixel>(
-    img: &Array2<P>,
+    img: &ArrayRef2<P>,
     sensor: &crate::design::Sensor,
     rm: &crate::sensing::ResponseMatrix,
     geometry: &Geometry,
@@ -340,6 +340,7 @@ pub fn reconstruct<P: Pixel>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ndarray::Array2;
 
     #[test]
     fn a_disc_moved_by_whole_pixels_measures_what_a_disc_placed_there_does() {

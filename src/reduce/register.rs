@@ -6,7 +6,7 @@
 
 use crate::io::pixels::Pixel;
 use crate::optics::focal::RowCoverage;
-use ndarray::Array2;
+use ndarray::{Array2, ArrayRef2};
 
 /// `pixel = offset + scale R(rotation) u` for a focal position `u` in lambda0/D.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -332,7 +332,7 @@ impl WindowRow {
 /// A frame's tip-tilt shift (pixels) from its zeroth-order centroid relative to `geometry`,
 /// above `background` per pixel, in a disc of `radius_lod`.
 pub fn frame_shift<P: Pixel>(
-    frame: &Array2<P>,
+    frame: &ArrayRef2<P>,
     geometry: &Geometry,
     radius_lod: f64,
     background: f64,
@@ -343,7 +343,7 @@ pub fn frame_shift<P: Pixel>(
 
 /// [`frame_shift`] in any [`Window`].
 pub fn frame_shift_in<P: Pixel>(
-    frame: &Array2<P>,
+    frame: &ArrayRef2<P>,
     geometry: &Geometry,
     window: &Window,
     background: f64,
@@ -360,7 +360,7 @@ const RECENTRINGS: usize = 5;
 /// The centroid of `window` re-centred [`RECENTRINGS`] times from `start`; `None` if the
 /// window holds no light.
 fn recentred<P: Pixel>(
-    img: &Array2<P>,
+    img: &ArrayRef2<P>,
     start: (f64, f64),
     window: &Window,
     background: f64,
@@ -385,7 +385,7 @@ fn recentred<P: Pixel>(
 /// neighbours on each axis. Unlike the zeroth-order centroid it follows the whole PSF's
 /// shape, so aberrations that move the centroid (coma) pull it far less.
 pub fn xcorr_shift<P: Pixel>(
-    frame: &Array2<P>,
+    frame: &ArrayRef2<P>,
     reference: &Array2<f64>,
     centre: (f64, f64),
     half: usize,
@@ -467,7 +467,7 @@ impl Moments {
 /// Centroid of the positive, background-subtracted light in `window` centred exactly on
 /// `guess` (fractional pixel weights at the edges), so that re-centring converges smoothly.
 fn centroid_in<P: Pixel>(
-    img: &Array2<P>,
+    img: &ArrayRef2<P>,
     guess: (f64, f64),
     window: &Window,
     background: f64,

@@ -490,7 +490,11 @@ mod tests {
         use crate::reduce::strehl::{ModelledStrehl, ReferenceTable};
         let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/designs/hmws-zernike6.toml");
         let s = Sensor::build(&Design::from_file(&p).unwrap()).unwrap();
-        let table = ReferenceTable::new(&s, 4.0, (129, 129), (64.0, 64.0), 6.0, 4);
+        let detector = crate::optics::focal::FocalGrid::detector(4.0, (64.0, 64.0), (129, 129));
+        let total = s
+            .psf(None, &detector, crate::design::sensor::Optics::Full)
+            .sum();
+        let table = ReferenceTable::new(&s, 4.0, 6.0, 4, total);
         let model = ModelledStrehl::new(&s, &table);
         let unit = unit_screens(&s, 32, 7);
         assert_eq!(unit.len(), 32);

@@ -16,7 +16,7 @@ use super::stages::strehl::StrehlReading;
 use super::stages::{no_columns, Invalid, Kind, Measure, Params};
 use crate::io::pixels::Pixel;
 use crate::with_pixels;
-use ndarray::Array2;
+use ndarray::{Array2, ArrayRef2};
 use serde::{Deserialize, Serialize};
 
 pub const KIND: Kind = Kind {
@@ -272,7 +272,13 @@ impl Stacker {
 
 /// Adds `img` moved by whole pixels (`dx` columns, `dy` rows) to `acc`; where the moved
 /// image does not reach, `fill` is added instead.
-pub fn add_shifted<P: Pixel>(acc: &mut Array2<f64>, img: &Array2<P>, dx: i64, dy: i64, fill: f64) {
+pub fn add_shifted<P: Pixel>(
+    acc: &mut Array2<f64>,
+    img: &ArrayRef2<P>,
+    dx: i64,
+    dy: i64,
+    fill: f64,
+) {
     let (ny, nx) = img.dim();
     let x0 = dx.clamp(0, nx as i64) as usize;
     let x1 = (nx as i64 + dx.min(0)).clamp(x0 as i64, nx as i64) as usize;

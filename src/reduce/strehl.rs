@@ -10,10 +10,15 @@ use crate::design::{Optics, Sensor};
 use crate::io::pixels::Pixel;
 use crate::optics::focal::FocalGrid;
 use crate::optics::modes::ModeBasis;
-use ndarray::Array2;
+use ndarray::{Array2, ArrayRef2};
 
 /// The brightest background-subtracted pixel within `radius_px` of `centre`.
-pub fn peak<P: Pixel>(img: &Array2<P>, centre: (f64, f64), radius_px: f64, background: f64) -> f64 {
+pub fn peak<P: Pixel>(
+    img: &ArrayRef2<P>,
+    centre: (f64, f64),
+    radius_px: f64,
+    background: f64,
+) -> f64 {
     let (ny, nx) = img.dim();
     let r = radius_px.ceil() as i64;
     let (cx, cy) = (centre.0.round() as i64, centre.1.round() as i64);
@@ -104,25 +109,11 @@ pub struct ReferenceTable {
 }
 
 impl ReferenceTable {
-    /// `q` pixels per lambda0/D on a detector of `dims` (rows, columns) with the zeroth order
-    /// near pixel `centre`; peaks searched within `radius_px`; `n` sub-pixel steps per axis.
-    pub fn new(
-        sensor: &Sensor,
-        q: f64,
-        dims: (usize, usize),
-        centre: (f64, f64),
-        radius_px: f64,
-        n: usize,
-    ) -> Self {
+    /// `q` pixels per lambda0/D; peaks searched within `radius_px`; `n` sub-pixel steps per
+    /// axis; `total`, the reference's whole flux on the detector (the sum of its
+    /// [`crate::reduce::stages::Context::detector_psf`]).
+    pub fn new(sensor: &Sensor, q: f64, radius_px: f64, n: usize, total: f64) -> Self {
         use rayon::prelude::*;
-        let frame = FocalGrid {
-            q,
-            x0: -(centre.0.round() as i64),
-            y0: -(centre.1.round() as i64),
-            nx: dims.1,
-            ny: dims.0,
-        };
-        let total = sensor.psf(None, &frame, Optics::Full).sum();
         let r = radius_px.ceil() as i64 + 2;
         let grid = FocalGrid {
             q,
@@ -271,15 +262,9 @@ mod table_tests {
         let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/designs/hmws-zernike6.toml");
         let s = Sensor::build(&Design::from_file(&p).unwrap()).unwrap();
         let q = 4.0;
-        let table = ReferenceTable::new(&s, q, (129, 129), (64.0, 64.0), 1.5 * q, 8);
-        let grid = FocalGrid {
-            q,
-            x0: -64,
-            y0: -64,
-            nx: 129,
-            ny: 129,
-        };
+        let grid = FocalGrid::detector(q, (64.0, 64.0), (129, 129));
         let total = s.psf(None, &grid, Optics::Full).sum();
+        let table = ReferenceTable::new(&s, q, 1.5 * q, 8, total);
         for f in [(0.3, 0.7), (0.55, 0.05)] {
             let psf = reference_psf(&s, &grid, f);
             let direct = peak(&psf, (64.0 + f.0, 64.0 + f.1), 1.5 * q, 0.0) / total;

@@ -13,7 +13,7 @@
 use super::{frame_shift_in, Geometry, Window, RECENTRINGS};
 use crate::io::pixels::Pixel;
 use crate::optics::focal::weighted_spans;
-use ndarray::Array2;
+use ndarray::ArrayRef2;
 use std::sync::OnceLock;
 
 /// A window placed at one sub-pixel position: weights over a square of `side` pixels whose
@@ -63,7 +63,7 @@ impl WindowCache {
     /// [`super::frame_shift_in`] with the window placed by this cache.
     pub fn frame_shift<P: Pixel>(
         &self,
-        frame: &Array2<P>,
+        frame: &ArrayRef2<P>,
         geometry: &Geometry,
         background: f64,
     ) -> Option<(f64, f64)> {
@@ -130,7 +130,7 @@ impl WindowCache {
     /// `at`; `None` if it holds no light.
     fn centroid<P: Pixel>(
         &self,
-        img: &Array2<P>,
+        img: &ArrayRef2<P>,
         (ix, iy, kx, ky): Placement,
         background: f64,
     ) -> Option<(f64, f64)> {
@@ -178,6 +178,7 @@ impl WindowCache {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ndarray::Array2;
 
     fn star(cx: f64, cy: f64) -> Array2<f32> {
         // a Gaussian core and a faint halo reaching past the window's rim

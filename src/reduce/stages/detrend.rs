@@ -3,10 +3,8 @@
 //! Column: `flux` (ADU above the offset).
 
 use super::{column, Column, Context, Images, Invalid, Kind, Params};
-use crate::design::{Optics, Sensor};
 use crate::reduce::detrend;
 use crate::reduce::outliers::{FluxOutliers, MIN_FRAMES};
-use crate::reduce::register::Geometry;
 use crate::reduce::stage::{FrameRecord, Rejection, Stage};
 use crate::with_pixels;
 use ndarray::Array2;
@@ -170,11 +168,16 @@ impl Params for DetrendParams {
             .collect()
     }
 
+    fn uses_detector_psf(&self) -> bool {
+        self.offset == OffsetSetting::Border
+    }
+
     fn build(&self, label: &str, ctx: &Context) -> Result<Option<Box<dyn Stage>>, Invalid> {
-        let s = ctx.setup;
         let mut d = Detrend::new(label, self, ctx.images)?;
         if let Offset::Border(w) = d.offset {
-            d.halo_per_flux = border_halo_per_flux(&s.sensor, &s.geometry, s.dims, w);
+            // the design's diffracted light in the strip, per unit of the frame's light
+            let psf = ctx.detector_psf();
+            d.halo_per_flux = detrend::border_level(&psf, w) / psf.sum();
         }
         Ok(Some(Box::new(d)))
     }
@@ -314,25 +317,6 @@ impl Stage for Detrend {
         }
         Ok(())
     }
-}
-
-/// The share of the flux the design model puts on each pixel of a `width`-pixel frame border
-/// at `geometry` (the diffracted light a border offset would otherwise count as offset).
-fn border_halo_per_flux(
-    sensor: &Sensor,
-    geometry: &Geometry,
-    dims: (usize, usize),
-    width: usize,
-) -> f64 {
-    let frame = crate::optics::focal::FocalGrid {
-        q: geometry.scale_px_per_lod,
-        x0: -(geometry.offset_px.0.round() as i64),
-        y0: -(geometry.offset_px.1.round() as i64),
-        nx: dims.1,
-        ny: dims.0,
-    };
-    let psf = sensor.psf(None, &frame, Optics::Full);
-    detrend::border_level(&psf, width) / psf.sum()
 }
 
 fn columns(rows: &[FrameRecord], _: &[String]) -> Vec<Column> {

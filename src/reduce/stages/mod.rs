@@ -18,7 +18,11 @@ pub mod spectral;
 pub mod strehl;
 
 use super::reduction::Setup;
+use super::register::Geometry;
 use super::stage::{AsAny, FrameRecord, Stage};
+use crate::design::sensor::Optics;
+use crate::design::Sensor;
+use crate::optics::focal::FocalGrid;
 use ndarray::Array2;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
@@ -156,6 +160,12 @@ pub trait Params: Debug + Send + Sync + AsAny + ToJson {
         Vec::new()
     }
 
+    /// Whether [`Self::build`] reads [`Context::detector_psf`] (propagated up front, beside
+    /// the calibration, when some stage does).
+    fn uses_detector_psf(&self) -> bool {
+        false
+    }
+
     /// Every file the stage reads besides the frames (its images, responses, geometries).
     fn files(&self) -> Vec<&Path> {
         self.images()
@@ -173,6 +183,30 @@ pub trait Params: Debug + Send + Sync + AsAny + ToJson {
 pub struct Context<'a> {
     pub setup: &'a Setup,
     pub images: &'a Images,
+    /// [`Self::detector_psf`], when propagated up front.
+    pub detector_psf: Option<Array2<f64>>,
+}
+
+impl Context<'_> {
+    /// The design's unaberrated PSF, every copy, on the whole detector at the set-up's
+    /// geometry (per unit incident flux): propagated once for the stages that read it
+    /// (detrend's border halo, the Strehl reference's total), here if it was not up front.
+    pub fn detector_psf(&self) -> std::borrow::Cow<'_, Array2<f64>> {
+        match &self.detector_psf {
+            Some(psf) => std::borrow::Cow::Borrowed(psf),
+            None => {
+                let s = self.setup;
+                std::borrow::Cow::Owned(detector_psf(&s.sensor, &s.geometry, s.dims))
+            }
+        }
+    }
+}
+
+/// [`Context::detector_psf`]: `sensor`'s PSF on a detector of `dims` (rows, columns) at
+/// `geometry`.
+pub fn detector_psf(sensor: &Sensor, geometry: &Geometry, dims: (usize, usize)) -> Array2<f64> {
+    let grid = FocalGrid::detector(geometry.scale_px_per_lod, geometry.offset_px, dims);
+    sensor.psf(None, &grid, Optics::Full)
 }
 
 /// Auxiliary images by path, each the mean of its planes.

@@ -48,6 +48,10 @@ fn default_gain() -> f64 {
 const CEILING_SIGMAS: f64 = 3.0;
 
 impl Params for StrehlParams {
+    fn uses_detector_psf(&self) -> bool {
+        true
+    }
+
     fn check(&self) -> Result<(), Invalid> {
         Invalid::unless_positive("radius_lod", self.radius_lod)?;
         Invalid::unless_positive("gain_e_per_adu", self.gain_e_per_adu)
@@ -60,10 +64,9 @@ impl Params for StrehlParams {
         let table = ReferenceTable::new(
             &s.sensor,
             k,
-            s.dims,
-            g.offset_px,
             self.radius_lod * k,
             REFERENCE_STEPS,
+            ctx.detector_psf().sum(),
         );
         Ok(Some(Box::new(Strehl {
             label: label.into(),
