@@ -72,8 +72,10 @@ pub fn run(cfg: &PipelineConfig, spec: &StreamSpec) -> Result<(String, StreamLog
         batches.push(result)?;
         Ok(times)
     };
-    log.first = Some(reduce(Arrival::Frame(Box::new(fresh), stamp))?);
+    // what arrived during the set-up is passed over before the first frame's result is
+    // sent: a frame sent in answer to that result (a closed loop's next) must be read
     log.passed_over = source.skip_to_now();
+    log.first = Some(reduce(Arrival::Frame(Box::new(fresh), stamp))?);
     while spec.frames.is_none_or(|n| (log.frames.len() as u64) < n) {
         let Some(arrival) = source.next(&spec.stop)? else {
             break;
