@@ -1,8 +1,8 @@
-//! The frame loop: every input is read a chunk at a time, the chunk's frames go through the
-//! stages in parallel (rayon; each frame independently, collected in order, so the result
-//! does not depend on the thread count), then, in archive order, filed ([`super::filing`]:
-//! the flux-outlier test per block, the stacker, the row list). Only a few chunks of images
-//! are in memory at a time. Products are written to a
+//! The frame loop: every input is read a chunk at a time; the workers (rayon) reduce two
+//! chunks at a time, each frame independently and collected in order, so the result does not
+//! depend on the thread count; the reading thread files the reduced chunks in archive order
+//! ([`super::filing`]: the flux-outlier test per block, the stacker, the row list). Only a
+//! few chunks of images are in memory at a time. Products are written to a
 //! staging directory that replaces `out` only when complete; a run whose manifest matches
 //! the inputs and configuration is skipped unless forced.
 
@@ -20,6 +20,40 @@ use crate::reduce::stage::{run_all, FrameRecord, Origin};
 use crate::reduce::stages::detrend::DetrendParams;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
+
+/// Chunks reduced at a time while one is filed: the workers move from one chunk's last
+/// frames to the next one's first without waiting.
+const IN_FLIGHT: usize = 2;
+
+/// A chunk's frames read, reduced by the stages side by side and collected in order; a
+/// frame that cannot be read ends the chunk with its message (as does a stage's panic,
+/// which is a defect, reported rather than left to hang the reading thread).
+fn reduce_chunk(
+    chunk: Vec<(RawFrame, Origin)>,
+    stages: &[Box<dyn crate::reduce::stage::Stage>],
+    group_key: Option<&str>,
+    info: &super::inputs::SourceInfo,
+) -> Result<Vec<FrameRecord>, String> {
+    let work = || {
+        chunk
+            .into_par_iter()
+            .map(|(r, origin)| {
+                let bad_group = r.bad_group.clone().or(info.bad_group.clone());
+                let mut record = r.into_record(origin)?;
+                // a frame without the key joins no stack (a lab's unaberrated reference
+                // has no SLM setting); one whose key is not a number is flagged
+                if let (Some(k), Some(text)) = (group_key, bad_group) {
+                    record.flag(format!("{k} = {text} is not a finite number: in no stack"));
+                }
+                run_all(stages, &mut record);
+                Ok(record)
+            })
+            .collect()
+    };
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(work)).unwrap_or_else(|_| {
+        Err("a stage panicked while reducing this chunk (a defect in cmws)".into())
+    })
+}
 
 /// How to run.
 pub struct RunOptions<'a> {
@@ -118,17 +152,16 @@ pub fn run_shard(
         .and_then(|d| d.flux_outliers());
     let mut filing = Filing::new(outliers, stacker, &prepared.setup.model);
     let mut mcap_zero: Option<f64> = None;
-    let mut finished: Option<(SourceRef, Vec<FrameRecord>)> = None;
     for (si, (source, info)) in sources.iter().zip(&prepared.infos).enumerate() {
         let range = plan.as_ref().map(|p| p[si].clone());
         if range.as_ref().is_some_and(|r| r.is_empty()) {
             continue;
         }
         let (mut reader, _) = Reader::open(source, group_key.as_deref())?;
-        // a chunk is read while one is reduced and one is filed, and a flux-outlier block
-        // is held until it is complete
+        // IN_FLIGHT chunks are reduced while one is filed, and a flux-outlier block is held
+        // until it is complete
         let held = outliers.map_or(0, |o| o.frames.div_ceil(cfg.chunk_frames.max(1)) + 1);
-        reader.check_memory(cfg.chunk_frames, 3 + held, "chunk_frames")?;
+        reader.check_memory(cfg.chunk_frames, IN_FLIGHT + 1 + held, "chunk_frames")?;
         let here = SourceRef {
             index: si,
             planes: reader.frames(),
@@ -139,91 +172,85 @@ pub fn run_shard(
         if let Some(r) = &range {
             reader.seek(r.start);
         }
-        let read = |reader: &mut Reader| -> Result<Vec<RawFrame>, PipelineError> {
-            let mut c = reader.chunk(cfg.chunk_frames)?;
-            c.retain(|f| f.frame < end);
-            Ok(c)
+        let path = source.path.display().to_string();
+        // the next chunk: its frames checked against the reduction's size and timed
+        let mut read = |reader: &mut Reader| -> Result<Vec<(RawFrame, Origin)>, PipelineError> {
+            let mut raw = reader.chunk(cfg.chunk_frames)?;
+            raw.retain(|f| f.frame < end);
+            raw.into_iter()
+                .map(|r| {
+                    if r.plane.dim() != prepared.setup.dims {
+                        let (ny, nx) = r.plane.dim();
+                        return Err(PipelineError::Input {
+                            path: path.clone(),
+                            message: format!(
+                                "frame {} is {nx} x {ny} px, the reduction's frames are {} x {}",
+                                r.frame, prepared.setup.dims.1, prepared.setup.dims.0
+                            ),
+                        });
+                    }
+                    let time_s = if r.time_s.is_finite() {
+                        r.time_s - *mcap_zero.get_or_insert(r.time_s)
+                    } else {
+                        start + r.frame as f64 * step
+                    };
+                    let origin = Origin {
+                        file: reader.name().to_string(),
+                        frame: r.frame,
+                        time_s,
+                        group: r.group.or(info.group),
+                    };
+                    Ok((r, origin))
+                })
+                .collect()
         };
-        // the next chunk is read while the current one is reduced
-        let mut raw = read(&mut reader)?;
-        while !raw.is_empty() {
-            let mut chunk: Vec<(RawFrame, Origin)> = Vec::with_capacity(raw.len());
-            for r in raw {
-                if r.plane.dim() != prepared.setup.dims {
-                    let (ny, nx) = r.plane.dim();
-                    return Err(PipelineError::Input {
-                        path: source.path.display().to_string(),
-                        message: format!(
-                            "frame {} is {nx} x {ny} px, the reduction's frames are {} x {}",
-                            r.frame, prepared.setup.dims.1, prepared.setup.dims.0
-                        ),
-                    });
+        let reduce = |chunk: Vec<(RawFrame, Origin)>| {
+            reduce_chunk(chunk, &prepared.stages, group_key.as_deref(), info)
+        };
+        // this thread reads the chunks and files them in archive order; the workers reduce
+        // IN_FLIGHT chunks at a time, a chunk's frames side by side (each frame read on the
+        // thread that reduces it, so it is still in that core's cache), one chunk's last
+        // frames beside the next one's first
+        workers.in_place_scope_fifo(|scope| -> Result<(), PipelineError> {
+            let (done, arrived) = std::sync::mpsc::channel();
+            let mut ready = std::collections::BTreeMap::new();
+            let (mut sent, mut filed, mut exhausted) = (0usize, 0usize, false);
+            loop {
+                while !exhausted && sent - filed < IN_FLIGHT {
+                    let chunk = read(&mut reader)?;
+                    exhausted = chunk.is_empty();
+                    if !exhausted {
+                        let (done, reduce, k) = (done.clone(), &reduce, sent);
+                        scope.spawn_fifo(move |_| {
+                            // a receiver gone has met an error and drops the results
+                            let _ = done.send((k, reduce(chunk)));
+                        });
+                        sent += 1;
+                    }
                 }
-                let time_s = if r.time_s.is_finite() {
-                    r.time_s - *mcap_zero.get_or_insert(r.time_s)
-                } else {
-                    start + r.frame as f64 * step
-                };
-                let origin = Origin {
-                    file: reader.name().to_string(),
-                    frame: r.frame,
-                    time_s,
-                    group: r.group.or(info.group),
-                };
-                chunk.push((r, origin));
+                if filed == sent {
+                    return Ok(());
+                }
+                while !ready.contains_key(&filed) {
+                    let (k, r) = arrived.recv().expect("every chunk sent is reduced");
+                    ready.insert(k, r);
+                }
+                let reduced = ready.remove(&filed).expect("arrived").map_err(|message| {
+                    PipelineError::Input {
+                        path: path.clone(),
+                        message,
+                    }
+                })?;
+                let n = reduced.len();
+                filing.file(here, reduced);
+                filing
+                    .take_spare()
+                    .into_iter()
+                    .for_each(|p| reader.recycle(p));
+                on_chunk(n);
+                filed += 1;
             }
-            // while the workers decode and reduce this chunk (each frame on the thread that
-            // reduces it, so it is still in that core's cache), this thread reads the next
-            // one and files the previous one (stack, rows) in archive order
-            let stages = &prepared.stages;
-            let previous = finished.take();
-            let bad_group_of = |r: &RawFrame| r.bad_group.clone().or(info.bad_group.clone());
-            let (next, reduced) = std::thread::scope(|scope| {
-                let work = scope.spawn(|| {
-                    workers.install(|| {
-                        chunk
-                            .into_par_iter()
-                            .map(|(r, origin)| {
-                                let bad_group = bad_group_of(&r);
-                                let mut record = r.into_record(origin)?;
-                                // a frame without the key joins no stack (a lab's unaberrated
-                                // reference has no SLM setting); one whose key is not a
-                                // number is flagged
-                                if let (Some(k), Some(text)) = (&group_key, bad_group) {
-                                    record.flag(format!(
-                                        "{k} = {text} is not a finite number: in no stack"
-                                    ));
-                                }
-                                run_all(stages, &mut record);
-                                Ok(record)
-                            })
-                            .collect::<Result<Vec<FrameRecord>, String>>()
-                    })
-                });
-                let next = read(&mut reader);
-                if let Some((from, done)) = previous {
-                    let n = done.len();
-                    filing.file(from, done);
-                    filing
-                        .take_spare()
-                        .into_iter()
-                        .for_each(|p| reader.recycle(p));
-                    on_chunk(n);
-                }
-                (next, work.join().expect("reduction workers do not panic"))
-            });
-            let reduced = reduced.map_err(|message| PipelineError::Input {
-                path: source.path.display().to_string(),
-                message,
-            })?;
-            finished = Some((here, reduced));
-            raw = next?;
-        }
-    }
-    if let Some((from, done)) = finished.take() {
-        let n = done.len();
-        filing.file(from, done);
-        on_chunk(n);
+        })?;
     }
     let (rows, stacks) = filing.finish();
     log::info!(
