@@ -17,6 +17,15 @@ pub trait Pixel: Copy + Send + Sync + 'static {
     /// The range of `values` and whether every one is a whole number, in one pass in the
     /// pixels' own type.
     fn survey_whole(values: &[Self]) -> WholeRange;
+
+    /// `self - lo` as an index, for a whole-number value at most 2^16 above the whole number
+    /// `lo` (as [`Pixel::survey_whole`] found them).
+    #[inline(always)]
+    fn whole_above(self, lo: f64) -> usize {
+        // v - lo + 2^52, a whole number below 2^53: its low bits are v - lo
+        const TWO_52: f64 = 4_503_599_627_370_496.0;
+        ((self.adu() - lo + TWO_52).to_bits() - TWO_52.to_bits()) as usize
+    }
 }
 
 /// What [`Pixel::survey_whole`] finds.
@@ -102,6 +111,11 @@ impl Pixel for U16Be {
     #[inline(always)]
     fn adu(self) -> f64 {
         f64::from(self.value())
+    }
+
+    #[inline(always)]
+    fn whole_above(self, lo: f64) -> usize {
+        usize::from(self.value()) - lo as usize
     }
 
     fn survey_whole(values: &[Self]) -> WholeRange {
@@ -284,6 +298,22 @@ impl From<Array2<f32>> for Pixels {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_stored_pixel_finds_its_bin_as_its_value_does() {
+        for (v, lo) in [
+            (0u16, 0.0),
+            (1, 0.0),
+            (40_000, 39_000.0),
+            (65_535, 0.0),
+            (65_535, 65_535.0),
+        ] {
+            let expected = (f64::from(v) - lo) as usize;
+            assert_eq!(U16Be::stored(v).whole_above(lo), expected);
+            assert_eq!(f32::from(v).whole_above(lo), expected);
+            assert_eq!(f64::from(v).whole_above(lo), expected);
+        }
+    }
 
     #[test]
     fn a_value_stored_as_fits_16_bit_reads_back() {

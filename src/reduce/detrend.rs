@@ -156,9 +156,6 @@ const COUNTED_RANGE: f64 = 65_536.0;
 /// not wait on one counter.
 const LANES: usize = 4;
 
-/// 2^52: a whole number below it, added to it, is the low bits of the sum's representation.
-const TWO_52: f64 = 4_503_599_627_370_496.0;
-
 /// The sum, in ascending order, of the `n` values after the `skip` smallest of `values`,
 /// when every value is a whole number within [`COUNTED_RANGE`] of the smallest (a raw integer
 /// readout) and no sum of them reaches 2^53: a count per value replaces the sort. Such whole
@@ -175,8 +172,7 @@ fn sorted_sum_of_whole<P: Pixel>(values: &[P], skip: usize, n: usize) -> Option<
     }
     let bins = (hi - lo) as usize + 1;
     let mut counts = vec![0u32; bins * LANES];
-    // a value's bin, v - lo (whole, below 2^16), read from the bits of v - lo + 2^52
-    let bin = |p: &P| ((p.adu() - lo + TWO_52).to_bits() - TWO_52.to_bits()) as usize * LANES;
+    let bin = |p: &P| p.whole_above(lo) * LANES;
     let mut lanes = values.chunks_exact(LANES);
     for group in &mut lanes {
         for (lane, p) in group.iter().enumerate() {
@@ -294,6 +290,11 @@ mod tests {
             border_level(&img.mapv(|v| v as f32), 8).to_bits(),
             by_sort.to_bits(),
             "f32 frames too"
+        );
+        assert_eq!(
+            border_level(&img.mapv(|v| crate::io::pixels::U16Be::stored(v as u16)), 8).to_bits(),
+            by_sort.to_bits(),
+            "16-bit frames as stored too"
         );
         img[[1, 1]] += 0.5;
         assert!(sorted_sum_of_whole(img.as_slice().unwrap(), 0, 1).is_none());

@@ -25,12 +25,28 @@ pub fn peak<P: Pixel>(
     let mut best = f64::MIN;
     for y in (cy - r).max(0)..=(cy + r).min(ny as i64 - 1) {
         for x in (cx - r).max(0)..=(cx + r).min(nx as i64 - 1) {
-            if (x as f64 - centre.0).hypot(y as f64 - centre.1) <= radius_px {
+            if within(x as f64 - centre.0, y as f64 - centre.1, radius_px) {
                 best = best.max(img[[y as usize, x as usize]].adu() - background);
             }
         }
     }
     best
+}
+
+/// `hypot(dx, dy) <= r`, to the same answer: the squared distance decides wherever it is
+/// clear of `r^2` by far more than its rounding (a few ulp against the 1e-9 margin), `hypot`
+/// the rest.
+#[inline(always)]
+fn within(dx: f64, dy: f64, r: f64) -> bool {
+    let (d2, r2) = (dx * dx + dy * dy, r * r);
+    let margin = 1e-9 * r2;
+    if d2 < r2 - margin {
+        true
+    } else if d2 > r2 + margin {
+        false
+    } else {
+        dx.hypot(dy) <= r
+    }
 }
 
 /// The sensor's unaberrated PSF on `grid`, moved by `shift_px` (through a pupil tilt, so the
@@ -210,6 +226,28 @@ mod tests {
     use super::*;
     use crate::design::Design;
     use num_complex::Complex64;
+
+    #[test]
+    fn the_in_disc_test_answers_as_hypot_does_on_and_near_the_rim() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        // on the rim exactly (3-4-5), a hair inside and outside it, then pixel offsets from
+        // arbitrary star positions against the Strehl stage's radii
+        let mut cases = vec![
+            (3.0, 4.0, 5.0),
+            (3.0, 4.0, 5.0 - 1e-15),
+            (3.0, 4.0, 5.0 + 1e-15),
+        ];
+        for _ in 0..200_000 {
+            let r: f64 = rng.random_range(1.0..12.0);
+            let (cx, cy): (f64, f64) = (rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+            let (x, y) = (rng.random_range(-13i32..=13), rng.random_range(-13i32..=13));
+            cases.push((f64::from(x) - cx, f64::from(y) - cy, r));
+        }
+        for (dx, dy, r) in cases {
+            assert_eq!(within(dx, dy, r), dx.hypot(dy) <= r, "{dx} {dy} {r}");
+        }
+    }
     use std::path::PathBuf;
 
     #[test]
