@@ -3,9 +3,9 @@
 //! are kept as stored ([`U16Be`]) where they lie in the file: each chunk of planes is mapped
 //! into memory read-only ([`MappedU16`]; the pages are the kernel's page cache, so nothing is
 //! copied), one pass finding each plane's sum and range; where the file cannot be mapped they
-//! are read into the frame's buffer instead. Others go through one positioned read into that thread's byte buffer,
-//! then one pass that swaps the big-endian bytes, applies BZERO/BSCALE and writes `f32` where that holds
-//! the values exactly (8- and 16-bit integers with whole-number BZERO and BSCALE 1, unscaled
+//! are read into the frame's buffer instead. Others go through one positioned read into that
+//! thread's byte buffer, then one pass that swaps the big-endian bytes, applies BZERO/BSCALE
+//! and writes `f32` where that holds the values exactly (8- and 16-bit integers with whole-number BZERO and BSCALE 1, unscaled
 //! 32-bit floats), `f64` otherwise, summing whole-number frames as it goes (detrend's survey
 //! reads the [`Summary`]). cfitsio still reads the header; tile-compressed and gzipped files
 //! keep its general path.
@@ -305,7 +305,7 @@ impl Format {
 
 /// What the process prints when a mapped input shrinks under it.
 const SHRUNK: &[u8] =
-    b"Error: an input file was cut short while it was being read (SIGBUS): no product written\n";
+    b"Error: an input file was cut short by another process while it was being read (SIGBUS)\n";
 
 extern "C" fn shrunk_input(_: libc::c_int) {
     // SAFETY: write(2) and _exit(2) are async-signal-safe
@@ -469,9 +469,6 @@ mod tests {
             .unwrap();
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{stderr}");
-        assert!(
-            stderr.contains("cut short while it was being read"),
-            "{stderr}"
-        );
+        assert!(stderr.contains("cut short by another process"), "{stderr}");
     }
 }
