@@ -7,6 +7,7 @@
 use super::grid::PupilGrid;
 use super::zernike;
 use ndarray::{Array2, Zip};
+use rayon::prelude::*;
 use std::fmt;
 
 /// Which function a mode is.
@@ -63,20 +64,47 @@ pub struct ModeBasis {
     maps: Vec<Array2<f64>>,
 }
 
+/// Every pixel centre of a pupil grid in polar coordinates on the unit disc inscribed in it
+/// (`rho = 2 r / D`), for the Zernikes evaluated there.
+struct Polar {
+    n: usize,
+    rho_theta: Vec<(f64, f64)>,
+}
+
+impl Polar {
+    fn of(grid: &PupilGrid) -> Self {
+        let c = grid.coords();
+        let rho_theta = c
+            .iter()
+            .flat_map(|&y| c.iter().map(move |&x| (2.0 * x.hypot(y), y.atan2(x))))
+            .collect();
+        Self {
+            n: grid.n(),
+            rho_theta,
+        }
+    }
+
+    /// The Noll Zernike `Z_j` at every pixel.
+    fn zernike(&self, j: usize) -> Array2<f64> {
+        let z = zernike::Polynomial::new(j);
+        let values = self.rho_theta.iter().map(|&(r, t)| z.at(r, t)).collect();
+        Array2::from_shape_vec((self.n, self.n), values).expect("n x n pixels")
+    }
+}
+
 impl ModeBasis {
     /// Zernikes on the unit disc inscribed in the grid, as analytic Noll forms (not yet
     /// orthonormalised on a pixelated aperture).
     pub fn zernike(grid: &PupilGrid, noll: &[usize]) -> Self {
         let ids = noll.iter().map(|&j| ModeId::Zernike(j)).collect();
-        let maps = noll
-            .iter()
-            .map(|&j| grid.map(|x, y| zernike::zernike(j, 2.0 * x.hypot(y), y.atan2(x))))
-            .collect();
+        let polar = Polar::of(grid);
+        let maps = noll.par_iter().map(|&j| polar.zernike(j)).collect();
         Self { ids, maps }
     }
 
     /// Fourier modes, each `sqrt(2) cos(2 pi (nx x + ny y) + c)` so the RMS is near 1.
     pub fn fourier(grid: &PupilGrid, ids: Vec<ModeId>) -> Self {
+        let polar = std::cell::OnceCell::new();
         let maps = ids
             .iter()
             .map(|id| match *id {
@@ -91,9 +119,7 @@ impl ModeBasis {
                             * (std::f64::consts::TAU * (nx * x + ny * y) + c).cos()
                     })
                 }
-                ModeId::Zernike(j) => {
-                    grid.map(|x, y| zernike::zernike(j, 2.0 * x.hypot(y), y.atan2(x)))
-                }
+                ModeId::Zernike(j) => polar.get_or_init(|| Polar::of(grid)).zernike(j),
             })
             .collect();
         Self { ids, maps }
@@ -230,6 +256,22 @@ mod tests {
         for m in on.maps() {
             let mean = (m * &wht).sum() / wht.sum();
             assert!(mean.abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn a_basis_holds_each_zernike_at_each_pixel_centre_bit_for_bit() {
+        // the polar coordinates and radial coefficients are worked out once per basis; the
+        // values must be those of the point-by-point definition exactly
+        let grid = PupilGrid::new(37);
+        let noll: Vec<usize> = (1..=28).collect();
+        let basis = ModeBasis::zernike(&grid, &noll);
+        let ids: Vec<ModeId> = noll.iter().map(|&j| ModeId::Zernike(j)).collect();
+        let mixed = ModeBasis::fourier(&grid, ids);
+        for (k, &j) in noll.iter().enumerate() {
+            let direct = grid.map(|x, y| zernike::zernike(j, 2.0 * x.hypot(y), y.atan2(x)));
+            assert!(basis.map(k).iter().zip(&direct).all(|(a, b)| a.to_bits() == b.to_bits()));
+            assert_eq!(mixed.map(k), &direct, "Z{j} among Fourier modes");
         }
     }
 

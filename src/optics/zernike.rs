@@ -27,15 +27,27 @@ pub fn noll_to_nm(j: usize) -> (usize, i64) {
 
 /// The radial polynomial `R_n^|m|(rho)`.
 pub fn radial(n: usize, m_abs: usize, rho: f64) -> f64 {
+    radial_sum(&radial_terms(n, m_abs), rho)
+}
+
+/// The terms `(coefficient, power)` of `R_n^|m|`, highest power first.
+fn radial_terms(n: usize, m_abs: usize) -> Vec<(f64, i32)> {
     debug_assert!(m_abs <= n && (n - m_abs) % 2 == 0);
-    let mut sum = 0.0;
-    for s in 0..=(n - m_abs) / 2 {
-        let num = factorial(n - s);
-        let den = factorial(s) * factorial((n + m_abs) / 2 - s) * factorial((n - m_abs) / 2 - s);
-        let sign = if s % 2 == 0 { 1.0 } else { -1.0 };
-        sum += sign * num / den * rho.powi((n - 2 * s) as i32);
-    }
-    sum
+    (0..=(n - m_abs) / 2)
+        .map(|s| {
+            let num = factorial(n - s);
+            let den =
+                factorial(s) * factorial((n + m_abs) / 2 - s) * factorial((n - m_abs) / 2 - s);
+            let sign = if s % 2 == 0 { 1.0 } else { -1.0 };
+            (sign * num / den, (n - 2 * s) as i32)
+        })
+        .collect()
+}
+
+fn radial_sum(terms: &[(f64, i32)], rho: f64) -> f64 {
+    terms
+        .iter()
+        .fold(0.0, |sum, &(c, power)| sum + c * rho.powi(power))
 }
 
 fn factorial(k: usize) -> f64 {
@@ -44,14 +56,42 @@ fn factorial(k: usize) -> f64 {
 
 /// Noll-normalised Zernike `Z_j` at polar coordinates `(rho, theta)` on the unit disc.
 pub fn zernike(j: usize, rho: f64, theta: f64) -> f64 {
-    let (n, m) = noll_to_nm(j);
-    let r = radial(n, m.unsigned_abs() as usize, rho);
-    if m == 0 {
-        ((n + 1) as f64).sqrt() * r
-    } else {
-        let norm = (2.0 * (n + 1) as f64).sqrt();
-        let angle = m.unsigned_abs() as f64 * theta;
-        norm * r * if m > 0 { angle.cos() } else { angle.sin() }
+    Polynomial::new(j).at(rho, theta)
+}
+
+/// `Z_j` with its order, normalisation and radial coefficients worked out once, for
+/// evaluating at many points (the values of [`zernike`], bit for bit).
+#[derive(Debug, Clone)]
+pub struct Polynomial {
+    m: i64,
+    norm: f64,
+    terms: Vec<(f64, i32)>,
+}
+
+impl Polynomial {
+    pub fn new(j: usize) -> Self {
+        let (n, m) = noll_to_nm(j);
+        let norm = if m == 0 {
+            ((n + 1) as f64).sqrt()
+        } else {
+            (2.0 * (n + 1) as f64).sqrt()
+        };
+        Self {
+            m,
+            norm,
+            terms: radial_terms(n, m.unsigned_abs() as usize),
+        }
+    }
+
+    /// The value at polar coordinates `(rho, theta)`.
+    pub fn at(&self, rho: f64, theta: f64) -> f64 {
+        let r = radial_sum(&self.terms, rho);
+        if self.m == 0 {
+            self.norm * r
+        } else {
+            let angle = self.m.unsigned_abs() as f64 * theta;
+            self.norm * r * if self.m > 0 { angle.cos() } else { angle.sin() }
+        }
     }
 }
 

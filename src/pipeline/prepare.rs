@@ -309,23 +309,28 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
             (None, None) => GeometrySource::Solved,
         },
     };
-    let geometry = match register {
-        Some(RegisterParams {
-            geometry: Some(g), ..
-        }) => given_geometry(&sensor, g, &stacked),
-        Some(_) => {
-            let copies = reference_centroids(&sensor, q);
-            solve_geometry(&stacked, &copies, q, None).ok_or_else(|| {
-                input_err(
-                    first,
-                    format!(
-                        "the copies could not be found in the co-add of {stacked_frames} frames"
-                    ),
-                )
-            })?
-        }
-        None => nominal,
-    };
+    // the geometry is solved while the design is calibrated
+    let (geometry, response) = rayon::join(
+        || match register {
+            Some(RegisterParams {
+                geometry: Some(g), ..
+            }) => Ok(given_geometry(&sensor, g, &stacked)),
+            Some(_) => {
+                let copies = reference_centroids(&sensor, q);
+                solve_geometry(&stacked, &copies, q, None).ok_or_else(|| {
+                    input_err(
+                        first,
+                        format!(
+                            "the copies could not be found in the co-add of {stacked_frames} frames"
+                        ),
+                    )
+                })
+            }
+            None => Ok(nominal),
+        },
+        || response_of(cfg, &sensor),
+    );
+    let geometry = geometry?;
     let night_start_s = infos
         .iter()
         .filter_map(|i| i.start_s)
@@ -333,6 +338,7 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
     assemble(
         cfg,
         Known {
+            response: response?,
             sensor,
             images,
             stack_by,
@@ -532,6 +538,22 @@ pub(super) struct Known {
     /// The offset-subtracted image the geometry was found on (its size is the frames').
     pub stacked: Array2<f64>,
     pub stacked_frames: usize,
+    /// The response matrix and where it came from (a file's path, or `simulated`).
+    pub response: (ResponseMatrix, String),
+}
+
+/// The response matrix the photometry stage names, or the design's simulated calibration;
+/// with where it came from.
+pub(super) fn response_of(
+    cfg: &PipelineConfig,
+    sensor: &Sensor,
+) -> Result<(ResponseMatrix, String), PipelineError> {
+    match cfg.params::<PhotometryParams>().map(|p| &p.response) {
+        Some(Response::File(path)) => {
+            read_response(path, sensor).map(|rm| (rm, path.display().to_string()))
+        }
+        _ => Ok((sensor.calibrate(), "simulated".to_string())),
+    }
 }
 
 /// Checks the geometry against the frame, makes the response matrix and the model, and
@@ -552,6 +574,7 @@ pub(super) fn assemble(
         nominal_scale_px_per_lod,
         stacked,
         stacked_frames,
+        response: (rm, response),
     } = k;
     let dims = stacked.dim();
     check_fits(&sensor, &geometry, dims, first)?;
@@ -559,17 +582,7 @@ pub(super) fn assemble(
         .stages
         .iter()
         .any(|s| !s.skip && s.params.uses_detector_psf());
-    // the calibration and the detector PSF some stages read are propagated side by side
-    let (rm, detector_psf) = rayon::join(
-        || match cfg.params::<PhotometryParams>().map(|p| &p.response) {
-            Some(Response::File(path)) => {
-                read_response(path, &sensor).map(|rm| (rm, path.display().to_string()))
-            }
-            _ => Ok((sensor.calibrate(), "simulated".to_string())),
-        },
-        || uses_psf.then(|| detector_psf(&sensor, &geometry, dims)),
-    );
-    let (rm, response) = rm?;
+    let detector_psf = uses_psf.then(|| detector_psf(&sensor, &geometry, dims));
     let model = Arc::new(Model::new(sensor.clone(), Arc::new(rm), geometry));
     let setup = Setup {
         geometry_source,

@@ -4,7 +4,8 @@
 //! order, which also stands for the co-add the register stage correlates against.
 
 use super::{
-    assemble, check_frame_dims, detrend_of, given_geometry, read_images, sensor_of, Known, Prepared,
+    assemble, check_frame_dims, detrend_of, given_geometry, read_images, response_of, sensor_of,
+    Known, Prepared,
 };
 use crate::io::pixels::Pixel;
 use crate::pipeline::config::{PipelineConfig, RegisterParams, StackParams};
@@ -60,6 +61,7 @@ pub fn prepare_stream(
     assemble(
         cfg,
         Known {
+            response: response_of(cfg, &sensor)?,
             sensor,
             images,
             stack_by: cfg.params::<StackParams>().map(StackParams::by),
