@@ -18,3 +18,20 @@ pub(crate) fn vectorised<R>(f: impl FnOnce() -> R) -> R {
     }
     f()
 }
+
+/// [`vectorised`] for kernels written with `mul_add`, compiled for AVX2 and FMA where the CPU
+/// has both. A fused multiply-add rounds once on every CPU (in software where the hardware
+/// lacks it), so here too the bits do not depend on the CPU, only the speed.
+#[inline(always)]
+pub(crate) fn fused<R>(f: impl FnOnce() -> R) -> R {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn avx2_fma<R>(f: impl FnOnce() -> R) -> R {
+            f()
+        }
+        // SAFETY: the CPU has AVX2 and FMA
+        return unsafe { avx2_fma(f) };
+    }
+    f()
+}

@@ -270,7 +270,11 @@ mod tests {
         let mixed = ModeBasis::fourier(&grid, ids);
         for (k, &j) in noll.iter().enumerate() {
             let direct = grid.map(|x, y| zernike::zernike(j, 2.0 * x.hypot(y), y.atan2(x)));
-            assert!(basis.map(k).iter().zip(&direct).all(|(a, b)| a.to_bits() == b.to_bits()));
+            assert!(basis
+                .map(k)
+                .iter()
+                .zip(&direct)
+                .all(|(a, b)| a.to_bits() == b.to_bits()));
             assert_eq!(mixed.map(k), &direct, "Z{j} among Fourier modes");
         }
     }

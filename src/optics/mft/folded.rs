@@ -10,7 +10,7 @@
 use super::twiddle;
 use crate::optics::focal::FocalGrid;
 use crate::optics::grid::PupilGrid;
-use crate::vectorise::vectorised;
+use crate::vectorise::{fused, vectorised};
 use ndarray::linalg::general_mat_mul;
 use ndarray::{s, Array2, ArrayView2, ArrayViewMut2, Axis};
 use num_complex::Complex64;
@@ -265,17 +265,146 @@ impl Folded {
 
 impl FoldedPatch {
     /// `E(v, u) = X - i sign(v) Y` with `X = cos_y . te` and `Y = sin_y . to` on this patch's
-    /// columns.
+    /// columns. The products are small (a patch's rows by the slots by twice its columns):
+    /// each element is accumulated over the slots in order by fused multiply-adds from zero,
+    /// which is what the matrix-product kernels compute for such a product (the same bits,
+    /// up to 256 slots: a pupil of 512 px) without their packing of the operands.
     fn field(&self, te: ArrayView2<f64>, to: ArrayView2<f64>) -> Array2<Complex64> {
-        let cols = s![.., 2 * self.col_offset..2 * (self.col_offset + self.nx)];
-        let x = self.cos_y.dot(&te.slice(cols));
-        let y = self.sin_y.dot(&to.slice(cols));
-        Array2::from_shape_fn((self.signs.len(), self.nx), |(v, u)| {
-            let sg = self.signs[v];
-            Complex64::new(
-                x[[v, 2 * u]] + sg * y[[v, 2 * u + 1]],
-                x[[v, 2 * u + 1]] - sg * y[[v, 2 * u]],
-            )
-        })
+        let (lo, len) = (2 * self.col_offset, 2 * self.nx);
+        let rows = self.signs.len();
+        let (mut x, mut y) = (vec![0.0; rows * len], vec![0.0; rows * len]);
+        fused(
+            #[inline(always)]
+            || {
+                product(&self.cos_y, te, lo, &mut x);
+                product(&self.sin_y, to, lo, &mut y);
+            },
+        );
+        let out = x
+            .chunks_exact(len)
+            .zip(y.chunks_exact(len))
+            .zip(&self.signs)
+            .flat_map(|((x, y), &sg)| {
+                x.chunks_exact(2)
+                    .zip(y.chunks_exact(2))
+                    .map(move |(x, y)| Complex64::new(x[0] + sg * y[1], x[1] - sg * y[0]))
+            })
+            .collect();
+        Array2::from_shape_vec((rows, self.nx), out).expect("rows x columns")
+    }
+}
+
+/// `out = w . t[:, lo..lo + out.len() / w.nrows()]`, each element a chain of fused
+/// multiply-adds over `w`'s columns in order, from zero. Tiles of four rows by eight
+/// columns (then narrower, and single rows) are accumulated in registers: independent
+/// chains, so the adds' latency overlaps.
+#[inline(always)]
+fn product(w: &Array2<f64>, t: ArrayView2<f64>, lo: usize, out: &mut [f64]) {
+    let rows = w.nrows();
+    let len = out.len() / rows.max(1);
+    let w = w.as_slice().expect("standard layout");
+    let slots = w.len() / rows.max(1);
+    let t = Operand {
+        values: t.to_slice().expect("standard layout"),
+        stride: t.ncols(),
+    };
+    let mut r = 0;
+    while r < rows {
+        let (w, out) = (&w[r * slots..], &mut out[r * len..]);
+        r += match rows - r {
+            4.. => row_block::<4>(w, slots, t, lo, out, len),
+            2 | 3 => row_block::<2>(w, slots, t, lo, out, len),
+            _ => row_block::<1>(w, slots, t, lo, out, len),
+        };
+    }
+}
+
+/// A row-major matrix's values and row length.
+#[derive(Clone, Copy)]
+struct Operand<'a> {
+    values: &'a [f64],
+    stride: usize,
+}
+
+/// Rows `0..R` of a product (`w` and `out` from their first row, of `slots` and `len`);
+/// returns `R`.
+#[inline(always)]
+fn row_block<const R: usize>(
+    w: &[f64],
+    slots: usize,
+    t: Operand,
+    lo: usize,
+    out: &mut [f64],
+    len: usize,
+) -> usize {
+    let mut at = 0;
+    while len - at >= 8 {
+        tile::<R, 8>(w, slots, t, lo + at, out, len, at);
+        at += 8;
+    }
+    for width in [4, 2, 1] {
+        if len - at >= width {
+            match width {
+                4 => tile::<R, 4>(w, slots, t, lo + at, out, len, at),
+                2 => tile::<R, 2>(w, slots, t, lo + at, out, len, at),
+                _ => tile::<R, 1>(w, slots, t, lo + at, out, len, at),
+            }
+            at += width;
+        }
+    }
+    R
+}
+
+/// An `R x W` tile of a product: columns `col..col + W` of `t`, into `out` at column `at`.
+#[inline(always)]
+fn tile<const R: usize, const W: usize>(
+    w: &[f64],
+    slots: usize,
+    t: Operand,
+    col: usize,
+    out: &mut [f64],
+    len: usize,
+    at: usize,
+) {
+    let mut acc = [[0.0; W]; R];
+    for j in 0..slots {
+        let at_j = j * t.stride + col;
+        let tr: &[f64; W] = t.values[at_j..at_j + W].try_into().expect("W columns");
+        for (r, acc) in acc.iter_mut().enumerate() {
+            let c = w[r * slots + j];
+            for (a, &v) in acc.iter_mut().zip(tr) {
+                *a = c.mul_add(v, *a);
+            }
+        }
+    }
+    for (r, acc) in acc.iter().enumerate() {
+        out[r * len + at..r * len + at + W].copy_from_slice(acc);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_patch_product_is_the_matrix_product() {
+        // every tile shape: rows 4 + 2 + 1, columns 8 + 4 + 2 + 1
+        let (rows, slots, cols, lo) = (7, 19, 15, 3);
+        let value = |k: usize| ((k * 7919) % 1013) as f64 / 1013.0 - 0.5;
+        let w = Array2::from_shape_fn((rows, slots), |(i, j)| value(i * slots + j));
+        let t = Array2::from_shape_fn((slots, cols + lo + 2), |(j, c)| value(5 + j * 41 + c));
+        let mut out = vec![0.0; rows * cols];
+        fused(|| product(&w, t.view(), lo, &mut out));
+        let expected = w.dot(&t.slice(s![.., lo..lo + cols]));
+        for (got, want) in out.iter().zip(&expected) {
+            // a different order of the same 19 products could differ by a few ulps
+            assert!((got - want).abs() < 1e-14, "{got} vs {want}");
+            // where the matrix-product kernel fuses its multiply-adds, as every x86 CPU with
+            // FMA has it do, the chains are the same: the same bits
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("fma") {
+                assert_eq!(got.to_bits(), want.to_bits());
+            }
+        }
     }
 }
