@@ -280,16 +280,16 @@ impl FoldedPatch {
                 product(&self.sin_y, to, lo, &mut y);
             },
         );
-        let out = x
+        let mut out = Vec::with_capacity(rows * self.nx);
+        for ((x, y), &sg) in x
             .chunks_exact(len)
             .zip(y.chunks_exact(len))
             .zip(&self.signs)
-            .flat_map(|((x, y), &sg)| {
-                x.chunks_exact(2)
-                    .zip(y.chunks_exact(2))
-                    .map(move |(x, y)| Complex64::new(x[0] + sg * y[1], x[1] - sg * y[0]))
-            })
-            .collect();
+        {
+            for (x, y) in x.chunks_exact(2).zip(y.chunks_exact(2)) {
+                out.push(Complex64::new(x[0] + sg * y[1], x[1] - sg * y[0]));
+            }
+        }
         Array2::from_shape_vec((rows, self.nx), out).expect("rows x columns")
     }
 }
