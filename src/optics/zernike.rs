@@ -60,7 +60,7 @@ pub fn zernike(j: usize, rho: f64, theta: f64) -> f64 {
 }
 
 /// `Z_j` with its order, normalisation and radial coefficients worked out once, for
-/// evaluating at many points (the values of [`zernike`], bit for bit).
+/// evaluating at many points ([`zernike`] evaluates it at one).
 #[derive(Debug, Clone)]
 pub struct Polynomial {
     m: i64,

@@ -556,8 +556,8 @@ pub(super) fn response_of(
     }
 }
 
-/// Checks the geometry against the frame, makes the response matrix and the model, and
-/// builds the stages side by side.
+/// Checks the geometry against the frame, propagates the detector PSF where a stage reads
+/// it, makes the model (of the response matrix in `k`) and builds the stages side by side.
 pub(super) fn assemble(
     cfg: &PipelineConfig,
     k: Known,

@@ -295,9 +295,9 @@ impl FoldedPatch {
 }
 
 /// `out = w . t[:, lo..lo + out.len() / w.nrows()]`, each element a chain of fused
-/// multiply-adds over `w`'s columns in order, from zero. Tiles of four rows by eight
-/// columns (then narrower, and single rows) are accumulated in registers: independent
-/// chains, so the adds' latency overlaps.
+/// multiply-adds over `w`'s columns in order, from zero. Tiles of four rows (then two, one)
+/// by eight columns (then four, two, one) are accumulated in registers: independent chains,
+/// so the adds' latency overlaps.
 #[inline(always)]
 fn product(w: &Array2<f64>, t: ArrayView2<f64>, lo: usize, out: &mut [f64]) {
     let rows = w.nrows();
