@@ -5,10 +5,10 @@
 //! copied), one pass finding each plane's sum and range; where the file cannot be mapped they
 //! are read into the frame's buffer instead. Others go through one positioned read into that
 //! thread's byte buffer, then one pass that swaps the big-endian bytes, applies BZERO/BSCALE
-//! and writes `f32` where that holds the values exactly (8- and 16-bit integers with whole-number BZERO and BSCALE 1, unscaled
-//! 32-bit floats), `f64` otherwise, summing whole-number frames as it goes (detrend's survey
-//! reads the [`Summary`]). cfitsio still reads the header; tile-compressed and gzipped files
-//! keep its general path.
+//! and writes `f32` where that holds the values exactly (8- and 16-bit integers with
+//! whole-number BZERO and BSCALE 1, unscaled 32-bit floats), `f64` otherwise, summing
+//! whole-number frames as it goes (detrend's survey reads the [`Summary`]). cfitsio still
+//! reads the header; tile-compressed and gzipped files keep its general path.
 
 use super::pixels::{Buffer, MappedU16, Pixels, Summary, U16Be};
 use crate::vectorise::vectorised;

@@ -226,6 +226,7 @@ mod tests {
     use super::*;
     use crate::design::Design;
     use num_complex::Complex64;
+    use std::path::PathBuf;
 
     #[test]
     fn the_in_disc_test_answers_as_hypot_does_on_and_near_the_rim() {
@@ -248,7 +249,6 @@ mod tests {
             assert_eq!(within(dx, dy, r), dx.hypot(dy) <= r, "{dx} {dy} {r}");
         }
     }
-    use std::path::PathBuf;
 
     #[test]
     fn strehl_of_the_science_psf_follows_the_pupil_strehl() {
