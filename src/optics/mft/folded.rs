@@ -356,6 +356,8 @@ fn row_block<const R: usize>(
 }
 
 /// An `R x W` tile of a product: columns `col..col + W` of `t`, into `out` at column `at`.
+/// Whole groups of four columns go through the 256-bit kernel where the CPU has FMA (the
+/// same fused operations lane by lane, so the same bits).
 #[inline(always)]
 fn tile<const R: usize, const W: usize>(
     w: &[f64],
@@ -366,6 +368,11 @@ fn tile<const R: usize, const W: usize>(
     len: usize,
     at: usize,
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if W % 4 == 0 && wide::available() {
+        wide::tile::<R, W>(w, slots, t, col, out, len, at);
+        return;
+    }
     let mut acc = [[0.0; W]; R];
     for j in 0..slots {
         let at_j = j * t.stride + col;
@@ -379,6 +386,76 @@ fn tile<const R: usize, const W: usize>(
     }
     for (r, acc) in acc.iter().enumerate() {
         out[r * len + at..r * len + at + W].copy_from_slice(acc);
+    }
+}
+
+/// [`tile`] in AVX2 registers with FMA, four columns to a register.
+#[cfg(target_arch = "x86_64")]
+mod wide {
+    use super::Operand;
+    use std::arch::x86_64::{
+        _mm256_fmadd_pd, _mm256_loadu_pd, _mm256_set1_pd, _mm256_setzero_pd, _mm256_storeu_pd,
+    };
+
+    /// Whether the CPU has AVX2 and FMA (the answer is cached by the standard library).
+    #[inline(always)]
+    pub(super) fn available() -> bool {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+
+    /// [`super::tile`] for `W` a multiple of four, on a CPU that [`available`] says has the
+    /// instructions.
+    #[inline(always)]
+    pub(super) fn tile<const R: usize, const W: usize>(
+        w: &[f64],
+        slots: usize,
+        t: Operand,
+        col: usize,
+        out: &mut [f64],
+        len: usize,
+        at: usize,
+    ) {
+        assert!(W == 4 || W == 8, "one or two registers of columns");
+        // every element the kernel reads or writes lies in its slice
+        assert!(slots > 0 && w.len() >= (R - 1) * slots + slots);
+        assert!(t.values.len() >= (slots - 1) * t.stride + col + W);
+        assert!(out.len() >= (R - 1) * len + at + W);
+        assert!(available());
+        // SAFETY: the CPU has AVX2 and FMA, and the bounds were checked above
+        unsafe { kernel::<R, W>(w, slots, t, col, out, len, at) }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn kernel<const R: usize, const W: usize>(
+        w: &[f64],
+        slots: usize,
+        t: Operand,
+        col: usize,
+        out: &mut [f64],
+        len: usize,
+        at: usize,
+    ) {
+        let lanes = W / 4;
+        let mut acc = [[_mm256_setzero_pd(); 2]; R];
+        let (wp, tp, op) = (w.as_ptr(), t.values.as_ptr(), out.as_mut_ptr());
+        for j in 0..slots {
+            let row = tp.add(j * t.stride + col);
+            let mut tv = [_mm256_setzero_pd(); 2];
+            for (v, x) in tv.iter_mut().enumerate().take(lanes) {
+                *x = _mm256_loadu_pd(row.add(4 * v));
+            }
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let c = _mm256_set1_pd(*wp.add(r * slots + j));
+                for (a, &x) in acc.iter_mut().zip(&tv).take(lanes) {
+                    *a = _mm256_fmadd_pd(c, x, *a);
+                }
+            }
+        }
+        for (r, acc) in acc.iter().enumerate() {
+            for (v, &a) in acc.iter().enumerate().take(lanes) {
+                _mm256_storeu_pd(op.add(r * len + at + 4 * v), a);
+            }
+        }
     }
 }
 
