@@ -16,6 +16,7 @@ use folded::Folded;
 use ndarray::{s, Array2};
 use num_complex::Complex64;
 use std::f64::consts::TAU;
+use std::sync::OnceLock;
 
 #[derive(Clone)]
 struct PatchPlan {
@@ -24,14 +25,25 @@ struct PatchPlan {
     wy: Array2<Complex64>,
 }
 
+/// The plain complex twiddles: pupil columns against the union of patch columns (`N x Nu`)
+/// and each patch's rows against pupil rows.
+#[derive(Clone)]
+struct Plain {
+    wx_t: Array2<Complex64>,
+    patches: Vec<PatchPlan>,
+}
+
 /// A cached matrix-Fourier-transform plan.
 #[derive(Clone)]
 pub struct Mft {
     grids: Vec<FocalGrid>,
-    /// `N x Nu`: pupil columns against the union of patch columns (for the adjoint).
-    wx_t: Array2<Complex64>,
+    pupil: PupilGrid,
+    /// The sorted union of the patches' columns.
+    cols: Vec<i64>,
+    scale: f64,
     folded: Folded,
-    patches: Vec<PatchPlan>,
+    /// Made the first time the adjoint needs them: the forward transform never does.
+    plain: OnceLock<Plain>,
 }
 
 fn twiddle(freq: f64, x: f64, scale: f64) -> Complex64 {
@@ -51,24 +63,37 @@ impl Mft {
         let mut cols: Vec<i64> = grids.iter().flat_map(|g| g.columns()).collect();
         cols.sort_unstable();
         cols.dedup();
-        let xs = pupil.coords();
-        let n = pupil.n();
-        let wx_t = Array2::from_shape_fn((n, cols.len()), |(ix, c)| {
-            twiddle(cols[c] as f64 / q, xs[ix], scale)
-        });
-        let patches = grids
-            .iter()
-            .map(|g| PatchPlan {
-                col_offset: cols.binary_search(&g.x0).expect("patch column in union"),
-                wy: Array2::from_shape_fn((g.ny, n), |(j, iy)| twiddle(g.v(j), xs[iy], scale)),
-            })
-            .collect();
         Self {
             grids: grids.to_vec(),
-            wx_t,
+            pupil: *pupil,
             folded: Folded::new(pupil, &cols, grids, q, scale),
-            patches,
+            cols,
+            scale,
+            plain: OnceLock::new(),
         }
+    }
+
+    fn plain(&self) -> &Plain {
+        self.plain.get_or_init(|| {
+            let (xs, n, scale) = (self.pupil.coords(), self.pupil.n(), self.scale);
+            let q = self.grids[0].q;
+            let cols = &self.cols;
+            Plain {
+                wx_t: Array2::from_shape_fn((n, cols.len()), |(ix, c)| {
+                    twiddle(cols[c] as f64 / q, xs[ix], scale)
+                }),
+                patches: self
+                    .grids
+                    .iter()
+                    .map(|g| PatchPlan {
+                        col_offset: cols.binary_search(&g.x0).expect("patch column in union"),
+                        wy: Array2::from_shape_fn((g.ny, n), |(j, iy)| {
+                            twiddle(g.v(j), xs[iy], scale)
+                        }),
+                    })
+                    .collect(),
+            }
+        })
     }
 
     pub fn grids(&self) -> &[FocalGrid] {
@@ -83,8 +108,10 @@ impl Mft {
     /// [`Mft::forward`] as the plain complex products, for the tests.
     #[cfg(test)]
     fn forward_plain(&self, pupil_field: &Array2<Complex64>) -> Vec<Array2<Complex64>> {
-        let t = pupil_field.dot(&self.wx_t);
-        self.patches
+        let plain = self.plain();
+        let t = pupil_field.dot(&plain.wx_t);
+        plain
+            .patches
             .iter()
             .zip(&self.grids)
             .map(|(p, g)| {
@@ -97,14 +124,15 @@ impl Mft {
     /// The adjoint (conjugate transpose) of [`Mft::forward`]: `sum_p Wy_p^H E_p Wx_p^H`,
     /// the unnormalised inverse transform restricted to the patches.
     pub fn adjoint(&self, fields: &[Array2<Complex64>]) -> Array2<Complex64> {
-        let n = self.wx_t.nrows();
-        let mut t = Array2::<Complex64>::zeros((n, self.wx_t.ncols()));
-        for ((p, g), e) in self.patches.iter().zip(&self.grids).zip(fields) {
+        let plain = self.plain();
+        let n = plain.wx_t.nrows();
+        let mut t = Array2::<Complex64>::zeros((n, plain.wx_t.ncols()));
+        for ((p, g), e) in plain.patches.iter().zip(&self.grids).zip(fields) {
             let block = p.wy.t().mapv(|c| c.conj()).dot(e);
             let mut dst = t.slice_mut(s![.., p.col_offset..p.col_offset + g.nx]);
             dst += &block;
         }
-        t.dot(&self.wx_t.t().mapv(|c| c.conj()))
+        t.dot(&plain.wx_t.t().mapv(|c| c.conj()))
     }
 }
 

@@ -86,6 +86,16 @@ fn put((re, im): &mut (&mut [f64], &mut [f64]), i: usize, v: Complex64) {
     im[i] = v.im;
 }
 
+/// The cosines and sines of `shape`'s twiddles `(cos, -sin)` from `twiddle(row, column)`,
+/// each twiddle evaluated once.
+fn cos_sin(
+    shape: (usize, usize),
+    twiddle: impl Fn(usize, usize) -> Complex64,
+) -> (Array2<f64>, Array2<f64>) {
+    let values = Array2::from_shape_fn(shape, |(r, c)| twiddle(r, c));
+    (values.mapv(|t| t.re), values.mapv(|t| -t.im))
+}
+
 fn sign(k: i64) -> f64 {
     if k < 0 {
         -1.0
@@ -114,29 +124,30 @@ impl Folded {
         magnitudes.sort_unstable();
         magnitudes.dedup();
         // twiddle = cos - i sin of the plain product's angle
-        let cos = |k: i64, x: f64| twiddle(k.abs() as f64 / q, x, scale).re;
-        let sin = |k: i64, x: f64| -twiddle(k.abs() as f64 / q, x, scale).im;
-        let shape = (xs.len(), magnitudes.len());
+        let at = |k: i64, x: f64| twiddle(k.abs() as f64 / q, x, scale);
         let patches = grids
             .iter()
             .map(|g| {
                 let rows: Vec<i64> = (0..g.ny as i64).map(|j| g.y0 + j).collect();
-                let shape = (g.ny, xs.len());
+                let (cos_y, sin_y) = cos_sin((g.ny, xs.len()), |j, i| at(rows[j], xs[i]));
                 FoldedPatch {
                     col_offset: cols.binary_search(&g.x0).expect("patch column in union"),
                     nx: g.nx,
-                    cos_y: Array2::from_shape_fn(shape, |(j, i)| cos(rows[j], xs[i])),
-                    sin_y: Array2::from_shape_fn(shape, |(j, i)| sin(rows[j], xs[i])),
+                    cos_y,
+                    sin_y,
                     signs: rows.iter().map(|&k| sign(k)).collect(),
                 }
             })
             .collect();
+        let (cos_x, sin_x) = cos_sin((xs.len(), magnitudes.len()), |j, k| {
+            at(magnitudes[k], xs[j])
+        });
         Self {
             n,
             pairs,
             odd,
-            cos_x: Array2::from_shape_fn(shape, |(j, k)| cos(magnitudes[k], xs[j])),
-            sin_x: Array2::from_shape_fn(shape, |(j, k)| sin(magnitudes[k], xs[j])),
+            cos_x,
+            sin_x,
             columns: cols
                 .iter()
                 .map(|c| {
@@ -272,34 +283,44 @@ impl FoldedPatch {
     fn field(&self, te: ArrayView2<f64>, to: ArrayView2<f64>) -> Array2<Complex64> {
         let (lo, len) = (2 * self.col_offset, 2 * self.nx);
         let rows = self.signs.len();
-        let (mut x, mut y) = (vec![0.0; rows * len], vec![0.0; rows * len]);
-        fused(
-            #[inline(always)]
-            || {
-                product(&self.cos_y, te, lo, &mut x);
-                product(&self.sin_y, to, lo, &mut y);
-            },
-        );
+        // a detector-sized patch in strips of rows, so that the products' buffers stay
+        // small and in cache instead of megabytes of fresh pages
+        let strip = rows.clamp(1, STRIP_ROWS);
+        let (mut x, mut y) = (vec![0.0; strip * len], vec![0.0; strip * len]);
         let mut out = Vec::with_capacity(rows * self.nx);
-        for ((x, y), &sg) in x
-            .chunks_exact(len)
-            .zip(y.chunks_exact(len))
-            .zip(&self.signs)
-        {
-            for (x, y) in x.chunks_exact(2).zip(y.chunks_exact(2)) {
-                out.push(Complex64::new(x[0] + sg * y[1], x[1] - sg * y[0]));
+        for r0 in (0..rows).step_by(strip) {
+            let r1 = (r0 + strip).min(rows);
+            let (x, y) = (&mut x[..(r1 - r0) * len], &mut y[..(r1 - r0) * len]);
+            fused(
+                #[inline(always)]
+                || {
+                    product(self.cos_y.slice(s![r0..r1, ..]), te, lo, x);
+                    product(self.sin_y.slice(s![r0..r1, ..]), to, lo, y);
+                },
+            );
+            for ((x, y), &sg) in x
+                .chunks_exact(len)
+                .zip(y.chunks_exact(len))
+                .zip(&self.signs[r0..r1])
+            {
+                for (x, y) in x.chunks_exact(2).zip(y.chunks_exact(2)) {
+                    out.push(Complex64::new(x[0] + sg * y[1], x[1] - sg * y[0]));
+                }
             }
         }
         Array2::from_shape_vec((rows, self.nx), out).expect("rows x columns")
     }
 }
 
+/// Rows of a patch's field computed at a time.
+const STRIP_ROWS: usize = 16;
+
 /// `out = w . t[:, lo..lo + out.len() / w.nrows()]`, each element a chain of fused
 /// multiply-adds over `w`'s columns in order, from zero. Tiles of four rows (then two, one)
 /// by eight columns (then four, two, one) are accumulated in registers: independent chains,
 /// so the adds' latency overlaps.
 #[inline(always)]
-fn product(w: &Array2<f64>, t: ArrayView2<f64>, lo: usize, out: &mut [f64]) {
+fn product(w: ArrayView2<f64>, t: ArrayView2<f64>, lo: usize, out: &mut [f64]) {
     let rows = w.nrows();
     let len = out.len() / rows.max(1);
     let w = w.as_slice().expect("standard layout");
@@ -471,7 +492,7 @@ mod tests {
         let w = Array2::from_shape_fn((rows, slots), |(i, j)| value(i * slots + j));
         let t = Array2::from_shape_fn((slots, cols + lo + 2), |(j, c)| value(5 + j * 41 + c));
         let mut out = vec![0.0; rows * cols];
-        fused(|| product(&w, t.view(), lo, &mut out));
+        fused(|| product(w.view(), t.view(), lo, &mut out));
         let expected = w.dot(&t.slice(s![.., lo..lo + cols]));
         for (got, want) in out.iter().zip(&expected) {
             // a different order of the same 19 products could differ by a few ulps
