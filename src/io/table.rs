@@ -61,9 +61,20 @@ pub fn write_csv(df: &mut DataFrame, path: &Path) -> Result<(), IoError> {
 pub fn write_parquet(df: &mut DataFrame, path: &Path) -> Result<(), IoError> {
     let mut buf = Vec::new();
     ParquetWriter::new(&mut buf)
+        .with_row_group_size(one_group(df.height()))
         .finish(df)
         .map_err(|e| table_err(path, e))?;
     super::atomic::write_file(path, &buf)
+}
+
+/// Rows of a row group when polars is left to choose.
+const DEFAULT_GROUP_ROWS: usize = 512 * 512;
+
+/// The row-group size for a table of `rows`: one group of them all where polars would
+/// write one anyway (telling it so spares it gathering the single group from its chunks),
+/// its own default otherwise.
+fn one_group(rows: usize) -> Option<usize> {
+    (rows > 0 && rows < DEFAULT_GROUP_ROWS).then_some(rows)
 }
 
 /// Reads a Parquet table.
