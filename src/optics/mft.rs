@@ -5,8 +5,8 @@
 //! lambda0/D and `s = lambda0/lambda`. The transform is separable: one product of the pupil
 //! with the union of all patches' columns, then one small product per patch. A plan holds
 //! the twiddle matrices for one (pupil grid, focal patches, wavelength) and is reused.
-//! The forward transform is computed folded about the axis ([`folded`]); the plain
-//! complex twiddles serve the adjoint and the tests.
+//! The forward transform is computed folded about the axis ([`folded`]); the plain complex
+//! twiddles serve the adjoint and the tests, and are made the first time they are needed.
 
 mod folded;
 
