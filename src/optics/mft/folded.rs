@@ -446,6 +446,11 @@ mod wide {
         unsafe { kernel::<R, W>(w, slots, t, col, out, len, at) }
     }
 
+    /// The tile's fused multiply-adds, from raw pointers into the slices.
+    ///
+    /// # Safety
+    /// The CPU has AVX2 and FMA, and every element the tile reads or writes lies in its
+    /// slice (as [`tile`] checks).
     #[target_feature(enable = "avx2,fma")]
     unsafe fn kernel<const R: usize, const W: usize>(
         w: &[f64],
