@@ -390,7 +390,7 @@ fn tile<const R: usize, const W: usize>(
     at: usize,
 ) {
     #[cfg(target_arch = "x86_64")]
-    if W % 4 == 0 && wide::available() {
+    if W % 4 == 0 && slots > 0 && wide::available() {
         wide::tile::<R, W>(w, slots, t, col, out, len, at);
         return;
     }
