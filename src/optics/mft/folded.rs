@@ -331,11 +331,18 @@ fn product(w: ArrayView2<f64>, t: ArrayView2<f64>, lo: usize, out: &mut [f64]) {
     };
     let mut r = 0;
     while r < rows {
-        let (w, out) = (&w[r * slots..], &mut out[r * len..]);
+        let mut block = Block {
+            w: &w[r * slots..],
+            slots,
+            t,
+            lo,
+            out: &mut out[r * len..],
+            len,
+        };
         r += match rows - r {
-            4.. => row_block::<4>(w, slots, t, lo, out, len),
-            2 | 3 => row_block::<2>(w, slots, t, lo, out, len),
-            _ => row_block::<1>(w, slots, t, lo, out, len),
+            4.. => row_block::<4>(&mut block),
+            2 | 3 => row_block::<2>(&mut block),
+            _ => row_block::<1>(&mut block),
         };
     }
 }
@@ -347,28 +354,32 @@ struct Operand<'a> {
     stride: usize,
 }
 
-/// Rows `0..R` of a product (`w` and `out` from their first row, of `slots` and `len`);
-/// returns `R`.
-#[inline(always)]
-fn row_block<const R: usize>(
-    w: &[f64],
+/// Rows of a product from the first of a block: their weights (`slots` to a row), the
+/// operand with its first column `lo`, and their output (`len` to a row).
+struct Block<'a> {
+    w: &'a [f64],
     slots: usize,
-    t: Operand,
+    t: Operand<'a>,
     lo: usize,
-    out: &mut [f64],
+    out: &'a mut [f64],
     len: usize,
-) -> usize {
+}
+
+/// Rows `0..R` of `block`; returns `R`.
+#[inline(always)]
+fn row_block<const R: usize>(block: &mut Block) -> usize {
+    let len = block.len;
     let mut at = 0;
     while len - at >= 8 {
-        tile::<R, 8>(w, slots, t, lo + at, out, len, at);
+        tile::<R, 8>(block, at);
         at += 8;
     }
     for width in [4, 2, 1] {
         if len - at >= width {
             match width {
-                4 => tile::<R, 4>(w, slots, t, lo + at, out, len, at),
-                2 => tile::<R, 2>(w, slots, t, lo + at, out, len, at),
-                _ => tile::<R, 1>(w, slots, t, lo + at, out, len, at),
+                4 => tile::<R, 4>(block, at),
+                2 => tile::<R, 2>(block, at),
+                _ => tile::<R, 1>(block, at),
             }
             at += width;
         }
@@ -376,44 +387,38 @@ fn row_block<const R: usize>(
     R
 }
 
-/// An `R x W` tile of a product: columns `col..col + W` of `t`, into `out` at column `at`.
-/// Whole groups of four columns go through the 256-bit kernel where the CPU has FMA (the
-/// same fused operations lane by lane, so the same bits).
+/// An `R x W` tile of a product: output columns `at..at + W` of the block's first `R` rows,
+/// from the operand's columns `lo + at..lo + at + W`. Whole groups of four columns go
+/// through the 256-bit kernel where the CPU has FMA (the same fused operations lane by
+/// lane, so the same bits).
 #[inline(always)]
-fn tile<const R: usize, const W: usize>(
-    w: &[f64],
-    slots: usize,
-    t: Operand,
-    col: usize,
-    out: &mut [f64],
-    len: usize,
-    at: usize,
-) {
+fn tile<const R: usize, const W: usize>(b: &mut Block, at: usize) {
     #[cfg(target_arch = "x86_64")]
-    if W % 4 == 0 && slots > 0 && wide::available() {
-        wide::tile::<R, W>(w, slots, t, col, out, len, at);
+    if W % 4 == 0 && b.slots > 0 && wide::available() {
+        wide::tile::<R, W>(b, at);
         return;
     }
+    let (slots, col) = (b.slots, b.lo + at);
     let mut acc = [[0.0; W]; R];
     for j in 0..slots {
-        let at_j = j * t.stride + col;
-        let tr: &[f64; W] = t.values[at_j..at_j + W].try_into().expect("W columns");
+        let at_j = j * b.t.stride + col;
+        let tr: &[f64; W] = b.t.values[at_j..at_j + W].try_into().expect("W columns");
         for (r, acc) in acc.iter_mut().enumerate() {
-            let c = w[r * slots + j];
+            let c = b.w[r * slots + j];
             for (a, &v) in acc.iter_mut().zip(tr) {
                 *a = c.mul_add(v, *a);
             }
         }
     }
     for (r, acc) in acc.iter().enumerate() {
-        out[r * len + at..r * len + at + W].copy_from_slice(acc);
+        b.out[r * b.len + at..r * b.len + at + W].copy_from_slice(acc);
     }
 }
 
 /// [`tile`] in AVX2 registers with FMA, four columns to a register.
 #[cfg(target_arch = "x86_64")]
 mod wide {
-    use super::Operand;
+    use super::Block;
     use std::arch::x86_64::{
         _mm256_fmadd_pd, _mm256_loadu_pd, _mm256_set1_pd, _mm256_setzero_pd, _mm256_storeu_pd,
     };
@@ -427,23 +432,16 @@ mod wide {
     /// [`super::tile`] for `W` a multiple of four, on a CPU that [`available`] says has the
     /// instructions.
     #[inline(always)]
-    pub(super) fn tile<const R: usize, const W: usize>(
-        w: &[f64],
-        slots: usize,
-        t: Operand,
-        col: usize,
-        out: &mut [f64],
-        len: usize,
-        at: usize,
-    ) {
+    pub(super) fn tile<const R: usize, const W: usize>(b: &mut Block, at: usize) {
         assert!(W == 4 || W == 8, "one or two registers of columns");
         // every element the kernel reads or writes lies in its slice
-        assert!(slots > 0 && w.len() >= (R - 1) * slots + slots);
-        assert!(t.values.len() >= (slots - 1) * t.stride + col + W);
-        assert!(out.len() >= (R - 1) * len + at + W);
+        let slots = b.slots;
+        assert!(slots > 0 && b.w.len() >= (R - 1) * slots + slots);
+        assert!(b.t.values.len() >= (slots - 1) * b.t.stride + b.lo + at + W);
+        assert!(b.out.len() >= (R - 1) * b.len + at + W);
         assert!(available());
         // SAFETY: the CPU has AVX2 and FMA, and the bounds were checked above
-        unsafe { kernel::<R, W>(w, slots, t, col, out, len, at) }
+        unsafe { kernel::<R, W>(b, at) }
     }
 
     /// The tile's fused multiply-adds, from raw pointers into the slices.
@@ -452,20 +450,13 @@ mod wide {
     /// The CPU has AVX2 and FMA, and every element the tile reads or writes lies in its
     /// slice (as [`tile`] checks).
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn kernel<const R: usize, const W: usize>(
-        w: &[f64],
-        slots: usize,
-        t: Operand,
-        col: usize,
-        out: &mut [f64],
-        len: usize,
-        at: usize,
-    ) {
+    unsafe fn kernel<const R: usize, const W: usize>(b: &mut Block, at: usize) {
+        let (slots, stride, col, len) = (b.slots, b.t.stride, b.lo + at, b.len);
         let lanes = W / 4;
         let mut acc = [[_mm256_setzero_pd(); 2]; R];
-        let (wp, tp, op) = (w.as_ptr(), t.values.as_ptr(), out.as_mut_ptr());
+        let (wp, tp, op) = (b.w.as_ptr(), b.t.values.as_ptr(), b.out.as_mut_ptr());
         for j in 0..slots {
-            let row = tp.add(j * t.stride + col);
+            let row = tp.add(j * stride + col);
             let mut tv = [_mm256_setzero_pd(); 2];
             for (v, x) in tv.iter_mut().enumerate().take(lanes) {
                 *x = _mm256_loadu_pd(row.add(4 * v));
