@@ -12,7 +12,7 @@ use ndarray::{Array2, ArrayView2};
 use std::sync::Arc;
 
 /// A pixel type the kernels read.
-pub trait Pixel: Copy + Send + Sync + 'static {
+pub trait Pixel: bytemuck::Pod + Send + Sync + 'static {
     /// The pixel's value (ADU).
     fn adu(self) -> f64;
 

@@ -2,6 +2,7 @@
 //! all-zero readout), subtract a dark (bias included) or the electronic offset, and repair
 //! masked bad pixels from their good neighbours.
 
+use super::trimmed;
 use crate::io::pixels::{Pixel, Summary};
 use ndarray::{Array2, ArrayRef2};
 
@@ -125,76 +126,43 @@ pub fn border_level<P: Pixel>(image: &ArrayRef2<P>, width: usize) -> f64 {
     let data = image
         .as_slice()
         .expect("a standard-layout array is contiguous");
-    // the border gathered in one run: whole rows at the top and bottom, both ends of the
-    // others (a multiset: its order does not matter below)
-    let mut border: Vec<P> = Vec::with_capacity(2 * w * (nx + ny));
-    for (y, row) in data.chunks_exact(nx.max(1)).enumerate().take(ny) {
-        if y < w || y + w >= ny {
-            border.extend_from_slice(row);
-        } else {
-            border.extend_from_slice(&row[..w]);
-            border.extend_from_slice(&row[nx - w..]);
-        }
-    }
-    if border.is_empty() {
+    let len = 2 * w * (nx + ny) - 4 * w * w;
+    if len == 0 {
         return 0.0;
     }
-    let cut = (BORDER_TRIM * border.len() as f64) as usize;
-    let n = border.len() - 2 * cut;
-    let sum = sorted_sum_of_whole(&border, cut, n).unwrap_or_else(|| {
-        let mut v: Vec<f64> = border.iter().map(|p| p.adu()).collect();
-        v.sort_unstable_by(f64::total_cmp);
-        v[cut..cut + n].iter().sum::<f64>()
-    });
-    sum / n as f64
+    BORDER.with_borrow_mut(|words| {
+        // the border gathered in one run into this thread's buffer: whole rows at the top and
+        // bottom, both ends of the others (a multiset: its order does not matter below)
+        words.resize((len * std::mem::size_of::<P>()).div_ceil(8), 0);
+        let border = &mut bytemuck::cast_slice_mut::<u64, P>(words)[..len];
+        let mut at = 0;
+        let mut put = |run: &[P]| {
+            border[at..at + run.len()].copy_from_slice(run);
+            at += run.len();
+        };
+        for (y, row) in data.chunks_exact(nx).enumerate().take(ny) {
+            if y < w || y + w >= ny {
+                put(row);
+            } else {
+                put(&row[..w]);
+                put(&row[nx - w..]);
+            }
+        }
+        let cut = (BORDER_TRIM * len as f64) as usize;
+        let n = len - 2 * cut;
+        let sum = trimmed::sorted_sum_of_whole(border, cut, n).unwrap_or_else(|| {
+            let mut v: Vec<f64> = border.iter().map(|p| p.adu()).collect();
+            v.sort_unstable_by(f64::total_cmp);
+            v[cut..cut + n].iter().sum::<f64>()
+        });
+        sum / n as f64
+    })
 }
 
-/// Widest range of whole-number values [`sorted_sum_of_whole`] counts.
-const COUNTED_RANGE: f64 = 65_536.0;
-
-/// Histograms kept side by side by [`sorted_sum_of_whole`], so that runs of equal values do
-/// not wait on one counter.
-const LANES: usize = 4;
-
-/// The sum, in ascending order, of the `n` values after the `skip` smallest of `values`,
-/// when every value is a whole number within [`COUNTED_RANGE`] of the smallest (a raw integer
-/// readout) and no sum of them reaches 2^53: a count per value replaces the sort. Such whole
-/// numbers add exactly in any order, so the count-weighted sum is the sorted sum to the bit.
-fn sorted_sum_of_whole<P: Pixel>(values: &[P], skip: usize, n: usize) -> Option<f64> {
-    // one pass: the range, and whether every value is whole (a whole value too large for the
-    // test, reported as not whole, fails the exactness test below anyway)
-    let r = P::survey_whole(values);
-    let (lo, hi) = (r.lo, r.hi);
-    // every partial sum, in any order, a whole number below 2^53: exact
-    let exact = lo.abs().max(hi.abs()) * (values.len() as f64) < 9_007_199_254_740_992.0;
-    if !(r.whole && hi - lo < COUNTED_RANGE && exact) {
-        return None;
-    }
-    let bins = (hi - lo) as usize + 1;
-    let mut counts = vec![0u32; bins * LANES];
-    let bin = |p: &P| p.whole_above(lo) * LANES;
-    let mut lanes = values.chunks_exact(LANES);
-    for group in &mut lanes {
-        for (lane, p) in group.iter().enumerate() {
-            counts[bin(p) + lane] += 1;
-        }
-    }
-    for p in lanes.remainder() {
-        counts[bin(p)] += 1;
-    }
-    let (mut to_skip, mut left, mut sum) = (skip, n, 0.0);
-    for (k, c) in counts.chunks_exact(LANES).enumerate() {
-        let c = c.iter().sum::<u32>() as usize;
-        let s = c.min(to_skip);
-        to_skip -= s;
-        let take = (c - s).min(left);
-        sum += take as f64 * (lo + k as f64);
-        left -= take;
-        if left == 0 {
-            break;
-        }
-    }
-    Some(sum)
+thread_local! {
+    /// Each thread's buffer for a frame's border pixels (in words, so that any pixel type's
+    /// alignment holds).
+    static BORDER: std::cell::RefCell<Vec<u64>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
 /// The offset under a border `level` that also holds the star's diffracted light, `h` of the
@@ -283,7 +251,7 @@ mod tests {
         let by_sort = kept.iter().sum::<f64>() / kept.len() as f64;
         assert_eq!(border_level(&img, 8).to_bits(), by_sort.to_bits());
         assert!(
-            sorted_sum_of_whole(&strip, cut, kept.len()).is_some(),
+            trimmed::sorted_sum_of_whole(&strip, cut, kept.len()).is_some(),
             "counted"
         );
         assert_eq!(
@@ -297,7 +265,7 @@ mod tests {
             "16-bit frames as stored too"
         );
         img[[1, 1]] += 0.5;
-        assert!(sorted_sum_of_whole(img.as_slice().unwrap(), 0, 1).is_none());
+        assert!(trimmed::sorted_sum_of_whole(img.as_slice().unwrap(), 0, 1).is_none());
     }
 
     #[test]

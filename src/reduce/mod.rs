@@ -30,6 +30,7 @@ pub mod stacks;
 pub mod stage;
 pub mod stages;
 pub mod strehl;
+pub mod trimmed;
 
 #[cfg(test)]
 mod tests;
