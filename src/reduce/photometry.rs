@@ -31,6 +31,18 @@ pub struct DiscShape {
     counts: Vec<u8>,
     /// Per row, the columns from its first to its last non-zero weight (`start..end`).
     spans: Vec<(usize, usize)>,
+    /// The non-zero weights in the order [`Disc::flux`] takes them (row by row, left to
+    /// right): the sums that keep to that order walk this list, with no test per pixel.
+    taps: Vec<Tap>,
+}
+
+/// A pixel with a non-zero weight in a [`DiscShape`]: its row and column in the shape's
+/// square and its weight (a count times [`PER_COUNT`], exact in `f32`).
+#[derive(Debug, Clone, Copy)]
+struct Tap {
+    row: u16,
+    col: u16,
+    weight: f32,
 }
 
 impl DiscShape {
@@ -49,12 +61,21 @@ impl DiscShape {
             );
         }
         let spans = weighted_spans(&counts, side);
+        let taps = (0..side * side)
+            .filter(|&i| counts[i] > 0)
+            .map(|i| Tap {
+                row: (i / side) as u16,
+                col: (i % side) as u16,
+                weight: (f64::from(counts[i]) * PER_COUNT) as f32,
+            })
+            .collect();
         Self {
             x0: cx - r,
             y0: cy - r,
             side,
             counts,
             spans,
+            taps,
         }
     }
 }
@@ -167,32 +188,35 @@ impl Disc {
         let (left, top) = (left as usize, top as usize);
         // the light above the background under the nine placements, each pixel read once
         let wide = self.side + 2;
-        let mut light = Vec::with_capacity(wide * wide);
-        for r in 0..wide {
-            let start = (top + r) * nx + left;
-            light.extend(
-                data[start..start + wide]
-                    .iter()
-                    .map(|v| v.adu() - background),
-            );
-        }
-        let mut sums = [0.0; 9];
-        let rows = self.counts.chunks_exact(self.side).zip(&self.spans);
-        for (row, (w, &(a, b))) in rows.enumerate() {
-            for (oy, s) in sums.chunks_exact_mut(3).enumerate() {
-                let line = &light[(row + oy) * wide..(row + oy + 1) * wide];
-                for j in a..b {
-                    if w[j] > 0 {
-                        let wt = f64::from(w[j]) * PER_COUNT;
-                        for (ox, acc) in s.iter_mut().enumerate() {
-                            *acc += line[j + ox] * wt;
-                        }
+        LIGHT.with_borrow_mut(|light| {
+            light.clear();
+            for r in 0..wide {
+                let start = (top + r) * nx + left;
+                light.extend(
+                    data[start..start + wide]
+                        .iter()
+                        .map(|v| v.adu() - background),
+                );
+            }
+            let mut sums = [0.0; 9];
+            for t in &self.taps {
+                let wt = f64::from(t.weight);
+                let at = usize::from(t.row) * wide + usize::from(t.col);
+                for (oy, s) in sums.chunks_exact_mut(3).enumerate() {
+                    let line = &light[at + oy * wide..at + oy * wide + 3];
+                    for (acc, v) in s.iter_mut().zip(line) {
+                        *acc += v * wt;
                     }
                 }
             }
-        }
-        sums
+            sums
+        })
     }
+}
+
+thread_local! {
+    /// Each thread's buffer for the light under a disc's nine placements.
+    static LIGHT: std::cell::RefCell<Vec<f64>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
 /// Flux in a disc of `radius_px` at pixel `centre` above `background` per pixel, with
@@ -239,9 +263,9 @@ pub fn disc_fluxes<P: Pixel>(
 /// Discs measured side by side by [`fluxes_together`].
 const TOGETHER: usize = 4;
 
-/// [`Disc::flux`] of each of `discs` moved by `(dx, dy)`, to the bit. Discs of one size that
-/// lie wholly on the frame are measured [`TOGETHER`] at a time, row by row in step: each sum
-/// still takes its own terms in `flux`'s order, but the sums no longer wait on each other.
+/// [`Disc::flux`] of each of `discs` moved by `(dx, dy)`, to the bit. Discs that lie wholly
+/// on the frame are measured [`TOGETHER`] at a time, their taps in step: each sum still takes
+/// its own terms in `flux`'s order, but the sums no longer wait on each other.
 pub fn fluxes_together<P: Pixel>(
     img: &ArrayRef2<P>,
     discs: &[Disc],
@@ -252,14 +276,12 @@ pub fn fluxes_together<P: Pixel>(
     let (ny, nx) = img.dim();
     let mut out = vec![0.0; discs.len()];
     for (group, sums) in discs.chunks(TOGETHER).zip(out.chunks_mut(TOGETHER)) {
-        let side = group[0].side;
         let on_frame = |d: &Disc| {
             let (left, top) = (d.x0 + dx, d.y0 + dy);
-            d.side == side
-                && left >= 0
+            left >= 0
                 && top >= 0
-                && left + side as i64 <= nx as i64
-                && top + side as i64 <= ny as i64
+                && left + d.side as i64 <= nx as i64
+                && top + d.side as i64 <= ny as i64
         };
         let data = img.as_slice().filter(|_| group.iter().all(on_frame));
         let (Some(data), [a0, a1, a2, a3]) = (data, group) else {
@@ -270,26 +292,19 @@ pub fn fluxes_together<P: Pixel>(
         };
         let group = [a0, a1, a2, a3];
         let start = group.map(|d| ((d.y0 + dy) as usize) * nx + (d.x0 + dx) as usize);
+        let at = |k: usize, t: &Tap| start[k] + usize::from(t.row) * nx + usize::from(t.col);
+        let term = |k: usize, t: &Tap| (data[at(k, t)].adu() - background) * f64::from(t.weight);
         let mut acc = [0.0f64; TOGETHER];
-        for row in 0..side {
-            // the columns any of the four has a weight in along this row
-            let (a, b) = group.iter().fold((side, 0), |(a, b), d| {
-                let (s, e) = d.spans[row];
-                if s < e {
-                    (a.min(s), b.max(e))
-                } else {
-                    (a, b)
-                }
-            });
-            let at = row * side;
-            for j in a..b {
-                for k in 0..TOGETHER {
-                    let c = group[k].counts[at + j];
-                    if c > 0 {
-                        let wt = f64::from(c) * PER_COUNT;
-                        acc[k] += (data[start[k] + row * nx + j].adu() - background) * wt;
-                    }
-                }
+        // the four walk their taps in step as far as the shortest list goes, then each its own
+        let common = group.iter().map(|d| d.taps.len()).min().unwrap_or(0);
+        for i in 0..common {
+            for k in 0..TOGETHER {
+                acc[k] += term(k, &group[k].taps[i]);
+            }
+        }
+        for k in 0..TOGETHER {
+            for t in &group[k].taps[common..] {
+                acc[k] += term(k, t);
             }
         }
         sums.copy_from_slice(&acc);
