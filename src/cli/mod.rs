@@ -83,9 +83,6 @@ pub struct Context {
 pub fn main() -> i32 {
     let cli = Cli::parse();
     setup_logging(cli.verbose, cli.quiet);
-    if let Err(e) = crate::io::raw::exit_on_shrunk_input() {
-        log::warn!("an input cut short while it is read will crash the process: {e}");
-    }
     if let Some(n) = cli.threads {
         if n == 0 {
             eprintln!("Error: --threads must be at least 1");

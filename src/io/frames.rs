@@ -288,7 +288,7 @@ mod tests {
         type Case<'a> = (&'a str, ImageType, &'a [(&'a str, f64)], &'a str);
         let cases: [Case; 9] = [
             ("u8", ImageType::UnsignedByte, &[], "f32"),
-            ("u16", ImageType::UnsignedShort, &[], "u16 mapped"),
+            ("u16", ImageType::UnsignedShort, &[], "u16"),
             ("i16", ImageType::Short, &[], "f32"),
             (
                 "i16-scaled",
@@ -332,7 +332,6 @@ mod tests {
             let read = c.read_summarised(0, 2).unwrap();
             let kind = match &read[0].0 {
                 Pixels::U16(_) => "u16",
-                Pixels::Mapped(_) => "u16 mapped",
                 Pixels::F32(_) => "f32",
                 Pixels::F64(_) => "f64",
             };
@@ -409,7 +408,7 @@ mod tests {
     }
 
     #[test]
-    fn unsigned_16_bit_planes_are_read_where_they_lie_in_the_file() {
+    fn unsigned_16_bit_planes_are_read_as_stored() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("u16.fits");
         // two planes of 3 x 4
@@ -418,18 +417,13 @@ mod tests {
         let mut c = FitsCube::open(&p).unwrap();
         let planes = c.read(0, 2).unwrap();
         for (k, plane) in planes.iter().enumerate() {
-            let Pixels::Mapped(m) = plane else {
-                panic!("a u16 plane is mapped, not copied")
+            let Pixels::U16(a) = plane else {
+                panic!("a u16 plane is held as stored")
             };
-            let values: Vec<u16> = m.pixels().iter().map(|v| v.value()).collect();
+            let values: Vec<u16> = a.iter().map(|v| v.value()).collect();
             assert_eq!(values, data[12 * k..12 * (k + 1)], "plane {k}");
-            assert_eq!(m.view().dim(), (3, 4));
+            assert_eq!(a.dim(), (3, 4));
         }
-        // the two planes share one map of their chunk
-        let (Pixels::Mapped(a), Pixels::Mapped(b)) = (&planes[0], &planes[1]) else {
-            unreachable!()
-        };
-        assert_eq!(a.pixels().as_ptr().wrapping_add(12), b.pixels().as_ptr());
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! A frame's pixels as the reduction holds them: unsigned 16-bit FITS pixels as the file
 //! stores them ([`U16Be`], big-endian with BZERO 32768, turned into a value where a stage
-//! reads one; from a FITS file, in a map of its pages, [`MappedU16`]), `f32` where that type
+//! reads one), `f32` where that type
 //! holds the file's physical values exactly (other 8- and 16-bit integers with whole-number
 //! BZERO, 32-bit floats, mono8/mono16/32FC1 MCAP images), `f64` otherwise or once a dark or
 //! a bad-pixel repair has changed them. The stages' kernels are generic over [`Pixel`] and
@@ -8,8 +8,7 @@
 //! where they read it, so an `f32` frame reduces to the very bits an `f64` copy of it would,
 //! at half the memory traffic.
 
-use ndarray::{Array2, ArrayView2};
-use std::sync::Arc;
+use ndarray::Array2;
 
 /// A pixel type the kernels read.
 pub trait Pixel: bytemuck::Pod + Send + Sync + 'static {
@@ -153,45 +152,8 @@ pub struct Summary {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Pixels {
     U16(Array2<U16Be>),
-    /// Unsigned 16-bit pixels where they lie in the file's pages, mapped into memory.
-    Mapped(MappedU16),
     F32(Array2<f32>),
     F64(Array2<f64>),
-}
-
-/// A plane of [`U16Be`] pixels in a read-only map of the file's pages (see
-/// [`super::raw`]): nothing is copied, and the map is unmapped when the last plane of it
-/// is dropped.
-#[derive(Debug, Clone)]
-pub struct MappedU16 {
-    map: Arc<memmap2::Mmap>,
-    /// Byte offset of the plane's first pixel in the map.
-    at: usize,
-    dims: (usize, usize),
-}
-
-impl MappedU16 {
-    /// The plane at byte `at` of `map`; `None` if the map is shorter than the plane.
-    pub fn new(map: Arc<memmap2::Mmap>, at: usize, dims: (usize, usize)) -> Option<Self> {
-        let end = at.checked_add(dims.0.checked_mul(dims.1)?.checked_mul(2)?)?;
-        (end <= map.len()).then_some(Self { map, at, dims })
-    }
-
-    pub fn pixels(&self) -> &[U16Be] {
-        let n = self.dims.0 * self.dims.1;
-        // U16Be is two bytes aligned to one: any byte slice of even length casts
-        bytemuck::cast_slice(&self.map[self.at..self.at + 2 * n])
-    }
-
-    pub fn view(&self) -> ArrayView2<'_, U16Be> {
-        ArrayView2::from_shape(self.dims, self.pixels()).expect("checked in new")
-    }
-}
-
-impl PartialEq for MappedU16 {
-    fn eq(&self, other: &Self) -> bool {
-        self.dims == other.dims && self.pixels() == other.pixels()
-    }
 }
 
 /// A filed frame's buffer, for the reader to read the next frames into.
@@ -209,11 +171,6 @@ macro_rules! with_pixels {
         match $pixels {
             $crate::io::pixels::Pixels::U16(a) => {
                 let $img: &ndarray::ArrayRef2<_> = a;
-                $body
-            }
-            $crate::io::pixels::Pixels::Mapped(m) => {
-                let view = m.view();
-                let $img: &ndarray::ArrayRef2<_> = &view;
                 $body
             }
             $crate::io::pixels::Pixels::F32(a) => {
@@ -280,7 +237,7 @@ impl Pixels {
             Self::F32(a) if a.is_standard_layout() => {
                 Some(Buffer::F32(a.into_raw_vec_and_offset().0))
             }
-            Self::U16(_) | Self::Mapped(_) | Self::F32(_) | Self::F64(_) => None,
+            Self::U16(_) | Self::F32(_) | Self::F64(_) => None,
         }
     }
 }

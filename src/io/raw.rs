@@ -1,16 +1,16 @@
 //! Planes of an uncompressed FITS image read straight from the file, each on whichever thread
-//! will reduce it. Unsigned 16-bit planes (BITPIX 16, BZERO 32768, BSCALE 1: most cameras')
-//! are kept as stored ([`U16Be`]) where they lie in the file: each chunk of planes is mapped
-//! into memory read-only ([`MappedU16`]; the pages are the kernel's page cache, so nothing is
-//! copied), one pass finding each plane's sum and range; where the file cannot be mapped they
-//! are read into the frame's buffer instead. Others go through one positioned read into that
-//! thread's byte buffer, then one pass that swaps the big-endian bytes, applies BZERO/BSCALE
+//! will reduce it, into a buffer that thread has reused ([`reuse_here`]: one frame's buffer
+//! serves the next, still in that core's cache) or one the reader handed over. Unsigned
+//! 16-bit planes (BITPIX 16, BZERO 32768, BSCALE 1: most cameras') are kept as stored
+//! ([`U16Be`]): one positioned read, then one pass finding the plane's sum and range. Others
+//! go through one positioned read into that thread's byte buffer, then one pass that swaps
+//! the big-endian bytes, applies BZERO/BSCALE
 //! and writes `f32` where that holds the values exactly (8- and 16-bit integers with
 //! whole-number BZERO and BSCALE 1, unscaled 32-bit floats), `f64` otherwise, summing
 //! whole-number frames as it goes (detrend's survey reads the [`Summary`]). cfitsio still
 //! reads the header; tile-compressed and gzipped files keep its general path.
 
-use super::pixels::{Buffer, MappedU16, Pixels, Summary, U16Be};
+use super::pixels::{Buffer, Pixels, Summary, U16Be};
 use crate::vectorise::vectorised;
 use ndarray::Array2;
 use std::cell::RefCell;
@@ -78,13 +78,28 @@ pub struct Encoded {
     format: Format,
     /// A filed frame's buffer to decode into, if the reader had one.
     out: Option<Buffer>,
-    /// The plane where it lies in a map of its chunk, when mapped.
-    mapped: Option<MappedU16>,
 }
 
 thread_local! {
     /// Each thread's buffer for the bytes of the plane it decodes.
     static BYTES: RefCell<Vec<u8>> = const { RefCell::new(Vec::new()) };
+    /// Buffers of frames reduced on this thread, for the next frames it decodes.
+    static FREE: RefCell<Vec<Buffer>> = const { RefCell::new(Vec::new()) };
+}
+
+/// Buffers a thread keeps for reuse.
+const FREE_PER_THREAD: usize = 2;
+
+/// Keeps `pixels`' buffer for the next plane this thread decodes (a frame whose reduction is
+/// over and whose pixels nothing else reads).
+pub fn reuse_here(pixels: Pixels) {
+    if let Some(b) = pixels.into_buffer() {
+        FREE.with_borrow_mut(|free| {
+            if free.len() < FREE_PER_THREAD {
+                free.push(b);
+            }
+        });
+    }
 }
 
 /// The error of reading plane `frame` (zero-based) of a file that ends before it does.
@@ -112,9 +127,8 @@ impl Encoded {
     /// Reads and decodes the plane (see the module's docs).
     pub fn decode(mut self) -> std::io::Result<(Pixels, Option<Summary>)> {
         let f = self.format;
-        if let Some(m) = self.mapped {
-            let summary = summarise(m.pixels());
-            return Ok((Pixels::Mapped(m), Some(summary)));
+        if self.out.is_none() {
+            self.out = FREE.with_borrow_mut(|free| free.pop());
         }
         if f.native_u16() {
             let mut out = match self.out.take() {
@@ -159,46 +173,17 @@ impl RawImage {
             let first = len.saturating_sub(self.offset) / per_plane.max(1);
             return Err(beyond_end(first as usize));
         }
-        let first = self.offset + start as u64 * per_plane;
-        let map = self
-            .format
-            .native_u16()
-            .then(|| self.map(first, count as u64 * per_plane))
-            .flatten();
         Ok((start..start + count)
             .map(|p| {
-                let at = self.offset + p as u64 * per_plane;
-                let mapped = map.as_ref().and_then(|m| {
-                    MappedU16::new(m.clone(), (at - first) as usize, self.format.dims)
-                });
                 Plane::Encoded(Encoded {
                     file: self.file.clone(),
-                    at,
+                    at: self.offset + p as u64 * per_plane,
                     first: self.offset,
                     format: self.format,
-                    out: if mapped.is_some() { None } else { spare.pop() },
-                    mapped,
+                    out: spare.pop(),
                 })
             })
             .collect())
-    }
-
-    /// `len` bytes of the file from byte `at`, mapped read-only (the pages are mapped as the
-    /// threads reducing them first read them: mapping them up front on the reading thread
-    /// was measured slower); `None` where the file cannot be mapped (the planes are then
-    /// read into buffers).
-    fn map(&self, at: u64, len: u64) -> Option<Arc<memmap2::Mmap>> {
-        // SAFETY: the map is read-only. Another process shrinking the file while it is
-        // mapped would make a read of the lost pages fault (SIGBUS, which the command line
-        // reports and exits on: `exit_on_shrunk_input`); the length was checked just now,
-        // as before a `pread`.
-        let map = unsafe {
-            memmap2::MmapOptions::new()
-                .offset(at)
-                .len(usize::try_from(len).ok()?)
-                .map(&*self.file)
-        };
-        map.ok().map(Arc::new)
     }
 }
 
@@ -303,36 +288,6 @@ impl Format {
     }
 }
 
-/// What the process prints when a mapped input shrinks under it.
-const SHRUNK: &[u8] =
-    b"Error: an input file was cut short by another process while it was being read (SIGBUS)\n";
-
-extern "C" fn shrunk_input(_: libc::c_int) {
-    // SAFETY: write(2) and _exit(2) are async-signal-safe
-    unsafe {
-        libc::write(2, SHRUNK.as_ptr().cast(), SHRUNK.len());
-        libc::_exit(2);
-    }
-}
-
-/// Makes a read of a mapped input's lost pages (the file cut short by another process while
-/// it is reduced) end the process with a message and exit code 2, rather than a crash. A
-/// half-written product stays in its staging folder, which the next run on that `--out`
-/// clears; the product itself is left as it was.
-pub fn exit_on_shrunk_input() -> std::io::Result<()> {
-    // SAFETY: the handler only writes a constant and exits; the action is zeroed, then
-    // filled in
-    unsafe {
-        let mut action: libc::sigaction = std::mem::zeroed();
-        action.sa_sigaction = shrunk_input as extern "C" fn(libc::c_int) as usize;
-        libc::sigemptyset(&mut action.sa_mask);
-        if libc::sigaction(libc::SIGBUS, &action, std::ptr::null_mut()) != 0 {
-            return Err(std::io::Error::last_os_error());
-        }
-    }
-    Ok(())
-}
-
 /// The sum and range of a plane of [`U16Be`] pixels: one pass, in blocks whose sums fit a
 /// `u32`, so the compiler vectorises it.
 pub(crate) fn summarise(values: &[U16Be]) -> Summary {
@@ -424,51 +379,61 @@ impl Bounded for i16 {
 mod tests {
     use super::*;
 
-    /// The test below, run again in a child process (the signal ends the process).
-    const CHILD: &str = "CMWS_SHRUNK_INPUT_CHILD";
+    /// Two 64 x 64 planes of unsigned 16-bit zeros in `dir`.
+    fn cube(dir: &std::path::Path) -> (std::path::PathBuf, RawImage) {
+        let path = dir.join("cube.raw");
+        // zero as FITS stores it: big-endian -32768, under BZERO 32768
+        std::fs::write(&path, [0x80u8, 0].repeat(2 * 64 * 64)).unwrap();
+        let image = RawImage {
+            file: Arc::new(File::open(&path).unwrap()),
+            offset: 0,
+            format: Format {
+                bitpix: 16,
+                zero: 32_768.0,
+                scale: 1.0,
+                plane: 64 * 64,
+                dims: (64, 64),
+            },
+        };
+        (path, image)
+    }
 
     #[test]
-    fn a_mapped_input_cut_short_ends_the_process_with_a_message_and_exit_code_2() {
-        if let Some(dir) = std::env::var_os(CHILD) {
-            let path = std::path::Path::new(&dir).join("cube.raw");
-            std::fs::write(&path, vec![0x80u8; 2 * 64 * 64 * 2]).unwrap();
-            let image = RawImage {
-                file: Arc::new(File::open(&path).unwrap()),
-                offset: 0,
-                format: Format {
-                    bitpix: 16,
-                    zero: 32_768.0,
-                    scale: 1.0,
-                    plane: 64 * 64,
-                    dims: (64, 64),
-                },
-            };
-            exit_on_shrunk_input().unwrap();
-            let planes = image.read(0, 2, &mut Vec::new()).unwrap();
-            // cut short by "another process" after the length check and the mapping
-            std::fs::OpenOptions::new()
-                .write(true)
-                .open(&path)
-                .unwrap()
-                .set_len(0)
-                .unwrap();
-            for p in planes {
-                let _ = p.decode();
-            }
-            unreachable!("reading the lost pages raises SIGBUS");
-        }
+    fn an_input_cut_short_while_it_is_read_is_an_error_naming_the_frame() {
         let dir = tempfile::tempdir().unwrap();
-        let out = std::process::Command::new(std::env::current_exe().unwrap())
-            .args([
-                "--exact",
-                "io::raw::tests::a_mapped_input_cut_short_ends_the_process_with_a_message_and_exit_code_2",
-                "--test-threads=1",
-            ])
-            .env(CHILD, dir.path())
-            .output()
+        let (path, image) = cube(dir.path());
+        let planes = image.read(0, 2, &mut Vec::new()).unwrap();
+        // cut short by "another process" after the length check
+        std::fs::OpenOptions::new()
+            .write(true)
+            .open(&path)
+            .unwrap()
+            .set_len(2 * 64 * 64)
             .unwrap();
-        let stderr = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{stderr}");
-        assert!(stderr.contains("cut short by another process"), "{stderr}");
+        let mut planes = planes.into_iter();
+        let (first, _) = planes.next().unwrap().decode().expect("frame 0 is whole");
+        assert_eq!(first.at((0, 0)), 0.0);
+        let e = planes.next().unwrap().decode().unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::UnexpectedEof);
+        assert!(e.to_string().contains("frame 1 ends beyond the end"), "{e}");
+    }
+
+    #[test]
+    fn a_thread_decodes_into_the_buffer_it_was_given_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let (_, image) = cube(dir.path());
+        let mut planes = image.read(0, 2, &mut Vec::new()).unwrap().into_iter();
+        let (first, summary) = planes.next().unwrap().decode().unwrap();
+        assert_eq!(summary.map(|s| (s.sum, s.max)), Some((0.0, 0.0)));
+        let Pixels::U16(a) = &first else {
+            panic!("u16 planes are held as stored")
+        };
+        let at = a.as_ptr();
+        reuse_here(first);
+        let (second, _) = planes.next().unwrap().decode().unwrap();
+        let Pixels::U16(b) = &second else {
+            panic!("u16 planes are held as stored")
+        };
+        assert_eq!(b.as_ptr(), at, "the same buffer");
     }
 }

@@ -27,12 +27,15 @@ const IN_FLIGHT: usize = 2;
 
 /// A chunk's frames read, reduced by the stages side by side and collected in order; a
 /// frame that cannot be read ends the chunk with its message (as does a stage's panic,
-/// which is a defect, reported rather than left to hang the reading thread).
+/// which is a defect, reported rather than left to hang the reading thread). With `shed`
+/// (nothing after the stages reads the pixels: no stacker) each frame's buffer stays with
+/// the thread that reduced it, for the next frame it reads.
 fn reduce_chunk(
     chunk: Vec<(RawFrame, Origin)>,
     stages: &[Box<dyn crate::reduce::stage::Stage>],
     group_key: Option<&str>,
     info: &super::inputs::SourceInfo,
+    shed: bool,
 ) -> Result<Vec<FrameRecord>, String> {
     let work = || {
         chunk
@@ -46,6 +49,9 @@ fn reduce_chunk(
                     record.flag(format!("{k} = {text} is not a finite number: in no stack"));
                 }
                 run_all(stages, &mut record);
+                if shed {
+                    crate::io::raw::reuse_here(record.shed());
+                }
                 Ok(record)
             })
             .collect()
@@ -204,8 +210,9 @@ pub fn run_shard(
                 })
                 .collect()
         };
+        let shed = prepared.setup.stack_by.is_none();
         let reduce = |chunk: Vec<(RawFrame, Origin)>| {
-            reduce_chunk(chunk, &prepared.stages, group_key.as_deref(), info)
+            reduce_chunk(chunk, &prepared.stages, group_key.as_deref(), info, shed)
         };
         // this thread reads the chunks and files them in archive order; the workers reduce
         // IN_FLIGHT chunks at a time, a chunk's frames side by side (each frame read on the
