@@ -13,6 +13,7 @@
 use super::{frame_shift_in, Geometry, Window, RECENTRINGS};
 use crate::io::pixels::Pixel;
 use crate::optics::focal::weighted_spans;
+use crate::vectorise::vectorised;
 use ndarray::ArrayRef2;
 use std::sync::OnceLock;
 
@@ -134,44 +135,49 @@ impl WindowCache {
         (ix, iy, kx, ky): Placement,
         background: f64,
     ) -> Option<(f64, f64)> {
-        const LANES: usize = 4;
-        let (ny, nx) = img.dim();
-        let w = self.weights(kx, ky);
-        let (x0, y0) = (ix - self.reach, iy - self.reach);
-        let (mut sw, mut sx, mut sy) = (0.0, 0.0, 0.0);
-        let rows = w.weights.chunks_exact(w.side).zip(&w.spans);
-        for (j, (weights, &(a, b))) in rows.enumerate() {
-            let y = y0 + j as i64;
-            if y < 0 || y >= ny as i64 || a >= b {
-                continue;
-            }
-            // the row's weighted columns that fall on the frame
-            let a = (a as i64).max(-x0) as usize;
-            let b = (b as i64).min(nx as i64 - x0).max(a as i64) as usize;
-            let line = img.row(y as usize);
-            let (mut lw, mut lx) = ([0.0f64; LANES], [0.0f64; LANES]);
-            let mut add = |k: usize, col: usize| {
-                let x = (x0 + col as i64) as usize;
-                let light = (line[x].adu() - background).max(0.0) * f64::from(weights[col]);
-                lw[k] += light;
-                lx[k] += light * x as f64;
-            };
-            let mut col = a;
-            while col + LANES <= b {
-                for k in 0..LANES {
-                    add(k, col + k);
+        vectorised(
+            #[inline(always)]
+            || {
+                const LANES: usize = 4;
+                let (ny, nx) = img.dim();
+                let w = self.weights(kx, ky);
+                let (x0, y0) = (ix - self.reach, iy - self.reach);
+                let (mut sw, mut sx, mut sy) = (0.0, 0.0, 0.0);
+                let rows = w.weights.chunks_exact(w.side).zip(&w.spans);
+                for (j, (weights, &(a, b))) in rows.enumerate() {
+                    let y = y0 + j as i64;
+                    if y < 0 || y >= ny as i64 || a >= b {
+                        continue;
+                    }
+                    // the row's weighted columns that fall on the frame
+                    let a = (a as i64).max(-x0) as usize;
+                    let b = (b as i64).min(nx as i64 - x0).max(a as i64) as usize;
+                    let line = img.row(y as usize);
+                    let (mut lw, mut lx) = ([0.0f64; LANES], [0.0f64; LANES]);
+                    let mut add = |k: usize, col: usize| {
+                        let x = (x0 + col as i64) as usize;
+                        let light = (line[x].adu() - background).max(0.0) * f64::from(weights[col]);
+                        lw[k] += light;
+                        lx[k] += light * x as f64;
+                    };
+                    let mut col = a;
+                    while col + LANES <= b {
+                        for k in 0..LANES {
+                            add(k, col + k);
+                        }
+                        col += LANES;
+                    }
+                    for (k, c) in (col..b).enumerate() {
+                        add(k, c);
+                    }
+                    let row_w: f64 = lw.iter().sum();
+                    sw += row_w;
+                    sx += lx.iter().sum::<f64>();
+                    sy += row_w * y as f64;
                 }
-                col += LANES;
-            }
-            for (k, c) in (col..b).enumerate() {
-                add(k, c);
-            }
-            let row_w: f64 = lw.iter().sum();
-            sw += row_w;
-            sx += lx.iter().sum::<f64>();
-            sy += row_w * y as f64;
-        }
-        (sw > 0.0).then(|| (sx / sw, sy / sw))
+                (sw > 0.0).then(|| (sx / sw, sy / sw))
+            },
+        )
     }
 }
 
