@@ -281,16 +281,16 @@ impl FoldedPatch {
     /// which is what the matrix-product kernels compute for such a product (the same bits,
     /// up to 256 slots: a pupil of 512 px) without their packing of the operands.
     fn field(&self, te: ArrayView2<f64>, to: ArrayView2<f64>) -> Array2<Complex64> {
-        use rayon::prelude::*;
         let (lo, len) = (2 * self.col_offset, 2 * self.nx);
         let rows = self.signs.len();
         // a detector-sized patch in strips of rows, so that the products' buffers stay
-        // small and in cache instead of megabytes of fresh pages; the strips side by side
+        // small and in cache instead of megabytes of fresh pages
         let strip = rows.clamp(1, STRIP_ROWS);
-        let one = |(k, out): (usize, &mut [Complex64]), (x, y): &mut (Vec<f64>, Vec<f64>)| {
-            let (r0, r1) = (k * strip, (k * strip + strip).min(rows));
-            x.resize((r1 - r0) * len, 0.0);
-            y.resize((r1 - r0) * len, 0.0);
+        let (mut x, mut y) = (vec![0.0; strip * len], vec![0.0; strip * len]);
+        let mut out = Vec::with_capacity(rows * self.nx);
+        for r0 in (0..rows).step_by(strip) {
+            let r1 = (r0 + strip).min(rows);
+            let (x, y) = (&mut x[..(r1 - r0) * len], &mut y[..(r1 - r0) * len]);
             fused(
                 #[inline(always)]
                 || {
@@ -298,24 +298,15 @@ impl FoldedPatch {
                     product(self.sin_y.slice(s![r0..r1, ..]), to, lo, y);
                 },
             );
-            let parts = x.chunks_exact(len).zip(y.chunks_exact(len));
-            for ((out, (x, y)), &sg) in out
-                .chunks_exact_mut(self.nx)
-                .zip(parts)
+            for ((x, y), &sg) in x
+                .chunks_exact(len)
+                .zip(y.chunks_exact(len))
                 .zip(&self.signs[r0..r1])
             {
-                for (o, (x, y)) in out.iter_mut().zip(x.chunks_exact(2).zip(y.chunks_exact(2))) {
-                    *o = Complex64::new(x[0] + sg * y[1], x[1] - sg * y[0]);
+                for (x, y) in x.chunks_exact(2).zip(y.chunks_exact(2)) {
+                    out.push(Complex64::new(x[0] + sg * y[1], x[1] - sg * y[0]));
                 }
             }
-        };
-        let mut out = vec![Complex64::ZERO; rows * self.nx];
-        if rows > strip {
-            out.par_chunks_mut(strip * self.nx)
-                .enumerate()
-                .for_each_init(|| (Vec::new(), Vec::new()), |buf, part| one(part, buf));
-        } else {
-            one((0, &mut out), &mut (Vec::new(), Vec::new()));
         }
         Array2::from_shape_vec((rows, self.nx), out).expect("rows x columns")
     }
