@@ -1,12 +1,11 @@
-//! A frame's pixels as the reduction holds them: unsigned 16-bit FITS pixels as the file
-//! stores them ([`U16Be`], big-endian with BZERO 32768, turned into a value where a stage
-//! reads one), `f32` where that type
-//! holds the file's physical values exactly (other 8- and 16-bit integers with whole-number
-//! BZERO, 32-bit floats, mono8/mono16/32FC1 MCAP images), `f64` otherwise or once a dark or
-//! a bad-pixel repair has changed them. The stages' kernels are generic over [`Pixel`] and
-//! read an `&ArrayRef2` of any of them ([`with_pixels!`]): they convert a pixel to `f64`
-//! where they read it, so an `f32` frame reduces to the very bits an `f64` copy of it would,
-//! at half the memory traffic.
+//! A frame's pixels as the reduction holds them: unsigned 16-bit FITS pixels as the file stores
+//! them ([`U16Be`], big-endian with BZERO 32768, turned into a value where a stage reads one),
+//! `f32` where that type holds the file's physical values exactly (other 8- and 16-bit integers
+//! with whole-number BZERO, 32-bit floats, mono8/mono16/32FC1 MCAP images), `f64` otherwise or
+//! once a dark or a bad-pixel repair has changed them. The stages' kernels are generic over
+//! [`Pixel`] and read an `&ArrayRef2` of any of them ([`with_pixels!`]): they convert a pixel
+//! to `f64` where they read it, so an `f32` frame reduces to the very bits an `f64` copy of it
+//! would, at half the memory traffic.
 
 use ndarray::Array2;
 

@@ -1,14 +1,13 @@
 //! Planes of an uncompressed FITS image read straight from the file, each on whichever thread
 //! will reduce it, into a buffer that thread has reused ([`reuse_here`]: one frame's buffer
-//! serves the next, still in that core's cache) or one the reader handed over. Unsigned
-//! 16-bit planes (BITPIX 16, BZERO 32768, BSCALE 1: most cameras') are kept as stored
-//! ([`U16Be`]): one positioned read, then one pass finding the plane's sum and range. Others
-//! go through one positioned read into that thread's byte buffer, then one pass that swaps
-//! the big-endian bytes, applies BZERO/BSCALE
-//! and writes `f32` where that holds the values exactly (8- and 16-bit integers with
-//! whole-number BZERO and BSCALE 1, unscaled 32-bit floats), `f64` otherwise, summing
-//! whole-number frames as it goes (detrend's survey reads the [`Summary`]). cfitsio still
-//! reads the header; tile-compressed and gzipped files keep its general path.
+//! serves the next, still in that core's cache) or one the reader handed over. Unsigned 16-bit
+//! planes (BITPIX 16, BZERO 32768, BSCALE 1: most cameras') are kept as stored ([`U16Be`]): one
+//! positioned read, then one pass finding the plane's sum and range. Others go through one
+//! positioned read into that thread's byte buffer, then one pass that swaps the big-endian
+//! bytes, applies BZERO/BSCALE and writes `f32` where that holds the values exactly (8- and
+//! 16-bit integers with whole-number BZERO and BSCALE 1, unscaled 32-bit floats), `f64`
+//! otherwise, summing whole-number frames as it goes (detrend's survey reads the [`Summary`]).
+//! cfitsio still reads the header; tile-compressed and gzipped files keep its general path.
 
 use super::pixels::{Buffer, Pixels, Summary, U16Be};
 use crate::vectorise::vectorised;

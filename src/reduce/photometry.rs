@@ -4,7 +4,7 @@
 
 use super::register::Geometry;
 use crate::io::pixels::Pixel;
-use crate::optics::focal::{weighted_spans, RowCoverage};
+use crate::optics::focal::RowCoverage;
 use ndarray::ArrayRef2;
 use std::sync::Arc;
 
@@ -26,13 +26,8 @@ pub struct DiscShape {
     x0: i64,
     y0: i64,
     side: usize,
-    /// Per pixel, row by row, the sub-samples inside the disc (the weight is this times
-    /// [`PER_COUNT`]).
-    counts: Vec<u8>,
-    /// Per row, the columns from its first to its last non-zero weight (`start..end`).
-    spans: Vec<(usize, usize)>,
-    /// The non-zero weights in the order [`Disc::flux`] takes them (row by row, left to
-    /// right): the sums that keep to that order walk this list, with no test per pixel.
+    /// The non-zero weights of the square, row by row and left to right: the order every
+    /// sum of a disc takes its terms in, so that its ways of summing agree to the bit.
     taps: Vec<Tap>,
 }
 
@@ -60,7 +55,6 @@ impl DiscShape {
                     .map(|w| (w / PER_COUNT) as u8),
             );
         }
-        let spans = weighted_spans(&counts, side);
         let taps = (0..side * side)
             .filter(|&i| counts[i] > 0)
             .map(|i| Tap {
@@ -73,8 +67,6 @@ impl DiscShape {
             x0: cx - r,
             y0: cy - r,
             side,
-            counts,
-            spans,
             taps,
         }
     }
@@ -126,34 +118,13 @@ impl Disc {
     /// pixels off the image count nothing.
     pub fn flux<P: Pixel>(&self, img: &ArrayRef2<P>, dx: i64, dy: i64, background: f64) -> f64 {
         let (ny, nx) = img.dim();
+        let (left, top) = (self.x0 + dx, self.y0 + dy);
         let mut sum = 0.0;
-        let rows = self.counts.chunks_exact(self.side).zip(&self.spans);
-        for (row, (w, &(a, b))) in rows.enumerate() {
-            let y = self.y0 + dy + row as i64;
-            if y < 0 || y >= ny as i64 {
-                continue;
-            }
-            let line = img.row(y as usize);
-            // the non-zero weights' columns that fall on the image, in order
-            let left = self.x0 + dx;
-            let a = (a as i64).max(-left).max(0) as usize;
-            let b = (b as i64).min(nx as i64 - left).max(a as i64) as usize;
-            let from = (left + a as i64).max(0) as usize;
-            match line.as_slice() {
-                Some(line) => {
-                    for (&c, v) in w[a..b].iter().zip(&line[from..from + (b - a)]) {
-                        if c > 0 {
-                            sum += (v.adu() - background) * (f64::from(c) * PER_COUNT);
-                        }
-                    }
-                }
-                None => {
-                    for (k, &c) in w[a..b].iter().enumerate() {
-                        if c > 0 {
-                            sum += (line[from + k].adu() - background) * (f64::from(c) * PER_COUNT);
-                        }
-                    }
-                }
+        for t in &self.taps {
+            let (y, x) = (top + i64::from(t.row), left + i64::from(t.col));
+            if (0..ny as i64).contains(&y) && (0..nx as i64).contains(&x) {
+                let v = img[[y as usize, x as usize]];
+                sum += (v.adu() - background) * f64::from(t.weight);
             }
         }
         sum
