@@ -2,6 +2,7 @@
 //! `cmws atmosphere stats --d-over-r0 X --screens K --max-j J [--seed S] --out stats.csv`.
 
 use super::UsageError;
+use crate::io::atomic::{check_file_out, OutFile};
 use crate::io::table::{write_csv, Table};
 use crate::optics::atmosphere::zernike_variances;
 use crate::optics::noll::{Noll, NOLL_TABLE_CONSTANT, PSD_CONSTANT};
@@ -23,6 +24,18 @@ pub struct NollArgs {
     out: PathBuf,
 }
 
+/// An earlier `noll` table, by its header.
+const NOLL_TABLE: OutFile = OutFile {
+    what: "Noll table",
+    earlier: Some(|head| head.starts_with(b"j,n,m,variance,residual")),
+};
+
+/// An earlier `atmosphere stats` table, by its header.
+const STATS_TABLE: OutFile = OutFile {
+    what: "atmosphere stats table",
+    earlier: Some(|head| head.starts_with(b"j,measured_variance,noll_variance,ratio")),
+};
+
 pub fn noll(args: NollArgs) -> anyhow::Result<()> {
     if !(1..=5000).contains(&args.max_j) {
         return Err(UsageError(format!(
@@ -38,6 +51,7 @@ pub fn noll(args: NollArgs) -> anyhow::Result<()> {
         ))
         .into());
     }
+    check_file_out(&args.out, "--out", NOLL_TABLE)?;
     let theory = Noll::new(args.psd_constant);
     let js: Vec<usize> = (1..=args.max_j).collect();
     let mut df = Table::new()
@@ -103,6 +117,7 @@ pub fn atmosphere(args: AtmosphereArgs) -> anyhow::Result<()> {
     if !(2..=231).contains(&max_j) || screens == 0 || !(16..=1024).contains(&grid_px) {
         return Err(UsageError(format!("--max-j {max_j} (2-231), --screens {screens} (>= 1), --grid-px {grid_px} (16-1024): out of range")).into());
     }
+    check_file_out(&out, "--out", STATS_TABLE)?;
     let measured = zernike_variances(d_over_r0, screens, max_j, seed, grid_px);
     let theory = Noll::new(PSD_CONSTANT);
     let scale = d_over_r0.powf(5.0 / 3.0);

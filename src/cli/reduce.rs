@@ -22,7 +22,8 @@ pub struct ReduceArgs {
     /// Output directory (appears only once every product is complete).
     #[arg(long)]
     out: PathBuf,
-    /// Reduce again even if the products are complete for these inputs and settings.
+    /// Reduce again even if the products are complete for these inputs and settings, and
+    /// replace an earlier reduction at --out that holds products this run does not write.
     #[arg(long)]
     force: bool,
     /// Change a stage parameter: LABEL.KEY=VALUE (VALUE read as TOML; a bare word is text).
@@ -124,7 +125,8 @@ pub fn calibrate(a: CalibrateArgs, ctx: &Context) -> anyhow::Result<()> {
         &a.reduce.out,
         ProductKind::Reduction,
         &input_paths(&cfg, &sources),
-    )?;
+    )?
+    .with_force(a.reduce.force);
     let pb = progress::bar(0, "frames", ctx.progress);
     let red = run_frames(&cfg, sources, &|n| pb.inc(n as u64))?;
     pb.finish_and_clear();
@@ -173,10 +175,14 @@ pub struct MergeArgs {
     /// Output directory for the combined tables.
     #[arg(long)]
     out: PathBuf,
+    /// Replace an earlier reduction at --out even if it holds products the merge does not
+    /// write (a single run's analyses and pictures), which are then removed.
+    #[arg(long)]
+    force: bool,
 }
 
 pub fn merge(a: MergeArgs) -> anyhow::Result<()> {
-    let n = crate::pipeline::merge::merge(&a.shards, &a.out)?;
+    let n = crate::pipeline::merge::merge(&a.shards, &a.out, a.force)?;
     println!(
         "{} shards, {n} frames -> {}",
         a.shards.len(),

@@ -3,7 +3,7 @@
 use super::args::{parse_range, Range};
 use super::{progress, Context, UsageError};
 use crate::design::{Design, Sensor};
-use crate::io::atomic::check_file_out;
+use crate::io::atomic::{check_file_out, OutFile, PICTURE};
 use crate::products::response_curve;
 use clap::Args;
 use std::path::PathBuf;
@@ -26,21 +26,20 @@ pub struct ResponseCurveArgs {
     plot: Option<PathBuf>,
 }
 
-/// An earlier response-curve table: its header.
-fn is_curve_table(head: &[u8]) -> bool {
-    head.starts_with(b"amplitude,a_")
-}
-
-/// An earlier picture: PNG by its signature, SVG by its root element.
-fn is_picture(head: &[u8]) -> bool {
-    head.starts_with(b"\x89PNG\r\n\x1a\n") || head.windows(4).any(|w| w == b"<svg")
-}
+/// An earlier response-curve table, by its header.
+const CURVE_TABLE: OutFile = OutFile {
+    what: "response-curve table",
+    earlier: Some(|head| head.starts_with(b"amplitude,a_")),
+};
 
 pub fn run(args: ResponseCurveArgs, ctx: &Context) -> anyhow::Result<()> {
     // a file that is not an earlier curve (the design itself, notes) is never replaced
-    check_file_out(&args.out, "response-curve table", is_curve_table)?;
+    check_file_out(&args.out, "--out", CURVE_TABLE)?;
     if let Some(plot) = &args.plot {
-        check_file_out(plot, "picture", is_picture)?;
+        if plot == &args.out {
+            return Err(UsageError(format!("--plot {}: is also --out", plot.display())).into());
+        }
+        check_file_out(plot, "--plot", PICTURE)?;
     }
     let design = Design::from_file(&args.design)?;
     let mode = design

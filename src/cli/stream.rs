@@ -1,7 +1,7 @@
 //! `cmws stream PIPELINE.toml --from SOURCE --to SINK... --out DIR [--frames N]`.
 
 use super::{Context, UsageError};
-use crate::io::atomic::{ProductKind, StagedDir};
+use crate::io::atomic::{check_file_out, OutFile, ProductKind, StagedDir};
 use crate::pipeline::stream::sink::SinkSpec;
 use crate::pipeline::stream::source::SourceSpec;
 use crate::pipeline::stream::{run as run_stream, StreamSpec};
@@ -33,6 +33,12 @@ pub struct StreamArgs {
     #[arg(long)]
     frames: Option<u64>,
 }
+
+/// A `--to mcap:` log: always a new file.
+const MODES_LOG: OutFile = OutFile {
+    what: "MCAP log",
+    earlier: None,
+};
 
 /// The stream name of a `shm:NAME` argument.
 pub fn stream_name(flag: &str, value: &str) -> Result<String, UsageError> {
@@ -94,13 +100,7 @@ pub fn run(args: StreamArgs, _ctx: &Context) -> anyhow::Result<()> {
     }
     for sink in &to {
         if let SinkSpec::Mcap(path) = sink {
-            if path.exists() {
-                return Err(UsageError(format!(
-                    "--to mcap:{}: exists; an MCAP log is written to a new file",
-                    path.display()
-                ))
-                .into());
-            }
+            check_file_out(path, "--to", MODES_LOG)?;
         }
     }
     if args.frames == Some(0) {

@@ -20,14 +20,23 @@
 
 use super::IoError;
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
+mod carry;
+mod file_out;
+use carry::DropOld;
+pub use file_out::{check_file_out, OutFile, PICTURE};
+
 /// Writes `bytes` to `path` through a temporary sibling and a rename.
+/// An error names `path`, never the temporary.
 pub fn write_file(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
     remove_abandoned_temporaries(path);
     let tmp = sibling(path, "tmp");
-    std::fs::write(&tmp, bytes).map_err(|e| IoError::file(&tmp, e))?;
+    std::fs::write(&tmp, bytes).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        IoError::file(path, e)
+    })?;
     std::fs::rename(&tmp, path).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
         IoError::file(path, e)
@@ -90,15 +99,56 @@ impl ProductKind {
     }
 }
 
+fn manifest_tag(dir: &Path) -> Option<ManifestTag> {
+    let text = std::fs::read_to_string(dir.join("manifest.json")).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
 /// The kind of product in `dir`, read from its `manifest.json`. A reduction written before
 /// manifests named their kind is recognised by its fingerprint and product list.
 pub fn product_kind(dir: &Path) -> Option<ProductKind> {
-    let text = std::fs::read_to_string(dir.join("manifest.json")).ok()?;
-    let tag: ManifestTag = serde_json::from_str(&text).ok()?;
+    let tag = manifest_tag(dir)?;
     match (tag.product, tag.fingerprint, tag.products) {
         (Some(p), _, _) => ProductKind::from_name(&p),
         (None, Some(_), Some(_)) => Some(ProductKind::Reduction),
         _ => None,
+    }
+}
+
+/// What a product folder's manifest says its command wrote there (`manifest.json` aside).
+pub(crate) struct Written {
+    pub files: BTreeSet<String>,
+    /// `None` for a manifest written before folders were recorded: every folder in it is
+    /// then taken as the product's own.
+    pub folders: Option<BTreeSet<String>>,
+}
+
+impl Written {
+    /// Whether the entry `name` (a folder if `is_dir`) is the product's own.
+    pub fn owns(&self, name: &str, is_dir: bool) -> bool {
+        match (is_dir, &self.folders) {
+            (false, _) => self.files.contains(name),
+            (true, Some(folders)) => folders.contains(name),
+            (true, None) => true,
+        }
+    }
+}
+
+/// The entries the product in `dir` wrote, from its manifest (a reduction's `products`, a
+/// generic manifest's `files` and `folders`; reductions write no folders).
+pub(crate) fn product_files(dir: &Path) -> Option<Written> {
+    let tag = manifest_tag(dir)?;
+    let names = |m: BTreeMap<String, u64>| m.into_keys().collect::<BTreeSet<_>>();
+    match (tag.products, tag.files) {
+        (Some(products), _) => Some(Written {
+            files: names(products),
+            folders: Some(BTreeSet::new()),
+        }),
+        (None, Some(files)) => Some(Written {
+            files: names(files),
+            folders: tag.folders.map(|f| f.into_iter().collect()),
+        }),
+        (None, None) => None,
     }
 }
 
@@ -110,51 +160,27 @@ pub struct ProductManifest {
     pub cmws_version: String,
     /// Every file's size in bytes.
     pub files: BTreeMap<String, u64>,
+    /// The folders the product wrote (absent in manifests written before they were listed).
+    #[serde(default)]
+    pub folders: Vec<String>,
     /// The [`ProductKind`]'s name.
     pub product: String,
 }
 
-/// What the `--out` check reads of any manifest: its kind, or, for a reduction written
-/// before kinds were recorded, its fingerprint and product list.
+/// What the `--out` checks read of any manifest: its kind (or, for a reduction written
+/// before kinds were recorded, its fingerprint and product list) and what it lists.
 #[derive(Deserialize)]
 struct ManifestTag {
     product: Option<String>,
     fingerprint: Option<String>,
     products: Option<BTreeMap<String, u64>>,
+    files: Option<BTreeMap<String, u64>>,
+    folders: Option<Vec<String>>,
 }
 
-/// Refuses `path` as a single output file unless it is absent or a file whose first bytes
-/// `looks_like` recognises as an earlier output of the same command (`what` names it).
-pub fn check_file_out(
-    path: &Path,
-    what: &str,
-    looks_like: fn(&[u8]) -> bool,
-) -> Result<(), IoError> {
-    let meta = match std::fs::symlink_metadata(path) {
-        Ok(m) => m,
-        Err(_) => return Ok(()),
-    };
-    if !meta.is_file() {
-        return Err(refused(
-            path,
-            format!("is a folder or a link, not a {what}; nothing was written"),
-        ));
-    }
-    let mut head = vec![0u8; 256];
-    let n = std::fs::File::open(path)
-        .and_then(|mut f| std::io::Read::read(&mut f, &mut head))
-        .map_err(|e| IoError::file(path, e))?;
-    if !looks_like(&head[..n]) {
-        return Err(refused(
-            path,
-            format!("is an existing file that is not a cmws {what}; nothing was written"),
-        ));
-    }
-    Ok(())
-}
-
-fn refused(path: &Path, reason: impl Into<String>) -> IoError {
+fn refused(flag: &'static str, path: &Path, reason: impl Into<String>) -> IoError {
     IoError::Refused {
+        flag,
         path: path.display().to_string(),
         reason: reason.into(),
     }
@@ -171,12 +197,14 @@ pub fn check_out(target: &Path, kind: ProductKind) -> Result<(), IoError> {
     let kind_name = kind.name();
     if meta.file_type().is_symlink() {
         return Err(refused(
+            "--out",
             target,
             "is a symbolic link; give the folder it points to, or another path",
         ));
     }
     if !meta.is_dir() {
         return Err(refused(
+            "--out",
             target,
             format!("is an existing file, not a cmws {kind_name} folder; nothing was written"),
         ));
@@ -188,6 +216,7 @@ pub fn check_out(target: &Path, kind: ProductKind) -> Result<(), IoError> {
     match product_kind(target) {
         Some(k) if k == kind => Ok(()),
         Some(k) => Err(refused(
+            "--out",
             target,
             format!(
                 "holds a cmws {} product, not a {kind_name}; nothing was written: choose another --out",
@@ -195,6 +224,7 @@ pub fn check_out(target: &Path, kind: ProductKind) -> Result<(), IoError> {
             ),
         )),
         None => Err(refused(
+            "--out",
             target,
             format!(
                 "exists and is not a cmws {kind_name} product (no manifest.json naming one); \
@@ -221,12 +251,14 @@ pub fn check_inputs(target: &Path, inputs: &[&Path]) -> Result<(), IoError> {
         let Ok(resolved) = resolved else { continue };
         if resolved == out {
             return Err(refused(
+                "--out",
                 target,
                 format!("is the input {}; nothing was written", input.display()),
             ));
         }
         if resolved.starts_with(&out) {
             return Err(refused(
+                "--out",
                 target,
                 format!("holds the input {}; nothing was written", input.display()),
             ));
@@ -392,6 +424,9 @@ pub struct StagedDir {
     target: PathBuf,
     staging: PathBuf,
     kind: ProductKind,
+    /// Whether the files of the earlier product that this one does not write may be
+    /// removed (`--force`); otherwise the commit is refused naming them.
+    drop_old: DropOld,
     committed: bool,
 }
 
@@ -419,8 +454,21 @@ impl StagedDir {
             target: target.to_path_buf(),
             staging,
             kind,
+            drop_old: DropOld::Refused,
             committed: false,
         })
+    }
+
+    /// For a command with `--force` (`force` given or not): with it, the commit removes the
+    /// files of the earlier product at `--out` that this one does not write; files the
+    /// earlier product did not write are carried over all the same.
+    pub fn with_force(mut self, force: bool) -> Self {
+        self.drop_old = if force {
+            DropOld::Allowed
+        } else {
+            DropOld::ForceOffered
+        };
+        self
     }
 
     /// Path of `name` inside the staging directory.
@@ -430,16 +478,25 @@ impl StagedDir {
 
     /// The files staged so far (top level, sorted; folders left out) with their sizes in bytes.
     pub fn files(&self) -> Result<BTreeMap<String, u64>, IoError> {
-        let mut files = BTreeMap::new();
+        Ok(self.entries()?.0)
+    }
+
+    /// The top-level files with their sizes, and the folders (sorted).
+    fn entries(&self) -> Result<(BTreeMap<String, u64>, Vec<String>), IoError> {
+        let (mut files, mut folders) = (BTreeMap::new(), Vec::new());
         let entries =
             std::fs::read_dir(&self.staging).map_err(|e| IoError::file(&self.staging, e))?;
         for e in entries.flatten() {
             let meta = e.metadata().map_err(|x| IoError::file(&e.path(), x))?;
+            let name = e.file_name().to_string_lossy().into_owned();
             if meta.is_file() {
-                files.insert(e.file_name().to_string_lossy().into_owned(), meta.len());
+                files.insert(name, meta.len());
+            } else if meta.is_dir() {
+                folders.push(name);
             }
         }
-        Ok(files)
+        folders.sort();
+        Ok((files, folders))
     }
 
     /// Writes the generic `manifest.json` (kind, version, files and sizes) unless the
@@ -449,20 +506,24 @@ impl StagedDir {
         if path.exists() {
             return Ok(());
         }
+        let (files, folders) = self.entries()?;
         let manifest = ProductManifest {
             cmws_version: crate::VERSION.into(),
-            files: self.files()?,
+            files,
+            folders,
             product: self.kind.name().into(),
         };
         let text = serde_json::to_string_pretty(&manifest).expect("JSON values serialise");
         write_file(&path, text.as_bytes())
     }
 
-    /// Moves the finished directory into place, replacing an earlier product of its kind.
+    /// Moves the finished directory into place, replacing an earlier product of its kind;
+    /// what else is in that folder is carried over or the commit refused ([`carry`]).
     pub fn commit(mut self) -> Result<PathBuf, IoError> {
         self.ensure_manifest()?;
         fault_point("commit");
         check_out(&self.target, self.kind)?;
+        carry::carry_over(&self.target, &self.staging, self.kind, self.drop_old)?;
         if !exists(&self.target) {
             std::fs::rename(&self.staging, &self.target)
                 .map_err(|e| IoError::file(&self.target, e))?;

@@ -29,9 +29,13 @@ pub enum IoError {
     #[error("table {path}: {message}")]
     Table { path: String, message: String },
     /// An output path that must not be replaced (a file, a folder that is not a cmws
-    /// product of the right kind, an input): bad input, nothing written.
-    #[error("--out {path}: {reason}")]
-    Refused { path: String, reason: String },
+    /// product of the right kind, an input), given as `flag`: bad input, nothing written.
+    #[error("{flag} {path}: {reason}")]
+    Refused {
+        flag: &'static str,
+        path: String,
+        reason: String,
+    },
     #[error("cannot start the worker threads: {0}")]
     Threads(String),
     /// A request over a resource limit ([`limits`]): bad input, nothing allocated or written.

@@ -75,8 +75,9 @@ fn renumber(df: &mut DataFrame, column: &str, path: &Path) -> Result<(), Pipelin
     Ok(())
 }
 
-/// Merges the shard directories `dirs` into `out`; returns the number of frames.
-pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<usize, PipelineError> {
+/// Merges the shard directories `dirs` into `out`; returns the number of frames. `force`
+/// lets it replace a reduction holding products a merge does not write.
+pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<usize, PipelineError> {
     let mut shards: Vec<ShardDir> = dirs
         .iter()
         .map(|d| read_manifest(d))
@@ -111,7 +112,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<usize, PipelineError> {
         ));
     }
     let shard_dirs: Vec<&Path> = shards.iter().map(|s| s.dir.as_path()).collect();
-    let stage = StagedDir::new(out, ProductKind::Reduction, &shard_dirs)?;
+    let stage = StagedDir::new(out, ProductKind::Reduction, &shard_dirs)?.with_force(force);
     let read = |name: &str| -> Result<Option<Vec<DataFrame>>, PipelineError> {
         let paths: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(name)).collect();
         if !paths.iter().any(|p| p.exists()) {

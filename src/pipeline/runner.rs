@@ -302,7 +302,8 @@ pub fn reduce(cfg: &PipelineConfig, opts: &RunOptions) -> Result<Outcome, Pipeli
         &opts.out,
         ProductKind::Reduction,
         &input_paths(cfg, &sources),
-    )?;
+    )?
+    .with_force(opts.force);
     let red = run_shard(cfg, sources, opts.shard, opts.on_chunk)?;
     let started = std::time::Instant::now();
     products::write_all(cfg, &red, &fingerprint, &stage)?;

@@ -638,7 +638,7 @@ fn shards_merged_give_the_tables_of_a_single_run() {
         let merged = dir.path().join(format!("{name}-merged"));
         // in any order
         parts.reverse();
-        super::merge::merge(&parts, &merged).unwrap();
+        super::merge::merge(&parts, &merged, false).unwrap();
         for t in ["frames", "stacks", "jitter"] {
             let a = read_parquet(&single.join(format!("{t}.parquet"))).unwrap();
             let b = read_parquet(&merged.join(format!("{t}.parquet"))).unwrap();
@@ -648,7 +648,7 @@ fn shards_merged_give_the_tables_of_a_single_run() {
             );
         }
         // a missing shard is refused
-        let e = super::merge::merge(&parts[..2], &dir.path().join("never")).unwrap_err();
+        let e = super::merge::merge(&parts[..2], &dir.path().join("never"), false).unwrap_err();
         assert!(
             e.to_string().contains("missing") || e.to_string().contains("of 3"),
             "{e}"

@@ -38,6 +38,7 @@ impl ModesLog {
             .open(path)
             .map_err(|e| match e.kind() {
                 std::io::ErrorKind::AlreadyExists => IoError::Refused {
+                    flag: "--to",
                     path: path.display().to_string(),
                     reason: "exists; an MCAP log is written to a new file".into(),
                 },

@@ -2,26 +2,16 @@
 //! and auxiliary images of the wrong size are named errors with exit code 2 and nothing
 //! written, never a panic.
 
-use super::cmws;
+use super::{cmws, repo, simulate_scan};
 use cmws::io::fits::{write_image, Key};
 use cmws::io::frames::FitsCube;
 use predicates::prelude::*;
 use std::path::{Path, PathBuf};
 
-fn repo(p: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(p)
-}
-
 /// One frame of the shipped focus scan at `dir/scan/focus_04.fits`.
 fn scan(dir: &Path) -> PathBuf {
     let arch = dir.join("scan");
-    cmws()
-        .arg("simulate")
-        .arg(repo("data/scenarios/defocus-scan.toml"))
-        .args(["--frames", "1", "--out"])
-        .arg(&arch)
-        .assert()
-        .success();
+    simulate_scan(&arch, 1).success();
     arch.join("focus_04.fits")
 }
 

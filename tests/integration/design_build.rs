@@ -1,17 +1,11 @@
-use super::{cmws, shipped};
+use super::{cmws, design_build, shipped};
 use cmws::io::{fits, table};
 
 #[test]
 fn design_build_writes_every_product() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("z6");
-    cmws()
-        .args(["design", "build"])
-        .arg(shipped("hmws-zernike6.toml"))
-        .arg("--out")
-        .arg(&out)
-        .assert()
-        .success();
+    design_build("hmws-zernike6.toml", &out).success();
     for f in [
         "pupil_phase.fits",
         "aperture.fits",

@@ -2,14 +2,10 @@
 //! never silently used: a pixel beyond the camera's range, a flux far from its neighbours',
 //! a stacking key that is there but not a number.
 
-use super::cmws;
+use super::{cmws, repo};
 use cmws::io::fits::{write_cube, Key};
 use cmws::io::frames::FitsCube;
 use std::path::{Path, PathBuf};
-
-fn repo(p: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(p)
-}
 
 /// The frame rows' `reason` column of the reduction in `dir`.
 fn reasons(dir: &Path) -> Vec<String> {

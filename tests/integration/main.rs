@@ -11,8 +11,44 @@ mod shm_interop;
 mod simulate;
 mod stream_files;
 mod stream_loop;
+mod user_files;
 
 use std::path::PathBuf;
+
+/// A file of the repository.
+pub fn repo(p: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(p)
+}
+
+/// The names in `dir`, sorted.
+pub fn names(dir: &std::path::Path) -> Vec<String> {
+    let mut n: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    n.sort();
+    n
+}
+
+/// `cmws design build` of the shipped design file `name` into `out`.
+pub fn design_build(name: &str, out: &std::path::Path) -> assert_cmd::assert::Assert {
+    cmws()
+        .args(["design", "build"])
+        .arg(shipped(name))
+        .arg("--out")
+        .arg(out)
+        .assert()
+}
+
+/// `cmws simulate` of the shipped focus scan, `frames` per position, into `out`.
+pub fn simulate_scan(out: &std::path::Path, frames: usize) -> assert_cmd::assert::Assert {
+    cmws()
+        .arg("simulate")
+        .arg(repo("data/scenarios/defocus-scan.toml"))
+        .args(["--frames", &frames.to_string(), "--out"])
+        .arg(out)
+        .assert()
+}
 
 /// A shipped design file.
 pub fn shipped(name: &str) -> PathBuf {

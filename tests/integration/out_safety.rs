@@ -2,22 +2,9 @@
 //! (even the input's own), a file, the input itself; and a replacement killed at any step
 //! leaves one complete product, with the leftovers cleaned up by the next run.
 
-use super::cmws;
+use super::{cmws, names, repo};
 use predicates::prelude::*;
 use std::path::{Path, PathBuf};
-
-fn repo(p: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(p)
-}
-
-fn names(dir: &Path) -> Vec<String> {
-    let mut n: Vec<String> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .collect();
-    n.sort();
-    n
-}
 
 fn simulate(out: &Path, seed: &str) -> assert_cmd::assert::Assert {
     cmws()

@@ -1,13 +1,9 @@
 //! `cmws reduce` and `cmws calibrate` on small simulated archives: the products a user gets,
 //! the skip of complete products, and exit code 2 with nothing written for bad input.
 
-use super::cmws;
+use super::{cmws, repo};
 use predicates::prelude::*;
-use std::path::{Path, PathBuf};
-
-fn repo(p: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(p)
-}
+use std::path::Path;
 
 fn simulate(scenario: &str, frames: &str, out: &Path) {
     cmws()

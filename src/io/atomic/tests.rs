@@ -34,7 +34,13 @@ fn uncommitted_directories_vanish_and_committed_ones_replace() {
     assert!(!target.exists());
     assert_eq!(std::fs::read_dir(root.path()).unwrap().count(), 0);
     stage_with(&target, ProductKind::Design, "b.txt").unwrap();
-    stage_with(&target, ProductKind::Design, "c.txt").unwrap();
+    stage_with(&target, ProductKind::Design, "b.txt").unwrap();
+    assert_eq!(names(&target), ["b.txt", "manifest.json"]);
+    let d = StagedDir::new(&target, ProductKind::Design, &[])
+        .unwrap()
+        .with_force(true);
+    std::fs::write(d.path("c.txt"), "c.txt").unwrap();
+    d.commit().unwrap();
     assert_eq!(names(&target), ["c.txt", "manifest.json"]);
     assert_eq!(
         names(root.path()),
@@ -219,4 +225,129 @@ fn the_generic_manifest_is_typed_and_names_every_file() {
     assert_eq!(m.product, "convergence-map");
     assert_eq!(m.files.get("map.csv"), Some(&7), "{text}");
     assert_eq!(product_kind(&out), Some(ProductKind::ConvergenceMap));
+}
+
+/// A staged `kind` product at `target` holding `files` (and `folders`), committed.
+fn commit_with(
+    target: &Path,
+    kind: ProductKind,
+    files: &[&str],
+    force: Option<bool>,
+) -> Result<PathBuf, IoError> {
+    let mut d = StagedDir::new(target, kind, &[])?;
+    if let Some(f) = force {
+        d = d.with_force(f);
+    }
+    for f in files {
+        match f.strip_suffix('/') {
+            Some(folder) => std::fs::create_dir(d.path(folder)).unwrap(),
+            None => std::fs::write(d.path(f), format!("new {f}")).unwrap(),
+        }
+    }
+    d.commit()
+}
+
+#[test]
+fn a_rebuild_carries_over_what_its_product_did_not_write_and_names_it() {
+    let root = tempfile::tempdir().unwrap();
+    let target = root.path().join("z6");
+    commit_with(&target, ProductKind::Design, &["psf.fits", "fig/"], None).unwrap();
+    std::fs::write(target.join("defocus.csv"), "amplitude,a_4\n").unwrap();
+    std::fs::create_dir_all(target.join("notes/deep")).unwrap();
+    std::fs::write(target.join("notes/deep/log.txt"), "night 1").unwrap();
+    commit_with(&target, ProductKind::Design, &["psf.fits", "fig/"], None).unwrap();
+    assert_eq!(
+        names(&target),
+        ["defocus.csv", "fig", "manifest.json", "notes", "psf.fits"]
+    );
+    assert_eq!(
+        std::fs::read_to_string(target.join("defocus.csv")).unwrap(),
+        "amplitude,a_4\n"
+    );
+    assert_eq!(
+        std::fs::read_to_string(target.join("notes/deep/log.txt")).unwrap(),
+        "night 1"
+    );
+    // still the user's after the rebuild: not listed as the product's, so carried again
+    let m: ProductManifest =
+        serde_json::from_str(&std::fs::read_to_string(target.join("manifest.json")).unwrap())
+            .unwrap();
+    assert_eq!(m.files.keys().collect::<Vec<_>>(), ["psf.fits"]);
+    assert_eq!(m.folders, ["fig"]);
+    commit_with(&target, ProductKind::Design, &["psf.fits", "fig/"], None).unwrap();
+    assert!(target.join("notes/deep/log.txt").exists());
+    assert_eq!(names(root.path()), ["z6"], "no staging or old product left");
+}
+
+#[test]
+fn a_run_that_would_overwrite_a_users_file_or_drop_a_products_is_refused_whole() {
+    let root = tempfile::tempdir().unwrap();
+    let target = root.path().join("red");
+    commit_with(
+        &target,
+        ProductKind::Reduction,
+        &["frames.parquet", "focus_fit.json"],
+        Some(false),
+    )
+    .unwrap();
+    std::fs::write(target.join("report.html"), "mine").unwrap();
+    let before = names(&target);
+    // the new product would write report.html over the user's
+    let e = commit_with(
+        &target,
+        ProductKind::Reduction,
+        &["frames.parquet", "focus_fit.json", "report.html"],
+        Some(true),
+    )
+    .unwrap_err();
+    assert!(
+        matches!(e, IoError::Refused { .. }) && e.to_string().contains("holds report.html"),
+        "{e}"
+    );
+    // the new product does not write focus_fit.json: refused without --force, naming it
+    let e = commit_with(
+        &target,
+        ProductKind::Reduction,
+        &["frames.parquet"],
+        Some(false),
+    )
+    .unwrap_err();
+    let said = e.to_string();
+    assert!(
+        said.contains("focus_fit.json") && said.contains("--force"),
+        "{said}"
+    );
+    assert_eq!(names(&target), before, "the earlier product as it was");
+    assert_eq!(
+        std::fs::read_to_string(target.join("focus_fit.json")).unwrap(),
+        "new focus_fit.json"
+    );
+    assert_eq!(names(root.path()), ["red"], "no staging folder left");
+    // with --force the product's own file goes and the user's stays
+    commit_with(
+        &target,
+        ProductKind::Reduction,
+        &["frames.parquet"],
+        Some(true),
+    )
+    .unwrap();
+    assert_eq!(
+        names(&target),
+        ["frames.parquet", "manifest.json", "report.html"]
+    );
+}
+
+#[test]
+fn a_manifest_written_before_folders_were_listed_owns_its_folders() {
+    let root = tempfile::tempdir().unwrap();
+    let target = root.path().join("paper");
+    std::fs::create_dir_all(target.join("fig2")).unwrap();
+    std::fs::write(target.join("index.md"), "x").unwrap();
+    std::fs::write(
+        target.join("manifest.json"),
+        r#"{"cmws_version": "0", "files": {"index.md": 1}, "product": "paper"}"#,
+    )
+    .unwrap();
+    commit_with(&target, ProductKind::Paper, &["index.md", "fig2/"], None).unwrap();
+    assert_eq!(names(&target), ["fig2", "index.md", "manifest.json"]);
 }
