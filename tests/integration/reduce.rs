@@ -121,8 +121,14 @@ fn a_focus_scan_reduces_to_tables_plots_and_a_fit_and_is_skipped_when_complete()
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(md.contains("![focus_scan.png](focus_scan.png)"));
     run(&["--csv"]).stdout(predicate::str::contains("complete"));
-    // a changed setting is a different configuration: reduced again
-    run(&[]).stdout(predicate::str::contains("27 frames"));
+    // a changed setting is a different configuration: reduced again; without --csv the
+    // earlier run's CSV copies would go, which only --force allows
+    super::reduce_cmd("defocus-scan.toml", &arch, &out)
+        .args(["--set", "focus-fit.screens=16"])
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("frames.csv").and(predicate::str::contains("--force")));
+    run(&["--force"]).stdout(predicate::str::contains("27 frames"));
     // the same frames from the MCAP stream (no SAMPLING keyword there: given on the line)
     let from_mcap = dir.path().join("from-mcap");
     cmws()

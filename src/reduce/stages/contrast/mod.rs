@@ -1,0 +1,208 @@
+//! `contrast`: the dark-hole contrast of each frame, the quantity a cMWS exists to improve.
+//! The mean background-subtracted intensity over the design's APP dark hole (its inner and
+//! outer radius and opening, placed by the registered geometry, moved with the frame's shift
+//! and scaled to the pipeline's wavelength; the copies' photometric apertures and any ghosts
+//! named in `exclude_lod` left out), over the frame's zeroth-order peak found as the Strehl
+//! stage finds it (the brightest pixel within `peak_radius_lod` of the star), with the 1-sigma
+//! spread of the hole's pixels. A design without an APP has no dark hole and is refused.
+//! Columns: `dark_hole_contrast`, `dark_hole_contrast_sigma` (both in units of the peak);
+//! stacks carry the contrast's mean and standard error.
+
+use crate::design::app::AppSpec;
+use crate::design::Sensor;
+use crate::reduce::stage::{FrameRecord, Rejection, Stage};
+use crate::reduce::stages::register::geometry::Geometry;
+use crate::reduce::stages::register::shift_of;
+use crate::reduce::stages::strehl::reference::peak;
+use crate::reduce::stages::{column, Column, Context, Invalid, Kind, Measure, Params};
+use crate::with_pixels;
+use serde::{Deserialize, Serialize};
+
+pub const KIND: Kind = Kind {
+    name: "contrast",
+    parse: crate::reduce::stages::parse::<ContrastParams>,
+    columns,
+    columns_always: false,
+    measures: &[Measure {
+        name: "dark_hole_contrast",
+        title: "dark-hole contrast (of the peak)",
+        value: |f| f.get::<DarkHole>().map(|d| d.contrast),
+    }],
+};
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ContrastParams {
+    /// Radius (lambda0/D) around the star within which the peak is sought (as the Strehl
+    /// stage's `radius_lod`).
+    #[serde(default = "default_radius")]
+    pub peak_radius_lod: f64,
+    /// Focal offsets (lambda0/D) of ghosts in the dark hole to leave out.
+    #[serde(default)]
+    pub exclude_lod: Vec<[f64; 2]>,
+    /// Radius (lambda0/D) of the discs left out at `exclude_lod`.
+    #[serde(default = "default_radius")]
+    pub exclude_radius_lod: f64,
+}
+
+fn default_radius() -> f64 {
+    1.5
+}
+
+impl Params for ContrastParams {
+    fn check(&self) -> Result<(), Invalid> {
+        Invalid::unless_positive("peak_radius_lod", self.peak_radius_lod)?;
+        Invalid::unless_positive("exclude_radius_lod", self.exclude_radius_lod)
+    }
+
+    fn build(&self, label: &str, ctx: &Context) -> Result<Option<Box<dyn Stage>>, Invalid> {
+        let s = ctx.setup;
+        Ok(Some(Box::new(Contrast::new(
+            label, &s.sensor, s.geometry, self,
+        )?)))
+    }
+}
+
+/// A frame's dark-hole contrast.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DarkHole {
+    /// Mean intensity over the hole, in units of the zeroth order's peak.
+    pub contrast: f64,
+    /// The 1-sigma spread of the hole's pixels, in the same units.
+    pub sigma: f64,
+    /// Pixels averaged.
+    pub pixels: usize,
+}
+
+/// The stage.
+pub struct Contrast {
+    pub label: String,
+    pub geometry: Geometry,
+    pub app: AppSpec,
+    /// The observed over the design wavelength: the hole's radii scale with it.
+    pub wavelength_ratio: f64,
+    /// Discs `(centre, radius)` in lambda0/D left out of the hole: the copies' apertures and
+    /// the ghosts.
+    pub left_out: Vec<((f64, f64), f64)>,
+    pub peak_radius_px: f64,
+}
+
+impl Contrast {
+    /// The stage for `sensor` placed on the detector by `geometry`; refused for a design
+    /// without an APP.
+    pub fn new(
+        label: &str,
+        sensor: &Sensor,
+        geometry: Geometry,
+        p: &ContrastParams,
+    ) -> Result<Self, Invalid> {
+        let Some(app) = sensor.design.app.clone() else {
+            return Err(Invalid::new(
+                "",
+                &sensor.design.name,
+                "the design has no APP, so no dark hole to measure",
+            ));
+        };
+        let r = sensor.aperture_radius_lod();
+        let mut left_out: Vec<((f64, f64), f64)> = sensor
+            .aperture_centres_lod()
+            .into_iter()
+            .map(|u| (u, r))
+            .collect();
+        left_out.extend(
+            p.exclude_lod
+                .iter()
+                .map(|h| ((h[0], h[1]), p.exclude_radius_lod)),
+        );
+        Ok(Self {
+            label: label.into(),
+            geometry,
+            app,
+            wavelength_ratio: sensor.observed_ratio(),
+            left_out,
+            peak_radius_px: p.peak_radius_lod * geometry.scale_px_per_lod,
+        })
+    }
+
+    /// Whether the pixel at focal position `u` (lambda0/D from the star) is averaged.
+    fn counts(&self, u: (f64, f64)) -> bool {
+        let k = self.wavelength_ratio;
+        self.app.in_dark_hole(u.0 / k, u.1 / k)
+            && self
+                .left_out
+                .iter()
+                .all(|(c, r)| (u.0 - c.0).hypot(u.1 - c.1) > *r)
+    }
+
+    /// The focal position (lambda0/D) of pixel `(x, y)` for a star at pixel `star`.
+    fn focal(&self, x: f64, y: f64, star: (f64, f64)) -> (f64, f64) {
+        let (s, c) = self.geometry.rotation_rad.sin_cos();
+        let k = self.geometry.scale_px_per_lod;
+        let (dx, dy) = ((x - star.0) / k, (y - star.1) / k);
+        (c * dx + s * dy, -s * dx + c * dy)
+    }
+}
+
+impl Stage for Contrast {
+    fn label(&self) -> &str {
+        &self.label
+    }
+
+    fn run(&self, f: &mut FrameRecord) -> Result<(), Rejection> {
+        let shift = shift_of(f);
+        let star = (
+            self.geometry.offset_px.0 + shift.0,
+            self.geometry.offset_px.1 + shift.1,
+        );
+        let bg = f.background;
+        let top = with_pixels!(&f.image, img => peak(img, star, self.peak_radius_px, bg));
+        let (ny, nx) = f.image.dim();
+        let reach = self.app.outer_lod * self.wavelength_ratio * self.geometry.scale_px_per_lod;
+        let span = |c: f64, n: usize| {
+            let lo = (c - reach).floor().max(0.0) as usize;
+            let hi = ((c + reach).ceil() as usize).min(n.saturating_sub(1));
+            lo..=hi
+        };
+        let (mut sum, mut sq, mut n) = (0.0, 0.0, 0usize);
+        for y in span(star.1, ny) {
+            for x in span(star.0, nx) {
+                if self.counts(self.focal(x as f64, y as f64, star)) {
+                    let v = (f.image.at((y, x)) - bg) / top;
+                    sum += v;
+                    sq += v * v;
+                    n += 1;
+                }
+            }
+        }
+        let mean = sum / n as f64;
+        let sigma = if n > 1 {
+            ((sq - n as f64 * mean * mean) / (n - 1) as f64)
+                .max(0.0)
+                .sqrt()
+        } else {
+            f64::NAN
+        };
+        f.put(DarkHole {
+            contrast: mean,
+            sigma,
+            pixels: n,
+        });
+        Ok(())
+    }
+}
+
+fn columns(rows: &[FrameRecord], _: &[String]) -> Vec<Column> {
+    vec![
+        (
+            "dark_hole_contrast".into(),
+            column(rows, |d: &DarkHole| d.contrast),
+        ),
+        (
+            "dark_hole_contrast_sigma".into(),
+            column(rows, |d: &DarkHole| d.sigma),
+        ),
+    ]
+}
+
+#[cfg(test)]
+mod tests;
