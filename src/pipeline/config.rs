@@ -5,9 +5,9 @@
 //! key and the value.
 
 use super::PipelineError;
-pub use crate::reduce::atmosphere::AtmosphereParams;
-pub use crate::reduce::focus_fit::FocusFitParams;
-pub use crate::reduce::stacks::StackParams;
+pub use crate::reduce::analysis::atmosphere::AtmosphereParams;
+pub use crate::reduce::analysis::focus_fit::FocusFitParams;
+pub use crate::reduce::analysis::stacks::StackParams;
 pub use crate::reduce::stages::detrend::DetrendParams;
 pub use crate::reduce::stages::jitter::JitterParams;
 pub use crate::reduce::stages::photometry::PhotometryParams;

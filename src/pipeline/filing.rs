@@ -5,9 +5,9 @@
 //! frame is filed as soon as it arrives.
 
 use crate::io::pixels::Pixels;
+use crate::reduce::analysis::stacks::{Stack, Stacker};
 use crate::reduce::outliers::FluxOutliers;
 use crate::reduce::reduction::Model;
-use crate::reduce::stacks::{Stack, Stacker};
 use crate::reduce::stage::FrameRecord;
 
 /// Where the frames of a chunk came from: the source's index and its plane count, if known.

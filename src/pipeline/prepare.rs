@@ -12,14 +12,14 @@ use crate::io::frames::FitsCube;
 use crate::io::json::from_text;
 use crate::io::pixels::Pixel;
 use crate::products::schema::ResponseJson;
+use crate::reduce::analysis::stacks::add_shifted;
 use crate::reduce::reduction::{GeometrySource, Model, Setup};
-use crate::reduce::register::{
-    frame_shift, placed_on_zeroth_order, reference_centroids, solve_geometry, Geometry,
-};
-use crate::reduce::stacks::add_shifted;
 use crate::reduce::stage::{Origin, Stage};
 use crate::reduce::stages::detrend::Detrend;
 use crate::reduce::stages::photometry::Response;
+use crate::reduce::stages::register::geometry::{
+    frame_shift, placed_on_zeroth_order, reference_centroids, solve_geometry, Geometry,
+};
 use crate::reduce::stages::{detector_psf, Context, Images, Invalid};
 use crate::sensing::{Calibrator, ResponseMatrix};
 use ndarray::Array2;
@@ -229,7 +229,7 @@ const MIN_GEOMETRY_FRAMES: usize = 4;
 pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, PipelineError> {
     let stack_by = cfg.params::<StackParams>().map(StackParams::by);
     let group_key = match &stack_by {
-        Some(crate::reduce::stacks::StackBy::Key(k)) => Some(k.as_str()),
+        Some(crate::reduce::analysis::stacks::StackBy::Key(k)) => Some(k.as_str()),
         _ => None,
     };
     let images = read_images(cfg)?;
@@ -531,8 +531,8 @@ fn check_frame_dims(
 pub(super) struct Known {
     pub sensor: Arc<Sensor>,
     pub images: Images,
-    pub stack_by: Option<crate::reduce::stacks::StackBy>,
-    pub geometry: crate::reduce::register::Geometry,
+    pub stack_by: Option<crate::reduce::analysis::stacks::StackBy>,
+    pub geometry: crate::reduce::stages::register::geometry::Geometry,
     pub geometry_source: GeometrySource,
     pub nominal_scale_px_per_lod: f64,
     /// The offset-subtracted image the geometry was found on (its size is the frames').

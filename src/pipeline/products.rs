@@ -111,8 +111,9 @@ pub fn frames_table(cfg: &PipelineConfig, red: &Reduction) -> DataFrame {
 /// The per-stack table.
 pub fn stacks_table(red: &Reduction) -> DataFrame {
     let s = &red.archive.stacks;
-    let col =
-        |f: &dyn Fn(&crate::reduce::stacks::Stack) -> f64| s.iter().map(f).collect::<Vec<f64>>();
+    let col = |f: &dyn Fn(&crate::reduce::analysis::stacks::Stack) -> f64| {
+        s.iter().map(f).collect::<Vec<f64>>()
+    };
     let mut t = Table::new()
         .i64("stack", s.iter().map(|x| x.index as i64).collect())
         .f64("key", col(&|x| x.key))
@@ -261,17 +262,18 @@ fn write_tables(
     // a shard holds some stacks only: the scan is fitted once the shards are merged
     let archive = &red.archive;
     if let (Some(p), None) = (saved::<FocusFitParams>(cfg), red.shard) {
-        let fitted = crate::reduce::focus_fit::analyse(archive, p).map_err(|message| {
-            PipelineError::Input {
-                path: "focus-fit".into(),
-                message,
-            }
-        })?;
+        let fitted =
+            crate::reduce::analysis::focus_fit::analyse(archive, p).map_err(|message| {
+                PipelineError::Input {
+                    path: "focus-fit".into(),
+                    message,
+                }
+            })?;
         crate::products::focus_scan::write(archive, &fitted, stage)?;
     }
     let spectrum = match saved::<SpectralParams>(cfg) {
         Some(p) => {
-            let s = crate::reduce::spectral::analyse(archive, p);
+            let s = crate::reduce::analysis::spectral::analyse(archive, p);
             if let Some(s) = &s {
                 crate::products::spectral::write(archive, p, s, stage)?;
             }
@@ -281,7 +283,8 @@ fn write_tables(
     };
     if let Some(p) = saved::<AtmosphereParams>(cfg) {
         let window = cfg.params::<RegisterParams>().map(|r| r.radius_lod);
-        let an = crate::reduce::atmosphere::analyse(archive, p, spectrum.as_ref(), window);
+        let an =
+            crate::reduce::analysis::atmosphere::analyse(archive, p, spectrum.as_ref(), window);
         crate::products::atmosphere::write(&an, &archive.setup.sensor.design.name, stage)?;
     }
     let setup = &red.archive.setup;

@@ -14,8 +14,8 @@ use super::products;
 use super::shard::{plan, Shard};
 use super::PipelineError;
 use crate::io::atomic::{ProductKind, StagedDir};
+use crate::reduce::analysis::stacks::Stacker;
 use crate::reduce::reduction::ReducedArchive;
-use crate::reduce::stacks::Stacker;
 use crate::reduce::stage::{run_all, FrameRecord, Origin};
 use crate::reduce::stages::detrend::DetrendParams;
 use rayon::prelude::*;
@@ -145,7 +145,7 @@ pub fn run_shard(
         .build()
         .map_err(|e| PipelineError::Io(crate::io::IoError::Threads(e.to_string())))?;
     let group_key = match &prepared.setup.stack_by {
-        Some(crate::reduce::stacks::StackBy::Key(k)) => Some(k.clone()),
+        Some(crate::reduce::analysis::stacks::StackBy::Key(k)) => Some(k.clone()),
         _ => None,
     };
     let stacker = prepared

@@ -6,8 +6,8 @@
 
 use super::inputs::{Container, Reader, Source, SourceInfo};
 use super::PipelineError;
+use crate::reduce::analysis::stacks::StackBy;
 use crate::reduce::outliers::FluxOutliers;
-use crate::reduce::stacks::StackBy;
 
 /// Shard `index` (1-based) of `count`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

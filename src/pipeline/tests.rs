@@ -10,9 +10,9 @@ use crate::io::json::{from_text, to_text};
 use crate::io::table::read_parquet;
 use crate::products::archive::{simulate, Format};
 use crate::products::schema::{ConfigJson, GeometryJson, ReductionManifest, ResponseJson};
-use crate::reduce::atmosphere::AtmosphereSummary;
-use crate::reduce::focus_fit::FocusFitSummary;
-use crate::reduce::spectral::SpectralSummary;
+use crate::reduce::analysis::atmosphere::AtmosphereSummary;
+use crate::reduce::analysis::focus_fit::FocusFitSummary;
+use crate::reduce::analysis::spectral::SpectralSummary;
 use crate::sim::scenario::Scenario;
 use std::path::{Path, PathBuf};
 
@@ -882,9 +882,10 @@ fn a_kolmogorov_seeing_archive_gives_back_its_defocus_in_nanometres_and_its_d_ov
     let log_mean = (4..=9)
         .map(|j| {
             let v = f64s(&truth, &format!("a_{j}"));
-            (crate::reduce::atmos::sample_variance(&v) / noll.variance(j))
-                .powf(0.6)
-                .ln()
+            (crate::reduce::analysis::atmosphere::statistics::sample_variance(&v)
+                / noll.variance(j))
+            .powf(0.6)
+            .ln()
         })
         .sum::<f64>()
         / 6.0;
@@ -923,7 +924,11 @@ fn the_dark_hole_contrast_follows_the_drifting_quasi_static_wavefront() {
     assert!(used.len() >= 110, "{} of 120 frames used", used.len());
     assert!(used.iter().all(|&i| contrast[i] > 0.0 && sigma[i] > 0.0));
     let pick = |v: &[f64]| used.iter().map(|&i| v[i]).collect::<Vec<f64>>();
-    let c = crate::reduce::atmos::correlation(&pick(&contrast), &pick(&variance)).unwrap();
+    let c = crate::reduce::analysis::atmosphere::statistics::correlation(
+        &pick(&contrast),
+        &pick(&variance),
+    )
+    .unwrap();
     println!(
         "contrast {:.2e}-{:.2e} against quasi-static variance {:.3}-{:.3} rad^2: rho {:.3} [{:.3}, {:.3}]",
         pick(&contrast).iter().copied().fold(f64::INFINITY, f64::min),

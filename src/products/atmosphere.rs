@@ -1,5 +1,5 @@
 //! The atmospheric-statistics products of a seeing run, from
-//! [`crate::reduce::atmosphere`]'s analysis: `atmosphere.json`, `modal_power.parquet`,
+//! [`crate::reduce::analysis::atmosphere`]'s analysis: `atmosphere.json`, `modal_power.parquet`,
 //! `temporal_psd.parquet`, and their pictures (temporal spectra, the modal power spectrum
 //! against Noll's, the density of `(sigma_cMWS, sigma_S)`).
 
@@ -8,7 +8,7 @@ use crate::io::atomic::{self, StagedDir};
 use crate::io::json::to_text;
 use crate::io::table::{write_parquet, Table};
 use crate::io::IoError;
-use crate::reduce::atmosphere::AtmosphereAnalysis;
+use crate::reduce::analysis::atmosphere::AtmosphereAnalysis;
 use crate::report::colormap::Colormap;
 use crate::report::plots::{image_map, line_plot, ImageMap, LinePlot, Markers, Series};
 use ndarray::Array2;

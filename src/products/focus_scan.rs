@@ -1,4 +1,4 @@
-//! The focus-scan products (paper Sec. 4.2, Fig. 9) of [`crate::reduce::focus_fit`]'s
+//! The focus-scan products (paper Sec. 4.2, Fig. 9) of [`crate::reduce::analysis::focus_fit`]'s
 //! fit: `focus_fit.json`, and the pictures: the sensed mode against focus with the theory
 //! curve, each position's recovered amplitude, the other modes with their mask-jitter
 //! error bars.
@@ -6,7 +6,7 @@
 use crate::io::atomic::{self, StagedDir};
 use crate::io::json::to_text;
 use crate::io::IoError;
-use crate::reduce::focus_fit::{FocusFitAnalysis, Recovered};
+use crate::reduce::analysis::focus_fit::{FocusFitAnalysis, Recovered};
 use crate::reduce::reduction::ReducedArchive;
 use crate::report::plots::{line_plot, LinePlot, Markers, Series};
 use plotters::style::RGBColor;
@@ -43,7 +43,7 @@ fn recovered_picture(
     path: &std::path::Path,
     title: &str,
     recovered: &[Recovered],
-    fitted: Option<&crate::reduce::focus::FocusFit>,
+    fitted: Option<&crate::reduce::analysis::focus_fit::theory::FocusFit>,
     x_range: (f64, f64),
 ) -> Result<(), IoError> {
     let mut markers = vec![Markers {

@@ -8,9 +8,9 @@ use std::collections::BTreeMap;
 
 pub use super::design_build::Summary as DesignSummary;
 pub use crate::io::atomic::ProductManifest;
-pub use crate::reduce::atmosphere::AtmosphereSummary;
-pub use crate::reduce::focus_fit::FocusFitSummary;
-pub use crate::reduce::spectral::SpectralSummary;
+pub use crate::reduce::analysis::atmosphere::AtmosphereSummary;
+pub use crate::reduce::analysis::focus_fit::FocusFitSummary;
+pub use crate::reduce::analysis::spectral::SpectralSummary;
 
 /// A reduction's `geometry.json`: the detector geometry the frames were reduced with. Read
 /// back by `register.geometry_from`, which needs only the scale and rotation, so a file

@@ -9,8 +9,8 @@ use crate::io::atomic::{self, StagedDir};
 use crate::io::json::to_text;
 use crate::io::table::{write_parquet, Table};
 use crate::io::IoError;
+use crate::reduce::analysis::spectral::{SpectralParams, SpectralSummary, Spectrum};
 use crate::reduce::reduction::ReducedArchive;
-use crate::reduce::spectral::{SpectralParams, SpectralSummary, Spectrum};
 use crate::report::plots::{stacked_line_plots, LinePlot, Markers, Series};
 use plotters::style::RGBColor;
 

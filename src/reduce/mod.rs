@@ -1,36 +1,18 @@
-//! Reduction of frame archives (paper Sec. 4): detrending, registration of the detector
-//! geometry and frame jitter, aperture photometry with reconstruction (on masks kept per
-//! sub-pixel position, [`masks`]), the mask-jitter error, Strehl, stacking and the
-//! focus-scan fit. Everything here is pure computation on in-memory frames and rows;
-//! reading and writing belong to [`crate::pipeline`].
+//! Reduction of frame archives (paper Sec. 4). Everything here is pure computation on
+//! in-memory frames and rows; reading and writing belong to [`crate::pipeline`].
 //!
-//! [`stages`] is the registry of stage kinds, one module per per-frame stage (parameters,
-//! checks, construction, `run`, columns); the numerics they call live in the modules named
-//! after them here (`detrend`, `register`, `photometry`, `jitter`, `strehl`, `spectral`).
-//! The whole-archive analyses (`stacks`, `focus_fit`, `atmosphere`, `spectral::analyse`)
-//! read a [`reduction::ReducedArchive`] and return plain result structs.
+//! - [`stages`]: the registry of stage kinds and one folder per per-frame stage (detrend,
+//!   register, photometry, jitter, Strehl, contrast, spectral bins): the stage's parameters,
+//!   checks, construction, `run` and columns in its `mod.rs`, its numerics beside it.
+//! - [`analysis`]: the whole-archive analyses (stacks, focus fit, atmosphere, spectral).
+//! - [`stage`]: the frame under reduction and the `Stage` trait; [`reduction`]: the reduced
+//!   archive the analyses and the writers read; [`outliers`]: flux-outlier blocks.
 
-pub mod atmos;
-pub mod atmosphere;
-pub mod autocorr;
-pub mod detrend;
-pub mod focus;
-pub mod focus_fit;
-pub mod jitter;
-pub mod masks;
+pub mod analysis;
 pub mod outliers;
-pub mod photometry;
 pub mod reduction;
-pub mod register;
-pub mod seeing;
-pub mod sensed_kolmogorov;
-pub mod spectral;
-pub mod spectral_model;
-pub mod stacks;
 pub mod stage;
 pub mod stages;
-pub mod strehl;
-pub mod trimmed;
 
 #[cfg(test)]
 mod tests;

@@ -9,8 +9,8 @@
 //! block's median, and more than `fraction` away in flux (a floor: on a bench the scatter is
 //! photon noise alone and a 5-sigma excursion may be a percent).
 
-use super::stage::FrameRecord;
-use super::stages::detrend::Flux;
+use crate::reduce::stage::FrameRecord;
+use crate::reduce::stages::detrend::Flux;
 
 /// Frames a block needs before its fluxes are judged.
 pub const MIN_FRAMES: usize = 20;

@@ -3,12 +3,12 @@
 //! reference), the per-frame stages, every frame's record with its image dropped, and the stacks. The pipeline
 //! builds it; `reduce`'s analyses and `products`' writers need nothing else.
 
-use super::register::Geometry;
-use super::stacks::{Stack, StackBy};
-use super::stage::{FrameRecord, Stage};
-use super::stages::photometry::Reading;
-use super::stages::Measure;
 use crate::design::Sensor;
+use crate::reduce::analysis::stacks::{Stack, StackBy};
+use crate::reduce::stage::{FrameRecord, Stage};
+use crate::reduce::stages::photometry::Reading;
+use crate::reduce::stages::register::geometry::Geometry;
+use crate::reduce::stages::Measure;
 use crate::sensing::ResponseMatrix;
 use ndarray::Array2;
 use std::collections::HashMap;

@@ -2,8 +2,8 @@
 //! reconstruction on detector frames read what the design model reads for the SLM-injected
 //! aberrations.
 
-use super::photometry::reconstruct;
-use super::register::{reference_centroids, solve_geometry};
+use crate::reduce::stages::photometry::fluxes::reconstruct;
+use crate::reduce::stages::register::geometry::{reference_centroids, solve_geometry};
 use crate::sim::observe::Observer;
 use crate::sim::scenario::Scenario;
 use ndarray::Array2;
@@ -68,7 +68,14 @@ fn injected_slm_aberrations_come_back_from_detector_frames() {
             // the mask-jitter error of one frame: the paper finds ~0.04 rad per mode; measured
             // here 0.008-0.086 rad over Noll 4-9 for every +-0.5 rad setting
             let img = to_f64(&obs.frame(seg, global - 1).image);
-            let sigma = super::jitter::spread(&img, &obs.sensor, &rm, &g, (0.0, 0.0), offset);
+            let sigma = crate::reduce::stages::jitter::errors::spread(
+                &img,
+                &obs.sensor,
+                &rm,
+                &g,
+                (0.0, 0.0),
+                offset,
+            );
             assert!(
                 sigma.iter().all(|s| (0.003..0.1).contains(s)),
                 "{}: {sigma:?}",
@@ -90,9 +97,9 @@ fn injected_slm_aberrations_come_back_from_detector_frames() {
 
 #[test]
 fn a_frame_seen_off_the_design_wavelength_reads_what_the_model_reads() {
-    use super::register::Geometry;
     use crate::design::{Design, Optics, Sensor};
     use crate::optics::focal::FocalGrid;
+    use crate::reduce::stages::register::geometry::Geometry;
     // the WHT design of the 633 nm calibration, seen through the 650 nm filter: its copies
     // land 2.7 % further out (0.9 px at 8 lambda0/D and 4 px per lambda0/D), their
     // apertures 2.7 % wider

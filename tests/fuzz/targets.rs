@@ -152,7 +152,7 @@ fn read_frames(path: &Path) -> bool {
                             return false;
                         };
                         let _ = cmws::with_pixels!(&image, img => {
-                            cmws::reduce::detrend::survey(img, 4095.0)
+                            cmws::reduce::stages::detrend::level::survey(img, 4095.0)
                         });
                     }
                 }

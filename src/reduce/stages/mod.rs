@@ -6,8 +6,8 @@
 //!
 //! Per-frame stages (`detrend` to `spectral`) build a [`Stage`] from the prepared
 //! [`Context`]; whole-archive kinds (`stack`, `focus-fit`, `atmosphere`) only carry their
-//! parameters to the analyses in [`crate::reduce::stacks`], [`crate::reduce::focus_fit`] and
-//! [`crate::reduce::atmosphere`].
+//! parameters to the analyses in [`crate::reduce::analysis::stacks`], [`crate::reduce::analysis::focus_fit`] and
+//! [`crate::reduce::analysis::atmosphere`].
 
 pub mod contrast;
 pub mod detrend;
@@ -17,12 +17,12 @@ pub mod register;
 pub mod spectral;
 pub mod strehl;
 
-use super::reduction::Setup;
-use super::register::Geometry;
-use super::stage::{AsAny, FrameRecord, Stage};
 use crate::design::sensor::Optics;
 use crate::design::Sensor;
 use crate::optics::focal::FocalGrid;
+use crate::reduce::reduction::Setup;
+use crate::reduce::stage::{AsAny, FrameRecord, Stage};
+use crate::reduce::stages::register::geometry::Geometry;
 use ndarray::Array2;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
@@ -40,9 +40,9 @@ pub const REGISTRY: &[Kind] = &[
     strehl::KIND,
     contrast::KIND,
     spectral::KIND,
-    super::stacks::KIND,
-    super::focus_fit::KIND,
-    super::atmosphere::KIND,
+    crate::reduce::analysis::stacks::KIND,
+    crate::reduce::analysis::focus_fit::KIND,
+    crate::reduce::analysis::atmosphere::KIND,
 ];
 
 /// One stage kind: its name in pipeline files, how its parameters are read, the columns its

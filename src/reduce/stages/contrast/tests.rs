@@ -32,7 +32,7 @@ fn contrast_of(sensor: &Sensor, shift: (f64, f64)) -> DarkHole {
         group: None,
     };
     let mut f = FrameRecord::new(origin, img);
-    f.put(super::super::register::Shift(shift.0, shift.1));
+    f.put(crate::reduce::stages::register::Shift(shift.0, shift.1));
     let p: ContrastParams = toml::from_str("").unwrap();
     Contrast::new("contrast", sensor, g, &p)
         .unwrap()
