@@ -10,13 +10,14 @@
 //!
 //! `cargo bench --bench latency`
 
-use cmws::design::{Design, Optics, Sensor};
+use cmws::design::Design;
 use cmws::optics::focal::FocalGrid;
 use cmws::optics::modes::ModeBasis;
 use cmws::pipeline::config::{Overrides, PipelineConfig};
 use cmws::pipeline::inputs::{resolve, Reader};
 use cmws::pipeline::prepare::prepare;
 use cmws::reduce::stage::{FrameRecord, Origin};
+use cmws::sensing::{Optics, Sensor};
 use fitsio::images::{ImageDescription, ImageType};
 use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, Normal};

@@ -4,7 +4,8 @@
 //! convergence map of paper Fig. 6 (150 closed loops of 20 iterations), and synthetic-archive
 //! generation (one 32-frame chunk of the default broadband scenario).
 
-use cmws::design::{Design, Optics, Sensor};
+use cmws::design::Design;
+use cmws::sensing::{Optics, Sensor};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use std::hint::black_box;
 use std::path::PathBuf;

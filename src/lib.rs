@@ -5,15 +5,19 @@
 //! binary computer-generated hologram, whose pairs of biased PSF copies measure the
 //! wavefront mode by mode in the science focal plane.
 //!
-//! - [`optics`]: grids, apertures, mode bases, Fourier transforms, propagation, metrics.
-//! - [`design`]: design files, copy layouts, the hologram and the assembled [`design::Sensor`].
-//! - [`sensing`]: photometry, metrics, response-matrix calibration and reconstruction.
-//! - [`sim`]: atmosphere, detector, observing scenarios and closed loops.
-//! - [`reduce`]: the per-frame stages and analyses of a reduction (pure computation).
-//! - [`pipeline`]: pipeline files, inputs, and the streaming runner that writes products.
-//! - [`io`]: FITS, MCAP, Parquet/CSV, atomic products.
-//! - [`report`]: colour maps and plots.
-//! - [`cli`]: the `cmws` command line.
+//! The map: each folder, its job, and what it may import (nothing above it: the layers are
+//! listed bottom up, and a folder imports only folders listed before it).
+//!
+//! - [`io`]: FITS, MCAP, Parquet/CSV, JSON, shared-memory streams, atomic products. Imports nothing of cmws.
+//! - [`optics`]: grids, apertures, mode bases, Fourier transforms, propagation, metrics. Imports nothing of cmws.
+//! - [`report`]: colour maps and plots. Imports `io`.
+//! - [`design`]: design files, copy layouts and their annealing, the hologram, the APP, the pupil. Imports `optics`.
+//! - [`sensing`]: the assembled [`sensing::Sensor`], photometry, metrics, calibration, reconstruction, dark-hole contrast, response curves, layouts judged by their sensor. Imports `design`, `optics`, `io`.
+//! - [`sim`]: atmosphere and detector, observing scenarios, the closed loops, the live stream actors. Imports `sensing` and below.
+//! - [`reduce`]: the per-frame stages and whole-archive analyses of a reduction, pure computation. Imports `sensing` and below.
+//! - [`products`]: writers and pictures of result types, each into a staged folder or atomically. Imports `reduce`, `sim` and below.
+//! - [`pipeline`]: pipeline files, inputs, the streaming runner, which analyses run and which writers write them. Imports `products` and below.
+//! - [`cli`]: the `cmws` command line, one module per subcommand. Imports everything.
 
 pub mod cli;
 pub mod design;

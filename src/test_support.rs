@@ -1,8 +1,9 @@
 //! Fixtures shared by the unit tests, each built once per test binary: the shipped designs'
 //! sensors (an APP design costs seconds of Gerchberg-Saxton iterations in the test profile).
 
-use crate::design::{Design, Sensor};
+use crate::design::Design;
 use crate::sensing::ResponseMatrix;
+use crate::sensing::Sensor;
 use std::path::PathBuf;
 use std::sync::OnceLock;
 

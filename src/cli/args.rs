@@ -72,11 +72,11 @@ pub fn parse_signs(s: &str) -> Result<Signs, String> {
 pub fn build_sensor(
     path: &std::path::Path,
     progress: bool,
-) -> anyhow::Result<crate::design::Sensor> {
+) -> anyhow::Result<crate::sensing::Sensor> {
     let design = crate::design::Design::from_file(path)?;
     let total = design.app.as_ref().map_or(0, |a| a.iterations) as u64;
     let pb = super::progress::bar(total, "APP design", progress && total > 0);
-    let sensor = crate::design::Sensor::build_reporting(&design, &mut |it| {
+    let sensor = crate::sensing::Sensor::build_reporting(&design, &mut |it| {
         pb.set_position(it.iteration as u64 + 1)
     })?;
     pb.finish_and_clear();

@@ -3,7 +3,7 @@
 
 use super::stream::{stop_on_signals, stream_name};
 use super::{Context, UsageError};
-use crate::products::mirror::{self, MirrorSpec};
+use crate::sim::live::mirror::{self, MirrorSpec};
 use clap::Args;
 
 #[derive(Debug, Args)]

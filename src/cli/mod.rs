@@ -147,8 +147,8 @@ fn message(e: &anyhow::Error) -> String {
 
 fn exit_code(e: &anyhow::Error) -> i32 {
     use crate::products::design_build::BuildError;
-    use crate::products::layout_optimise::OptimiseError;
-    use crate::products::player::PlayError;
+    use crate::sensing::layout::OptimiseError;
+    use crate::sim::live::player::PlayError;
     let bad_input = e.chain().any(|c| {
         c.is::<UsageError>()
             || c.is::<crate::design::ConfigError>()

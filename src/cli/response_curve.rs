@@ -2,9 +2,10 @@
 
 use super::args::{parse_range, Range};
 use super::{progress, Context, UsageError};
-use crate::design::{Design, Sensor};
+use crate::design::Design;
 use crate::io::atomic::{check_file_out, OutFile, PICTURE};
 use crate::products::response_curve;
+use crate::sensing::Sensor;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -59,7 +60,7 @@ pub fn run(args: ResponseCurveArgs, ctx: &Context) -> anyhow::Result<()> {
     let rm = sensor.calibrate();
     let amps = args.amplitudes.values();
     let pb = progress::bar(amps.len() as u64, "response curve", ctx.progress);
-    let curve = response_curve::compute(&sensor, &rm, mode, &amps, &|| pb.inc(1));
+    let curve = crate::sensing::response_curve::compute(&sensor, &rm, mode, &amps, &|| pb.inc(1));
     pb.finish_and_clear();
     response_curve::write_table(&sensor, &curve, &args.out)?;
     if let Some(plot) = &args.plot {

@@ -4,8 +4,9 @@
 
 use super::{progress, Context, UsageError};
 use crate::products::archive::{self, Format};
-use crate::products::loop_player::{self, LoopSpec};
-use crate::products::player;
+use crate::products::stream_loop;
+use crate::sim::live::lock_step::LoopSpec;
+use crate::sim::live::player;
 use crate::sim::scenario::Scenario;
 use clap::Args;
 use std::path::PathBuf;
@@ -125,7 +126,7 @@ fn play_loop(
         stop: &stop,
     };
     let pb = progress::bar(iterations as u64 + 1, "frames", ctx.progress);
-    let (played, dir) = loop_player::play_loop(scenario, &spec, out, &|| pb.inc(1))?;
+    let (played, dir) = stream_loop::play_loop(scenario, &spec, out, &|| pb.inc(1))?;
     pb.finish_and_clear();
     let run = &played.run;
     let mut latency = played.loop_latency_us.clone();

@@ -2,7 +2,7 @@
 //! [`Design`]. Unknown keys are errors (`deny_unknown_fields`); every unit is in the key's
 //! name; every error names the file, the key and the offending value.
 
-use super::app::AppSpec;
+use crate::design::app::AppSpec;
 use crate::optics::aperture::{Stop, Telescope};
 use crate::optics::modes::ModeId;
 use crate::optics::zernike;
@@ -532,7 +532,7 @@ impl Design {
         // carrier beyond that field is aliased back into it, and would plan a focal plane
         // without bound
         let field_lod = p.grid_px as f64 / 2.0;
-        let reach = super::layout::carrier_positions(&layout, modes.len())
+        let reach = crate::design::layout::carrier_positions(&layout, modes.len())
             .iter()
             .map(|u| u.0.hypot(u.1))
             .fold(0.0, f64::max);

@@ -2,7 +2,7 @@
 //! from the zeroth order, and the higher-order / intermodulation term locations of a binary
 //! multiplexed grating up to third order.
 
-use super::config::LayoutSpec;
+use crate::design::config::LayoutSpec;
 use std::f64::consts::PI;
 
 /// One first-order PSF copy: mode index `mode` (into the sensed list), `sign` +1 carries

@@ -1,12 +1,11 @@
 //! The sensor's pupil optics: design files, copy layouts and their checks, the multiplexed
-//! binary hologram, and the assembled sensor model.
+//! binary hologram and the APP (the assembled sensor is `sensing::Sensor`, a layer above).
 
 pub mod app;
 pub mod config;
 pub mod hologram;
 pub mod layout;
 pub mod optimise;
-pub mod sensor;
+pub mod pupil;
 
 pub use config::{ConfigError, Design};
-pub use sensor::{Optics, Sensor};

@@ -28,12 +28,12 @@
 //! candidates itself; terms by a cost far above any overlap. A layout that cannot meet them
 //! is an error naming the constraint and the best the optimiser found.
 //!
-//! The screen is geometric; [`crate::products::layout_optimise`] then judges the starts on
+//! The screen is geometric; `sensing::layout` (a layer above) then judges the starts on
 //! the built sensor's PSF and response and refines the best one there.
 
-use super::app::AppSpec;
-use super::layout;
-use super::Design;
+use crate::design::app::AppSpec;
+use crate::design::layout;
+use crate::design::Design;
 use crate::optics::grid::PupilGrid;
 use ndarray::Array2;
 use rand::{RngExt, SeedableRng};
@@ -484,21 +484,21 @@ impl std::fmt::Display for Infeasible {
 pub fn kind_strengths(
     design: &Design,
     carriers: &[(f64, f64)],
-) -> Result<KindStrengths, super::ConfigError> {
+) -> Result<KindStrengths, crate::design::ConfigError> {
     // the hologram alone: an APP's phase does not move the grating's terms
-    let mut plain = design.clone();
-    plain.app = None;
-    plain.layout = super::config::LayoutSpec::Explicit(carriers.to_vec());
-    plain.min_separation_lod = 0.0;
-    let sensor = super::Sensor::build(&plain)?;
+    let pupil = crate::design::pupil::Pupil::of(design)?;
     let n = carriers.len();
     let field_of = |modes: &[usize]| {
         let u: Vec<(f64, f64)> = modes.iter().map(|&m| carriers[m]).collect();
         let b: Vec<f64> = modes.iter().map(|&m| design.biases_rad[m]).collect();
-        let maps: Vec<Array2<f64>> = modes.iter().map(|&m| sensor.basis.map(m).clone()).collect();
-        let h = super::hologram::interferogram(&sensor.grid, &u, &b, &maps);
-        let phi = super::hologram::binary_phase(&h, &sensor.aperture, design.grating_amplitude_rad);
-        let f = FarField::new(&sensor.grid, &sensor.aperture, &phi);
+        let maps: Vec<Array2<f64>> = modes.iter().map(|&m| pupil.basis.map(m).clone()).collect();
+        let h = crate::design::hologram::interferogram(&pupil.grid, &u, &b, &maps);
+        let phi = crate::design::hologram::binary_phase(
+            &h,
+            &pupil.aperture,
+            design.grating_amplitude_rad,
+        );
+        let f = FarField::new(&pupil.grid, &pupil.aperture, &phi);
         let peak = u
             .iter()
             .flat_map(|&p| [p, (-p.0, -p.1)])

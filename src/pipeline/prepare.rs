@@ -7,7 +7,7 @@
 use super::config::{DetrendParams, PhotometryParams, PipelineConfig, RegisterParams, StackParams};
 use super::inputs::{Container, Reader, Source, SourceInfo};
 use super::PipelineError;
-use crate::design::{Design, Sensor};
+use crate::design::Design;
 use crate::io::frames::FitsCube;
 use crate::io::json::from_text;
 use crate::io::pixels::Pixel;
@@ -21,6 +21,7 @@ use crate::reduce::stages::register::geometry::{
     frame_shift, placed_on_zeroth_order, reference_centroids, solve_geometry, Geometry,
 };
 use crate::reduce::stages::{detector_psf, Context, Images, Invalid};
+use crate::sensing::Sensor;
 use crate::sensing::{Calibrator, ResponseMatrix};
 use ndarray::Array2;
 use rayon::prelude::*;

@@ -3,11 +3,11 @@
 //! `temporal_psd.parquet`, and their pictures (temporal spectra, the modal power spectrum
 //! against Noll's, the density of `(sigma_cMWS, sigma_S)`).
 
-use super::focus_scan::PALETTE;
 use crate::io::atomic::{self, StagedDir};
 use crate::io::json::to_text;
 use crate::io::table::{write_parquet, Table};
 use crate::io::IoError;
+use crate::products::focus_scan::PALETTE;
 use crate::reduce::analysis::atmosphere::AtmosphereAnalysis;
 use crate::report::colormap::Colormap;
 use crate::report::plots::{image_map, line_plot, ImageMap, LinePlot, Markers, Series};

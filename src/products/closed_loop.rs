@@ -1,8 +1,5 @@
 //! Products of `cmws closed-loop` (paper Fig. 5) and `cmws convergence-map` (Fig. 6).
 
-use super::pictures::psf_picture;
-use super::schema::{LoopJson, MapJson};
-use crate::design::{Optics, Sensor};
 use crate::io::atomic;
 use crate::io::atomic::{ProductKind, StagedDir};
 use crate::io::json::to_text;
@@ -10,9 +7,12 @@ use crate::io::table::{write_csv, Table};
 use crate::io::IoError;
 use crate::optics::focal::FocalGrid;
 use crate::optics::metrics::radial_profile;
+use crate::products::pictures::psf_picture;
+use crate::products::schema::{LoopJson, MapJson};
 use crate::report::colormap::Colormap;
 use crate::report::plots::{image_map, line_plot, ImageMap, LinePlot, Series};
 use crate::sensing::ResponseMatrix;
+use crate::sensing::{Optics, Sensor};
 use crate::sim::closed_loop::{self as sim, LoopRun, CONVERGED_RAD};
 use crate::sim::convergence::{self, Cell};
 use ndarray::Array2;
@@ -257,7 +257,7 @@ fn write_profiles(
     let app = sensor.design.app.clone();
     let sector = move |t: f64| {
         app.as_ref()
-            .is_none_or(|a| a.in_inner_sector(t, super::contrast::EDGE_MARGIN_DEG))
+            .is_none_or(|a| a.in_inner_sector(t, crate::sensing::dark_hole::EDGE_MARGIN_DEG))
     };
     let reach = sensor
         .design

@@ -1,20 +1,22 @@
 //! `cmws design build`: builds a sensor from its design file, calibrates it, and writes its
 //! FITS images, tables, pictures and `summary.json` into a staged output directory.
 
-use super::contrast;
-use super::pictures::{psf_picture, pupil_picture};
 use crate::design::app::{App, AppIteration};
 use crate::design::config::ReferenceKind;
 use crate::design::hologram;
 use crate::design::layout;
-use crate::design::sensor::NearbyTerm;
-use crate::design::{ConfigError, Design, Optics, Sensor};
+use crate::design::{ConfigError, Design};
 use crate::io::fits::{self, Key};
 use crate::io::table::{write_csv, write_parquet, Table};
 use crate::io::{atomic, IoError};
 use crate::optics::focal::FocalGrid;
 use crate::optics::metrics::strehl_at;
+use crate::products::contrast;
+use crate::products::pictures::{psf_picture, pupil_picture};
+use crate::sensing::dark_hole;
+use crate::sensing::sensor::NearbyTerm;
 use crate::sensing::ResponseMatrix;
+use crate::sensing::{Optics, Sensor};
 use ndarray::Array2;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -108,12 +110,12 @@ pub fn build(
     warn_nearby(&nearby, design.min_separation_lod);
     let mut summary = summarise(&sensor, &rm, &psf, &grid, nearby);
     if let (Some(spec), Some(app)) = (&design.app, sensor.app()) {
-        let built = contrast::measure(&sensor, spec, None);
+        let built = dark_hole::measure(&sensor, spec, None);
         // a compensated APP is judged against the APP as first designed
         let (c, compensated) = match &app.uncompensated {
             Some(first) => {
                 let plain = sensor.clone().with_coronagraph(first.clone());
-                (contrast::measure(&plain, spec, None), Some(built))
+                (dark_hole::measure(&plain, spec, None), Some(built))
             }
             None => (built, None),
         };

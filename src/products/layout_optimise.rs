@@ -1,112 +1,14 @@
-//! `cmws design optimise`: a design's copy layout re-placed by the optimiser
-//! ([`crate::design::optimise`]) from several seeded starts, each candidate built and judged
-//! on its propagated PSF and calibrated response, the best refined there
-//! ([`super::layout_refine`]); written as an explicit-layout design beside a before/after
-//! table (`comparison.csv`, `.json`, `.md`) and both PSFs with their copies and nearby terms.
+//! `cmws design optimise`'s product: the layout found by [`crate::sensing::layout::optimise`]
+//! written as an explicit-layout design beside a before/after table (`comparison.csv`,
+//! `.json`, `.md`) and both PSFs with their copies and nearby terms.
 
-use crate::design::optimise::{self, Constraints, Infeasible};
-use crate::design::{hologram, layout, Design, Optics, Sensor};
+use crate::design::optimise::Constraints;
+use crate::design::Design;
 use crate::io::atomic::{self, ProductKind, StagedDir};
 use crate::io::IoError;
-use rayon::prelude::*;
-use serde::Serialize;
+use crate::sensing::layout::{optimise, LayoutFigures, OptimiseError};
+use crate::sensing::{Optics, Sensor};
 use std::path::{Path, PathBuf};
-
-/// What a layout gives, measured on the built sensor.
-#[derive(Debug, Clone, Serialize, PartialEq)]
-pub struct LayoutFigures {
-    pub layout: String,
-    pub max_radius_lod: f64,
-    pub min_separation_lod: f64,
-    /// The strongest term within `clearance_lod` of a copy, relative to the copy peak of its
-    /// own modes (`Sensor::nearby_terms`), its name and distance.
-    pub worst_term_relative: f64,
-    pub worst_term: String,
-    pub worst_term_distance_lod: f64,
-    /// Terms above 2 % of a copy peak within `clearance_lod` of a copy.
-    pub terms_above_2_percent: usize,
-    pub clearance_lod: f64,
-    /// The largest `|G_ij / G_jj|`, `i != j`.
-    pub crosstalk: f64,
-    pub condition_number: f64,
-    pub zeroth_order_transmission: f64,
-    /// With an APP: the mean contrast over the dark hole, hologram included (of the zeroth
-    /// order's peak).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub dark_hole_mean_contrast: Option<f64>,
-}
-
-impl LayoutFigures {
-    /// How a candidate ranks, better first: fewest terms above 2 % of a copy peak near a
-    /// copy, then the least crosstalk, then the best conditioned.
-    pub fn rank(&self, other: &Self) -> std::cmp::Ordering {
-        self.terms_above_2_percent
-            .cmp(&other.terms_above_2_percent)
-            .then(self.crosstalk.total_cmp(&other.crosstalk))
-            .then(self.condition_number.total_cmp(&other.condition_number))
-    }
-}
-
-/// Why the optimisation did not run.
-#[derive(Debug, thiserror::Error)]
-pub enum OptimiseError {
-    #[error(transparent)]
-    Design(#[from] crate::design::ConfigError),
-    #[error("{file}: {why}")]
-    Infeasible { file: String, why: Infeasible },
-    #[error(transparent)]
-    Io(#[from] IoError),
-}
-
-/// The figures of `sensor`, terms counted within `clearance` lambda/D of a copy.
-pub fn figures(sensor: &Sensor, label: &str, clearance: f64) -> LayoutFigures {
-    let rm = sensor.calibrate();
-    let near: Vec<_> = sensor
-        .nearby_terms()
-        .into_iter()
-        .filter(|t| t.distance_lod <= clearance)
-        .collect();
-    let worst = near.first();
-    let g = &rm.g;
-    let mut crosstalk: f64 = 0.0;
-    for (i, row) in g.iter().enumerate() {
-        for (j, &v) in row.iter().enumerate() {
-            if i != j {
-                crosstalk = crosstalk.max((v / g[j][j]).abs());
-            }
-        }
-    }
-    LayoutFigures {
-        layout: label.into(),
-        max_radius_lod: sensor
-            .carriers
-            .iter()
-            .map(|p| p.0.hypot(p.1))
-            .fold(0.0, f64::max),
-        min_separation_lod: layout::min_separation(&sensor.copies),
-        worst_term_relative: worst.map_or(0.0, |t| t.relative_to_copy_peak),
-        worst_term: worst.map_or_else(String::new, |t| {
-            format!("{} near {}", t.term, t.nearest_copy)
-        }),
-        worst_term_distance_lod: worst.map_or(f64::NAN, |t| t.distance_lod),
-        terms_above_2_percent: near
-            .iter()
-            .filter(|t| t.relative_to_copy_peak > 0.02)
-            .count(),
-        clearance_lod: clearance,
-        crosstalk,
-        condition_number: rm.condition_number,
-        zeroth_order_transmission: hologram::zeroth_order_transmission(
-            sensor.pupil_phase(),
-            &sensor.aperture,
-        ),
-        dark_hole_mean_contrast: sensor
-            .design
-            .app
-            .as_ref()
-            .map(|spec| super::contrast::measure(sensor, spec, None).mean_cmws),
-    }
-}
 
 /// The outcome: the optimised design and the figures before and after.
 pub struct Outcome {
@@ -117,8 +19,9 @@ pub struct Outcome {
 }
 
 /// Optimises `design`'s layout under `c` from `restarts` seeds (`c.seed`, `c.seed + 1`, ...),
-/// refines the best start for up to `refine_rounds` rounds on the built sensor, and writes
-/// the result into `out`; `tick` is told each step of the work.
+/// refines the best start for up to `refine_rounds` rounds on the built sensor
+/// ([`crate::sensing::layout::optimise`]), and writes the result into `out`; `tick` is told
+/// each step of the work.
 pub fn run(
     design: &Design,
     c: &Constraints,
@@ -132,76 +35,20 @@ pub fn run(
         ProductKind::LayoutOptimisation,
         &[Path::new(&design.source)],
     )?;
-    let start = layout::carrier_positions(&design.layout, design.modes.len());
-    tick("measuring the grating's terms");
-    let strengths = optimise::kind_strengths(design, &start)?;
-    log::info!(
-        "term strengths (90th percentile, of a copy peak): {:?}",
-        strengths.0
-    );
-    let runs: Vec<Result<optimise::Optimised, Infeasible>> = (0..restarts.max(1))
-        .into_par_iter()
-        .map(|r| {
-            let cr = Constraints {
-                seed: c.seed + r as u64,
-                ..c.clone()
-            };
-            let o = optimise::optimise(&start, &strengths, &cr, design.grid_px, &|_| {});
-            tick("annealed a start");
-            o
-        })
-        .collect();
-    let feasible: Vec<optimise::Optimised> = runs.iter().filter_map(|r| r.clone().ok()).collect();
-    if feasible.is_empty() {
-        let why = runs
-            .into_iter()
-            .filter_map(Result::err)
-            .reduce(Infeasible::nearer)
-            .expect("at least one start");
-        return Err(OptimiseError::Infeasible {
-            file: design.source.clone(),
-            why,
-        });
-    }
-    let name = format!("{}-optimised", design.name);
-    let note = format!(
-        "layout optimised by cmws design optimise (max_radius_lod {}, min_separation_lod {}, term_clearance_lod {}, seed {})",
-        c.max_radius_lod, c.min_separation_lod, c.term_clearance_lod, c.seed
-    );
-    // each candidate judged on its own hologram's sensor (an APP's phase does not move the
-    // grating's terms, and designing it for each candidate would cost minutes)
-    let plain = super::layout_refine::plain(design);
-    let judged: Vec<(Vec<(f64, f64)>, LayoutFigures)> = feasible
-        .par_iter()
-        .map(|o| {
-            let f = super::layout_refine::judge(&plain, &o.carriers, c.term_clearance_lod)?;
-            tick("judged a candidate");
-            Ok((o.carriers.clone(), f))
-        })
-        .collect::<Result<_, crate::design::ConfigError>>()?;
-    let (start, start_figures) = judged
-        .into_iter()
-        .min_by(|a, b| a.1.rank(&b.1))
-        .expect("at least one candidate");
-    let refined = super::layout_refine::refine(
-        &plain,
-        &strengths,
-        c,
-        (start, start_figures),
-        refine_rounds,
-        &|| tick("refined on the PSF"),
+    let o = optimise(design, c, restarts, refine_rounds, tick)?;
+    write(
+        &stage,
+        &o.design,
+        &o.before,
+        &o.after,
+        &o.original,
+        &o.sensor,
     )?;
-    let best = design.with_carriers(&refined.0, &name, &note);
-    let sensor = Sensor::build(&best)?;
-    let after = figures(&sensor, "optimised", c.term_clearance_lod);
-    let original = Sensor::build(design)?;
-    let before = figures(&original, "before", c.term_clearance_lod);
-    write(&stage, &best, &before, &after, &original, &sensor)?;
     let dir = stage.commit()?;
     Ok(Outcome {
-        design: best,
-        before,
-        after,
+        design: o.design,
+        before: o.before,
+        after: o.after,
         dir,
     })
 }
@@ -245,7 +92,7 @@ fn write(
     for (s, file) in [(original, "psf_before.png"), (sensor, "psf_after.png")] {
         let grid = s.picture_grid();
         let psf = s.psf(None, &grid, Optics::Full);
-        super::pictures::psf_picture(
+        crate::products::pictures::psf_picture(
             s,
             &psf,
             &grid,

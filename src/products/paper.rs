@@ -1,11 +1,15 @@
 //! `cmws paper`: regenerates the paper's simulated figures (2-6) from the shipped designs and
 //! writes an index saying, per figure, what the paper reports and what cmws measured.
 
-use super::closed_loop::{failure_amplitude, loop_product, map_product, LoopSetup, MapSetup};
-use super::design_build::{self, BuildError, Summary};
-use super::response_curve;
-use crate::design::{Design, Sensor};
+use crate::design::Design;
 use crate::io::atomic::{self, ProductKind, StagedDir};
+use crate::products::closed_loop::{
+    failure_amplitude, loop_product, map_product, LoopSetup, MapSetup,
+};
+use crate::products::design_build::{self, BuildError, Summary};
+use crate::products::response_curve;
+use crate::sensing::response_curve::{compute as compute_curve, ResponseCurve};
+use crate::sensing::Sensor;
 use crate::sim::convergence::Cell;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -18,7 +22,7 @@ fn design(dir: &Path, name: &str) -> Result<Design, BuildError> {
 }
 
 /// Largest |a| up to which every estimate of the aberrated mode is within `tol` of 1:1.
-fn linear_range(curve: &response_curve::ResponseCurve, tol: f64) -> f64 {
+fn linear_range(curve: &ResponseCurve, tol: f64) -> f64 {
     let mut pts: Vec<(f64, f64)> = curve
         .amplitudes
         .iter()
@@ -37,7 +41,7 @@ fn linear_range(curve: &response_curve::ResponseCurve, tol: f64) -> f64 {
     best
 }
 
-fn turnover(curve: &response_curve::ResponseCurve) -> f64 {
+fn turnover(curve: &ResponseCurve) -> f64 {
     curve
         .amplitudes
         .iter()
@@ -60,7 +64,7 @@ pub fn run(
     let z6 = Sensor::build(&design(designs, "hmws-zernike6")?)?;
     let rm6 = z6.calibrate();
     let amps: Vec<f64> = (0..=80).map(|i| -2.0 + 0.05 * i as f64).collect();
-    let curve = response_curve::compute(&z6, &rm6, 0, &amps, &|| {});
+    let curve = compute_curve(&z6, &rm6, 0, &amps, &|| {});
     let fig2 = stage.path("fig2");
     std::fs::create_dir_all(&fig2).map_err(|e| crate::io::IoError::file(&fig2, e))?;
     response_curve::write_table(&z6, &curve, &fig2.join("response_defocus.csv"))?;

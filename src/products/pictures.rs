@@ -1,10 +1,10 @@
 //! The standard pictures of a sensor: its pupil phase and its PSF with the copies labelled.
 
-use crate::design::Sensor;
 use crate::io::IoError;
 use crate::optics::focal::FocalGrid;
 use crate::report::colormap::Colormap;
 use crate::report::plots::{image_map, Annotation, ImageMap};
+use crate::sensing::Sensor;
 use ndarray::{Array2, Zip};
 use std::path::Path;
 

@@ -3,9 +3,9 @@
 //! time (one panel per mode, with a running mean), and every stage measure (e.g. the dark-hole contrast) against time and against
 //! `sigma_wfs`.
 
-use super::focus_scan::PALETTE;
 use crate::io::atomic::StagedDir;
 use crate::io::IoError;
+use crate::products::focus_scan::PALETTE;
 use crate::reduce::reduction::ReducedArchive;
 use crate::reduce::stages::Measure;
 use crate::report::colormap::Colormap;

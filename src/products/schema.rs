@@ -6,8 +6,8 @@ use crate::io::json::{nan_from_null, nan_rows_from_nulls, nans_from_nulls};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
-pub use super::design_build::Summary as DesignSummary;
 pub use crate::io::atomic::ProductManifest;
+pub use crate::products::design_build::Summary as DesignSummary;
 pub use crate::reduce::analysis::atmosphere::AtmosphereSummary;
 pub use crate::reduce::analysis::focus_fit::FocusFitSummary;
 pub use crate::reduce::analysis::spectral::SpectralSummary;

@@ -4,11 +4,11 @@
 //! the chromatic response of every mode with its `2 pi W_k / lambda` fit and the
 //! calibration wavelength.
 
-use super::focus_scan::PALETTE;
 use crate::io::atomic::{self, StagedDir};
 use crate::io::json::to_text;
 use crate::io::table::{write_parquet, Table};
 use crate::io::IoError;
+use crate::products::focus_scan::PALETTE;
 use crate::reduce::analysis::spectral::{SpectralParams, SpectralSummary, Spectrum};
 use crate::reduce::reduction::ReducedArchive;
 use crate::report::plots::{stacked_line_plots, LinePlot, Markers, Series};

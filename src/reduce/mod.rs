@@ -1,5 +1,5 @@
 //! Reduction of frame archives (paper Sec. 4). Everything here is pure computation on
-//! in-memory frames and rows; reading and writing belong to [`crate::pipeline`].
+//! in-memory frames and rows; reading and writing belong to the pipeline.
 //!
 //! - [`stages`]: the registry of stage kinds and one folder per per-frame stage (detrend,
 //!   register, photometry, jitter, Strehl, contrast, spectral bins): the stage's parameters,

@@ -3,13 +3,13 @@
 //! reference), the per-frame stages, every frame's record with its image dropped, and the stacks. The pipeline
 //! builds it; `reduce`'s analyses and `products`' writers need nothing else.
 
-use crate::design::Sensor;
 use crate::reduce::analysis::stacks::{Stack, StackBy};
 use crate::reduce::stage::{FrameRecord, Stage};
 use crate::reduce::stages::photometry::Reading;
 use crate::reduce::stages::register::geometry::Geometry;
 use crate::reduce::stages::Measure;
 use crate::sensing::ResponseMatrix;
+use crate::sensing::Sensor;
 use ndarray::Array2;
 use std::collections::HashMap;
 use std::path::PathBuf;

@@ -97,9 +97,10 @@ fn injected_slm_aberrations_come_back_from_detector_frames() {
 
 #[test]
 fn a_frame_seen_off_the_design_wavelength_reads_what_the_model_reads() {
-    use crate::design::{Design, Optics, Sensor};
+    use crate::design::Design;
     use crate::optics::focal::FocalGrid;
     use crate::reduce::stages::register::geometry::Geometry;
+    use crate::sensing::{Optics, Sensor};
     // the WHT design of the 633 nm calibration, seen through the 650 nm filter: its copies
     // land 2.7 % further out (0.9 px at 8 lambda0/D and 4 px per lambda0/D), their
     // apertures 2.7 % wider

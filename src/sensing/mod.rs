@@ -2,8 +2,13 @@
 //! the normalised-difference metric, response-matrix calibration and reconstruction.
 
 pub mod calibration;
+pub mod dark_hole;
+pub mod layout;
 pub mod metric;
 pub mod photometry;
+pub mod response_curve;
+pub mod sensor;
 
 pub use calibration::{Calibrator, ResponseMatrix};
 pub use photometry::{Fluxes, Photometry};
+pub use sensor::{Optics, Sensor};

@@ -7,8 +7,8 @@
 //! loop runs all iterations and records the first at which the residual falls below the
 //! threshold.
 
-use crate::design::Sensor;
 use crate::sensing::ResponseMatrix;
+use crate::sensing::Sensor;
 
 /// Convergence threshold on the residual RMS (radians), as in the paper.
 pub const CONVERGED_RAD: f64 = 1e-2;
@@ -43,6 +43,15 @@ impl LoopRun {
     }
 }
 
+/// The integrator of every loop: `state_k+1 = state_k + g a_k` for each mode, `a_k` the
+/// sensor's estimates. A mirror integrates its command at gain `g`; the residual that
+/// command leaves falls by the same amount, at `-g` (the same bits as subtracting).
+pub fn integrate(state: &mut [f64], gain: f64, estimates: impl Iterator<Item = f64>) {
+    for (x, a) in state.iter_mut().zip(estimates) {
+        *x += gain * a;
+    }
+}
+
 /// Runs `iterations` corrections from `initial` coefficients at gain `gain`.
 pub fn run(
     sensor: &Sensor,
@@ -66,9 +75,8 @@ pub fn run(
             estimates: estimates.clone(),
         });
         if iteration < iterations {
-            for (r, e) in residual.iter_mut().zip(&estimates) {
-                *r -= gain * e;
-            }
+            // the residual falls by what the mirror's command rises by
+            integrate(&mut residual, -gain, estimates.iter().copied());
         }
     }
     let converged_at = steps

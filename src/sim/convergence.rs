@@ -2,8 +2,8 @@
 //! mode and gains, run in parallel; the result does not depend on the thread count.
 
 use super::closed_loop::{self, LoopRun};
-use crate::design::Sensor;
 use crate::sensing::ResponseMatrix;
+use crate::sensing::Sensor;
 use rayon::prelude::*;
 
 /// One cell of the map.

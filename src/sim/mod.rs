@@ -4,6 +4,7 @@
 pub mod closed_loop;
 pub mod convergence;
 pub mod detector;
+pub mod live;
 pub mod observe;
 pub mod scenario;
 

@@ -9,11 +9,12 @@
 
 use super::detector::{ExposureEvents, PixelMap};
 use super::scenario::{Scenario, ScreenKind, Segment};
-use crate::design::{ConfigError, Sensor};
+use crate::design::ConfigError;
 use crate::optics::atmosphere::{extruded::extruded, PhaseScreen, ScreenSpec};
 use crate::optics::focal::FocalGrid;
 use crate::optics::modes::ModeBasis;
 use crate::optics::propagate::{Band, Propagator, PupilPhase, Wavelength};
+use crate::sensing::Sensor;
 use ndarray::{s, Array2, Zip};
 use num_complex::Complex64;
 use rand::SeedableRng;

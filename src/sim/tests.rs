@@ -1,8 +1,8 @@
 //! The paper's closed-loop claims on the shipped sensors A and B (Sec. 3, Figs. 5-6).
 
 use super::closed_loop::{equal_amplitudes, run};
-use crate::design::Sensor;
 use crate::sensing::ResponseMatrix;
+use crate::sensing::Sensor;
 
 use crate::test_support::{sensor_a, sensor_b};
 

@@ -4,6 +4,7 @@ mod bad_files;
 mod bad_input;
 mod design_build;
 mod flagged_frames;
+mod layering;
 mod out_safety;
 mod reduce;
 mod response_curve;

@@ -5,10 +5,10 @@
 //! ensemble of Kolmogorov screens (tip and tilt removed: the mask follows the star) of the
 //! residual RMS the frames themselves show (their Marechal error `sigma_S`).
 
-use crate::design::Sensor;
 use crate::optics::atmosphere::{PhaseScreen, ScreenSpec};
 use crate::optics::modes::ModeBasis;
 use crate::sensing::ResponseMatrix;
+use crate::sensing::Sensor;
 use ndarray::Array2;
 use rand::SeedableRng;
 use rayon::prelude::*;
@@ -492,7 +492,7 @@ mod tests {
         let s = Sensor::build(&Design::from_file(&p).unwrap()).unwrap();
         let detector = crate::optics::focal::FocalGrid::detector(4.0, (64.0, 64.0), (129, 129));
         let total = s
-            .psf(None, &detector, crate::design::sensor::Optics::Full)
+            .psf(None, &detector, crate::sensing::sensor::Optics::Full)
             .sum();
         let table = ReferenceTable::new(&s, 4.0, 6.0, 4, total);
         let model = ModelledStrehl::new(&s, &table);

@@ -17,12 +17,12 @@ pub mod register;
 pub mod spectral;
 pub mod strehl;
 
-use crate::design::sensor::Optics;
-use crate::design::Sensor;
 use crate::optics::focal::FocalGrid;
 use crate::reduce::reduction::Setup;
 use crate::reduce::stage::{AsAny, FrameRecord, Stage};
 use crate::reduce::stages::register::geometry::Geometry;
+use crate::sensing::sensor::Optics;
+use crate::sensing::Sensor;
 use ndarray::Array2;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};

@@ -8,7 +8,6 @@
 
 pub mod sensed_kolmogorov;
 pub mod statistics;
-use crate::design::Sensor;
 use crate::io::json::{nan_from_null, nans_from_nulls};
 use crate::optics::aperture::Telescope;
 use crate::optics::modes::ModeId;
@@ -23,6 +22,7 @@ use crate::reduce::reduction::{ReducedArchive, TrueFrame};
 use crate::reduce::stage::Origin;
 use crate::reduce::stages::strehl::StrehlReading;
 use crate::reduce::stages::{no_columns, Invalid, Kind, Params};
+use crate::sensing::Sensor;
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Deserialize, Serialize)]

@@ -11,13 +11,13 @@
 //! the mask against the copies. So every modelled frame is registered the same way: its
 //! zeroth order is propagated, its windowed centroid found, and that tilt taken out.
 
-use crate::design::Sensor;
 use crate::optics::focal::FocalGrid;
 use crate::optics::propagate::{Band, Propagator, PupilPhase};
 use crate::reduce::analysis::atmosphere::statistics::sample_variance;
 use crate::reduce::analysis::seeing::independent_kolmogorov_screens;
 use crate::reduce::stages::photometry::fluxes::metric;
 use crate::sensing::ResponseMatrix;
+use crate::sensing::Sensor;
 use ndarray::Array2;
 use rayon::prelude::*;
 

@@ -15,9 +15,9 @@
 //! - under seeing every aperture's flux is summed over an ensemble of tip-tilt-free
 //!   Kolmogorov screens ([`crate::reduce::analysis::seeing::screens`]), as the frames' fluxes are summed.
 
-use crate::design::Sensor;
 use crate::optics::propagate::{Band, Wavelength};
 use crate::reduce::stages::photometry::fluxes::metric;
+use crate::sensing::Sensor;
 use nalgebra::{DMatrix, DVector};
 use ndarray::Array2;
 use rayon::prelude::*;

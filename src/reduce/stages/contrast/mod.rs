@@ -9,12 +9,12 @@
 //! stacks carry the contrast's mean and standard error.
 
 use crate::design::app::AppSpec;
-use crate::design::Sensor;
 use crate::reduce::stage::{FrameRecord, Rejection, Stage};
 use crate::reduce::stages::register::geometry::Geometry;
 use crate::reduce::stages::register::shift_of;
 use crate::reduce::stages::strehl::reference::peak;
 use crate::reduce::stages::{column, Column, Context, Invalid, Kind, Measure, Params};
+use crate::sensing::Sensor;
 use crate::with_pixels;
 use serde::{Deserialize, Serialize};
 

@@ -3,9 +3,9 @@
 //! `dark_hole_mean_contrast_cmws` (and `_compensated`).
 
 use super::*;
-use crate::design::Optics;
 use crate::optics::focal::FocalGrid;
 use crate::reduce::stage::Origin;
+use crate::sensing::Optics;
 use crate::test_support::{sensor_a, sensor_a_compensated};
 
 /// A noise-free 256 x 256 frame of `sensor` at 4 px per lambda0/D, the star on pixel
@@ -45,7 +45,7 @@ fn contrast_of(sensor: &Sensor, shift: (f64, f64)) -> DarkHole {
 fn the_frames_dark_hole_is_the_designs_plain_and_compensated() {
     let plain = &sensor_a().0;
     let spec = plain.design.app.clone().unwrap();
-    let design = crate::products::contrast::measure(plain, &spec, None).mean_cmws;
+    let design = crate::sensing::dark_hole::measure(plain, &spec, None).mean_cmws;
     let frame = contrast_of(plain, (0.0, 0.0));
     // the design's mean is over its picture grid about the star, normalised to the PSF at
     // the star; the frame's over the pixels the registered mask finds, less the copies'
@@ -69,7 +69,7 @@ fn the_frames_dark_hole_is_the_designs_plain_and_compensated() {
 
     let (compensated, d) = sensor_a_compensated();
     let design_c =
-        crate::products::contrast::measure(compensated, d.app.as_ref().unwrap(), None).mean_cmws;
+        crate::sensing::dark_hole::measure(compensated, d.app.as_ref().unwrap(), None).mean_cmws;
     let frame_c = contrast_of(compensated, (0.0, 0.0));
     assert!(
         (frame_c.contrast / design_c - 1.0).abs() < 0.1,

@@ -2,12 +2,12 @@
 //! 1-sigma spread of the estimate over the complete set of 1-pixel translations of the mask
 //! (dx, dy in {-1, 0, 1}) and the two rotations that move the outermost aperture by one pixel.
 
-use crate::design::Sensor;
 use crate::io::pixels::Pixel;
 use crate::reduce::stages::photometry::fluxes::{disc_fluxes, metric};
 use crate::reduce::stages::photometry::masks::PlacedMasks;
 use crate::reduce::stages::register::geometry::Geometry;
 use crate::sensing::ResponseMatrix;
+use crate::sensing::Sensor;
 use ndarray::ArrayRef2;
 
 /// The 11 perturbed mask placements: 9 translations and 2 rotations.

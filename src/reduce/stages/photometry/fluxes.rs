@@ -306,7 +306,7 @@ pub fn metric(fluxes: &[(f64, f64)]) -> Vec<f64> {
 /// response: photometry at the sensor's copies placed by `geometry` and moved by `shift_px`.
 pub fn reconstruct<P: Pixel>(
     img: &ArrayRef2<P>,
-    sensor: &crate::design::Sensor,
+    sensor: &crate::sensing::Sensor,
     rm: &crate::sensing::ResponseMatrix,
     geometry: &Geometry,
     shift_px: (f64, f64),

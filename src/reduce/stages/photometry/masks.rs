@@ -12,11 +12,11 @@
 //! each axis (1/32 px, 1/128 lambda0/D at 4 px per lambda0/D); the jitter analysis's own
 //! perturbations are 1 px.
 
-use crate::design::Sensor;
 use crate::reduce::reduction::Model;
 use crate::reduce::stages::jitter::errors::perturbations;
 use crate::reduce::stages::photometry::fluxes::{copy_discs, Disc, DiscShape};
 use crate::reduce::stages::register::geometry::Geometry;
+use crate::sensing::Sensor;
 use std::sync::{Arc, OnceLock};
 
 /// The discs a frame is measured with, before any whole-pixel move.
@@ -169,7 +169,7 @@ mod tests {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("data/designs/hmws-zernike6.toml");
         let sensor =
-            crate::design::Sensor::build(&crate::design::Design::from_file(&path).unwrap())
+            crate::sensing::Sensor::build(&crate::design::Design::from_file(&path).unwrap())
                 .unwrap();
         let rm = sensor.calibrate();
         let geometry = crate::reduce::stages::register::geometry::Geometry {

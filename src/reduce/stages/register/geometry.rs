@@ -106,10 +106,10 @@ pub struct ReferenceCopy {
 
 /// The design's copies, then the zeroth order (last), as [`ReferenceCopy`]s at `q` pixels
 /// per lambda0/D.
-pub fn reference_centroids(sensor: &crate::design::Sensor, q: f64) -> Vec<ReferenceCopy> {
+pub fn reference_centroids(sensor: &crate::sensing::Sensor, q: f64) -> Vec<ReferenceCopy> {
     let grid = sensor.picture_grid();
     let grid = crate::optics::focal::FocalGrid::centred(q, grid.u(grid.nx - 1));
-    let psf = sensor.psf(None, &grid, crate::design::Optics::Full);
+    let psf = sensor.psf(None, &grid, crate::sensing::Optics::Full);
     let pix = Geometry {
         scale_px_per_lod: q,
         rotation_rad: 0.0,

@@ -108,8 +108,8 @@ pub struct Strehl {
 /// aberration can undo part of it, to first order in the aberration, so frames read above 1
 /// legitimately; at most by the bare aperture's peak over the APP's (the hologram's zeroth-
 /// order share being common to both).
-pub fn ceiling(sensor: &crate::design::Sensor) -> f64 {
-    use crate::design::Optics;
+pub fn ceiling(sensor: &crate::sensing::Sensor) -> f64 {
+    use crate::sensing::Optics;
     if sensor.coronagraph().is_none() {
         return 1.0;
     }
@@ -175,8 +175,8 @@ fn columns(rows: &[FrameRecord], _: &[String]) -> Vec<Column> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::design::{Optics, Sensor};
     use crate::optics::focal::FocalGrid;
+    use crate::sensing::{Optics, Sensor};
 
     fn on_axis(s: &Sensor, opd: Option<&ndarray::Array2<f64>>) -> f64 {
         let centre = FocalGrid {

@@ -6,10 +6,10 @@
 //! hologram's share of the light cancels; a seeing halo reaching past any small window is
 //! counted, which a peak-over-local-flux ratio would miss.
 
-use crate::design::{Optics, Sensor};
 use crate::io::pixels::Pixel;
 use crate::optics::focal::FocalGrid;
 use crate::optics::modes::ModeBasis;
+use crate::sensing::{Optics, Sensor};
 use ndarray::{Array2, ArrayRef2};
 
 /// The brightest background-subtracted pixel within `radius_px` of `centre`.

@@ -3,8 +3,9 @@
 
 use super::*;
 use crate::design::config::LayoutSpec;
-use crate::design::{Design, Optics, Sensor};
+use crate::design::Design;
 use crate::optics::focal::FocalGrid;
+use crate::sensing::{Optics, Sensor};
 use std::path::PathBuf;
 
 fn design() -> Design {

@@ -1,11 +1,11 @@
 //! The assembled sensor model: aperture, orthonormal sensing basis, copy layout (checked),
 //! binary hologram, optional coronagraph phase (the APP hook), photometry and calibration.
 
-use super::app::{self, App, AppIteration};
-use super::config::{ApertureSpec, ConfigError, Design, ReferenceKind};
-use super::hologram;
-use super::layout::{self, Copy};
-use crate::optics::aperture;
+use crate::design::app::{self, App, AppIteration};
+use crate::design::config::{ConfigError, Design, ReferenceKind};
+use crate::design::hologram;
+use crate::design::layout::{self, Copy};
+use crate::design::pupil::Pupil;
 use crate::optics::focal::FocalGrid;
 use crate::optics::grid::PupilGrid;
 use crate::optics::modes::ModeBasis;
@@ -91,36 +91,11 @@ impl Sensor {
         design: &Design,
         report: &mut dyn FnMut(&AppIteration),
     ) -> Result<Self, ConfigError> {
-        let grid = PupilGrid::new(design.grid_px);
-        let ap = match &design.aperture {
-            ApertureSpec::Circular => aperture::circular(&grid),
-            ApertureSpec::Telescope(t) => aperture::telescope(&grid, t),
-            ApertureSpec::SubAperture(t, s) => aperture::sub_aperture(&grid, t, s),
-        };
-        if ap.sum() < 16.0 {
-            return Err(ConfigError::Invalid {
-                file: design.source.clone(),
-                key: "pupil".into(),
-                value: format!("{} transmitting pixels", ap.sum()),
-                reason: "the aperture is (nearly) empty on this grid".into(),
-            });
-        }
-        let raw = match design
-            .modes
-            .iter()
-            .all(|m| matches!(m, crate::optics::modes::ModeId::Zernike(_)))
-        {
-            true => ModeBasis::zernike(
-                &grid,
-                &design.modes.iter().map(|m| m.number(0)).collect::<Vec<_>>(),
-            ),
-            false => ModeBasis::fourier(&grid, design.modes.clone()),
-        };
-        let basis = if design.orthonormalise {
-            raw.orthonormalised(&ap)
-        } else {
-            raw
-        };
+        let Pupil {
+            grid,
+            aperture: ap,
+            basis,
+        } = Pupil::of(design)?;
         let carriers = layout::carrier_positions(&design.layout, design.modes.len());
         let copies = layout::copies(&carriers);
         let label = |c: &Copy| copy_label(design, c);

@@ -10,9 +10,10 @@
 //! result does not depend on the thread count. Judged on the hologram alone, as the
 //! candidates are.
 
-use super::layout_optimise::{figures, LayoutFigures};
+use super::{figures, LayoutFigures};
 use crate::design::optimise::{admissible, Constraints, KindStrengths};
-use crate::design::{ConfigError, Design, Sensor};
+use crate::design::{ConfigError, Design};
+use crate::sensing::Sensor;
 use rayon::prelude::*;
 
 /// The first and the last step of the refinement (lambda0/D).

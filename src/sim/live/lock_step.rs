@@ -1,24 +1,17 @@
-//! `cmws simulate SCENARIO --to shm:FRAMES --dm shm:DM --out DIR`: the loop of paper Sec. 3
-//! closed across processes. The producer makes each frame behind the deformable mirror's
-//! current command (the sensed modes' coefficients, taken off the upstream wavefront), posts
-//! it, and waits for the mirror's answer to that frame before making the next: one
-//! correction per frame, as `cmws closed-loop` iterates. A mirror command answers a frame
-//! when it carries the frame's `atime` (cmws's sensor and mirror pass it on). What the
-//! loop did is written as `cmws closed-loop` writes it (`loop.csv`, its pictures) with the
-//! truth of every frame, the estimates read back from the mirror's steps and gain
-//! (`(c_k+1 - c_k) / g`), and `loop.json`.
+//! The loop of paper Sec. 3 closed across processes, in lock-step (`cmws simulate SCENARIO
+//! --to shm:FRAMES --dm shm:DM`). The producer makes each frame behind the deformable
+//! mirror's current command (the sensed modes' coefficients, taken off the upstream
+//! wavefront), posts it, and waits for the mirror's answer to that frame before making the
+//! next: one correction per frame, as `cmws closed-loop` iterates. A mirror command answers
+//! a frame when it carries the frame's `atime` (cmws's sensor and mirror pass it on). The
+//! run keeps the truth of every frame and the estimates read back from the mirror's steps
+//! and gain (`(c_k+1 - c_k) / g`); `products::stream_loop` writes it.
 
-use super::closed_loop::{write_loop_pictures, write_loop_table};
-use super::player::{PlayError, HISTORY};
-use super::schema::StreamLoopJson;
-use crate::io::atomic::{self, ProductKind, StagedDir};
-use crate::io::json::to_text;
 use crate::io::shm::follow::{await_live, Follower, Start};
 use crate::io::shm::{DataType, Keyword, ShmError, Stream, Value};
 use crate::sim::closed_loop::{LoopRun, LoopStep, CONVERGED_RAD};
+use crate::sim::live::player::{PlayError, HISTORY};
 use crate::sim::observe::Observer;
-use crate::sim::scenario::Scenario;
-use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -45,15 +38,12 @@ pub struct LoopPlayed {
     pub loop_latency_us: Vec<f64>,
 }
 
-/// Plays the loop and writes its products into `out`; `tick()` per frame.
-pub fn play_loop(
-    scenario: Scenario,
+/// Plays the loop of `observer`'s scenario through the streams; `tick()` per frame.
+pub fn play(
+    observer: &Observer,
     spec: &LoopSpec,
-    out: &Path,
     tick: &dyn Fn(),
-) -> Result<(LoopPlayed, PathBuf), PlayError> {
-    let stage = StagedDir::new(out, ProductKind::StreamLoop, &[scenario.source.as_path()])?;
-    let observer = Observer::new(scenario)?;
+) -> Result<LoopPlayed, PlayError> {
     let sc = &observer.scenario;
     let modes = observer.sensor.basis.len();
     let (ny, nx) = (observer.grid.ny as u32, observer.grid.nx as u32);
@@ -116,35 +106,11 @@ pub fn play_loop(
         steps,
         converged_at,
     };
-    write_loop_table(&observer.sensor, &run, &stage)?;
-    write_loop_pictures(&observer.sensor, &run, &stage)?;
-    let mut sorted = loop_latency_us.clone();
-    sorted.sort_by(f64::total_cmp);
-    let summary = StreamLoopJson {
-        cmws_version: crate::VERSION.into(),
-        design: observer.sensor.design.name.clone(),
-        scenario: sc.name.clone(),
-        frames_stream: spec.frames.into(),
-        dm_stream: spec.dm.into(),
+    Ok(LoopPlayed {
+        run,
         gain,
-        iterations: spec.iterations,
-        initial_residual_rms: run.steps[0].residual_rms,
-        converged_at: run.converged_at,
-        final_residual_rms: run.final_residual(),
-        final_strehl: run.steps.last().map(|s| s.strehl),
-        loop_latency_median_us: sorted[sorted.len() / 2],
-        loop_latency_max_us: sorted[sorted.len() - 1],
-    };
-    atomic::write_file(&stage.path("loop.json"), to_text(&summary).as_bytes())?;
-    let dir = stage.commit()?;
-    Ok((
-        LoopPlayed {
-            run,
-            gain,
-            loop_latency_us,
-        },
-        dir,
-    ))
+        loop_latency_us,
+    })
 }
 
 /// Waits for the mirror command stamped with the frame's `atime` (read into `reply`);

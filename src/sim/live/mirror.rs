@@ -1,12 +1,13 @@
 //! `cmws dm --from shm:MODES --to shm:DM --gain G`: a deformable mirror in the sensing basis
 //! for a loop through the streams. It follows the coefficient stream from its first post
 //! (none passed over: the posts are kept in that stream's circular buffer), integrates
-//! `c_k+1 = c_k + g a_k` (the correction `cmws closed-loop` applies), and posts each command
+//! `c_k+1 = c_k + g a_k` ([`integrate`], the correction `cmws closed-loop` applies), and posts each command
 //! (float32, one element per sensed mode, the last 256 kept) stamped with the `atime` of the
 //! measurement it answers, with keywords `GAIN` and `ITER` (commands posted).
 
 use crate::io::shm::follow::{await_live, Follower, Start};
 use crate::io::shm::{DataType, Keyword, ShmError, Stream, Value};
+use crate::sim::closed_loop::integrate;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
@@ -52,12 +53,11 @@ pub fn run(spec: &MirrorSpec) -> Result<Option<Mirrored>, ShmError> {
         let Some(read) = follower.next(&mut measured, spec.stop, None)? else {
             break;
         };
-        for ((c, m), b) in command
-            .iter_mut()
-            .zip(measured.chunks_exact(4))
-            .zip(bytes.chunks_exact_mut(4))
-        {
-            *c += spec.gain * f64::from(f32::from_ne_bytes([m[0], m[1], m[2], m[3]]));
+        let estimates = measured
+            .chunks_exact(4)
+            .map(|m| f64::from(f32::from_ne_bytes([m[0], m[1], m[2], m[3]])));
+        integrate(&mut command, spec.gain, estimates);
+        for (c, b) in command.iter().zip(bytes.chunks_exact_mut(4)) {
             b.copy_from_slice(&(*c as f32).to_ne_bytes());
         }
         posted += 1;
