@@ -1,5 +1,7 @@
 //! Argument types shared by several subcommands.
 
+use super::CliResult;
+
 /// `A0:A1:N`.
 #[derive(Debug, Clone)]
 pub struct Range {
@@ -69,10 +71,7 @@ pub fn parse_signs(s: &str) -> Result<Signs, String> {
 }
 
 /// Loads a design and builds its sensor with an APP progress bar.
-pub fn build_sensor(
-    path: &std::path::Path,
-    progress: bool,
-) -> anyhow::Result<crate::sensing::Sensor> {
+pub fn build_sensor(path: &std::path::Path, progress: bool) -> CliResult<crate::sensing::Sensor> {
     let design = crate::design::Design::from_file(path)?;
     let total = design.app.as_ref().map_or(0, |a| a.iterations) as u64;
     let pb = super::progress::bar(total, "APP design", progress && total > 0);

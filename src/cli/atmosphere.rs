@@ -1,6 +1,7 @@
 //! `cmws noll --max-j J --out noll.csv` and
 //! `cmws atmosphere stats --d-over-r0 X --screens K --max-j J [--seed S] --out stats.csv`.
 
+use super::CliResult;
 use super::UsageError;
 use crate::io::atomic::{check_file_out, OutFile};
 use crate::io::table::{write_csv, Table};
@@ -36,7 +37,7 @@ const STATS_TABLE: OutFile = OutFile {
     earlier: Some(|head| head.starts_with(b"j,measured_variance,noll_variance,ratio")),
 };
 
-pub fn noll(args: NollArgs) -> anyhow::Result<()> {
+pub fn noll(args: NollArgs) -> CliResult {
     if !(1..=5000).contains(&args.max_j) {
         return Err(UsageError(format!(
             "--max-j {}: must be between 1 and 5000",
@@ -102,7 +103,7 @@ enum AtmosphereCommand {
     },
 }
 
-pub fn atmosphere(args: AtmosphereArgs) -> anyhow::Result<()> {
+pub fn atmosphere(args: AtmosphereArgs) -> CliResult {
     let AtmosphereCommand::Stats {
         d_over_r0,
         screens,

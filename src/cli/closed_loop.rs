@@ -1,6 +1,7 @@
 //! `cmws closed-loop DESIGN.toml --amplitude A --gain G [--iterations 20] [--seed S | --signs ..] --out DIR`.
 
 use super::args::{build_sensor, SignArgs};
+use super::CliResult;
 use super::{Context, UsageError};
 use crate::products::closed_loop::{self, LoopSetup};
 use clap::Args;
@@ -44,7 +45,7 @@ pub fn check_loop(amplitude: f64, gain: f64, iterations: usize) -> Result<(), Us
     Ok(())
 }
 
-pub fn run(args: ClosedLoopArgs, ctx: &Context) -> anyhow::Result<()> {
+pub fn run(args: ClosedLoopArgs, ctx: &Context) -> CliResult {
     check_loop(args.amplitude, args.gain, args.iterations)?;
     let sensor = build_sensor(&args.design, ctx.progress)?;
     let signs = args.signs.resolve(sensor.basis.len())?;

@@ -2,6 +2,7 @@
 
 use super::args::{build_sensor, parse_range, Range, SignArgs};
 use super::closed_loop::check_loop;
+use super::CliResult;
 use super::{progress, Context};
 use crate::products::closed_loop::{self, MapSetup};
 use clap::Args;
@@ -27,7 +28,7 @@ pub struct ConvergenceMapArgs {
     out: PathBuf,
 }
 
-pub fn run(args: ConvergenceMapArgs, ctx: &Context) -> anyhow::Result<()> {
+pub fn run(args: ConvergenceMapArgs, ctx: &Context) -> CliResult {
     let amps = args.amplitudes.values();
     let gains = args.gains.values();
     for &a in &amps {

@@ -1,5 +1,6 @@
 //! `cmws design build DESIGN.toml --out DIR` and `cmws design optimise DESIGN.toml --out DIR`.
 
+use super::CliResult;
 use super::{progress, Context, UsageError};
 use crate::design::config::{
     OptimiseKeys, DEFAULT_DARK_HOLE_TERM_LIMIT, DEFAULT_TERM_CLEARANCE_LOD,
@@ -65,7 +66,7 @@ enum DesignCommand {
     },
 }
 
-pub fn run(args: DesignArgs, ctx: &Context) -> anyhow::Result<()> {
+pub fn run(args: DesignArgs, ctx: &Context) -> CliResult {
     match args.command {
         DesignCommand::Build { design, out } => {
             let d = Design::from_file(&design)?;

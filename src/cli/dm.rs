@@ -2,6 +2,7 @@
 //! loop through the streams.
 
 use super::stream::{stop_on_signals, stream_name};
+use super::CliResult;
 use super::{Context, UsageError};
 use crate::sim::live::mirror::{self, MirrorSpec};
 use clap::Args;
@@ -24,7 +25,7 @@ pub struct DmArgs {
     commands: Option<u64>,
 }
 
-pub fn run(args: DmArgs, _ctx: &Context) -> anyhow::Result<()> {
+pub fn run(args: DmArgs, _ctx: &Context) -> CliResult {
     let from = stream_name("--from", &args.from)?;
     let to = stream_name("--to", &args.to)?;
     if from == to {

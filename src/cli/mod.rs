@@ -7,12 +7,15 @@ mod closed_loop;
 mod convergence_map;
 mod design;
 mod dm;
+mod error;
 mod paper;
 mod progress;
 mod reduce;
 mod response_curve;
 mod simulate;
 mod stream;
+
+pub use error::{CliError, CliResult, UsageError};
 
 use clap::{ArgAction, Parser, Subcommand};
 
@@ -69,11 +72,6 @@ enum Command {
     Dm(dm::DmArgs),
 }
 
-/// Bad input from the command line (as opposed to a failure while running).
-#[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct UsageError(pub String);
-
 /// Shared options handed to every subcommand.
 pub struct Context {
     pub progress: bool,
@@ -122,65 +120,9 @@ pub fn main() -> i32 {
             0
         }
         Err(e) => {
-            eprintln!("Error: {}", message(&e));
-            exit_code(&e)
+            eprintln!("Error: {}", e.message());
+            e.exit_code()
         }
-    }
-}
-
-/// The error and its causes, each said once (an error that shows its source in its own
-/// message is not followed by the source again), in the user's paths.
-fn message(e: &anyhow::Error) -> String {
-    let mut out = String::new();
-    for cause in e.chain() {
-        let text = cause.to_string();
-        if out.contains(&text) {
-            continue;
-        }
-        if !out.is_empty() {
-            out.push_str(": ");
-        }
-        out.push_str(&text);
-    }
-    crate::io::atomic::in_user_terms(&out)
-}
-
-fn exit_code(e: &anyhow::Error) -> i32 {
-    use crate::products::design_build::BuildError;
-    use crate::sensing::layout::OptimiseError;
-    use crate::sim::live::player::PlayError;
-    let bad_input = e.chain().any(|c| {
-        c.is::<UsageError>()
-            || c.is::<crate::design::ConfigError>()
-            || c.downcast_ref::<crate::io::IoError>()
-                .is_some_and(|e| e.is_bad_input())
-            || matches!(c.downcast_ref::<BuildError>(), Some(BuildError::Design(_)))
-            || c.downcast_ref::<OptimiseError>().is_some_and(|e| match e {
-                OptimiseError::Io(e) => e.is_bad_input(),
-                _ => true,
-            })
-            || matches!(c.downcast_ref::<BuildError>(), Some(BuildError::Io(e)) if e.is_bad_input())
-            || c.downcast_ref::<crate::pipeline::PipelineError>()
-                .is_some_and(|p| p.is_bad_input())
-            || matches!(
-                c.downcast_ref::<crate::products::archive::ArchiveError>(),
-                Some(crate::products::archive::ArchiveError::Scenario(_))
-            )
-            || matches!(
-                c.downcast_ref::<crate::products::archive::ArchiveError>(),
-                Some(crate::products::archive::ArchiveError::Io(e)) if e.is_bad_input()
-            )
-            || c.is::<crate::io::shm::ShmError>()
-            || c.downcast_ref::<PlayError>().is_some_and(|e| match e {
-                PlayError::Io(e) => e.is_bad_input(),
-                PlayError::Scenario(_) | PlayError::Stream(_) => true,
-                PlayError::NoReply { .. } | PlayError::Stopped => false,
-            })
-    });
-    if bad_input {
-        2
-    } else {
-        1
     }
 }
 

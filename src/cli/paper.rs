@@ -1,5 +1,6 @@
 //! `cmws paper [--designs DIR] --out DIR`: the paper's simulated figures and their index.
 
+use super::CliResult;
 use super::Context;
 use crate::products::paper;
 use clap::Args;
@@ -15,7 +16,7 @@ pub struct PaperArgs {
     out: PathBuf,
 }
 
-pub fn run(args: PaperArgs, ctx: &Context) -> anyhow::Result<()> {
+pub fn run(args: PaperArgs, ctx: &Context) -> CliResult {
     let progress = ctx.progress;
     let (_, dir) = paper::run(&args.designs, &args.out, &|step| {
         if progress {

@@ -2,6 +2,7 @@
 //! [--csv] [--shard I/N]`, `cmws calibrate PIPELINE.toml [--input PATH...] --out DIR` and
 //! `cmws merge SHARD_DIR... --out DIR`.
 
+use super::CliResult;
 use super::{progress, Context, UsageError};
 use crate::io::atomic::{ProductKind, StagedDir};
 use crate::pipeline::calibrate::empirical;
@@ -40,7 +41,7 @@ pub struct ReduceArgs {
     shard: Option<crate::pipeline::shard::Shard>,
 }
 
-fn load(a: &ReduceArgs) -> anyhow::Result<PipelineConfig> {
+fn load(a: &ReduceArgs) -> CliResult<PipelineConfig> {
     let mut o = Overrides {
         skip: a.skip.clone(),
         ..Overrides::default()
@@ -59,7 +60,7 @@ fn load(a: &ReduceArgs) -> anyhow::Result<PipelineConfig> {
     Ok(cfg)
 }
 
-pub fn run(a: ReduceArgs, ctx: &Context) -> anyhow::Result<()> {
+pub fn run(a: ReduceArgs, ctx: &Context) -> CliResult {
     let cfg = load(&a)?;
     let pb = progress::bar(0, "frames", ctx.progress);
     let on_start = |n: Option<usize>| pb.set_length(n.unwrap_or(0) as u64);
@@ -106,7 +107,7 @@ pub struct CalibrateArgs {
 
 /// Reduces a lab-calibration archive and writes the empirical `response.json` (loadable as
 /// `photometry.response`) with the simulated G at the same amplitudes, plus the reduction.
-pub fn calibrate(a: CalibrateArgs, ctx: &Context) -> anyhow::Result<()> {
+pub fn calibrate(a: CalibrateArgs, ctx: &Context) -> CliResult {
     if !(a.max_amplitude.is_finite() && a.max_amplitude > 0.0) {
         return Err(UsageError(format!(
             "--max-amplitude {}: must be positive",
@@ -181,7 +182,7 @@ pub struct MergeArgs {
     force: bool,
 }
 
-pub fn merge(a: MergeArgs) -> anyhow::Result<()> {
+pub fn merge(a: MergeArgs) -> CliResult {
     let n = crate::pipeline::merge::merge(&a.shards, &a.out, a.force)?;
     println!(
         "{} shards, {n} frames -> {}",
@@ -197,7 +198,7 @@ pub struct ReportArgs {
     dir: PathBuf,
 }
 
-pub fn report(a: ReportArgs) -> anyhow::Result<()> {
+pub fn report(a: ReportArgs) -> CliResult {
     if !a.dir.join("manifest.json").is_file() {
         return Err(UsageError(format!(
             "{}: not a finished reduction (no manifest.json)",

@@ -1,6 +1,7 @@
 //! `cmws response-curve DESIGN.toml --mode J --amplitudes A0:A1:N --out curve.csv [--plot curve.png]`.
 
 use super::args::{parse_range, Range};
+use super::CliResult;
 use super::{progress, Context, UsageError};
 use crate::design::Design;
 use crate::io::atomic::{check_file_out, OutFile, PICTURE};
@@ -33,7 +34,7 @@ const CURVE_TABLE: OutFile = OutFile {
     earlier: Some(|head| head.starts_with(b"amplitude,a_")),
 };
 
-pub fn run(args: ResponseCurveArgs, ctx: &Context) -> anyhow::Result<()> {
+pub fn run(args: ResponseCurveArgs, ctx: &Context) -> CliResult {
     // a file that is not an earlier curve (the design itself, notes) is never replaced
     check_file_out(&args.out, "--out", CURVE_TABLE)?;
     if let Some(plot) = &args.plot {

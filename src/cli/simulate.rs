@@ -2,6 +2,7 @@
 //! or `--to shm:NAME [--rate HZ] [--seconds S]` to play the frames into a stream, or
 //! `--to shm:NAME --dm shm:DM [--iterations N] --out DIR` to close a loop through the streams.
 
+use super::CliResult;
 use super::{progress, Context, UsageError};
 use crate::products::archive::{self, Format};
 use crate::products::stream_loop;
@@ -48,7 +49,7 @@ pub struct SimulateArgs {
     full: bool,
 }
 
-pub fn run(args: SimulateArgs, ctx: &Context) -> anyhow::Result<()> {
+pub fn run(args: SimulateArgs, ctx: &Context) -> CliResult {
     if args.out.is_some() && args.to.is_some() && args.dm.is_none() {
         return Err(UsageError("--out goes with --to only for a loop (--dm)".into()).into());
     }
@@ -105,7 +106,7 @@ fn play_loop(
     iterations: usize,
     out: &std::path::Path,
     ctx: &Context,
-) -> anyhow::Result<()> {
+) -> CliResult {
     let frames = super::stream::stream_name("--to", to)?;
     let dm = super::stream::stream_name("--dm", dm)?;
     if frames == dm {

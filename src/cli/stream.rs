@@ -1,5 +1,6 @@
 //! `cmws stream PIPELINE.toml --from SOURCE --to SINK... --out DIR [--frames N]`.
 
+use super::CliResult;
 use super::{Context, UsageError};
 use crate::io::atomic::{check_file_out, OutFile, ProductKind, StagedDir};
 use crate::pipeline::stream::sink::SinkSpec;
@@ -86,7 +87,7 @@ fn sink_of(value: &str) -> Result<SinkSpec, UsageError> {
     }
 }
 
-pub fn run(args: StreamArgs, _ctx: &Context) -> anyhow::Result<()> {
+pub fn run(args: StreamArgs, _ctx: &Context) -> CliResult {
     let from = source_of(&args.from)?;
     let to = args
         .to

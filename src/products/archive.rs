@@ -34,6 +34,16 @@ pub enum ArchiveError {
     Io(#[from] IoError),
 }
 
+impl ArchiveError {
+    /// Bad input (exit code 2) rather than a failure while writing.
+    pub fn is_bad_input(&self) -> bool {
+        match self {
+            Self::Scenario(_) => true,
+            Self::Io(e) => e.is_bad_input(),
+        }
+    }
+}
+
 struct TruthRow {
     file: String,
     frame: usize,

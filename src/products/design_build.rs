@@ -30,6 +30,16 @@ pub enum BuildError {
     Io(#[from] IoError),
 }
 
+impl BuildError {
+    /// Bad input (exit code 2) rather than a failure while writing.
+    pub fn is_bad_input(&self) -> bool {
+        match self {
+            Self::Design(_) => true,
+            Self::Io(e) => e.is_bad_input(),
+        }
+    }
+}
+
 /// What `summary.json` holds (written in this field order).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Summary {

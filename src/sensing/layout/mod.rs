@@ -59,6 +59,17 @@ pub enum OptimiseError {
     Io(#[from] IoError),
 }
 
+impl OptimiseError {
+    /// Bad input (exit code 2): a design or constraint that cannot be met, or an `--out`
+    /// refused; a failure while writing is not.
+    pub fn is_bad_input(&self) -> bool {
+        match self {
+            Self::Io(e) => e.is_bad_input(),
+            Self::Design(_) | Self::Infeasible { .. } => true,
+        }
+    }
+}
+
 /// The figures of `sensor`, terms counted within `clearance` lambda/D of a copy.
 pub fn figures(sensor: &Sensor, label: &str, clearance: f64) -> LayoutFigures {
     let rm = sensor.calibrate();

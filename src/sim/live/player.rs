@@ -43,6 +43,17 @@ pub enum PlayError {
     Stopped,
 }
 
+impl PlayError {
+    /// Bad input (exit code 2) rather than a failure while running.
+    pub fn is_bad_input(&self) -> bool {
+        match self {
+            Self::Io(e) => e.is_bad_input(),
+            Self::Scenario(_) | Self::Stream(_) => true,
+            Self::NoReply { .. } | Self::Stopped => false,
+        }
+    }
+}
+
 /// What a play did.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Played {
