@@ -303,9 +303,17 @@ impl PipelineConfig {
             }
             last = rank;
         }
-        for needed in ["detrend", "photometry"] {
-            if !self.stages.iter().any(|s| s.kind.name == needed && !s.skip) {
-                return Err(invalid("stage", &needed, "every pipeline runs this stage"));
+        for needed in stages::REGISTRY.iter().filter(|k| k.required) {
+            if !self
+                .stages
+                .iter()
+                .any(|s| s.kind.name == needed.name && !s.skip)
+            {
+                return Err(invalid(
+                    "stage",
+                    &needed.name,
+                    "every pipeline runs this stage",
+                ));
             }
         }
         Ok(())

@@ -1,6 +1,6 @@
 //! Numbers as a report shows them: a measurement to the precision its error carries, other
-//! values to four significant figures, settings as written, and the unit of every table
-//! column.
+//! values to four significant figures, settings as written, and table headers with the
+//! units their stages give.
 
 /// `v` to `digits` significant figures, in plain notation from 1e-3 to 1e5 and in
 /// scientific notation outside; `-` for NaN.
@@ -51,32 +51,9 @@ pub fn setting(v: f64) -> String {
     format!("{v}")
 }
 
-/// The unit of a `frames.parquet` or `stacks.parquet` column, for its table header.
-pub fn unit_of(column: &str) -> &'static str {
-    let starts = |p: &str| column.starts_with(p);
-    match column {
-        "time_s" => "s",
-        "flux" => "ADU",
-        "shift_x_px" | "shift_y_px" => "px",
-        "sigma_wfs" | "sigma_s" => "rad RMS",
-        "dark_hole_contrast" | "dark_hole_contrast_sigma" | "sem_dark_hole_contrast" => "of peak",
-        _ if starts("i_plus_") || starts("i_minus_") => "ADU",
-        _ if starts("a_")
-            || starts("std_")
-            || starts("sem_")
-            || starts("coadded_")
-            || starts("jitter_")
-            || starts("sigma_") =>
-        {
-            "rad RMS"
-        }
-        _ => "",
-    }
-}
-
 /// A column's header: its name and, where it has one, its unit.
 pub fn header(column: &str) -> String {
-    match unit_of(column) {
+    match crate::reduce::stages::unit_of(column) {
         "" => column.to_string(),
         u => format!("{column} ({u})"),
     }

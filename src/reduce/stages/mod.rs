@@ -59,6 +59,11 @@ pub struct Kind {
     /// Per-frame scalars whose mean and standard error every stack carries, and which the
     /// report plots against time and `sigma_wfs`.
     pub measures: &'static [Measure],
+    /// The units of the table columns this kind writes: `(name, unit)`, a name ending in `*`
+    /// standing for every column it begins.
+    pub units: &'static [(&'static str, &'static str)],
+    /// Whether every pipeline must run it.
+    pub required: bool,
 }
 
 /// A per-frame scalar a stage measures.
@@ -78,6 +83,24 @@ impl Debug for Kind {
 
 /// A named `frames.parquet` column, one value per frame.
 pub type Column = (String, Vec<f64>);
+
+/// The unit of a `frames.parquet` or `stacks.parquet` column, from the kind that writes it
+/// (the first in the registry's order that claims the name); `time_s` is in seconds, and a
+/// column no kind claims has none.
+pub fn unit_of(column: &str) -> &'static str {
+    let claims = |pattern: &str| match pattern.strip_suffix('*') {
+        Some(prefix) => column.starts_with(prefix),
+        None => column == pattern,
+    };
+    if column == "time_s" {
+        return "s";
+    }
+    REGISTRY
+        .iter()
+        .flat_map(|k| k.units)
+        .find(|(pattern, _)| claims(pattern))
+        .map_or("", |(_, unit)| unit)
+}
 
 /// The kind named `name`.
 pub fn kind(name: &str) -> Option<&'static Kind> {

@@ -55,6 +55,8 @@ pub const KIND: Kind = Kind {
     columns: no_columns,
     columns_always: false,
     measures: &[],
+    units: &[],
+    required: false,
 };
 
 impl Params for AtmosphereParams {

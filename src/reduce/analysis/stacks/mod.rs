@@ -26,6 +26,13 @@ pub const KIND: Kind = Kind {
     columns: no_columns,
     columns_always: false,
     measures: &[],
+    units: &[
+        ("std_*", "rad RMS"),
+        ("sem_*", "rad RMS"),
+        ("coadded_*", "rad RMS"),
+        ("jitter_*", "rad RMS"),
+    ],
+    required: false,
 };
 
 /// The `stack` kind's parameters: exactly one of `by` and `window_s`.

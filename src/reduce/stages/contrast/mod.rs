@@ -28,6 +28,12 @@ pub const KIND: Kind = Kind {
         title: "dark-hole contrast (of the peak)",
         value: |f| f.get::<DarkHole>().map(|d| d.contrast),
     }],
+    units: &[
+        ("dark_hole_contrast", "of peak"),
+        ("dark_hole_contrast_sigma", "of peak"),
+        ("sem_dark_hole_contrast", "of peak"),
+    ],
+    required: false,
 };
 
 #[derive(Debug, Clone, Deserialize, Serialize)]

@@ -19,6 +19,8 @@ pub const KIND: Kind = Kind {
     columns,
     columns_always: true,
     measures: &[],
+    units: &[("flux", "ADU")],
+    required: true,
 };
 
 #[derive(Debug, Clone, Deserialize, Serialize)]

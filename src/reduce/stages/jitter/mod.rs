@@ -18,6 +18,8 @@ pub const KIND: Kind = Kind {
     columns: no_columns,
     columns_always: false,
     measures: &[],
+    units: &[("sigma_*", "rad RMS")],
+    required: false,
 };
 
 #[derive(Debug, Clone, Deserialize, Serialize)]

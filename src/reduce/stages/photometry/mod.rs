@@ -24,6 +24,13 @@ pub const KIND: Kind = Kind {
     columns,
     columns_always: true,
     measures: &[],
+    units: &[
+        ("i_plus_*", "ADU"),
+        ("i_minus_*", "ADU"),
+        ("a_*", "rad RMS"),
+        ("sigma_wfs", "rad RMS"),
+    ],
+    required: true,
 };
 
 #[derive(Debug, Clone, Deserialize, Serialize)]

@@ -22,6 +22,8 @@ pub const KIND: Kind = Kind {
     columns,
     columns_always: true,
     measures: &[],
+    units: &[("shift_x_px", "px"), ("shift_y_px", "px")],
+    required: false,
 };
 
 #[derive(Debug, Clone, Deserialize, Serialize)]

@@ -20,6 +20,8 @@ pub const KIND: Kind = Kind {
     columns: no_columns,
     columns_always: false,
     measures: &[],
+    units: &[],
+    required: false,
 };
 
 #[derive(Debug, Clone, Deserialize, Serialize)]

@@ -20,6 +20,8 @@ pub const KIND: Kind = Kind {
     columns,
     columns_always: true,
     measures: &[],
+    units: &[("sigma_s", "rad RMS")],
+    required: false,
 };
 
 /// Sub-pixel star positions per axis the reference is tabulated at.
