@@ -8,6 +8,7 @@
 
 pub mod sensed_kolmogorov;
 pub mod statistics;
+
 use crate::io::json::{nan_from_null, nans_from_nulls};
 use crate::optics::aperture::Telescope;
 use crate::optics::modes::ModeId;

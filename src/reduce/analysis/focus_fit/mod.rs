@@ -6,6 +6,7 @@
 //! `focus_fit.json` holds ([`FocusFitSummary`]) and what the pictures draw.
 
 pub mod theory;
+
 use crate::io::json::{nan_from_null, nans_from_nulls, opt_nans_from_nulls};
 use crate::reduce::analysis::focus_fit::theory::{fit, FocusFit, ResponseCurve};
 use crate::reduce::analysis::stacks::Stack;

@@ -8,6 +8,7 @@
 //! lambda`.
 
 pub mod model;
+
 use crate::io::json::{nan_pairs_from_nulls, nan_rows_from_nulls, nans_from_nulls};
 use crate::reduce::analysis::seeing::screens;
 use crate::reduce::analysis::spectral::model::{spectral_weights, BandModel};

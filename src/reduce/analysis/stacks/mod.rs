@@ -6,6 +6,7 @@
 //! Only the open stack holds an image, so memory does not grow with the archive.
 
 pub mod autocorr;
+
 use crate::io::pixels::Pixel;
 use crate::reduce::analysis::stacks::autocorr::LaggedMoments;
 use crate::reduce::reduction::Model;

@@ -4,6 +4,7 @@
 
 pub mod level;
 pub mod trimmed;
+
 use crate::reduce::outliers::{FluxOutliers, MIN_FRAMES};
 use crate::reduce::stage::{FrameRecord, Rejection, Stage};
 use crate::reduce::stages::{column, Column, Context, Images, Invalid, Kind, Params};

@@ -3,6 +3,7 @@
 //! `jitter.parquet`, not to `frames.parquet`.
 
 pub mod errors;
+
 use crate::reduce::reduction::Model;
 use crate::reduce::stage::{FrameRecord, Rejection, Stage};
 use crate::reduce::stages::photometry::masks::PlacedMasks;

@@ -6,6 +6,7 @@
 
 pub mod fluxes;
 pub mod masks;
+
 use crate::reduce::reduction::Model;
 use crate::reduce::stage::{FrameRecord, Rejection, Stage};
 use crate::reduce::stages::detrend::Saturated;

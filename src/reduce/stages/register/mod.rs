@@ -6,6 +6,7 @@
 
 pub mod geometry;
 pub mod windows;
+
 use crate::reduce::stage::{FrameRecord, Rejection, Stage};
 use crate::reduce::stages::register::geometry::{xcorr_shift, Geometry, Window};
 use crate::reduce::stages::register::windows::WindowCache;

@@ -4,6 +4,7 @@
 //! flagged. Columns: `strehl`, `strehl_error`, `sigma_s` (rad RMS).
 
 pub mod reference;
+
 use crate::reduce::stage::{FrameRecord, Rejection, Stage};
 use crate::reduce::stages::detrend::Flux;
 use crate::reduce::stages::register::geometry::Geometry;
