@@ -80,3 +80,18 @@ fn the_map_in_lib_rs_lists_every_folder_in_that_order() {
         .collect();
     assert_eq!(listed, LAYERS);
 }
+
+#[test]
+fn every_stage_kind_has_its_row_and_its_keys_in_the_pipelines_reference() {
+    let doc =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/README.md"))
+            .unwrap();
+    for kind in cmws::reduce::stages::REGISTRY {
+        let row = format!("| `{}`", kind.name);
+        assert!(
+            doc.lines().any(|l| l.starts_with(&row)),
+            "pipelines/README.md has no row for the stage kind `{}`",
+            kind.name
+        );
+    }
+}

@@ -155,7 +155,7 @@ fn a_rebuilt_design_archive_or_loop_keeps_the_users_files_beside_it() {
     let dir = tempfile::tempdir().unwrap();
     design_product(dir.path());
     let z6 = dir.path().join("z6");
-    // the README's own example: a response curve written into the design's folder
+    // a response curve written into the design's folder, as `make demo` does
     curve(&z6.join("defocus.csv"), &z6.join("defocus.png")).success();
     std::fs::write(z6.join("notes.txt"), "seeing 0.8\"").unwrap();
     let kept: Vec<(PathBuf, Vec<u8>)> = ["defocus.csv", "defocus.png", "notes.txt"]
