@@ -1,6 +1,10 @@
 //! MCAP frame streams: one `foxglove.RawImage` message (JSON encoding, `mono16`, data in
 //! base64 as Foxglove's JSON schema has it) per frame on `/camera/image`, and one JSON
 //! metadata message per frame on `/camera/meta`. Chunks are zstd-compressed by `mcap`.
+//! Written here, read by [`read::FrameReader`].
+
+mod read;
+pub use read::{decode_raw_image, FrameReader, McapFrame};
 
 use super::IoError;
 use base64::Engine;

@@ -6,16 +6,12 @@
 
 use super::PipelineError;
 use crate::io::frames::FitsCube;
+use crate::io::mcap::FrameReader;
 use crate::io::pixels::Pixels;
 pub use crate::io::raw::Plane;
 use crate::reduce::stage::{FrameRecord, Origin};
-use base64::Engine;
-use ndarray::Array2;
 use std::io::Read;
 use std::path::{Path, PathBuf};
-
-/// The largest MCAP record accepted (a 4k x 4k 32-bit frame in base64 JSON is ~90 MB).
-const MAX_MCAP_RECORD: usize = 256 << 20;
 
 /// The container of a source.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -161,10 +157,7 @@ pub enum Reader {
         path: PathBuf,
     },
     Mcap {
-        messages: Box<mcap::io::MessageReader<std::io::BufReader<Box<dyn Read + Send>>>>,
-        next: usize,
-        pending: Option<(u64, Pixels)>,
-        group_key: Option<String>,
+        frames: Box<FrameReader>,
         path: PathBuf,
         name: String,
     },
@@ -252,15 +245,7 @@ impl Reader {
     /// An MCAP frame stream read from `bytes` (a file, or one still being written).
     pub fn mcap(bytes: Box<dyn Read + Send>, source: &Source, group_key: Option<&str>) -> Self {
         Self::Mcap {
-            messages: Box::new(mcap::io::MessageReader::new_with_options(
-                std::io::BufReader::new(bytes),
-                // a corrupt length field must be an error, not a huge allocation
-                mcap::sans_io::LinearReaderOptions::default()
-                    .with_record_length_limit(MAX_MCAP_RECORD),
-            )),
-            next: 0,
-            pending: None,
-            group_key: group_key.map(str::to_lowercase),
+            frames: Box::new(FrameReader::new(bytes, group_key)),
             path: source.path.clone(),
             name: source.name.clone(),
         }
@@ -338,127 +323,20 @@ impl Reader {
                     })
                     .collect())
             }
-            Self::Mcap {
-                messages,
-                next,
-                pending,
-                group_key,
-                path,
-                ..
-            } => {
-                let mut out = Vec::new();
-                while out.len() < n {
-                    let Some(m) = messages.next() else { break };
-                    let m = m.map_err(|e| input_err(path, format!("unreadable MCAP: {e}")))?;
-                    match m.channel.topic.as_str() {
-                        "/camera/image" => {
-                            raw_image_channel(&m.channel).map_err(|e| input_err(path, e))?;
-                            emit(pending, (None, None), next, &mut out);
-                            *pending = Some((
-                                m.log_time,
-                                decode_raw_image(&m.data).map_err(|e| input_err(path, e))?,
-                            ));
-                        }
-                        "/camera/meta" => {
-                            let group = group_key
-                                .as_deref()
-                                .map_or((None, None), |k| meta_group(&m.data, k));
-                            emit(pending, group, next, &mut out);
-                        }
-                        _ => {}
-                    }
-                }
-                if out.len() < n {
-                    emit(pending, (None, None), next, &mut out);
-                }
-                Ok(out)
-            }
+            Self::Mcap { frames, path, .. } => Ok(frames
+                .frames(n)
+                .map_err(|e| input_err(path, e))?
+                .into_iter()
+                .map(|f| RawFrame {
+                    frame: f.frame,
+                    time_s: f.time_s,
+                    group: f.group,
+                    bad_group: f.bad_group,
+                    plane: Plane::Decoded(f.pixels, None),
+                })
+                .collect()),
         }
     }
-}
-
-/// Moves the frame waiting for its metadata (if any) into `out` as frame `next`.
-fn emit(
-    pending: &mut Option<(u64, Pixels)>,
-    (group, bad_group): (Option<f64>, Option<String>),
-    next: &mut usize,
-    out: &mut Vec<RawFrame>,
-) {
-    if let Some((t, image)) = pending.take() {
-        out.push(RawFrame {
-            frame: *next,
-            time_s: t as f64 * 1e-9,
-            group,
-            bad_group,
-            plane: Plane::Decoded(image, None),
-        });
-        *next += 1;
-    }
-}
-
-/// A field of a `/camera/meta` object, by key (case-insensitive; FOCUSPOS is the simulator's
-/// `focus_mm`): its value when a number, else its text when it is there at all.
-fn meta_group(data: &[u8], key: &str) -> (Option<f64>, Option<String>) {
-    let Ok(serde_json::Value::Object(obj)) = serde_json::from_slice(data) else {
-        return (None, None);
-    };
-    let alias = if key == "focuspos" { "focus_mm" } else { key };
-    match obj
-        .iter()
-        .find(|(k, _)| k.to_lowercase() == key || k.as_str() == alias)
-    {
-        None => (None, None),
-        Some((_, v)) => match v.as_f64() {
-            Some(x) => (Some(x), None),
-            None => (None, Some(v.to_string())),
-        },
-    }
-}
-
-/// Refuses a `/camera/image` channel that does not carry `foxglove.RawImage` in JSON (a
-/// protobuf or ROS encoding would decode as garbage or not at all).
-fn raw_image_channel(c: &mcap::Channel) -> Result<(), String> {
-    let schema = c.schema.as_ref().map(|s| s.name.as_str());
-    if c.message_encoding != "json" || schema.is_some_and(|n| n != "foxglove.RawImage") {
-        return Err(format!(
-            "channel {} carries `{}` in `{}` encoding; cmws reads foxglove.RawImage in JSON",
-            c.topic,
-            schema.unwrap_or("(no schema)"),
-            c.message_encoding
-        ));
-    }
-    Ok(())
-}
-
-/// The pixels of a JSON `foxglove.RawImage` (mono8, mono16 or 32FC1, little-endian).
-pub fn decode_raw_image(data: &[u8]) -> Result<Pixels, String> {
-    let v: serde_json::Value =
-        serde_json::from_slice(data).map_err(|e| format!("RawImage is not JSON: {e}"))?;
-    let w = v["width"].as_u64().ok_or("RawImage without width")? as usize;
-    let h = v["height"].as_u64().ok_or("RawImage without height")? as usize;
-    let enc = v["encoding"].as_str().unwrap_or("mono16");
-    let raw = base64::engine::general_purpose::STANDARD
-        .decode(v["data"].as_str().ok_or("RawImage without data")?)
-        .map_err(|e| format!("RawImage data: {e}"))?;
-    // every value of these encodings is exact in f32
-    let px: Vec<f32> = match enc {
-        "mono8" | "8UC1" => raw.iter().map(|&b| f32::from(b)).collect(),
-        "mono16" | "16UC1" => raw
-            .chunks_exact(2)
-            .map(|c| f32::from(u16::from_le_bytes([c[0], c[1]])))
-            .collect(),
-        "32FC1" => raw
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect(),
-        other => return Err(format!("RawImage encoding `{other}` is not supported")),
-    };
-    if px.len() != w * h || w * h == 0 {
-        return Err(format!("RawImage of {w} x {h} holds {} pixels", px.len()));
-    }
-    Array2::from_shape_vec((h, w), px)
-        .map(Pixels::F32)
-        .map_err(|e| e.to_string())
 }
 
 #[cfg(test)]
@@ -475,26 +353,6 @@ mod tests {
         assert!(matches("focus_0[0-4].fits", "focus_03.fits"));
         let e = file_pattern(Path::new("a/[x"), "[x").unwrap_err();
         assert!(e.to_string().contains("a/[x"), "{e}");
-    }
-
-    #[test]
-    fn raw_images_of_every_supported_encoding_decode_and_bad_ones_are_named() {
-        let b64 = |bytes: &[u8]| base64::engine::general_purpose::STANDARD.encode(bytes);
-        let msg = |enc: &str, w: usize, h: usize, bytes: &[u8]| {
-            serde_json::json!({"width": w, "height": h, "encoding": enc, "data": b64(bytes)})
-                .to_string()
-        };
-        let m8 = decode_raw_image(msg("mono8", 2, 1, &[3, 250]).as_bytes()).unwrap();
-        assert_eq!(m8.at((0, 1)), 250.0);
-        let m16 = decode_raw_image(msg("mono16", 1, 2, &[1, 1, 0, 2]).as_bytes()).unwrap();
-        assert_eq!((m16.at((0, 0)), m16.at((1, 0))), (257.0, 512.0));
-        let f = 1.5f32.to_le_bytes();
-        let f32c1 = decode_raw_image(msg("32FC1", 1, 1, &f).as_bytes()).unwrap();
-        assert_eq!(f32c1.at((0, 0)), 1.5);
-        let e = decode_raw_image(msg("rgb8", 1, 1, &[1, 2, 3]).as_bytes()).unwrap_err();
-        assert!(e.contains("rgb8"), "{e}");
-        let e = decode_raw_image(msg("mono16", 4, 4, &[0, 0]).as_bytes()).unwrap_err();
-        assert!(e.contains("4 x 4 holds 1 pixels"), "{e}");
     }
 
     #[test]
