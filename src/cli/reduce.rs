@@ -36,6 +36,9 @@ pub struct ReduceArgs {
     /// Also write CSV copies of the tables.
     #[arg(long)]
     csv: bool,
+    /// Reduce inputs whose DESIGN, FILTER or SAMPLING header disagrees with the pipeline.
+    #[arg(long)]
+    ignore_headers: bool,
     /// Reduce only part i of n (1-based), cut between stacks; combine with `cmws merge`.
     #[arg(long, value_name = "I/N")]
     shard: Option<crate::pipeline::shard::Shard>,
@@ -57,6 +60,7 @@ fn load(a: &ReduceArgs) -> CliResult<PipelineConfig> {
     }
     let mut cfg = PipelineConfig::from_file(&a.pipeline, &o)?;
     cfg.csv |= a.csv;
+    cfg.ignore_headers = a.ignore_headers;
     Ok(cfg)
 }
 
@@ -199,12 +203,26 @@ pub struct ReportArgs {
 }
 
 pub fn report(a: ReportArgs) -> CliResult {
-    if !a.dir.join("manifest.json").is_file() {
-        return Err(UsageError(format!(
-            "{}: not a finished reduction (no manifest.json)",
-            a.dir.display()
-        ))
-        .into());
+    use crate::io::atomic::product_kind;
+    match product_kind(&a.dir) {
+        Some(ProductKind::Reduction) => {}
+        Some(other) => {
+            return Err(UsageError(format!(
+                "{}: a cmws {} product, not a reduction; `cmws report` reads the folder of \
+                 `cmws reduce --out`",
+                a.dir.display(),
+                other.name()
+            ))
+            .into())
+        }
+        None => {
+            return Err(UsageError(format!(
+                "{}: not a finished reduction (no manifest.json naming one); `cmws report` \
+                 reads the folder of `cmws reduce --out`",
+                a.dir.display()
+            ))
+            .into())
+        }
     }
     let html = crate::products::report::write(&a.dir)?;
     println!("report -> {} (and report.md)", html.display());

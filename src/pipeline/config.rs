@@ -87,9 +87,16 @@ pub struct PipelineConfig {
     pub wavelength_nm: Option<f64>,
     /// Also write CSV copies of the tables.
     pub csv: bool,
+    /// The `FILTER` header the inputs must carry, when given.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub filter: Option<String>,
     pub stages: Vec<StageSpec>,
     #[serde(skip)]
     pub file: String,
+    /// Whether inputs whose `DESIGN`, `FILTER` or `SAMPLING` header disagrees with the
+    /// pipeline are reduced all the same (`--ignore-headers`).
+    #[serde(skip)]
+    pub ignore_headers: bool,
 }
 
 /// Command-line changes to a pipeline file.
@@ -267,9 +274,10 @@ impl PipelineConfig {
             Some(toml::Value::Boolean(b)) => b,
             Some(v) => return Err(invalid("csv", &v, "must be true or false")),
         };
+        let filter = text_of(&mut root, "filter", "")?;
         if let Some(k) = root.keys().next() {
             return Err(parse(format!(
-                "unknown key `{k}` (known: name, description, design, inputs, chunk_frames, wavelength_nm, csv, stage)"
+                "unknown key `{k}` (known: name, description, design, inputs, chunk_frames, wavelength_nm, csv, filter, stage)"
             )));
         }
         let cfg = Self {
@@ -280,8 +288,10 @@ impl PipelineConfig {
             chunk_frames,
             wavelength_nm,
             csv,
+            filter,
             stages,
             file: file.to_string(),
+            ignore_headers: false,
         };
         cfg.check(&invalid)?;
         Ok(cfg)

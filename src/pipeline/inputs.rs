@@ -146,6 +146,10 @@ pub struct SourceInfo {
     pub group: Option<f64>,
     /// The stacking key's text when it is there but not a finite number.
     pub bad_group: Option<String>,
+    /// The sensor design the frames were taken with (DESIGN).
+    pub design: Option<String>,
+    /// The filter (FILTER).
+    pub filter: Option<String>,
 }
 
 /// Reads a source's frames a chunk at a time.
@@ -222,6 +226,8 @@ impl Reader {
                     bad_group: group_key
                         .filter(|&k| cube.key_f64(k).is_none())
                         .and_then(|k| cube.key_string(k)),
+                    design: cube.key_string("DESIGN"),
+                    filter: cube.key_string("FILTER"),
                 };
                 Ok((
                     Self::Fits {

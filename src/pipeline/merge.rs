@@ -75,6 +75,14 @@ fn renumber(df: &mut DataFrame, column: &str, path: &Path) -> Result<(), Pipelin
     Ok(())
 }
 
+/// The frames of `frames` marked rejected (flagged or refused by a stage).
+fn rejected_count(frames: &DataFrame) -> PolarsResult<usize> {
+    if frames.height() == 0 {
+        return Ok(0);
+    }
+    Ok(frames.column("rejected")?.bool()?.sum().unwrap_or(0) as usize)
+}
+
 /// Merges the shard directories `dirs` into `out`; returns the number of frames. `force`
 /// lets it replace a reduction holding products a merge does not write.
 pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<usize, PipelineError> {
@@ -127,10 +135,13 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<usize, Pipelin
     };
     let frames = concat(read("frames.parquet")?.unwrap_or_default(), out)?;
     let n_frames = frames.height();
+    let rejected = rejected_count(&frames).map_err(|e| table_err(out, e))?;
+    let mut n_stacks = 0;
     write_parquet(&mut frames.clone(), &stage.path("frames.parquet"))?;
     if let Some(parts) = read("stacks.parquet")? {
         let mut st = concat(parts, out)?;
         renumber(&mut st, "stack", out)?;
+        n_stacks = st.height();
         write_parquet(&mut st, &stage.path("stacks.parquet"))?;
     }
     if let Some(parts) = read("jitter.parquet")? {
@@ -165,8 +176,8 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<usize, Pipelin
         product: Some(ProductKind::Reduction.name().into()),
         fingerprint: base,
         frames: n_frames,
-        rejected: None,
-        stacks: None,
+        rejected: Some(rejected),
+        stacks: Some(n_stacks),
         shard: None,
         merged_from: Some(shards.iter().map(|s| s.dir.display().to_string()).collect()),
         products: stage.files()?,

@@ -261,6 +261,9 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
         seen_sampling,
         unusable,
     } = survey?;
+    if !cfg.ignore_headers {
+        check_headers(cfg, &sensor.design.name, given_scale, sources, &infos)?;
+    }
     if let Some(key) = group_key {
         let fits_only = sources.iter().all(|s| s.container == Container::Fits);
         if fits_only && infos.iter().all(|i| i.group.is_none()) {
@@ -465,6 +468,57 @@ fn survey_inputs(
         seen_sampling,
         unusable,
     })
+}
+
+/// Refuses inputs whose headers say they were taken with another sensor (`DESIGN`), another
+/// filter than the pipeline's `filter`, or another sampling than `register.pixels_per_lod`,
+/// naming both values.
+fn check_headers(
+    cfg: &PipelineConfig,
+    design: &str,
+    given_scale: Option<f64>,
+    sources: &[Source],
+    infos: &[SourceInfo],
+) -> Result<(), PipelineError> {
+    let way_out = "(--ignore-headers reduces it all the same)";
+    for (s, info) in sources.iter().zip(infos) {
+        let mismatch = |key: &str, theirs: &dyn std::fmt::Display, ours: String| {
+            input_err(
+                &s.path,
+                format!(
+                    "{key} = {theirs}, but the pipeline {} expects {ours} {way_out}",
+                    cfg.file
+                ),
+            )
+        };
+        if let Some(d) = info.design.as_deref().filter(|d| *d != design) {
+            return Err(mismatch(
+                "DESIGN",
+                &format!("'{d}'"),
+                format!("the design '{design}'"),
+            ));
+        }
+        if let (Some(theirs), Some(ours)) = (info.filter.as_deref(), cfg.filter.as_deref()) {
+            if theirs != ours {
+                return Err(mismatch(
+                    "FILTER",
+                    &format!("'{theirs}'"),
+                    format!("filter '{ours}'"),
+                ));
+            }
+        }
+        if let (Some(theirs), Some(ours)) = (info.sampling, given_scale) {
+            // the same number as written in two places, to rounding
+            if (theirs / ours - 1.0).abs() > 1e-9 {
+                return Err(mismatch(
+                    "SAMPLING",
+                    &theirs,
+                    format!("register.pixels_per_lod = {ours}"),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// A geometry given in the pipeline file; without an offset, placed on `image`'s zeroth

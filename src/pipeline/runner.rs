@@ -107,6 +107,39 @@ pub fn run_frames(
     run_shard(cfg, sources, None, on_chunk)
 }
 
+/// A run that rejected every frame measured nothing: bad input (most often an archive that
+/// is not the pipeline's), said with the most frequent reason; nothing is written.
+fn refuse_all_rejected(
+    rows: &[crate::reduce::stage::FrameRecord],
+    sources: &[Source],
+) -> Result<(), PipelineError> {
+    if rows.is_empty() || rows.iter().any(|r| r.rejection.is_none()) {
+        return Ok(());
+    }
+    // by the stage that rejected them (a reason is `label: why`), with its first example
+    let mut by_stage = std::collections::BTreeMap::<&str, (usize, &str)>::new();
+    for r in rows {
+        let reason = r.rejection.as_deref().unwrap_or_default();
+        let first = reason.split("; ").next().unwrap_or(reason);
+        let (stage, why) = first.split_once(": ").unwrap_or(("", first));
+        by_stage.entry(stage).or_insert((0, why)).0 += 1;
+    }
+    let (stage, (n, example)) = by_stage
+        .into_iter()
+        .max_by_key(|&(stage, (n, _))| (n, std::cmp::Reverse(stage)))
+        .expect("rows");
+    Err(PipelineError::Input {
+        path: sources
+            .first()
+            .map_or(String::new(), |s| s.path.display().to_string()),
+        message: format!(
+            "every one of the inputs' {} frames was rejected ({n} by `{stage}`, e.g. \"{example}\"): \
+             nothing was measured and nothing was written; is this the archive the pipeline is for?",
+            rows.len()
+        ),
+    })
+}
+
 /// [`run_frames`] over one shard's frames only (the set-up is the whole archive's, so every
 /// shard uses the same geometry and calibration).
 pub fn run_shard(
@@ -260,6 +293,7 @@ pub fn run_shard(
         })?;
     }
     let (rows, stacks) = filing.finish();
+    refuse_all_rejected(&rows, &sources)?;
     log::info!(
         "{} frames reduced in {:.3} s",
         rows.len(),

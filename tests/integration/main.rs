@@ -5,6 +5,7 @@ mod bad_input;
 mod design_build;
 mod flagged_frames;
 mod layering;
+mod mismatch;
 mod out_safety;
 mod reduce;
 mod response_curve;

@@ -290,3 +290,54 @@ fn a_reduction_killed_mid_way_leaves_no_product_and_the_rerun_matches_a_clean_ru
         .collect();
     assert!(leftovers.is_empty(), "staging left behind: {leftovers:?}");
 }
+
+#[test]
+fn a_merge_carries_its_counts_and_its_report_says_it_is_a_merge_and_what_it_lacks() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = dir.path().join("scan");
+    super::simulate_scan(&arch, 2).success();
+    let mut shards = Vec::new();
+    for i in 1..=2 {
+        let s = dir.path().join(format!("shard{i}"));
+        super::reduce_cmd("defocus-scan.toml", &arch, &s)
+            .arg("--shard")
+            .arg(format!("{i}/2"))
+            .assert()
+            .success();
+        shards.push(s);
+    }
+    let merged = dir.path().join("merged");
+    cmws()
+        .arg("merge")
+        .args(&shards)
+        .arg("--out")
+        .arg(&merged)
+        .assert()
+        .success();
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(merged.join("manifest.json")).unwrap())
+            .unwrap();
+    let frames = cmws::io::table::read_parquet(&merged.join("frames.parquet")).unwrap();
+    let stacks = cmws::io::table::read_parquet(&merged.join("stacks.parquet")).unwrap();
+    let rejected = frames
+        .column("rejected")
+        .unwrap()
+        .bool()
+        .unwrap()
+        .sum()
+        .unwrap_or(0) as u64;
+    assert_eq!(manifest["frames"].as_u64(), Some(frames.height() as u64));
+    assert_eq!(manifest["rejected"].as_u64(), Some(rejected));
+    assert_eq!(manifest["stacks"].as_u64(), Some(stacks.height() as u64));
+    assert!(stacks.height() > 1, "the scan's focus positions are stacks");
+    cmws().arg("report").arg(&merged).assert().success();
+    let md = std::fs::read_to_string(merged.join("report.md")).unwrap();
+    let counts = format!(
+        "{} frames, {rejected} rejected, {} stacks.",
+        frames.height(),
+        stacks.height()
+    );
+    assert!(md.contains(&counts), "{md}");
+    assert!(md.contains("A merge of 2 shards"), "{md}");
+    assert!(md.contains("focus-fit (focus_fit.json)"), "{md}");
+}

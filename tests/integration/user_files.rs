@@ -237,3 +237,40 @@ fn reduce_force_and_merge_keep_the_report_and_refuse_to_drop_a_single_runs_analy
     );
     assert!(merged.contains(&"report.md".to_string()), "{merged:?}");
 }
+
+#[test]
+fn report_refuses_what_is_not_a_reduction_and_outputs_make_their_folders() {
+    let dir = tempfile::tempdir().unwrap();
+    design_product(dir.path());
+    cmws()
+        .arg("report")
+        .arg(dir.path().join("z6"))
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains(
+            "a cmws design product, not a reduction",
+        ));
+    assert!(!dir.path().join("z6/report.html").exists());
+    cmws()
+        .arg("report")
+        .arg(dir.path())
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("not a finished reduction"));
+    // every single-file output makes its folder, and no message shows a temporary name
+    let deep = dir.path().join("a/b");
+    noll(&deep.join("noll.csv")).success();
+    stats(&deep.join("stats.csv")).success();
+    curve(&deep.join("c/curve.csv"), &deep.join("d/curve.png")).success();
+    for f in ["noll.csv", "stats.csv", "c/curve.csv", "d/curve.png"] {
+        assert!(deep.join(f).is_file(), "{f}");
+    }
+    let blocked = dir.path().join("file-not-folder");
+    std::fs::write(&blocked, "x").unwrap();
+    let out = noll(&blocked.join("noll.csv")).code(1);
+    let err = String::from_utf8_lossy(&out.get_output().stderr).into_owned();
+    assert!(
+        err.contains("file-not-folder") && !err.contains(".tmp-"),
+        "{err}"
+    );
+}

@@ -31,6 +31,11 @@ pub struct Page {
     pub frames: usize,
     pub rejected: usize,
     pub stacks: usize,
+    /// The shard folders of a merged reduction (empty for a single run).
+    pub merged_from: Vec<String>,
+    /// The whole-archive analyses the pipeline runs whose products this reduction lacks
+    /// (a merge runs none), as `kind (file)`.
+    pub absent: Vec<String>,
     /// Why frames were rejected, with how many, most frequent first.
     pub reasons: Vec<(String, usize)>,
     pub sections: Vec<Section>,
@@ -501,6 +506,34 @@ fn reason_kind(reason: &str) -> String {
         .join(" ")
 }
 
+/// The whole-archive analyses and the file each writes.
+const ANALYSIS_PRODUCTS: [(&str, &str); 3] = [
+    ("focus-fit", "focus_fit.json"),
+    ("spectral", "spectral.json"),
+    ("atmosphere", "atmosphere.json"),
+];
+
+/// The analyses `pipeline` runs and saves whose product `dir` lacks, as `kind (file)`.
+fn absent_analyses(pipeline: &serde_json::Value, dir: &Path) -> Vec<String> {
+    let stages = pipeline["stages"].as_array().cloned().unwrap_or_default();
+    ANALYSIS_PRODUCTS
+        .iter()
+        .filter(|(kind, file)| {
+            stages
+                .iter()
+                .any(|s| s["kind"] == *kind && s["skip"] != true && s["save"] != false)
+                && !dir.join(file).exists()
+        })
+        .map(|(kind, file)| format!("{kind} ({file})"))
+        .collect()
+}
+
+/// The frames marked rejected in a `frames.parquet` table.
+fn rejected_frames(df: &DataFrame) -> Option<usize> {
+    let c = df.column("rejected").ok()?.bool().ok()?;
+    Some(c.sum().unwrap_or(0) as usize)
+}
+
 /// The page of the reduction in `dir`.
 pub fn page(dir: &Path) -> Result<Page, IoError> {
     let missing = |what: &str| IoError::File {
@@ -548,9 +581,17 @@ pub fn page(dir: &Path) -> Result<Page, IoError> {
         tables.push(stacks_table(&df, &key, &mode_labels(&df), 50));
     }
     let mut reasons = Vec::new();
+    let (mut rejected, mut stacks) = (manifest.rejected, manifest.stacks);
     if let Ok(df) = read_parquet(&dir.join("frames.parquet")) {
         reasons = rejection_reasons(&df);
         tables.push(frames_table(&df, 20));
+        // merges written before their manifests carried the counts
+        rejected = rejected.or_else(|| rejected_frames(&df));
+    }
+    if stacks.is_none() {
+        stacks = read_parquet(&dir.join("stacks.parquet"))
+            .ok()
+            .map(|d| d.height());
     }
     let inputs = config
         .inputs
@@ -569,8 +610,10 @@ pub fn page(dir: &Path) -> Result<Page, IoError> {
         version: config.cmws_version.clone(),
         dir: dir.display().to_string(),
         frames: manifest.frames,
-        rejected: manifest.rejected.unwrap_or(0),
-        stacks: manifest.stacks.unwrap_or(0),
+        rejected: rejected.unwrap_or(0),
+        stacks: stacks.unwrap_or(0),
+        merged_from: manifest.merged_from.clone().unwrap_or_default(),
+        absent: absent_analyses(&config.pipeline, dir),
         reasons,
         sections,
         figures,
