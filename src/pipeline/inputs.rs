@@ -161,7 +161,7 @@ pub enum Reader {
         path: PathBuf,
     },
     Mcap {
-        frames: Box<FrameReader>,
+        frames: FrameReader,
         path: PathBuf,
         name: String,
     },
@@ -251,7 +251,7 @@ impl Reader {
     /// An MCAP frame stream read from `bytes` (a file, or one still being written).
     pub fn mcap(bytes: Box<dyn Read + Send>, source: &Source, group_key: Option<&str>) -> Self {
         Self::Mcap {
-            frames: Box::new(FrameReader::new(bytes, group_key)),
+            frames: FrameReader::new(bytes, group_key),
             path: source.path.clone(),
             name: source.name.clone(),
         }

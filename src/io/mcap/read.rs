@@ -24,7 +24,7 @@ pub struct McapFrame {
 
 /// Reads the frames of an MCAP stream a chunk at a time.
 pub struct FrameReader {
-    messages: mcap::io::MessageReader<std::io::BufReader<Box<dyn Read + Send>>>,
+    messages: Box<mcap::io::MessageReader<std::io::BufReader<Box<dyn Read + Send>>>>,
     next: usize,
     /// The frame waiting for the metadata message that follows it, with its log time (ns).
     pending: Option<(u64, Pixels)>,
@@ -36,12 +36,12 @@ impl FrameReader {
     /// Reads `bytes` (a file, or one still being written); `group_key` names the stacking key.
     pub fn new(bytes: Box<dyn Read + Send>, group_key: Option<&str>) -> Self {
         Self {
-            messages: mcap::io::MessageReader::new_with_options(
+            messages: Box::new(mcap::io::MessageReader::new_with_options(
                 std::io::BufReader::new(bytes),
                 // a corrupt length field must be an error, not a huge allocation
                 mcap::sans_io::LinearReaderOptions::default()
                     .with_record_length_limit(MAX_MCAP_RECORD),
-            ),
+            )),
             next: 0,
             pending: None,
             group_key: group_key.map(str::to_lowercase),
