@@ -79,7 +79,10 @@ pub struct Context {
 
 /// Parses the command line, runs it and returns the process exit code.
 pub fn main() -> i32 {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => return parse_error(&e),
+    };
     setup_logging(cli.verbose, cli.quiet);
     if let Some(n) = cli.threads {
         if n == 0 {
@@ -124,6 +127,27 @@ pub fn main() -> i32 {
             e.exit_code()
         }
     }
+}
+
+/// Shows clap's message (help and version too) and, for a `reduce` or `calibrate` whose
+/// arguments are mixed up, the form they take; returns the exit code (2 for a mistake).
+fn parse_error(e: &clap::Error) -> i32 {
+    use clap::error::ErrorKind;
+    let _ = e.print();
+    let reducing = std::env::args().any(|a| a == "reduce" || a == "calibrate");
+    if reducing
+        && matches!(
+            e.kind(),
+            ErrorKind::UnknownArgument | ErrorKind::MissingRequiredArgument
+        )
+    {
+        eprintln!(
+            "hint: the form is `cmws reduce PIPELINE.toml --input ARCHIVE... --out DIR`: the \
+             pipeline file comes first, --input takes every path after it up to the next \
+             option, and a --set value is joined with `=` (--set LABEL.KEY=VALUE)"
+        );
+    }
+    e.exit_code()
 }
 
 fn setup_logging(verbose: u8, quiet: bool) {

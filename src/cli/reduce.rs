@@ -50,9 +50,11 @@ fn load(a: &ReduceArgs) -> CliResult<PipelineConfig> {
         ..Overrides::default()
     };
     for s in &a.set {
-        let (lk, v) = s
-            .split_once('=')
-            .ok_or_else(|| UsageError(format!("--set {s}: expected LABEL.KEY=VALUE")))?;
+        let (lk, v) = s.split_once('=').ok_or_else(|| {
+            UsageError(format!(
+                "--set {s}: expected LABEL.KEY=VALUE (the value joined with `=`: --set {s}=VALUE)"
+            ))
+        })?;
         let (l, k) = lk
             .split_once('.')
             .ok_or_else(|| UsageError(format!("--set {s}: expected LABEL.KEY=VALUE")))?;

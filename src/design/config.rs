@@ -34,6 +34,35 @@ pub enum ConfigError {
     },
 }
 
+/// A TOML file's error: a missing key named with its table (`pupil.grid_px`), without the
+/// parser's excerpt (which points at the table's first line, often a comment); any other
+/// error as the parser says it.
+pub(crate) fn toml_error(text: &str, file: &str, e: &toml::de::Error) -> ConfigError {
+    let missing = e
+        .message()
+        .strip_prefix("missing field `")
+        .and_then(|m| m.split('`').next());
+    let Some(key) = missing else {
+        return ConfigError::Parse {
+            file: file.to_string(),
+            message: e.to_string().trim_end().to_string(),
+        };
+    };
+    // the span is the table's header (`[pupil]`), or the file's start for a top-level key
+    let table = e
+        .span()
+        .and_then(|s| text.get(s.start..))
+        .and_then(|rest| rest.strip_prefix('['))
+        .and_then(|rest| rest.split(']').next())
+        .map(|t| t.trim_start_matches('[').trim().to_string());
+    ConfigError::Invalid {
+        file: file.to_string(),
+        key: table.map_or(key.to_string(), |t| format!("{t}.{key}")),
+        value: "(missing)".into(),
+        reason: "is required".into(),
+    }
+}
+
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct RawDesign {
@@ -417,10 +446,7 @@ impl Design {
 
     /// Parses and validates design TOML; `file` names the source in errors.
     pub fn from_toml(text: &str, file: &str) -> Result<Self, ConfigError> {
-        let raw: RawDesign = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            file: file.to_string(),
-            message: e.to_string().trim_end().to_string(),
-        })?;
+        let raw: RawDesign = toml::from_str(text).map_err(|e| toml_error(text, file, &e))?;
         Self::validate(raw, file)
     }
 

@@ -116,9 +116,24 @@ impl PipelineConfig {
 
     pub fn from_file(path: &Path, overrides: &Overrides) -> Result<Self, PipelineError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| PipelineError::Config {
+        let form = "the form is `cmws reduce PIPELINE.toml --input ARCHIVE... --out DIR`";
+        let refuse = |message: String| PipelineError::Config {
             file: file.clone(),
-            message: format!("cannot read: {e}"),
+            message,
+        };
+        if path.is_dir() {
+            return Err(refuse(format!(
+                "is a folder, not a pipeline file (TOML); {form}"
+            )));
+        }
+        let bytes = std::fs::read(path).map_err(|e| refuse(format!("cannot read: {e}")))?;
+        let text = String::from_utf8(bytes).map_err(|e| {
+            let what = if e.as_bytes().starts_with(b"SIMPLE  =") {
+                "a FITS file"
+            } else {
+                "not text"
+            };
+            refuse(format!("{what}, not a pipeline file (TOML); {form}"))
         })?;
         let base = path.parent().unwrap_or(Path::new("."));
         Self::from_toml(&text, &file, base, overrides)
@@ -162,6 +177,12 @@ impl PipelineConfig {
                     Some(v) => Err(invalid(&format!("{at}{key}"), &v, "must be a string")),
                 }
             };
+        let labels: Vec<String> = stage_tables
+            .iter()
+            .filter_map(|t| t.get("label").or_else(|| t.get("kind")))
+            .filter_map(|v| v.as_str().map(str::to_string))
+            .collect();
+        let no_label = format!("no stage has this label (labels: {})", labels.join(", "));
         // command-line settings go into the raw stage tables, so they are checked like the file
         for (label, key, value) in &overrides.set {
             let t = stage_tables
@@ -172,13 +193,7 @@ impl PipelineConfig {
                         .and_then(|v| v.as_str())
                         == Some(label.as_str())
                 })
-                .ok_or_else(|| {
-                    invalid(
-                        &format!("--set {label}.{key}"),
-                        value,
-                        "no stage has this label",
-                    )
-                })?;
+                .ok_or_else(|| invalid(&format!("--set {label}.{key}"), value, &no_label))?;
             let v: toml::Value = toml::from_str::<toml::Table>(&format!("v = {value}"))
                 .ok()
                 .and_then(|mut t| t.remove("v"))
@@ -210,7 +225,21 @@ impl PipelineConfig {
                     &format!("unknown stage kind (known: {})", stages::names()),
                 )
             })?;
+            let set = |k: &str| {
+                overrides
+                    .set
+                    .iter()
+                    .find(|(l, key, _)| *l == label && key == k)
+            };
             let named = |e: Invalid| match e.key.as_str() {
+                k if set(k).is_some() => {
+                    let (l, key, value) = set(k).expect("found");
+                    PipelineError::Setting {
+                        file: file.to_string(),
+                        setting: format!("{l}.{key}={value}"),
+                        reason: e.reason,
+                    }
+                }
                 "" if e.value.is_empty() => {
                     parse(format!("stage `{label}` ({}): {}", kind.name, e.reason))
                 }
@@ -237,7 +266,7 @@ impl PipelineConfig {
         }
         for s in &overrides.skip {
             if !stages.iter().any(|t| &t.label == s) {
-                return Err(invalid("--skip", s, "no stage has this label"));
+                return Err(invalid("--skip", s, &no_label));
             }
         }
         let name = text_of(&mut root, "name", "")?

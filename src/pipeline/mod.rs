@@ -35,6 +35,13 @@ pub enum PipelineError {
     },
     #[error("input {path}: {message}")]
     Input { path: String, message: String },
+    /// A command-line `--set LABEL.KEY=VALUE` that the stage cannot take.
+    #[error("--set {setting}: {reason} (pipeline file {file})")]
+    Setting {
+        file: String,
+        setting: String,
+        reason: String,
+    },
     #[error(transparent)]
     Design(#[from] crate::design::ConfigError),
     #[error(transparent)]

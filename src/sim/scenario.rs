@@ -359,10 +359,8 @@ impl Scenario {
             file: file.clone(),
             source,
         })?;
-        let raw: RawScenario = toml::from_str(&text).map_err(|e| ConfigError::Parse {
-            file: file.clone(),
-            message: e.to_string().trim_end().to_string(),
-        })?;
+        let raw: RawScenario = toml::from_str(&text)
+            .map_err(|e| crate::design::config::toml_error(&text, &file, &e))?;
         let dir = path.parent().unwrap_or(Path::new("."));
         Self::validate(raw, path, dir, full)
     }

@@ -113,3 +113,29 @@ fn a_missing_design_or_scenario_is_named_with_its_reason_said_once() {
         assert_eq!(err.matches("os error 2").count(), 1, "{args:?}: {err}");
     }
 }
+
+#[test]
+fn a_missing_key_is_named_with_its_table_not_shown_as_a_parser_excerpt() {
+    broken(
+        "name = \"hmws-zernike6\"\n",
+        "",
+        &["key `name` = (missing): is required"],
+    );
+    broken(
+        "grid_px = 128",
+        "",
+        &["key `pupil.grid_px` = (missing): is required"],
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(shipped("hmws-zernike6.toml")).unwrap();
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, text.replace("wavelength_nm = 650.0", "")).unwrap();
+    cmws()
+        .args(["design", "build"])
+        .arg(&bad)
+        .arg("--out")
+        .arg(dir.path().join("out"))
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("wavelength_nm").and(predicate::str::contains("|").not()));
+}

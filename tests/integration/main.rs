@@ -6,6 +6,7 @@ mod design_build;
 mod flagged_frames;
 mod layering;
 mod mismatch;
+mod mixups;
 mod out_safety;
 mod reduce;
 mod response_curve;
