@@ -122,6 +122,13 @@ fn frames_arriving_as_files_or_in_a_growing_mcap_are_reduced_and_logged() {
     let from_mcap = sigmas(&out2);
     assert_eq!(from_mcap.len(), frames);
     assert_eq!(logged(&log2), from_mcap);
+    // a frame from a file is stamped when it is read (the recording's log times are not this
+    // machine's clock): its latency is the reduction's, well under a second per frame even in
+    // the test profile (before, it read 1.8e15 us, the recording's times against the clock)
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out2.join("stream.json")).unwrap()).unwrap();
+    let p50 = summary["latency_p50_us"].as_f64().unwrap();
+    assert!(p50 > 0.0 && p50 < 1e6, "latency p50 {p50} us");
     // the same pixels, in whatever order the two containers hold the frames: the same
     // coefficients, but for the summation order of u16 and f32 pixels (1e-9 rad)
     let sorted = |v: &[(i64, f64)]| {

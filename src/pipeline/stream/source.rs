@@ -125,7 +125,13 @@ impl FrameSource {
                         return Ok(None);
                     };
                     let ns = (raw.time_s * 1e9) as i64;
-                    let stamp = Stamp::of_file(raw.frame as u64 + 1, ns);
+                    // the recording's log times are not this machine's clock: a frame read
+                    // from an MCAP file is stamped when it is read, so its latency is the
+                    // reduction's (its recorded time stays its acquisition time)
+                    let stamp = Stamp {
+                        frame_ns: crate::io::shm::now_ns(),
+                        ..Stamp::of_file(raw.frame as u64 + 1, ns)
+                    };
                     let origin = origin(label, raw.frame, ns);
                     Ok(Some(match raw.into_record(origin) {
                         Ok(record) => Arrival::Frame(Box::new(record), stamp),
