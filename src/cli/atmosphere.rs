@@ -86,12 +86,16 @@ pub struct AtmosphereArgs {
 enum AtmosphereCommand {
     /// Zernike variances of independent Kolmogorov screens against Noll.
     Stats {
+        /// Telescope diameter over Fried's parameter, D/r0, of the screens.
         #[arg(long)]
         d_over_r0: f64,
+        /// Independent screens, each 4 D across and read as 16 disjoint pupils.
         #[arg(long)]
         screens: usize,
+        /// Highest Noll index measured (2-231).
         #[arg(long)]
         max_j: usize,
+        /// Seed of the screens' random draws (the same seed gives the same table).
         #[arg(long, default_value_t = 1)]
         seed: u64,
         /// Pupil pixels across D.

@@ -177,12 +177,11 @@ pub fn run(args: DesignArgs, ctx: &Context) -> CliResult {
             pb.finish_and_clear();
             for f in [&o.before, &o.after] {
                 println!(
-                    "{:>9}: R {:.1} lambda/D, copies {:.2} apart, worst term {:.1} % of a copy peak {:.2} lambda/D away ({} above 2 % within {}), crosstalk {:.3}, condition {:.2}, zeroth order {:.3}",
+                    "{:>9}: R {:.1} lambda/D, copies {:.2} apart, worst term {} ({} above 2 % within {}), crosstalk {:.3}, condition {:.2}, zeroth order {:.3}",
                     f.layout,
                     f.max_radius_lod,
                     f.min_separation_lod,
-                    100.0 * f.worst_term_relative,
-                    f.worst_term_distance_lod,
+                    f.worst_term_text(),
                     f.terms_above_2_percent,
                     f.clearance_lod,
                     f.crosstalk,
@@ -192,6 +191,12 @@ pub fn run(args: DesignArgs, ctx: &Context) -> CliResult {
                 if let Some(k) = f.dark_hole_mean_contrast {
                     println!("{:>9}  mean dark-hole contrast {k:.2e}", "");
                 }
+            }
+            if o.after.rank(&o.before) == std::cmp::Ordering::Greater {
+                println!(
+                    "the optimised layout ranks below the start (more terms above 2 % near a \
+                     copy, or more crosstalk): the circle is the better sensor"
+                );
             }
             println!("{} -> {}", o.design.name, o.dir.display());
             Ok(())

@@ -162,5 +162,7 @@ fn setup_logging(verbose: u8, quiet: bool) {
         .filter_level(level)
         .parse_env("CMWS_LOG")
         .format_timestamp(None)
+        // a user reads `[WARN ] ...`, not the module that said it (CMWS_LOG keeps filtering)
+        .format_target(false)
         .init();
 }

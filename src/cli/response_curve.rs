@@ -38,6 +38,14 @@ pub fn run(args: ResponseCurveArgs, ctx: &Context) -> CliResult {
     // a file that is not an earlier curve (the design itself, notes) is never replaced
     check_file_out(&args.out, "--out", CURVE_TABLE)?;
     if let Some(plot) = &args.plot {
+        let ext = plot.extension().and_then(|e| e.to_str()).unwrap_or("");
+        if !matches!(ext, "png" | "svg") {
+            return Err(UsageError(format!(
+                "--plot {}: a picture is written as PNG (.png) or SVG (.svg), not `.{ext}`",
+                plot.display()
+            ))
+            .into());
+        }
         if plot == &args.out {
             return Err(UsageError(format!("--plot {}: is also --out", plot.display())).into());
         }

@@ -114,14 +114,13 @@ fn comparison_page(best: &Design, before: &LayoutFigures, after: &LayoutFigures)
         best.name, best.description, after.clearance_lod
     );
     for f in [before, after] {
+        let worst = f.worst_term_text();
         page.push_str(&format!(
-            "| {} | {:.2} | {:.2} | {:.1} % at {:.2} ({}) | {} | {:.3} | {:.2} | {:.3} | {} |\n",
+            "| {} | {:.2} | {:.2} | {} | {} | {:.3} | {:.2} | {:.3} | {} |\n",
             f.layout,
             f.max_radius_lod,
             f.min_separation_lod,
-            100.0 * f.worst_term_relative,
-            f.worst_term_distance_lod,
-            f.worst_term,
+            worst,
             f.terms_above_2_percent,
             f.crosstalk,
             f.condition_number,

@@ -274,3 +274,38 @@ fn report_refuses_what_is_not_a_reduction_and_outputs_make_their_folders() {
         "{err}"
     );
 }
+
+#[test]
+fn a_picture_is_png_or_svg_and_every_stats_flag_is_described() {
+    let dir = tempfile::tempdir().unwrap();
+    curve(&dir.path().join("c.csv"), &dir.path().join("c.jpg"))
+        .code(2)
+        .stderr(predicate::str::contains(
+            "PNG (.png) or SVG (.svg), not `.jpg`",
+        ));
+    assert!(!dir.path().join("c.jpg").exists() && !dir.path().join("c.csv").exists());
+    let help = cmws()
+        .args(["atmosphere", "stats", "--help"])
+        .assert()
+        .success();
+    let text = String::from_utf8_lossy(&help.get_output().stdout).into_owned();
+    for flag in [
+        "--d-over-r0",
+        "--screens",
+        "--max-j",
+        "--seed",
+        "--grid-px",
+        "--out",
+    ] {
+        let line = text
+            .lines()
+            .find(|l| l.trim_start().starts_with(flag))
+            .unwrap();
+        // `--flag <VALUE>  what it is [default: ...]`: words after the placeholder
+        let after = line.split_once('>').map_or("", |(_, d)| d.trim());
+        assert!(
+            !after.is_empty() && !after.starts_with('['),
+            "{flag} is undescribed: {line}"
+        );
+    }
+}

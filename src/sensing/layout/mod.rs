@@ -38,6 +38,20 @@ pub struct LayoutFigures {
 }
 
 impl LayoutFigures {
+    /// The strongest term near a copy, as a person reads it: its strength, distance and name,
+    /// or that there is none within the clearance.
+    pub fn worst_term_text(&self) -> String {
+        if self.worst_term.is_empty() {
+            return format!("none within {} lambda/D", self.clearance_lod);
+        }
+        format!(
+            "{:.1} % of a copy peak at {:.2} lambda/D ({})",
+            100.0 * self.worst_term_relative,
+            self.worst_term_distance_lod,
+            self.worst_term
+        )
+    }
+
     /// How a candidate ranks, better first: fewest terms above 2 % of a copy peak near a
     /// copy, then the least crosstalk, then the best conditioned.
     pub fn rank(&self, other: &Self) -> std::cmp::Ordering {
