@@ -236,6 +236,11 @@ fn the_producer_plays_a_scenario_at_its_rate_with_counters_and_times() {
         };
         // posted no earlier than its deadline
         assert!(got.writetime_ns >= got.atime_ns, "{got:?}");
+        // a semaphore counts posts: those made before this reader waited (the producer
+        // runs ahead on a loaded machine) wake it for a frame it has already read
+        if seen.last().is_some_and(|s| s.2 == got.cnt0 as i64) {
+            continue;
+        }
         seen.push((count, got.atime_ns, got.cnt0 as i64));
     }
     for w in seen.windows(2) {
