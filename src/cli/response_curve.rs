@@ -38,6 +38,10 @@ pub fn run(args: ResponseCurveArgs, ctx: &Context) -> CliResult {
     // a file that is not an earlier curve (the design itself, notes) is never replaced
     check_file_out(&args.out, "--out", CURVE_TABLE)?;
     if let Some(plot) = &args.plot {
+        if plot == &args.out {
+            return Err(UsageError(format!("--plot {}: is also --out", plot.display())).into());
+        }
+        check_file_out(plot, "--plot", PICTURE)?;
         let ext = plot.extension().and_then(|e| e.to_str()).unwrap_or("");
         if !matches!(ext, "png" | "svg") {
             return Err(UsageError(format!(
@@ -46,10 +50,6 @@ pub fn run(args: ResponseCurveArgs, ctx: &Context) -> CliResult {
             ))
             .into());
         }
-        if plot == &args.out {
-            return Err(UsageError(format!("--plot {}: is also --out", plot.display())).into());
-        }
-        check_file_out(plot, "--plot", PICTURE)?;
     }
     let design = Design::from_file(&args.design)?;
     let mode = design
