@@ -77,6 +77,14 @@ fn one_group(rows: usize) -> Option<usize> {
     (rows > 0 && rows < DEFAULT_GROUP_ROWS).then_some(rows)
 }
 
+/// How many rows of the boolean `column` of `df` are true (0 for a table without rows).
+pub fn true_count(df: &DataFrame, column: &str) -> PolarsResult<usize> {
+    if df.height() == 0 {
+        return Ok(0);
+    }
+    Ok(df.column(column)?.bool()?.sum().unwrap_or(0) as usize)
+}
+
 /// Reads a Parquet table.
 pub fn read_parquet(path: &Path) -> Result<DataFrame, IoError> {
     let f = std::fs::File::open(path).map_err(|e| IoError::file(path, e))?;

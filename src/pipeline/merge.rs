@@ -6,7 +6,7 @@
 use super::PipelineError;
 use crate::io::atomic::{self, ProductKind, StagedDir};
 use crate::io::json::{from_text, to_text};
-use crate::io::table::{read_parquet, write_parquet};
+use crate::io::table::{read_parquet, true_count, write_parquet};
 use crate::io::IoError;
 use crate::products::schema::ReductionManifest;
 use polars::prelude::*;
@@ -75,14 +75,6 @@ fn renumber(df: &mut DataFrame, column: &str, path: &Path) -> Result<(), Pipelin
     Ok(())
 }
 
-/// The frames of `frames` marked rejected (flagged or refused by a stage).
-fn rejected_count(frames: &DataFrame) -> PolarsResult<usize> {
-    if frames.height() == 0 {
-        return Ok(0);
-    }
-    Ok(frames.column("rejected")?.bool()?.sum().unwrap_or(0) as usize)
-}
-
 /// Merges the shard directories `dirs` into `out`; returns the number of frames. `force`
 /// lets it replace a reduction holding products a merge does not write.
 pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<usize, PipelineError> {
@@ -135,7 +127,8 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<usize, Pipelin
     };
     let frames = concat(read("frames.parquet")?.unwrap_or_default(), out)?;
     let n_frames = frames.height();
-    let rejected = rejected_count(&frames).map_err(|e| table_err(out, e))?;
+    // the frames marked rejected (flagged or refused by a stage)
+    let rejected = true_count(&frames, "rejected").map_err(|e| table_err(out, e))?;
     let mut n_stacks = 0;
     write_parquet(&mut frames.clone(), &stage.path("frames.parquet"))?;
     if let Some(parts) = read("stacks.parquet")? {

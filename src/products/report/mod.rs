@@ -528,12 +528,6 @@ fn absent_analyses(pipeline: &serde_json::Value, dir: &Path) -> Vec<String> {
         .collect()
 }
 
-/// The frames marked rejected in a `frames.parquet` table.
-fn rejected_frames(df: &DataFrame) -> Option<usize> {
-    let c = df.column("rejected").ok()?.bool().ok()?;
-    Some(c.sum().unwrap_or(0) as usize)
-}
-
 /// The page of the reduction in `dir`.
 pub fn page(dir: &Path) -> Result<Page, IoError> {
     let missing = |what: &str| IoError::File {
@@ -586,7 +580,7 @@ pub fn page(dir: &Path) -> Result<Page, IoError> {
         reasons = rejection_reasons(&df);
         tables.push(frames_table(&df, 20));
         // merges written before their manifests carried the counts
-        rejected = rejected.or_else(|| rejected_frames(&df));
+        rejected = rejected.or_else(|| crate::io::table::true_count(&df, "rejected").ok());
     }
     if stacks.is_none() {
         stacks = read_parquet(&dir.join("stacks.parquet"))
