@@ -10,7 +10,7 @@ PAPER   ?= reports/paper
 SCENARIOS := defocus-scan broadband-seeing lab-calibration cmws-ncpa
 CMWS    := target/release/cmws
 
-.PHONY: demo paper test bench compare lint build clean reduce reports fuzz fuzz-mutants cluster-test stream-demo layouts
+.PHONY: ncpa demo paper test bench compare lint build clean reduce reports fuzz fuzz-mutants cluster-test stream-demo layouts
 
 build:
 	$(CARGO) build --release
@@ -100,6 +100,13 @@ layouts: build
 paper: build
 	$(CMWS) paper --designs data/designs --out $(PAPER)
 	@echo "index: $(PAPER)/index.md"
+
+## The loop closed on the science image of the ideal scenario (`cmws ncpa`): open, closed and
+## oracle runs of 30 s at 50 Hz, the dark hole before and after, under reports/ncpa/ideal/.
+ncpa: build
+	@mkdir -p reports/ncpa
+	$(CMWS) ncpa data/scenarios/ncpa-ideal.toml --pipeline pipelines/ncpa-ideal.toml --out reports/ncpa/ideal
+	@echo "report: reports/ncpa/ideal/report.html"
 
 ## The whole test suite (unit, physics and CLI integration tests).
 test:

@@ -1,5 +1,5 @@
-//! `cmws dm --from shm:MODES --to shm:DM --gain G [--commands N]`: the deformable mirror of a
-//! loop through the streams.
+//! `cmws dm --from shm:MODES --to shm:DM --gain G [--every N] [--leak L] [--commands N]`: the
+//! deformable mirror of a loop through the streams.
 
 use super::stream::{stop_on_signals, stream_name};
 use super::CliResult;
@@ -20,6 +20,13 @@ pub struct DmArgs {
     /// Loop gain: each command adds `gain` times the coefficients measured.
     #[arg(long)]
     gain: f64,
+    /// Measurements averaged per update (`[loop] update_frames`); every measurement is
+    /// answered with the command standing.
+    #[arg(long, default_value_t = 1)]
+    every: usize,
+    /// Share of the command forgotten at each update (`[loop] leak`), in [0, 1).
+    #[arg(long, default_value_t = 0.0)]
+    leak: f64,
     /// Stop after this many commands (default: at Ctrl-C).
     #[arg(long)]
     commands: Option<u64>,
@@ -34,6 +41,12 @@ pub fn run(args: DmArgs, _ctx: &Context) -> CliResult {
     if !args.gain.is_finite() || args.gain <= 0.0 || args.gain > 2.0 {
         return Err(UsageError(format!("--gain {}: must be in (0, 2]", args.gain)).into());
     }
+    if args.every == 0 {
+        return Err(UsageError("--every 0: at least 1 measurement per update".into()).into());
+    }
+    if !(0.0..1.0).contains(&args.leak) {
+        return Err(UsageError(format!("--leak {}: must lie in [0, 1)", args.leak)).into());
+    }
     if args.commands == Some(0) {
         return Err(UsageError("--commands 0: at least one command".into()).into());
     }
@@ -42,6 +55,8 @@ pub fn run(args: DmArgs, _ctx: &Context) -> CliResult {
         from: &from,
         to: &to,
         gain: args.gain,
+        every: args.every,
+        leak: args.leak,
         commands: args.commands,
         stop: &stop,
     };

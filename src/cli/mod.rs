@@ -8,6 +8,7 @@ mod convergence_map;
 mod design;
 mod dm;
 mod error;
+mod ncpa;
 mod paper;
 mod progress;
 mod reduce;
@@ -49,6 +50,9 @@ enum Command {
     ClosedLoop(closed_loop::ClosedLoopArgs),
     /// Closed loops over a grid of initial amplitudes and gains (paper Fig. 6).
     ConvergenceMap(convergence_map::ConvergenceMapArgs),
+    /// Close the loop on a scenario's science frames: open, closed and oracle runs on one
+    /// seed, the dark hole before and after.
+    Ncpa(ncpa::NcpaArgs),
     /// Write a synthetic frame archive (FITS and/or MCAP) with truth from a scenario.
     Simulate(simulate::SimulateArgs),
     /// Noll (1976) Kolmogorov variances and residuals, computed from the theory.
@@ -112,6 +116,7 @@ pub fn main() -> i32 {
         Command::Merge(a) => reduce::merge(a),
         Command::Report(a) => reduce::report(a),
         Command::Simulate(a) => simulate::run(a, &ctx),
+        Command::Ncpa(a) => ncpa::run(a, &ctx),
         Command::Stream(a) => stream::run(a, &ctx),
         Command::Dm(a) => dm::run(a, &ctx),
         Command::Noll(a) => atmosphere::noll(a),

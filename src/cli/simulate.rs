@@ -1,6 +1,7 @@
 //! `cmws simulate SCENARIO.toml --out DIR [--frames N] [--seed S] [--format fits|mcap|both] [--full]`,
 //! or `--to shm:NAME [--rate HZ] [--seconds S]` to play the frames into a stream, or
-//! `--to shm:NAME --dm shm:DM [--iterations N] --out DIR` to close a loop through the streams.
+//! `--to shm:NAME --dm shm:DM [--iterations N] [--delay D] --out DIR` to close a loop through
+//! the streams.
 
 use super::CliResult;
 use super::{progress, Context, UsageError};
@@ -36,6 +37,10 @@ pub struct SimulateArgs {
     /// Corrections in a loop (--dm).
     #[arg(long, requires = "dm", default_value_t = 20)]
     iterations: usize,
+    /// Frames of delay in a loop (--dm): frame k is made behind the mirror's answer to frame
+    /// k - 1 - DELAY (as `[loop] delay_frames` in `cmws ncpa`).
+    #[arg(long, requires = "dm", default_value_t = 0)]
+    delay: usize,
     /// At most this many frames per file.
     #[arg(long)]
     frames: Option<usize>,
@@ -68,7 +73,7 @@ pub fn run(args: SimulateArgs, ctx: &Context) -> CliResult {
     }
     let name = scenario.name.clone();
     if let (Some(dm), Some(to), Some(out)) = (&args.dm, &args.to, &args.out) {
-        return play_loop(scenario, (to, dm), args.iterations, out, ctx);
+        return play_loop(scenario, (to, dm), (args.iterations, args.delay), out, ctx);
     }
     let total = scenario.total_frames();
     let pb = progress::bar(total as u64, "frames", ctx.progress);
@@ -103,7 +108,7 @@ pub fn run(args: SimulateArgs, ctx: &Context) -> CliResult {
 fn play_loop(
     scenario: crate::sim::scenario::Scenario,
     (to, dm): (&str, &str),
-    iterations: usize,
+    (iterations, delay): (usize, usize),
     out: &std::path::Path,
     ctx: &Context,
 ) -> CliResult {
@@ -124,6 +129,7 @@ fn play_loop(
         frames: &frames,
         dm: &dm,
         iterations,
+        delay,
         stop: &stop,
     };
     let pb = progress::bar(iterations as u64 + 1, "frames", ctx.progress);

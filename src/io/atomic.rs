@@ -64,10 +64,12 @@ pub enum ProductKind {
     Stream,
     /// `simulate --dm` (a loop through the streams).
     StreamLoop,
+    /// `ncpa` (open, closed and oracle loops on the science frames).
+    Ncpa,
 }
 
 impl ProductKind {
-    const ALL: [Self; 9] = [
+    const ALL: [Self; 10] = [
         Self::Reduction,
         Self::Archive,
         Self::Design,
@@ -77,6 +79,7 @@ impl ProductKind {
         Self::LayoutOptimisation,
         Self::Stream,
         Self::StreamLoop,
+        Self::Ncpa,
     ];
 
     /// The name written to `manifest.json`.
@@ -91,6 +94,7 @@ impl ProductKind {
             Self::LayoutOptimisation => "layout-optimisation",
             Self::Stream => "stream",
             Self::StreamLoop => "stream-loop",
+            Self::Ncpa => "ncpa",
         }
     }
 

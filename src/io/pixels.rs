@@ -247,6 +247,13 @@ impl From<Array2<f64>> for Pixels {
     }
 }
 
+impl From<&Array2<u16>> for Pixels {
+    /// A camera's frame, stored as a FITS file holds it.
+    fn from(a: &Array2<u16>) -> Self {
+        Self::U16(a.mapv(U16Be::stored))
+    }
+}
+
 impl From<Array2<f32>> for Pixels {
     fn from(a: Array2<f32>) -> Self {
         Self::F32(a)

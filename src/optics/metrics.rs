@@ -45,15 +45,20 @@ pub fn radial_profile(
     bin_lod: f64,
     sector: Option<&dyn Fn(f64) -> bool>,
 ) -> Vec<RadialBin> {
-    let mut sums: Vec<(f64, f64, usize)> = Vec::new();
-    for ((j, i), &v) in psf.indexed_iter() {
+    let samples = psf.indexed_iter().filter_map(|((j, i), &v)| {
         let (du, dv) = (grid.u(i) - centre.0, grid.v(j) - centre.1);
-        if let Some(keep) = sector {
-            if !keep(dv.atan2(du)) {
-                continue;
-            }
-        }
-        let b = (du.hypot(dv) / bin_lod).floor() as usize;
+        let keep = sector.is_none_or(|keep| keep(dv.atan2(du)));
+        keep.then(|| (du.hypot(dv), v))
+    });
+    radial_bins(samples, bin_lod)
+}
+
+/// Mean and standard deviation of `(radius, value)` samples in annuli of width `bin_lod`
+/// from 0; empty annuli left out.
+pub fn radial_bins(samples: impl Iterator<Item = (f64, f64)>, bin_lod: f64) -> Vec<RadialBin> {
+    let mut sums: Vec<(f64, f64, usize)> = Vec::new();
+    for (r, v) in samples {
+        let b = (r / bin_lod).floor() as usize;
         if sums.len() <= b {
             sums.resize(b + 1, (0.0, 0.0, 0));
         }

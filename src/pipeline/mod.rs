@@ -11,6 +11,7 @@ pub mod merge;
 pub mod prepare;
 pub mod products;
 pub mod runner;
+pub mod science_loop;
 pub mod shard;
 pub mod stream;
 pub mod truth;

@@ -134,72 +134,142 @@ pub fn simulate(
     check_size(&scenario, out, format)?;
     let stage = StagedDir::new(out, ProductKind::Archive, &[scenario.source.as_path()])?;
     let observer = Observer::new(scenario)?;
-    let sc = &observer.scenario;
-    let mut mcap = match format {
-        Format::Mcap | Format::Both => Some(FrameStream::create(&stage.path("archive.mcap"))?),
-        Format::Fits => None,
-    };
-    let mut rows: Vec<TruthRow> = Vec::with_capacity(sc.total_frames());
+    let mut archive = ArchiveWriter::create(&observer, stage.path(""), format)?;
     let mut global = 0usize;
-    for seg in &sc.segments {
-        let file = format!("{}.fits", seg.stem);
-        let start_s = global as f64 / sc.cadence_hz;
-        let mut cube = match format {
-            Format::Fits | Format::Both => Some(CubeWriter::create(
-                &stage.path(&file),
-                seg.frames,
-                observer.grid.ny,
-                observer.grid.nx,
-                &header(&observer, seg, start_s),
-            )?),
-            Format::Mcap => None,
-        };
+    for seg in &observer.scenario.segments {
+        archive.begin(seg)?;
         for chunk_start in (0..seg.frames).step_by(CHUNK_FRAMES) {
             let chunk_end = (chunk_start + CHUNK_FRAMES).min(seg.frames);
             let frames: Vec<Frame> = (chunk_start..chunk_end)
                 .into_par_iter()
                 .map(|k| observer.frame(seg, global + k))
                 .collect();
-            if let Some(c) = cube.as_mut() {
-                c.append(&frames.iter().map(|f| &f.image).collect::<Vec<_>>())?;
-            }
-            for (k, f) in frames.into_iter().enumerate() {
-                let index = chunk_start + k;
-                if let Some(m) = mcap.as_mut() {
-                    let meta = serde_json::json!({"file": file, "frame": index, "time_s": f.truth.time_s, "focus_mm": seg.focus_mm, "segment": seg.stem});
-                    m.write(
-                        &f.image,
-                        (f.truth.time_s * 1e9).round() as u64,
-                        &seg.stem,
-                        &meta,
-                    )?;
-                }
-                // the truth names what holds the frame: the FITS cube and the plane in it,
-                // or the MCAP stream and the message's place in it
-                let (holder, at) = match cube {
-                    Some(_) => (file.clone(), index),
-                    None => ("archive.mcap".to_string(), global + index),
-                };
-                rows.push(TruthRow {
-                    file: holder,
-                    frame: at,
-                    truth: f.truth,
-                });
-            }
+            archive.push(frames)?;
             tick(chunk_end - chunk_start);
-        }
-        if let Some(c) = cube {
-            c.finish()?;
         }
         global += seg.frames;
     }
-    if let Some(m) = mcap {
-        m.finish()?;
-    }
-    write_truth(&observer, &rows, &stage.path("truth.parquet"))?;
-    atomic::write_file(&stage.path("scenario.toml"), sc.to_toml().as_bytes())?;
-    atomic::write_file(&stage.path("design.toml"), sc.design.to_toml().as_bytes())?;
+    archive.finish()?;
     Ok((stage.commit()?, global))
+}
+
+/// An archive being written into a folder, frames in order, segment by segment: FITS cubes
+/// and/or the MCAP file as the frames come, then `truth.parquet`, `scenario.toml` and
+/// `design.toml` at [`Self::finish`]. The folder is a staging directory's (or inside one):
+/// nothing appears until its product is committed.
+pub struct ArchiveWriter<'a> {
+    observer: &'a Observer,
+    dir: PathBuf,
+    format: Format,
+    mcap: Option<FrameStream>,
+    /// The segment being written: its cube (FITS formats), file name and frames so far.
+    segment: Option<(
+        Option<CubeWriter>,
+        &'a crate::sim::scenario::Segment,
+        String,
+        usize,
+    )>,
+    /// Frames of the archive before the segment's.
+    global: usize,
+    rows: Vec<TruthRow>,
+}
+
+impl<'a> ArchiveWriter<'a> {
+    pub fn create(observer: &'a Observer, dir: PathBuf, format: Format) -> Result<Self, IoError> {
+        let mcap = match format {
+            Format::Mcap | Format::Both => Some(FrameStream::create(&dir.join("archive.mcap"))?),
+            Format::Fits => None,
+        };
+        Ok(Self {
+            observer,
+            dir,
+            format,
+            mcap,
+            segment: None,
+            global: 0,
+            rows: Vec::with_capacity(observer.scenario.total_frames()),
+        })
+    }
+
+    /// Starts segment `seg` (its cube), ending the one before.
+    pub fn begin(&mut self, seg: &'a crate::sim::scenario::Segment) -> Result<(), IoError> {
+        self.end_segment()?;
+        let file = format!("{}.fits", seg.stem);
+        let start_s = self.global as f64 / self.observer.scenario.cadence_hz;
+        let cube = match self.format {
+            Format::Fits | Format::Both => Some(CubeWriter::create(
+                &self.dir.join(&file),
+                seg.frames,
+                self.observer.grid.ny,
+                self.observer.grid.nx,
+                &header(self.observer, seg, start_s),
+            )?),
+            Format::Mcap => None,
+        };
+        self.segment = Some((cube, seg, file, 0));
+        Ok(())
+    }
+
+    /// Appends the segment's next frames.
+    pub fn push(&mut self, frames: Vec<Frame>) -> Result<(), IoError> {
+        let Some((cube, seg, file, done)) = self.segment.as_mut() else {
+            panic!("ArchiveWriter::push before begin");
+        };
+        if let Some(c) = cube.as_mut() {
+            c.append(&frames.iter().map(|f| &f.image).collect::<Vec<_>>())?;
+        }
+        for f in frames {
+            let index = *done;
+            *done += 1;
+            if let Some(m) = self.mcap.as_mut() {
+                let meta = serde_json::json!({"file": file, "frame": index, "time_s": f.truth.time_s, "focus_mm": seg.focus_mm, "segment": seg.stem});
+                m.write(
+                    &f.image,
+                    (f.truth.time_s * 1e9).round() as u64,
+                    &seg.stem,
+                    &meta,
+                )?;
+            }
+            // the truth names what holds the frame: the FITS cube and the plane in it, or
+            // the MCAP stream and the message's place in it
+            let (holder, at) = match cube {
+                Some(_) => (file.clone(), index),
+                None => ("archive.mcap".to_string(), self.global + index),
+            };
+            self.rows.push(TruthRow {
+                file: holder,
+                frame: at,
+                truth: f.truth,
+            });
+        }
+        Ok(())
+    }
+
+    fn end_segment(&mut self) -> Result<(), IoError> {
+        if let Some((cube, _, _, done)) = self.segment.take() {
+            if let Some(c) = cube {
+                c.finish()?;
+            }
+            self.global += done;
+        }
+        Ok(())
+    }
+
+    /// Ends the last segment and writes the truth and the scenario and design used.
+    pub fn finish(mut self) -> Result<usize, IoError> {
+        self.end_segment()?;
+        if let Some(m) = self.mcap.take() {
+            m.finish()?;
+        }
+        let sc = &self.observer.scenario;
+        write_truth(self.observer, &self.rows, &self.dir.join("truth.parquet"))?;
+        atomic::write_file(&self.dir.join("scenario.toml"), sc.to_toml().as_bytes())?;
+        atomic::write_file(
+            &self.dir.join("design.toml"),
+            sc.design.to_toml().as_bytes(),
+        )?;
+        Ok(self.global)
+    }
 }
 
 fn write_truth(o: &Observer, rows: &[TruthRow], path: &Path) -> Result<(), IoError> {

@@ -33,6 +33,31 @@ pub fn write_table(
     write_csv(&mut t.frame(), path)
 }
 
+/// A radial curve as two log10 lines: its mean (`width`, named) and mean + 1 sigma (thin,
+/// dashed, unnamed).
+pub fn radial_series(bins: &[RadialBin], name: &str, color: RGBColor, width: u32) -> [Series; 2] {
+    let lg = |v: f64| v.max(1e-12).log10();
+    [
+        Series {
+            name: Some(name.into()),
+            points: bins.iter().map(|b| (b.radius_lod, lg(b.mean))).collect(),
+            color,
+            width,
+            dashed: false,
+        },
+        Series {
+            name: None,
+            points: bins
+                .iter()
+                .map(|b| (b.radius_lod, lg(b.mean + b.std)))
+                .collect(),
+            color,
+            width: 1,
+            dashed: true,
+        },
+    ]
+}
+
 /// Mean (thick) and mean + 1 sigma (thin, dashed) in log10, APP alone and with hologram,
 /// and with `compensated`'s cMWS where given.
 pub fn write_plot(
@@ -56,25 +81,8 @@ pub fn write_plot(
         ));
     }
     for (bins, name, color) in curves {
-        let mean: Vec<(f64, f64)> = bins.iter().map(|b| (b.radius_lod, lg(b.mean))).collect();
-        lo = mean.iter().map(|p| p.1).fold(lo, f64::min);
-        series.push(Series {
-            name: Some(name.into()),
-            points: mean,
-            color,
-            width: 3,
-            dashed: false,
-        });
-        series.push(Series {
-            name: None,
-            points: bins
-                .iter()
-                .map(|b| (b.radius_lod, lg(b.mean + b.std)))
-                .collect(),
-            color,
-            width: 1,
-            dashed: true,
-        });
+        lo = bins.iter().map(|b| lg(b.mean)).fold(lo, f64::min);
+        series.extend(radial_series(bins, name, color, 3));
     }
     let (r0, r1) = (
         c.app.first().map_or(0.0, |b| b.radius_lod),

@@ -9,6 +9,7 @@ pub mod design_build;
 pub mod focus_scan;
 pub mod layout_optimise;
 pub mod modes_log;
+pub mod ncpa;
 pub mod paper;
 pub mod pictures;
 pub mod reduction_plots;

@@ -245,3 +245,65 @@ mod tests {
         assert!(from_text::<ResponseJson>(r#"{"modes": ["4"], "g": [[0.5]]}"#).is_err());
     }
 }
+
+/// `experiment.json` of `cmws ncpa`: the loop's settings, each run's settled dark hole and
+/// residual, the improvement factors and the design's own floor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NcpaJson {
+    pub cmws_version: String,
+    pub scenario: String,
+    pub design: String,
+    pub gain: f64,
+    pub leak: f64,
+    pub update_frames: usize,
+    pub delay_frames: usize,
+    pub settled_after_s: f64,
+    /// Open, closed, oracle.
+    pub runs: Vec<NcpaRunJson>,
+    /// Open over closed settled contrast, and its 1-sigma error.
+    pub improvement: f64,
+    pub improvement_error: f64,
+    /// `open / (closed + 2 sigma_closed)`: what the frames can say where the corrected
+    /// contrast is lost in their noise.
+    pub improvement_lower_limit: f64,
+    /// Open over oracle: the most a perfect sensor of these modes gives.
+    pub oracle_improvement: f64,
+    pub oracle_improvement_error: f64,
+    /// `design build`'s noise-free dark-hole mean, APP and hologram (of the peak).
+    pub design_floor: f64,
+    /// The APP alone.
+    pub design_floor_app: f64,
+    /// Frames made, reduced and corrected per second of wall-clock time.
+    pub frames_per_s: f64,
+    /// The closed run's noise per sensed mode (rad RMS at lambda0): the estimate's scatter
+    /// about the truth per frame and the settled residual, each measured and predicted from
+    /// the photon, read and dark noise of the apertures' fluxes (type-B metric only).
+    pub noise: Vec<NcpaNoiseJson>,
+}
+
+/// One mode of `experiment.json`'s `noise`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NcpaNoiseJson {
+    pub mode: String,
+    pub predicted_sigma: f64,
+    pub measured_sigma: f64,
+    pub predicted_residual: f64,
+    pub measured_residual: f64,
+}
+
+/// One run of `experiment.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NcpaRunJson {
+    pub run: String,
+    pub frames: usize,
+    pub flagged: usize,
+    /// Mean dark-hole contrast over the settled frames (of the unaberrated peak).
+    pub settled_contrast: f64,
+    /// Its standard error from block means.
+    pub settled_contrast_error: f64,
+    pub settled_frames: usize,
+    /// Mean true residual RMS over the settled frames, in the sensed modes and outside them
+    /// (rad at lambda0).
+    pub settled_sensed_rms: f64,
+    pub settled_outside_rms: f64,
+}

@@ -110,9 +110,25 @@ impl Detector {
     }
 }
 
+/// Below this mean `rand_distr`'s `Poisson` uses Knuth's method.
+const KNUTH_BELOW: f64 = 12.0;
+
+/// A Poisson deviate of `mean`. Below [`KNUTH_BELOW`] Knuth's multiplication of uniforms,
+/// written out as `rand_distr` 0.6 does it (the same draws, the same numbers) without
+/// building a distribution per pixel: most of a coronagraphic frame's pixels see a small
+/// fraction of a photon, and the set-up cost more than the draw.
 fn poisson(mean: f64, rng: &mut impl Rng) -> f64 {
     if mean <= 0.0 {
         0.0
+    } else if mean < KNUTH_BELOW {
+        let limit = (-mean).exp();
+        let mut result = 1.0;
+        let mut p: f64 = rng.random();
+        while p > limit {
+            p *= rng.random::<f64>();
+            result += 1.0;
+        }
+        result - 1.0
     } else {
         Poisson::new(mean).map_or(mean, |p| p.sample(rng))
     }

@@ -2,11 +2,13 @@
 //! convergence map.
 
 pub mod closed_loop;
+pub mod control;
 pub mod convergence;
 pub mod detector;
 pub mod live;
 pub mod observe;
 pub mod scenario;
+pub mod science_loop;
 
 #[cfg(test)]
 mod tests;

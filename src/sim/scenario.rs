@@ -37,6 +37,9 @@ struct RawScenario {
     focus_scan: Option<RawFocusScan>,
     #[serde(default)]
     calibration: Option<RawCalibration>,
+    /// How `cmws ncpa` closes its loop ([`super::control`]).
+    #[serde(default, rename = "loop")]
+    control: Option<super::control::RawLoop>,
 }
 
 fn one_u64() -> u64 {
@@ -95,7 +98,7 @@ fn screen_len() -> usize {
 #[serde(deny_unknown_fields)]
 struct RawBand {
     /// "narrowband" (box of width_nm around centre_nm), "bessel-r" (550-900 nm, tabulated
-    /// curve), or "laser" (one line at centre_nm).
+    /// curve), "laser" or "monochromatic" (one line at centre_nm: a laser, or a star simulated as the paper's Sec. 3 does).
     kind: String,
     #[serde(default)]
     centre_nm: f64,
@@ -314,6 +317,8 @@ pub struct Scenario {
     pub drift: Vec<Drift>,
     pub segments: Vec<Segment>,
     pub focus_rad_per_mm: Option<f64>,
+    /// The `[loop]` table, where the scenario has one.
+    pub control: Option<super::control::LoopSettings>,
     raw: RawScenario,
 }
 
@@ -446,7 +451,7 @@ impl Scenario {
             weight: w,
         };
         let (band, band_name) = match b.kind.as_str() {
-            "laser" => (
+            "laser" | "monochromatic" => (
                 Band {
                     wavelengths: vec![sample(c.positive("band.centre_nm", b.centre_nm)?, 1.0)],
                 },
@@ -484,7 +489,7 @@ impl Scenario {
                 return Err(c.invalid(
                     "band.kind",
                     format!("\"{other}\""),
-                    "must be \"narrowband\", \"bessel-r\" or \"laser\"",
+                    "must be \"narrowband\", \"bessel-r\", \"laser\" or \"monochromatic\"",
                 ))
             }
         };
@@ -643,6 +648,12 @@ impl Scenario {
         if segments.iter().any(|s| s.frames == 0) {
             return Err(c.invalid("exposure.frames", 0, "every file needs at least one frame"));
         }
+        let duration_s = segments.iter().map(|s| s.frames).sum::<usize>() as f64 / cadence_hz;
+        let control = raw
+            .control
+            .as_ref()
+            .map(|l| super::control::LoopSettings::from_raw(&c, l, duration_s))
+            .transpose()?;
         Ok(Self {
             name: raw.name.clone(),
             source: path.to_path_buf(),
@@ -668,6 +679,7 @@ impl Scenario {
             drift,
             segments,
             focus_rad_per_mm,
+            control,
             raw,
         })
     }

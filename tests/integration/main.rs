@@ -2,11 +2,13 @@
 
 mod bad_files;
 mod bad_input;
+mod dark_hole_measure;
 mod design_build;
 mod flagged_frames;
 mod layering;
 mod mismatch;
 mod mixups;
+mod ncpa;
 mod out_safety;
 mod reduce;
 mod response_curve;
@@ -21,6 +23,13 @@ use std::path::PathBuf;
 /// A file of the repository.
 pub fn repo(p: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(p)
+}
+
+/// The float column `name` of the Parquet table at `path` (NaN for nulls).
+pub fn f64_column(path: &std::path::Path, name: &str) -> Vec<f64> {
+    let df = cmws::io::table::read_parquet(path).unwrap();
+    let c = df.column(name).unwrap().f64().unwrap().clone();
+    (0..c.len()).map(|i| c.get(i).unwrap_or(f64::NAN)).collect()
 }
 
 /// The names in `dir`, sorted.

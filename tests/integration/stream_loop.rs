@@ -125,3 +125,107 @@ fn the_loop_through_the_streams_converges_in_the_iterations_of_the_closed_loop()
         std::fs::remove_file(cmws::io::shm::Stream::path_of(n).unwrap()).ok();
     }
 }
+
+#[test]
+fn the_loop_through_the_streams_is_the_in_process_loop_with_its_delay_and_update_interval() {
+    // the ideal scenario's loop (one frame of delay) at gain 0.5, one update every 2 frames:
+    // in one process (`cmws ncpa`), then across three processes
+    let (gain, every, frames) = ("0.5", "2", 30);
+    let id = std::process::id();
+    let (bench_frames, modes, dm) = (
+        format!("ncpa-frames-{id}"),
+        format!("ncpa-modes-{id}"),
+        format!("ncpa-dm-{id}"),
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = Path::new(ROOT).join("data/scenarios/ncpa-ideal.toml");
+    let pipeline = Path::new(ROOT).join("pipelines/ncpa-ideal.toml");
+    let in_process = dir.path().join("ncpa");
+    let status = cmws()
+        .arg("ncpa")
+        .arg(&scenario)
+        .arg("--pipeline")
+        .arg(&pipeline)
+        .args(["--runs", "closed", "--frames", &frames.to_string()])
+        .args([
+            "--settled-after",
+            "0.2",
+            "--gain",
+            gain,
+            "--update-frames",
+            every,
+        ])
+        .arg("--out")
+        .arg(&in_process)
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let bench = dir.path().join("bench");
+    let iterations = (frames - 1).to_string();
+    let producer = cmws()
+        .arg("simulate")
+        .arg(&scenario)
+        .args([
+            "--to",
+            &format!("shm:{bench_frames}"),
+            "--dm",
+            &format!("shm:{dm}"),
+        ])
+        .args(["--iterations", &iterations, "--delay", "1", "--out"])
+        .arg(&bench)
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(opened(&bench_frames));
+    let mut sensor = cmws()
+        .arg("stream")
+        .arg(&pipeline)
+        .args([
+            "--from",
+            &format!("shm:{bench_frames}"),
+            "--to",
+            &format!("shm:{modes}"),
+        ])
+        .args(["--frames", &iterations, "--out"])
+        .arg(dir.path().join("sensor"))
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mirror = cmws()
+        .arg("dm")
+        .args([
+            "--from",
+            &format!("shm:{modes}"),
+            "--to",
+            &format!("shm:{dm}"),
+        ])
+        .args(["--gain", gain, "--every", every])
+        .args(["--commands", &frames.to_string()])
+        .output()
+        .unwrap();
+    assert!(
+        mirror.status.success(),
+        "{}",
+        String::from_utf8_lossy(&mirror.stdout)
+    );
+    assert!(sensor.wait().unwrap().success());
+    assert!(producer.wait_with_output().unwrap().status.success());
+    let expected = crate::f64_column(&in_process.join("closed/loop.parquet"), "sensed_rms");
+    let got = residuals(&bench.join("loop.csv"));
+    assert_eq!(got.len(), expected.len());
+    // the same frames, stages and integrator; the streams carry estimates and commands as
+    // float32 (7 digits of 0.5 rad), so the two traces agree to ~1e-6 rad. One frame more or
+    // less of delay moves the first corrected frames by ~0.1 rad, a gain of 0.6 for 0.5 by
+    // 0.05 rad
+    for (k, (g, e)) in got.iter().zip(&expected).enumerate() {
+        assert!(
+            (g - e).abs() < 1e-4,
+            "frame {k}: streams {g}, in process {e}"
+        );
+    }
+    assert!(expected[frames - 1] < 0.2 * expected[0], "{expected:?}");
+    for n in [&bench_frames, &modes, &dm] {
+        std::fs::remove_file(cmws::io::shm::Stream::path_of(n).unwrap()).ok();
+    }
+}

@@ -1,8 +1,11 @@
 //! The loop of paper Sec. 3 closed across processes, in lock-step (`cmws simulate SCENARIO
-//! --to shm:FRAMES --dm shm:DM`). The producer makes each frame behind the deformable
-//! mirror's current command (the sensed modes' coefficients, taken off the upstream
+//! --to shm:FRAMES --dm shm:DM [--delay D]`). The producer makes each frame behind the
+//! deformable mirror's command (the sensed modes' coefficients, taken off the upstream
 //! wavefront), posts it, and waits for the mirror's answer to that frame before making the
-//! next: one correction per frame, as `cmws closed-loop` iterates. A mirror command answers
+//! next. Frame `k` is made behind the answer to frame `k - 1 - D` (none before): with `D = 0`
+//! one correction per frame, as `cmws closed-loop` iterates; with `D` frames of delay and the
+//! mirror updating every `N` measurements (`cmws dm --every N`), the loop `cmws ncpa` runs in
+//! one process at `delay_frames = D`, `update_frames = N`. A mirror command answers
 //! a frame when it carries the frame's `atime` (cmws's sensor and mirror pass it on). The
 //! run keeps the truth of every frame and the estimates read back from the mirror's steps
 //! and gain (`(c_k+1 - c_k) / g`); `products::stream_loop` writes it.
@@ -25,6 +28,8 @@ pub struct LoopSpec<'a> {
     pub dm: &'a str,
     /// Corrections to make (frames posted: one more).
     pub iterations: usize,
+    /// Frames between the one an answer is to and the first made behind it.
+    pub delay: usize,
     pub stop: &'a AtomicBool,
 }
 
@@ -49,14 +54,20 @@ pub fn play(
     let (ny, nx) = (observer.grid.ny as u32, observer.grid.nx as u32);
     let mut frames = Stream::create(spec.frames, (nx, ny), DataType::U16, 10, 3, HISTORY)?;
     let mut mirror: Option<Follower> = None;
-    let mut command = vec![0.0; modes];
+    let zeros = vec![0.0; modes];
+    // answers[j]: the mirror's command answering frame j
+    let mut answers: Vec<Vec<f64>> = Vec::with_capacity(spec.iterations + 1);
     let mut reply = vec![0u8; 4 * modes];
     let mut gain = f64::NAN;
     let (mut steps, mut loop_latency_us) = (Vec::new(), Vec::new());
     for k in 0..=spec.iterations {
         let index = k % sc.total_frames();
         let segment = sc.segment_of(index);
-        let frame = observer.frame_corrected(segment, index, Some(&command));
+        let command = match k.checked_sub(1 + spec.delay) {
+            Some(j) => &answers[j],
+            None => &zeros,
+        };
+        let frame = observer.frame_corrected(segment, index, Some(command));
         let bytes: Vec<u8> = frame.image.iter().flat_map(|v| v.to_ne_bytes()).collect();
         let keywords = [Keyword::new(
             "LOOPITER",
@@ -84,18 +95,21 @@ pub fn play(
             .map(|b| f64::from(f32::from_ne_bytes([b[0], b[1], b[2], b[3]])))
             .collect();
         let truth = frame.truth;
+        // the mirror's step on reading this frame, over its gain: the estimate itself for
+        // one update per measurement and no leak
+        let previous = answers.last().unwrap_or(&zeros);
         steps.push(LoopStep {
             iteration: k,
             residual_rms: truth.sensed.iter().map(|r| r * r).sum::<f64>().sqrt(),
             strehl: truth.strehl,
             estimates: next
                 .iter()
-                .zip(&command)
+                .zip(previous)
                 .map(|(n, c)| (n - c) / gain)
                 .collect(),
             residual: truth.sensed,
         });
-        command = next;
+        answers.push(next);
         tick();
     }
     let converged_at = steps

@@ -1,13 +1,16 @@
-//! `cmws dm --from shm:MODES --to shm:DM --gain G`: a deformable mirror in the sensing basis
-//! for a loop through the streams. It follows the coefficient stream from its first post
-//! (none passed over: the posts are kept in that stream's circular buffer), integrates
-//! `c_k+1 = c_k + g a_k` ([`integrate`], the correction `cmws closed-loop` applies), and posts each command
-//! (float32, one element per sensed mode, the last 256 kept) stamped with the `atime` of the
-//! measurement it answers, with keywords `GAIN` and `ITER` (commands posted).
+//! `cmws dm --from shm:MODES --to shm:DM --gain G [--every N] [--leak L]`: a deformable mirror
+//! in the sensing basis for a loop through the streams. It follows the coefficient stream from
+//! its first post (none passed over: the posts are kept in that stream's circular buffer),
+//! integrates `c_k+1 = (1 - leak) c_k + g a_k` with `a_k` the mean of every `N` measurements
+//! (the [`Controller`] of `cmws ncpa`'s loop, so the same arithmetic; with `N = 1` and no leak
+//! the correction `cmws closed-loop` applies), and answers each measurement with the command
+//! then standing (float32, one element per sensed mode, the last 256 kept), stamped with its
+//! `atime`, keywords `GAIN` and `ITER` (commands posted).
 
 use crate::io::shm::follow::{await_live, Follower, Start};
 use crate::io::shm::{DataType, Keyword, ShmError, Stream, Value};
-use crate::sim::closed_loop::integrate;
+use crate::sim::control::LoopSettings;
+use crate::sim::science_loop::{Controller, Correction};
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
@@ -19,6 +22,10 @@ pub struct MirrorSpec<'a> {
     pub from: &'a str,
     pub to: &'a str,
     pub gain: f64,
+    /// Measurements averaged per update (at least 1).
+    pub every: usize,
+    /// Share of the command forgotten at each update, in [0, 1).
+    pub leak: f64,
     /// Commands to post; `None` until `stop`.
     pub commands: Option<u64>,
     pub stop: &'a AtomicBool,
@@ -46,18 +53,25 @@ pub fn run(spec: &MirrorSpec) -> Result<Option<Mirrored>, ShmError> {
     let mut output = Stream::create(spec.to, (modes, 1), DataType::F32, 10, 2, 256)?;
     let mut follower = Follower::new(input, Start::First);
     let mut measured = vec![0u8; 4 * modes as usize];
-    let mut command = vec![0.0f64; modes as usize];
+    let settings = LoopSettings {
+        gain: spec.gain,
+        leak: spec.leak,
+        update_frames: spec.every.max(1),
+        ..LoopSettings::NONE
+    };
+    let mut controller = Controller::new(&Correction::Sensor(settings), modes as usize);
+    let mut estimates = vec![0.0f64; modes as usize];
     let mut bytes = vec![0u8; 4 * modes as usize];
     let mut posted = 0u64;
     while spec.commands.is_none_or(|n| posted < n) {
         let Some(read) = follower.next(&mut measured, spec.stop, None)? else {
             break;
         };
-        let estimates = measured
-            .chunks_exact(4)
-            .map(|m| f64::from(f32::from_ne_bytes([m[0], m[1], m[2], m[3]])));
-        integrate(&mut command, spec.gain, estimates);
-        for (c, b) in command.iter().zip(bytes.chunks_exact_mut(4)) {
+        for (e, m) in estimates.iter_mut().zip(measured.chunks_exact(4)) {
+            *e = f64::from(f32::from_ne_bytes([m[0], m[1], m[2], m[3]]));
+        }
+        controller.record(Some(&estimates));
+        for (c, b) in controller.latest().iter().zip(bytes.chunks_exact_mut(4)) {
             b.copy_from_slice(&(*c as f32).to_ne_bytes());
         }
         posted += 1;
@@ -70,6 +84,6 @@ pub fn run(spec: &MirrorSpec) -> Result<Option<Mirrored>, ShmError> {
     Ok(Some(Mirrored {
         commands: posted,
         missed: follower.missed,
-        command,
+        command: controller.latest().to_vec(),
     }))
 }

@@ -1,21 +1,24 @@
 //! `contrast`: the dark-hole contrast of each frame, the quantity a cMWS exists to improve.
-//! The mean background-subtracted intensity over the design's APP dark hole (its inner and
-//! outer radius and opening, placed by the registered geometry, moved with the frame's shift
-//! and scaled to the pipeline's wavelength; the copies' photometric apertures and any ghosts
-//! named in `exclude_lod` left out), over the frame's zeroth-order peak found as the Strehl
-//! stage finds it (the brightest pixel within `peak_radius_lod` of the star), with the 1-sigma
-//! spread of the hole's pixels. A design without an APP has no dark hole and is refused.
-//! Columns: `dark_hole_contrast`, `dark_hole_contrast_sigma` (both in units of the peak);
-//! stacks carry the contrast's mean and standard error.
+//! The mean offset-subtracted intensity over the design's APP dark hole (its inner and outer
+//! radius and opening about the registered star, the optical axis, scaled to the pipeline's
+//! wavelength; the copies' photometric apertures and any ghosts named in `exclude_lod` left
+//! out), over the unaberrated zeroth order's on-axis intensity at the frame's flux (the
+//! design's PSF peak per unit of its light on the detector, times the frame's flux): the
+//! normalisation of `design build`'s dark-hole mean, so that an aberrated frame's contrast is
+//! not inflated by 1/Strehl. With the 1-sigma spread of the hole's pixels. A design without
+//! an APP has no dark hole and is refused. Columns: `dark_hole_contrast`,
+//! `dark_hole_contrast_sigma` (both in units of that peak); stacks carry the contrast's mean
+//! and standard error.
 
 use crate::design::app::AppSpec;
+use crate::optics::metrics::{radial_bins, RadialBin};
 use crate::reduce::stage::{FrameRecord, Rejection, Stage};
+use crate::reduce::stages::detrend::Flux;
 use crate::reduce::stages::register::geometry::Geometry;
 use crate::reduce::stages::register::shift_of;
-use crate::reduce::stages::strehl::reference::peak;
 use crate::reduce::stages::{column, Column, Context, Invalid, Kind, Measure, Params};
-use crate::sensing::Sensor;
-use crate::with_pixels;
+use crate::sensing::{dark_hole, Sensor};
+use ndarray::Array2;
 use serde::{Deserialize, Serialize};
 
 pub const KIND: Kind = Kind {
@@ -39,10 +42,6 @@ pub const KIND: Kind = Kind {
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ContrastParams {
-    /// Radius (lambda0/D) around the star within which the peak is sought (as the Strehl
-    /// stage's `radius_lod`).
-    #[serde(default = "default_radius")]
-    pub peak_radius_lod: f64,
     /// Focal offsets (lambda0/D) of ghosts in the dark hole to leave out.
     #[serde(default)]
     pub exclude_lod: Vec<[f64; 2]>,
@@ -57,14 +56,18 @@ fn default_radius() -> f64 {
 
 impl Params for ContrastParams {
     fn check(&self) -> Result<(), Invalid> {
-        Invalid::unless_positive("peak_radius_lod", self.peak_radius_lod)?;
         Invalid::unless_positive("exclude_radius_lod", self.exclude_radius_lod)
+    }
+
+    fn uses_detector_psf(&self) -> bool {
+        true
     }
 
     fn build(&self, label: &str, ctx: &Context) -> Result<Option<Box<dyn Stage>>, Invalid> {
         let s = ctx.setup;
+        let total = ctx.detector_psf().sum();
         Ok(Some(Box::new(Contrast::new(
-            label, &s.sensor, s.geometry, self,
+            label, &s.sensor, s.geometry, self, total,
         )?)))
     }
 }
@@ -90,17 +93,21 @@ pub struct Contrast {
     /// Discs `(centre, radius)` in lambda0/D left out of the hole: the copies' apertures and
     /// the ghosts.
     pub left_out: Vec<((f64, f64), f64)>,
-    pub peak_radius_px: f64,
+    /// The unaberrated PSF's on-axis intensity per unit of its light on the detector: times
+    /// a frame's flux, the peak its contrast is in units of.
+    pub peak_per_flux: f64,
 }
 
 impl Contrast {
-    /// The stage for `sensor` placed on the detector by `geometry`; refused for a design
-    /// without an APP.
+    /// The stage for `sensor` placed on the detector by `geometry`, whose unaberrated PSF puts
+    /// `detector_total` of its light on the detector (the sum of
+    /// [`Context::detector_psf`]); refused for a design without an APP.
     pub fn new(
         label: &str,
         sensor: &Sensor,
         geometry: Geometry,
         p: &ContrastParams,
+        detector_total: f64,
     ) -> Result<Self, Invalid> {
         let Some(app) = sensor.design.app.clone() else {
             return Err(Invalid::new(
@@ -126,7 +133,7 @@ impl Contrast {
             app,
             wavelength_ratio: sensor.observed_ratio(),
             left_out,
-            peak_radius_px: p.peak_radius_lod * geometry.scale_px_per_lod,
+            peak_per_flux: on_axis(sensor, geometry.scale_px_per_lod) / detector_total,
         })
     }
 
@@ -138,6 +145,37 @@ impl Contrast {
                 .left_out
                 .iter()
                 .all(|(c, r)| (u.0 - c.0).hypot(u.1 - c.1) > *r)
+    }
+
+    /// The radial contrast of `img` (already in units of the peak) about the star at pixel
+    /// `star`: the azimuthal mean and 1-sigma in annuli of [`dark_hole::BIN_LOD`] over the
+    /// dark hole's span less [`dark_hole::EDGE_MARGIN_DEG`] on each side (as `design build`'s
+    /// curves), the pixels the stage leaves out left out, against separation in the hole's
+    /// own lambda/D.
+    pub fn radial(&self, img: &Array2<f64>, star: (f64, f64)) -> Vec<RadialBin> {
+        let k = self.wavelength_ratio;
+        let samples = img.indexed_iter().filter_map(|((y, x), &v)| {
+            let u = self.focal(x as f64, y as f64, star);
+            let (du, dv) = (u.0 / k, u.1 / k);
+            let r = du.hypot(dv);
+            let kept = r >= self.app.inner_lod
+                && r <= self.app.outer_lod
+                && self
+                    .app
+                    .in_inner_sector(dv.atan2(du), dark_hole::EDGE_MARGIN_DEG)
+                && self.counts(u);
+            kept.then_some((r, v))
+        });
+        radial_bins(samples, dark_hole::BIN_LOD)
+    }
+
+    /// The star's pixel in frame `f`: the geometry's offset moved by the registered shift.
+    pub fn star(&self, f: &FrameRecord) -> (f64, f64) {
+        let shift = shift_of(f);
+        (
+            self.geometry.offset_px.0 + shift.0,
+            self.geometry.offset_px.1 + shift.1,
+        )
     }
 
     /// The focal position (lambda0/D) of pixel `(x, y)` for a star at pixel `star`.
@@ -155,13 +193,12 @@ impl Stage for Contrast {
     }
 
     fn run(&self, f: &mut FrameRecord) -> Result<(), Rejection> {
-        let shift = shift_of(f);
-        let star = (
-            self.geometry.offset_px.0 + shift.0,
-            self.geometry.offset_px.1 + shift.1,
-        );
+        let star = self.star(f);
         let bg = f.background;
-        let top = with_pixels!(&f.image, img => peak(img, star, self.peak_radius_px, bg));
+        let flux = f
+            .get::<Flux>()
+            .ok_or_else(|| Rejection("no flux: the contrast needs a detrend stage".into()))?;
+        let top = flux.0 * self.peak_per_flux;
         let (ny, nx) = f.image.dim();
         let reach = self.app.outer_lod * self.wavelength_ratio * self.geometry.scale_px_per_lod;
         let span = |c: f64, n: usize| {
@@ -195,6 +232,19 @@ impl Stage for Contrast {
         });
         Ok(())
     }
+}
+
+/// The unaberrated PSF's intensity on the optical axis, sampled as the detector's pixels are
+/// at `q` pixels per lambda0/D.
+fn on_axis(sensor: &Sensor, q: f64) -> f64 {
+    let axis = crate::optics::focal::FocalGrid {
+        q,
+        x0: 0,
+        y0: 0,
+        nx: 1,
+        ny: 1,
+    };
+    sensor.psf(None, &axis, crate::sensing::Optics::Full)[[0, 0]]
 }
 
 fn columns(rows: &[FrameRecord], _: &[String]) -> Vec<Column> {

@@ -25,16 +25,20 @@ fn contrast_of(sensor: &Sensor, shift: (f64, f64)) -> DarkHole {
         ny: 256,
     };
     let img = sensor.psf(None, &frame, Optics::Full) * 1e6;
+    // the light the unaberrated PSF puts on this detector, the star at the geometry's offset
+    let total = crate::reduce::stages::detector_psf(sensor, &g, (256, 256)).sum();
     let origin = Origin {
         file: "a.fits".into(),
         frame: 0,
         time_s: 0.0,
         group: None,
     };
+    let flux = img.sum();
     let mut f = FrameRecord::new(origin, img);
     f.put(crate::reduce::stages::register::Shift(shift.0, shift.1));
+    f.put(crate::reduce::stages::detrend::Flux(flux));
     let p: ContrastParams = toml::from_str("").unwrap();
-    Contrast::new("contrast", sensor, g, &p)
+    Contrast::new("contrast", sensor, g, &p, total)
         .unwrap()
         .run(&mut f)
         .unwrap();
@@ -49,10 +53,12 @@ fn the_frames_dark_hole_is_the_designs_plain_and_compensated() {
     let frame = contrast_of(plain, (0.0, 0.0));
     // the design's mean is over its picture grid about the star, normalised to the PSF at
     // the star; the frame's over the pixels the registered mask finds, less the copies'
-    // apertures, over the brightest pixel near the star. Both sample at 4 px per lambda/D
-    // with the star on a pixel, so they differ only where the two masks do: the 10 %
+    // apertures (none in this hole), over the unaberrated on-axis intensity at the frame's
+    // flux. Both sample at 4 px per lambda/D with the star on a pixel: the same numbers to
+    // rounding (measured equal to 4 digits); 1 %, a tenth of the 10 %, catches a
+    // normalisation or mask that drifts apart
     assert!(
-        (frame.contrast / design - 1.0).abs() < 0.1,
+        (frame.contrast / design - 1.0).abs() < 0.01,
         "frame {:.3e}, design {design:.3e}",
         frame.contrast
     );
@@ -63,16 +69,19 @@ fn the_frames_dark_hole_is_the_designs_plain_and_compensated() {
         "{}",
         frame.pixels
     );
-    // the mask follows the star: a frame moved by whole pixels reads the same
+    // the mask follows the star: a frame moved by whole pixels reads the same, but for the
+    // share of the PSF's wings that leaves the 256-px detector as the star moves 3 px and so
+    // lowers the frame's flux, the normalisation (printed: well under 1e-3)
     let moved = contrast_of(plain, (3.0, -2.0));
-    assert!((moved.contrast / frame.contrast - 1.0).abs() < 1e-9);
+    println!("moved / centred: {}", moved.contrast / frame.contrast);
+    assert!((moved.contrast / frame.contrast - 1.0).abs() < 1e-3);
 
     let (compensated, d) = sensor_a_compensated();
     let design_c =
         crate::sensing::dark_hole::measure(compensated, d.app.as_ref().unwrap(), None).mean_cmws;
     let frame_c = contrast_of(compensated, (0.0, 0.0));
     assert!(
-        (frame_c.contrast / design_c - 1.0).abs() < 0.1,
+        (frame_c.contrast / design_c - 1.0).abs() < 0.01,
         "frame {:.3e}, design {design_c:.3e}",
         frame_c.contrast
     );
@@ -93,7 +102,7 @@ fn a_design_without_an_app_has_no_dark_hole_to_measure() {
         offset_px: (128.0, 128.0),
     };
     let p: ContrastParams = toml::from_str("").unwrap();
-    let e = Contrast::new("contrast", &s, g, &p).err().unwrap();
+    let e = Contrast::new("contrast", &s, g, &p, 1.0).err().unwrap();
     assert!(
         e.value.contains("hmws-zernike6") && e.reason.contains("no APP"),
         "{e:?}"

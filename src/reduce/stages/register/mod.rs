@@ -1,6 +1,6 @@
 //! `register`: measures each frame's shift against the detector geometry (the zeroth order's
-//! centroid, refined by cross-correlation with the co-add, or none), and rejects frames whose
-//! star left the mask. The geometry itself (given, read from an earlier reduction, or solved
+//! centroid less the design PSF's own centroid offset, refined by cross-correlation with the
+//! co-add, or none), and rejects frames whose star left the mask. The geometry itself (given, read from an earlier reduction, or solved
 //! on the co-add) is the set-up's; this kind's parameters say how. Columns: `shift_x_px`,
 //! `shift_y_px`.
 
@@ -154,19 +154,33 @@ impl Params for RegisterParams {
         self.geometry_from.iter().map(|p| p.as_path()).collect()
     }
 
+    fn uses_detector_psf(&self) -> bool {
+        self.method != ShiftMethod::Fixed
+    }
+
     fn build(&self, label: &str, ctx: &Context) -> Result<Option<Box<dyn Stage>>, Invalid> {
         let g = ctx.setup.geometry;
         let holes: Vec<(f64, f64)> = self.exclude_lod.iter().map(|h| (h[0], h[1])).collect();
+        let windows = WindowCache::new(
+            Window::about_star(&g, self.radius_lod, &holes, self.exclude_radius_lod),
+            self.window_step_px,
+        );
+        // where the design's own unaberrated PSF, its star on the geometry's offset, puts the
+        // window's centroid: a one-sided APP core's sits ~0.4 px toward its bright side
+        let axis_centroid_px = match self.method {
+            ShiftMethod::Fixed => (0.0, 0.0),
+            _ => windows
+                .frame_shift(&*ctx.detector_psf(), &g, 0.0)
+                .unwrap_or((0.0, 0.0)),
+        };
         Ok(Some(Box::new(Register {
             label: label.into(),
             geometry: g,
             method: self.method,
             reference: Some(Arc::new(ctx.setup.stacked.clone())),
             max_shift_px: self.max_shift_px,
-            windows: WindowCache::new(
-                Window::about_star(&g, self.radius_lod, &holes, self.exclude_radius_lod),
-                self.window_step_px,
-            ),
+            windows,
+            axis_centroid_px,
         })))
     }
 }
@@ -195,6 +209,10 @@ pub struct Register {
     /// The centroid window (a disc less any ghosts' discs) as placed on frames; its radius
     /// also sets the cross-correlation's patch.
     pub windows: WindowCache,
+    /// The centroid's offset from the star for the design's unaberrated PSF (px), taken off
+    /// every frame's centroid so that the shift moves the star, not the centroid, off the
+    /// geometry's offset (which [`geometry::solve_geometry`] anchors on the star likewise).
+    pub axis_centroid_px: (f64, f64),
 }
 
 impl Stage for Register {
@@ -210,6 +228,7 @@ impl Stage for Register {
         let bg = f.background;
         let c = with_pixels!(&f.image, img => self.windows.frame_shift(img, &self.geometry, bg))
             .ok_or_else(|| Rejection("no zeroth order near the expected position".into()))?;
+        let c = (c.0 - self.axis_centroid_px.0, c.1 - self.axis_centroid_px.1);
         let shift = match (&self.reference, self.method) {
             (Some(r), ShiftMethod::Xcorr) => {
                 let half = self.windows.window().radius_px.ceil() as usize;
