@@ -101,12 +101,19 @@ paper: build
 	$(CMWS) paper --designs data/designs --out $(PAPER)
 	@echo "index: $(PAPER)/index.md"
 
-## The loop closed on the science image of the ideal scenario (`cmws ncpa`): open, closed and
-## oracle runs of 30 s at 50 Hz, the dark hole before and after, under reports/ncpa/ideal/.
+## The loop closed on the science image (`cmws ncpa`): open, closed and oracle runs of 30 s at
+## 50 Hz on the ideal, faint and realistic scenarios (the last with the 6- and 14-mode
+## sensors), the dark hole before and after, under reports/ncpa/<case>/ (about 5 minutes).
+NCPA_CASES := ideal:ncpa-ideal:ncpa-ideal faint:ncpa-faint:ncpa-ideal \
+              realistic:ncpa-realistic:ncpa-realistic realistic-14:ncpa-realistic-14:ncpa-realistic-14
 ncpa: build
 	@mkdir -p reports/ncpa
-	$(CMWS) ncpa data/scenarios/ncpa-ideal.toml --pipeline pipelines/ncpa-ideal.toml --out reports/ncpa/ideal
-	@echo "report: reports/ncpa/ideal/report.html"
+	@for c in $(NCPA_CASES); do \
+	  out=$${c%%:*}; rest=$${c#*:}; scenario=$${rest%%:*}; pipeline=$${rest#*:}; \
+	  $(CMWS) ncpa data/scenarios/$$scenario.toml --pipeline pipelines/$$pipeline.toml \
+	    --out reports/ncpa/$$out || exit $$?; \
+	done
+	@echo "reports: reports/ncpa/{ideal,faint,realistic,realistic-14}/report.html"
 
 ## The whole test suite (unit, physics and CLI integration tests).
 test:
@@ -134,6 +141,7 @@ bench:
 	$(CARGO) bench --bench optics
 	$(CARGO) bench --bench reduce
 	$(CARGO) bench --bench latency
+	$(CARGO) bench --bench science_loop
 
 ## Side by side with the peers, whole commands in one run: a 2,000-frame uint16 cube (an
 ## independent numpy simulation, in COMPARE_DIR) read by cat, reduced by cmws and by astropy +

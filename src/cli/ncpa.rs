@@ -101,8 +101,8 @@ pub fn run(args: NcpaArgs, ctx: &Context) -> CliResult {
     };
     let (closed, oracle) = exp.improvements();
     println!(
-        "{name}: settled dark hole {}, {}, {} (design floor {:.2e}); improvement {:.1} +/- {:.1} \
-         (oracle {:.1} +/- {:.1}); {:.0} frames/s -> {}",
+        "{name}: settled dark hole {}, {}, {} (design floor {:.2e}); improvement {:.3} +/- {:.3} \
+         (oracle {:.3} +/- {:.3}); {:.0} frames/s -> {}",
         line("open"),
         line("closed"),
         line("oracle"),

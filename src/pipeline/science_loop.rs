@@ -75,7 +75,12 @@ pub fn experiment(
         let dir = stage.path(correction.name());
         std::fs::create_dir_all(&dir).map_err(|e| crate::io::IoError::file(&dir, e))?;
         let mut archive = ArchiveWriter::create(&observer, dir, format)?;
-        runs.push(loop_.run(correction, settings.settled_after_s, &mut archive, tick)?);
+        runs.push(loop_.run(
+            correction,
+            settings.settled_after_s,
+            Some(&mut archive),
+            tick,
+        )?);
         archive.finish()?;
     }
     let made = runs.iter().map(|r| r.frames.len()).sum::<usize>();
@@ -105,7 +110,7 @@ pub fn experiment(
 
 /// The scenario's one segment: a loop runs on plain time series, not a focus scan or an SLM
 /// calibration.
-fn single_segment(sc: &Scenario) -> Result<&Segment, PipelineError> {
+pub fn single_segment(sc: &Scenario) -> Result<&Segment, PipelineError> {
     match sc.segments.as_slice() {
         [seg] if seg.extra.is_empty() => Ok(seg),
         _ => Err(PipelineError::Input {
@@ -201,13 +206,13 @@ impl<'a> ScienceLoop<'a> {
         })
     }
 
-    /// One run of `correction`, written into `archive`; the contrast is averaged from
-    /// `settled_after_s` on.
+    /// One run of `correction`, its frames written into `archive` (none: the loop alone, as
+    /// the benchmark times it); the contrast is averaged from `settled_after_s` on.
     pub fn run(
         &self,
         correction: Correction,
         settled_after_s: f64,
-        archive: &mut ArchiveWriter<'a>,
+        mut archive: Option<&mut ArchiveWriter<'a>>,
         tick: &(dyn Fn() + Sync),
     ) -> Result<LoopRun, PipelineError> {
         let total = self.segment.frames;
@@ -215,7 +220,9 @@ impl<'a> ScienceLoop<'a> {
         let mut ctl = Controller::new(&correction, modes);
         let (mut frames, mut sum, mut summed) = (Vec::with_capacity(total), None, 0usize);
         let mut next = 0;
-        archive.begin(self.segment)?;
+        if let Some(a) = archive.as_deref_mut() {
+            a.begin(self.segment)?;
+        }
         while next < total {
             let end = ctl.known_until().min(total).min(next + CHUNK_FRAMES);
             let made: Vec<(Frame, Sensed)> = (next..end)
@@ -250,7 +257,9 @@ impl<'a> ScienceLoop<'a> {
                 ));
                 images.push(frame);
             }
-            archive.push(images)?;
+            if let Some(a) = archive.as_deref_mut() {
+                a.push(images)?;
+            }
             next = end;
         }
         let radial = match sum {

@@ -51,3 +51,59 @@ fn sensor_a_converges_within_seven_iterations_at_unit_gain_up_to_0_8_rad() {
         );
     }
 }
+
+/// The realistic scenario's NCPA on sensor A's compensated pupil, noise-free: the dark hole's
+/// light above the design's floor from each radial order alone, and what perfect corrections
+/// of Noll 4-9 and 4-17 leave. The hole (2.7-6 lambda/D) is fed by 2.7-6 cycles per pupil,
+/// radial orders of about 5 and up; the sensed orders 2-3 reach it only through their wings.
+#[test]
+fn the_realistic_holes_light_comes_from_the_orders_no_zernike_sensor_senses() {
+    use crate::optics::modes::ModeBasis;
+    use crate::optics::zernike::noll_to_nm;
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let sc = super::scenario::Scenario::from_file(
+        &root.join("data/scenarios/ncpa-realistic.toml"),
+        false,
+    )
+    .unwrap();
+    let s = &crate::test_support::sensor_a_compensated().0;
+    let app = s.design.app.clone().unwrap();
+    let ids: Vec<usize> = sc.static_aberrations.iter().map(|(j, _)| *j).collect();
+    let basis = ModeBasis::zernike(&s.grid, &ids).orthonormalised(&s.aperture);
+    let hole = |keep: &dyn Fn(usize) -> bool| {
+        let c: Vec<f64> = sc
+            .static_aberrations
+            .iter()
+            .map(|&(j, a)| if keep(j) { a } else { 0.0 })
+            .collect();
+        crate::sensing::dark_hole::measure(s, &app, Some(&basis.phase(&c))).mean_cmws
+    };
+    let floor = hole(&|_| false);
+    let all = hole(&|_| true);
+    let mut by_order = Vec::new();
+    for n in 2..=12 {
+        let excess = hole(&|j| noll_to_nm(j).0 == n) - floor;
+        by_order.push((n, excess));
+    }
+    let low = by_order
+        .iter()
+        .filter(|(n, _)| *n <= 3)
+        .map(|x| x.1)
+        .sum::<f64>();
+    let total = by_order.iter().map(|x| x.1).sum::<f64>();
+    let without_4_9 = hole(&|j| j > 9);
+    let without_4_17 = hole(&|j| j > 17);
+    println!(
+        "floor {floor:.3e}, all {all:.3e}; perfect Noll 4-9 {:.3}x, 4-17 {:.3}x; excess by radial order {:?}; orders 2-3 {:.1} % of the orders' sum",
+        all / without_4_9,
+        all / without_4_17,
+        by_order.iter().map(|(n, e)| format!("{n}: {e:.2e}")).collect::<Vec<_>>(),
+        100.0 * low / total
+    );
+    // the hole's excess light (the orders' sum, their cross terms aside) comes mostly from
+    // the orders a 6- or 14-mode sensor does not sense, so their perfect correction buys
+    // little: under 1.2x for Noll 4-9, while correcting everything returns the floor
+    assert!(low < 0.25 * total, "orders 2-3: {low:.3e} of {total:.3e}");
+    assert!(all / without_4_9 < 1.2, "{}", all / without_4_9);
+    assert!(all > 10.0 * floor);
+}
