@@ -98,6 +98,7 @@ pub fn experiment(
     let exp = Experiment {
         scenario: observer.scenario.name.clone(),
         design: sensor.design.name.clone(),
+        modes: sensor.basis.ids().iter().map(|id| id.label()).collect(),
         settings,
         runs,
         floor: dark_hole::measure(sensor, &app, None),

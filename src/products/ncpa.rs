@@ -31,7 +31,8 @@ const FLOOR: RGBColor = RGBColor(90, 90, 90);
 /// Writes every product of `exp` into `stage` (its archives are there already).
 pub fn write(exp: &Experiment, stage: &StagedDir) -> Result<(), IoError> {
     for run in &exp.runs {
-        write_telemetry(run, &stage.path(run.correction.name()).join("loop.parquet"))?;
+        let path = stage.path(run.correction.name()).join("loop.parquet");
+        write_telemetry(run, &exp.modes, &path)?;
     }
     write_radial(exp, &stage.path("radial.parquet"))?;
     let summary = summary(exp);
@@ -42,21 +43,21 @@ pub fn write(exp: &Experiment, stage: &StagedDir) -> Result<(), IoError> {
     page(&summary, stage)
 }
 
-/// `time_s`, `command_<mode>`, `estimate_<mode>`, `residual_<mode>` (rad RMS),
-/// `sensed_rms`, `outside_rms` (rad), `strehl`, `dark_hole_contrast` (of the peak), `flag`.
-fn write_telemetry(run: &LoopRun, path: &std::path::Path) -> Result<(), IoError> {
+/// `time_s`, `command_<mode>`, `estimate_<mode>`, `residual_<mode>` (rad RMS; `modes` the
+/// labels, `4` for Noll 4), `sensed_rms`, `outside_rms` (rad), `strehl`,
+/// `dark_hole_contrast` (of the peak), `flag`.
+fn write_telemetry(run: &LoopRun, modes: &[String], path: &std::path::Path) -> Result<(), IoError> {
     let f = &run.frames;
     let col = |g: &dyn Fn(&crate::sim::science_loop::LoopFrame) -> f64| f.iter().map(g).collect();
-    let modes = f.first().map_or(0, |x| x.command.len());
     let mut t = Table::new().f64("time_s", col(&|x| x.time_s));
-    for m in 0..modes {
+    for (m, label) in modes.iter().enumerate() {
         t = t
-            .f64(&format!("command_{m}"), col(&|x| x.command[m]))
+            .f64(&format!("command_{label}"), col(&|x| x.command[m]))
             .f64(
-                &format!("estimate_{m}"),
+                &format!("estimate_{label}"),
                 col(&|x| x.estimate.as_ref().map_or(f64::NAN, |e| e[m])),
             )
-            .f64(&format!("residual_{m}"), col(&|x| x.sensed[m]));
+            .f64(&format!("residual_{label}"), col(&|x| x.sensed[m]));
     }
     let mut df = t
         .f64("sensed_rms", col(&|x| x.sensed_rms))

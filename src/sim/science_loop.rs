@@ -216,6 +216,8 @@ pub struct LoopRun {
 pub struct Experiment {
     pub scenario: String,
     pub design: String,
+    /// The sensed modes' labels (`4` for Noll 4, ...), in the estimates' order.
+    pub modes: Vec<String>,
     pub settings: LoopSettings,
     /// Open, closed, oracle.
     pub runs: Vec<LoopRun>,

@@ -176,3 +176,46 @@ fn a_loop_refuses_a_bad_gain_update_interval_design_or_pipeline() {
     std::fs::write(&p, no_photometry).unwrap();
     refused(&s, &p, &["pipeline.toml", "photometry"]);
 }
+
+#[test]
+fn a_loop_makes_the_same_bytes_on_one_thread_as_on_all() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |threads: Option<&str>, out: &std::path::Path| {
+        let mut c = cmws();
+        if let Some(n) = threads {
+            c.args(["--threads", n]);
+        }
+        c.arg("ncpa")
+            .arg(repo("data/scenarios/ncpa-ideal.toml"))
+            .arg("--pipeline")
+            .arg(repo("pipelines/ncpa-ideal.toml"))
+            .args([
+                "--runs",
+                "closed",
+                "--frames",
+                "24",
+                "--settled-after",
+                "0.1",
+            ])
+            .arg("--out")
+            .arg(out)
+            .assert()
+            .success();
+    };
+    let (one, all) = (dir.path().join("one"), dir.path().join("all"));
+    run(Some("1"), &one);
+    run(None, &all);
+    // the frames, their truth and the telemetry: the batches of an update are made in
+    // parallel, their results taken in frame order
+    for file in [
+        "closed/seeing.fits",
+        "closed/truth.parquet",
+        "closed/loop.parquet",
+    ] {
+        let (a, b) = (
+            std::fs::read(one.join(file)).unwrap(),
+            std::fs::read(all.join(file)).unwrap(),
+        );
+        assert!(a == b, "{file} differs between 1 thread and all");
+    }
+}
