@@ -16,6 +16,7 @@ use crate::io::atomic::{ProductKind, StagedDir};
 use crate::io::pixels::Pixel;
 use crate::optics::metrics::RadialBin;
 use crate::products::archive::{ArchiveWriter, Format, CHUNK_FRAMES};
+use crate::reduce::analysis::stacks::add_shifted;
 use crate::reduce::stage::{FrameRecord, Origin};
 use crate::reduce::stages::contrast::{Contrast, ContrastParams, DarkHole};
 use crate::reduce::stages::detrend::Flux;
@@ -245,8 +246,9 @@ impl<'a> ScienceLoop<'a> {
                     _ => sensed.estimate.as_deref().ok(),
                 };
                 ctl.record(estimate);
-                if let Some(img) = sensed.normalised {
-                    *sum.get_or_insert_with(|| Array2::zeros(img.dim())) += &img;
+                if let Some((img, (dx, dy))) = sensed.normalised {
+                    let acc = sum.get_or_insert_with(|| Array2::zeros(img.dim()));
+                    add_shifted(acc, &img, dx, dy, 0.0);
                     summed += 1;
                 }
                 frames.push(LoopFrame::new(
@@ -301,7 +303,7 @@ impl<'a> ScienceLoop<'a> {
         let flux = record
             .get::<Flux>()
             .filter(|_| keep_image && dark.is_some());
-        // the frame over its unaberrated peak, moved by whole pixels to the geometry's star
+        // the frame over its unaberrated peak, and the whole pixels to the geometry's star
         let normalised = flux.map(|flux| {
             let top = flux.0 * self.contrast.peak_per_flux;
             let bg = record.background;
@@ -314,7 +316,7 @@ impl<'a> ScienceLoop<'a> {
                 (at.0 - star.0).round() as i64,
                 (at.1 - star.1).round() as i64,
             );
-            shifted(&img, by)
+            (img, by)
         });
         Sensed {
             estimate,
@@ -408,28 +410,13 @@ impl<'a> ScienceLoop<'a> {
     }
 }
 
-/// `img` moved by `(dx, dy)` whole pixels, zeros coming in.
-fn shifted(img: &Array2<f64>, (dx, dy): (i64, i64)) -> Array2<f64> {
-    if (dx, dy) == (0, 0) {
-        return img.clone();
-    }
-    let (ny, nx) = img.dim();
-    let mut out = Array2::zeros((ny, nx));
-    for ((y, x), &v) in img.indexed_iter() {
-        let (tx, ty) = (x as i64 + dx, y as i64 + dy);
-        if (0..nx as i64).contains(&tx) && (0..ny as i64).contains(&ty) {
-            out[[ty as usize, tx as usize]] = v;
-        }
-    }
-    out
-}
-
 /// What the sensor made of one frame.
 struct Sensed {
     estimate: Result<Vec<f64>, String>,
     contrast: f64,
-    /// The frame over its unaberrated peak, where it is settled and usable.
-    normalised: Option<Array2<f64>>,
+    /// The frame over its unaberrated peak, where it is settled and usable, and the whole
+    /// pixels that move its star onto the geometry's.
+    normalised: Option<(Array2<f64>, (i64, i64))>,
     /// The photometry's `(I+, I-)` per mode (ADU), where usable.
     fluxes: Vec<(f64, f64)>,
 }

@@ -42,7 +42,8 @@ pub struct LoopSettings {
 }
 
 impl LoopSettings {
-    /// Placeholder settings for naming a run (no loop runs at them).
+    /// No gain, one frame per update and of delay: the base of settings that give only some
+    /// fields (the mirror takes its gain, leak and update interval).
     pub const NONE: Self = Self {
         gain: 0.0,
         leak: 0.0,

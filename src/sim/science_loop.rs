@@ -24,10 +24,15 @@ pub enum Correction {
 impl Correction {
     /// The run's name (its folder in the product).
     pub fn name(&self) -> &'static str {
+        self.kind().name()
+    }
+
+    /// Which run it is.
+    pub fn kind(&self) -> RunKind {
         match self {
-            Self::Open => "open",
-            Self::Sensor(_) => "closed",
-            Self::Oracle(_) => "oracle",
+            Self::Open => RunKind::Open,
+            Self::Sensor(_) => RunKind::Closed,
+            Self::Oracle(_) => RunKind::Oracle,
         }
     }
 
@@ -56,6 +61,15 @@ pub enum RunKind {
 impl RunKind {
     pub const ALL: [Self; 3] = [Self::Open, Self::Closed, Self::Oracle];
 
+    /// The run's name (its folder in the product).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Open => "open",
+            Self::Closed => "closed",
+            Self::Oracle => "oracle",
+        }
+    }
+
     /// The run's correction at the loop's `settings`.
     pub fn correction(self, settings: LoopSettings) -> Correction {
         match self {
@@ -68,7 +82,7 @@ impl RunKind {
 
 impl std::fmt::Display for RunKind {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.correction(LoopSettings::NONE).name())
+        f.write_str(self.name())
     }
 }
 

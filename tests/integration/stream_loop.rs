@@ -30,18 +30,87 @@ fn converged_at(loop_json: &Path) -> Option<u64> {
     j["converged_at"].as_u64()
 }
 
+/// The bench, the sensor and the mirror of one loop through the streams, as three processes:
+/// `simulate SCENARIO --dm` for `iterations` corrections at `delay`, `stream PIPELINE`, `dm
+/// --gain --every`. Returns the mirror's and the bench's standard output and the bench's
+/// product folder, after checking each process succeeded.
+fn loop_through_streams(
+    dir: &Path,
+    (scenario, pipeline): (&Path, &Path),
+    (iterations, delay): (usize, usize),
+    (gain, every): (&str, &str),
+) -> (String, String, std::path::PathBuf) {
+    let id = std::process::id();
+    let tag = dir.file_name().unwrap().to_string_lossy().into_owned();
+    let (frames, modes, dm) = (
+        format!("frames-{id}-{tag}"),
+        format!("modes-{id}-{tag}"),
+        format!("dm-{id}-{tag}"),
+    );
+    let bench = dir.join("bench");
+    let producer = cmws()
+        .arg("simulate")
+        .arg(scenario)
+        .args([
+            "--to",
+            &format!("shm:{frames}"),
+            "--dm",
+            &format!("shm:{dm}"),
+        ])
+        .args(["--iterations", &iterations.to_string()])
+        .args(["--delay", &delay.to_string(), "--out"])
+        .arg(&bench)
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(opened(&frames));
+    let mut sensor = cmws()
+        .arg("stream")
+        .arg(pipeline)
+        .args([
+            "--from",
+            &format!("shm:{frames}"),
+            "--to",
+            &format!("shm:{modes}"),
+        ])
+        .args(["--frames", &iterations.to_string(), "--out"])
+        .arg(dir.join("sensor"))
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mirror = cmws()
+        .arg("dm")
+        .args([
+            "--from",
+            &format!("shm:{modes}"),
+            "--to",
+            &format!("shm:{dm}"),
+        ])
+        .args(["--gain", gain, "--every", every])
+        .args(["--commands", &(iterations + 1).to_string()])
+        .output()
+        .unwrap();
+    let mirror_said = String::from_utf8_lossy(&mirror.stdout).into_owned();
+    assert!(mirror.status.success(), "{mirror_said}");
+    assert!(sensor.wait().unwrap().success());
+    let out = producer.wait_with_output().unwrap();
+    assert!(out.status.success());
+    for n in [&frames, &modes, &dm] {
+        std::fs::remove_file(cmws::io::shm::Stream::path_of(n).unwrap()).ok();
+    }
+    (
+        mirror_said,
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        bench,
+    )
+}
+
 #[test]
 fn the_loop_through_the_streams_converges_in_the_iterations_of_the_closed_loop() {
     // gain 0.7: the closed loop's residual crosses the 0.01 rad threshold between
     // iterations 4 (0.016) and 5 (0.0046), far from it on both sides, so the frames' photon
     // noise (a floor near 1e-3 rad) cannot move the crossing
     let (gain, iterations) = ("0.7", "10");
-    let id = std::process::id();
-    let (frames, modes, dm) = (
-        format!("loop-frames-{id}"),
-        format!("loop-modes-{id}"),
-        format!("loop-dm-{id}"),
-    );
     let dir = tempfile::tempdir().unwrap();
     let ideal = dir.path().join("closed-loop");
     let status = cmws()
@@ -54,58 +123,20 @@ fn the_loop_through_the_streams_converges_in_the_iterations_of_the_closed_loop()
         .status()
         .unwrap();
     assert!(status.success());
-    let bench = dir.path().join("bench");
-    let producer = cmws()
-        .arg("simulate")
-        .arg(Path::new(ROOT).join("data/scenarios/stream-loop.toml"))
-        .args([
-            "--to",
-            &format!("shm:{frames}"),
-            "--dm",
-            &format!("shm:{dm}"),
-        ])
-        .args(["--iterations", iterations, "--out"])
-        .arg(&bench)
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    drop(opened(&frames));
-    let mut sensor = cmws()
-        .arg("stream")
-        .arg(Path::new(ROOT).join("pipelines/stream-loop.toml"))
-        .args([
-            "--from",
-            &format!("shm:{frames}"),
-            "--to",
-            &format!("shm:{modes}"),
-        ])
-        .args(["--frames", iterations, "--out"])
-        .arg(dir.path().join("sensor"))
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mirror = cmws()
-        .arg("dm")
-        .args([
-            "--from",
-            &format!("shm:{modes}"),
-            "--to",
-            &format!("shm:{dm}"),
-        ])
-        .args(["--gain", gain, "--commands", "11"])
-        .output()
-        .unwrap();
-    let said = String::from_utf8_lossy(&mirror.stdout);
-    assert!(mirror.status.success(), "{said}");
+    let (said, bench_said, bench) = loop_through_streams(
+        &dir.path().join("streams"),
+        (
+            &Path::new(ROOT).join("data/scenarios/stream-loop.toml"),
+            &Path::new(ROOT).join("pipelines/stream-loop.toml"),
+        ),
+        (10, 0),
+        (gain, "1"),
+    );
     assert!(
         said.contains("11 commands") && said.contains("0 missed"),
         "{said}"
     );
-    assert!(sensor.wait().unwrap().success());
-    let out = producer.wait_with_output().unwrap();
-    assert!(out.status.success());
-    let said = String::from_utf8_lossy(&out.stdout);
-    assert!(said.contains("at gain 0.7"), "{said}");
+    assert!(bench_said.contains("at gain 0.7"), "{bench_said}");
 
     let expected = residuals(&ideal.join("loop.csv"));
     let got = residuals(&bench.join("loop.csv"));
@@ -121,9 +152,6 @@ fn the_loop_through_the_streams_converges_in_the_iterations_of_the_closed_loop()
     for (k, (g, e)) in got.iter().zip(&expected).enumerate() {
         assert!((g - e).abs() < 0.1 * e + 2e-3, "iteration {k}: {g} vs {e}");
     }
-    for n in [&frames, &modes, &dm] {
-        std::fs::remove_file(cmws::io::shm::Stream::path_of(n).unwrap()).ok();
-    }
 }
 
 #[test]
@@ -131,12 +159,6 @@ fn the_loop_through_the_streams_is_the_in_process_loop_with_its_delay_and_update
     // the ideal scenario's loop (one frame of delay) at gain 0.5, one update every 2 frames:
     // in one process (`cmws ncpa`), then across three processes
     let (gain, every, frames) = ("0.5", "2", 30);
-    let id = std::process::id();
-    let (bench_frames, modes, dm) = (
-        format!("ncpa-frames-{id}"),
-        format!("ncpa-modes-{id}"),
-        format!("ncpa-dm-{id}"),
-    );
     let dir = tempfile::tempdir().unwrap();
     let scenario = Path::new(ROOT).join("data/scenarios/ncpa-ideal.toml");
     let pipeline = Path::new(ROOT).join("pipelines/ncpa-ideal.toml");
@@ -161,56 +183,12 @@ fn the_loop_through_the_streams_is_the_in_process_loop_with_its_delay_and_update
         .status()
         .unwrap();
     assert!(status.success());
-    let bench = dir.path().join("bench");
-    let iterations = (frames - 1).to_string();
-    let producer = cmws()
-        .arg("simulate")
-        .arg(&scenario)
-        .args([
-            "--to",
-            &format!("shm:{bench_frames}"),
-            "--dm",
-            &format!("shm:{dm}"),
-        ])
-        .args(["--iterations", &iterations, "--delay", "1", "--out"])
-        .arg(&bench)
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    drop(opened(&bench_frames));
-    let mut sensor = cmws()
-        .arg("stream")
-        .arg(&pipeline)
-        .args([
-            "--from",
-            &format!("shm:{bench_frames}"),
-            "--to",
-            &format!("shm:{modes}"),
-        ])
-        .args(["--frames", &iterations, "--out"])
-        .arg(dir.path().join("sensor"))
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mirror = cmws()
-        .arg("dm")
-        .args([
-            "--from",
-            &format!("shm:{modes}"),
-            "--to",
-            &format!("shm:{dm}"),
-        ])
-        .args(["--gain", gain, "--every", every])
-        .args(["--commands", &frames.to_string()])
-        .output()
-        .unwrap();
-    assert!(
-        mirror.status.success(),
-        "{}",
-        String::from_utf8_lossy(&mirror.stdout)
+    let (_, _, bench) = loop_through_streams(
+        &dir.path().join("streams"),
+        (&scenario, &pipeline),
+        (frames - 1, 1),
+        (gain, every),
     );
-    assert!(sensor.wait().unwrap().success());
-    assert!(producer.wait_with_output().unwrap().status.success());
     let expected = crate::f64_column(&in_process.join("closed/loop.parquet"), "sensed_rms");
     let got = residuals(&bench.join("loop.csv"));
     assert_eq!(got.len(), expected.len());
@@ -225,7 +203,4 @@ fn the_loop_through_the_streams_is_the_in_process_loop_with_its_delay_and_update
         );
     }
     assert!(expected[frames - 1] < 0.2 * expected[0], "{expected:?}");
-    for n in [&bench_frames, &modes, &dm] {
-        std::fs::remove_file(cmws::io::shm::Stream::path_of(n).unwrap()).ok();
-    }
 }
