@@ -103,9 +103,11 @@ paper: build
 
 ## The loop closed on the science image (`cmws ncpa`): open, closed and oracle runs of 30 s at
 ## 50 Hz on the ideal, faint and realistic scenarios (the last with the 6- and 14-mode
-## sensors), the dark hole before and after, under reports/ncpa/<case>/ (about 5 minutes).
+## Zernike sensors and the Fourier-zone sensor), the dark hole before and after, under
+## reports/ncpa/<case>/ (about 3 minutes after the build).
 NCPA_CASES := ideal:ncpa-ideal:ncpa-ideal faint:ncpa-faint:ncpa-ideal \
-              realistic:ncpa-realistic:ncpa-realistic realistic-14:ncpa-realistic-14:ncpa-realistic-14
+              realistic:ncpa-realistic:ncpa-realistic realistic-14:ncpa-realistic-14:ncpa-realistic-14 \
+              realistic-fourier:ncpa-realistic-fourier:ncpa-realistic-fourier
 ncpa: build
 	@mkdir -p reports/ncpa
 	@for c in $(NCPA_CASES); do \
@@ -113,7 +115,7 @@ ncpa: build
 	  $(CMWS) ncpa data/scenarios/$$scenario.toml --pipeline pipelines/$$pipeline.toml \
 	    --out reports/ncpa/$$out || exit $$?; \
 	done
-	@echo "reports: reports/ncpa/{ideal,faint,realistic,realistic-14}/report.html"
+	@echo "reports: reports/ncpa/{ideal,faint,realistic,realistic-14,realistic-fourier}/report.html"
 
 ## The whole test suite (unit, physics and CLI integration tests).
 test:

@@ -17,7 +17,7 @@ use crate::io::pixels::Pixel;
 use crate::optics::metrics::RadialBin;
 use crate::products::archive::{ArchiveWriter, Format, CHUNK_FRAMES};
 use crate::reduce::analysis::stacks::add_shifted;
-use crate::reduce::stage::{FrameRecord, Origin};
+use crate::reduce::stage::{FrameRecord, Origin, Stage};
 use crate::reduce::stages::contrast::{Contrast, ContrastParams, DarkHole};
 use crate::reduce::stages::detrend::Flux;
 use crate::reduce::stages::photometry::Reading;
@@ -27,7 +27,7 @@ use crate::sim::observe::{Frame, Observer};
 use crate::sim::scenario::{Scenario, Segment};
 use crate::sim::science_loop::{
     loop_noise_gain, type_b_variance, Camera, Controller, Correction, Experiment, LoopFrame,
-    LoopRun, ModeNoise, RunKind, Settled,
+    LoopRun, ModeNoise, RunKind, Settled, ZoneFloor,
 };
 use crate::with_pixels;
 use ndarray::Array2;
@@ -105,6 +105,7 @@ pub fn experiment(
         floor: dark_hole::measure(sensor, &app, None),
         frames_per_s,
         noise,
+        zone: loop_.zone_floor(),
     };
     crate::products::ncpa::write(&exp, &stage)?;
     Ok((stage.commit()?, exp))
@@ -130,6 +131,9 @@ pub struct ScienceLoop<'a> {
     segment: &'a Segment,
     prepared: Prepared,
     contrast: Contrast,
+    /// The unaberrated, noise-free frame on this detector (the star at the geometry's
+    /// offset), for the design's floor in the contrast stage's zone.
+    unaberrated: Array2<f64>,
 }
 
 impl<'a> ScienceLoop<'a> {
@@ -196,15 +200,43 @@ impl<'a> ScienceLoop<'a> {
         let params = cfg
             .params::<ContrastParams>()
             .expect("a contrast stage, checked above");
-        let total =
-            crate::reduce::stages::detector_psf(&setup.sensor, &setup.geometry, setup.dims).sum();
-        let contrast = Contrast::new("contrast", &setup.sensor, setup.geometry, params, total)
-            .map_err(|e| invalid("contrast", e.value, &e.reason))?;
+        let unaberrated =
+            crate::reduce::stages::detector_psf(&setup.sensor, &setup.geometry, setup.dims);
+        let contrast = Contrast::new(
+            "contrast",
+            &setup.sensor,
+            setup.geometry,
+            params,
+            unaberrated.sum(),
+        )
+        .map_err(|e| invalid("contrast", e.value, &e.reason))?;
         Ok(Self {
             observer,
             segment,
             prepared,
             contrast,
+            unaberrated,
+        })
+    }
+
+    /// The contrast stage's zone and the design's floor there: the stage run on the
+    /// unaberrated, noise-free frame.
+    pub fn zone_floor(&self) -> Option<ZoneFloor> {
+        let zone = self.contrast.zone?;
+        let origin = Origin {
+            file: "unaberrated".into(),
+            frame: 0,
+            time_s: 0.0,
+            group: None,
+        };
+        let mut f = FrameRecord::new(origin, self.unaberrated.clone());
+        f.put(crate::reduce::stages::register::Shift(0.0, 0.0));
+        f.put(Flux(self.unaberrated.sum()));
+        self.contrast.run(&mut f).ok()?;
+        Some(ZoneFloor {
+            centre_lod: zone.centre_lod,
+            radius_lod: zone.radius_lod,
+            floor: f.get::<DarkHole>()?.zone?,
         })
     }
 
@@ -255,7 +287,7 @@ impl<'a> ScienceLoop<'a> {
                     &frame.truth,
                     ctl.command(k),
                     sensed.estimate,
-                    sensed.contrast,
+                    (sensed.contrast, sensed.zone),
                     sensed.fluxes,
                 ));
                 images.push(frame);
@@ -270,11 +302,16 @@ impl<'a> ScienceLoop<'a> {
             None => Vec::new(),
         };
         let settled = Settled::of(&frames, settled_after_s);
+        let zone = self
+            .contrast
+            .zone
+            .map(|_| Settled::of_measure(&frames, settled_after_s, |f| f.zone_contrast));
         Ok(LoopRun {
             correction,
             frames,
             radial,
             settled,
+            zone,
         })
     }
 
@@ -300,6 +337,7 @@ impl<'a> ScienceLoop<'a> {
         let fluxes = reading.map_or_else(Vec::new, |r| r.fluxes.clone());
         let dark = record.get::<DarkHole>().filter(|_| usable);
         let contrast = dark.map_or(f64::NAN, |d| d.contrast);
+        let zone = dark.and_then(|d| d.zone).unwrap_or(f64::NAN);
         let flux = record
             .get::<Flux>()
             .filter(|_| keep_image && dark.is_some());
@@ -321,6 +359,7 @@ impl<'a> ScienceLoop<'a> {
         Sensed {
             estimate,
             contrast,
+            zone,
             normalised,
             fluxes,
         }
@@ -414,6 +453,8 @@ impl<'a> ScienceLoop<'a> {
 struct Sensed {
     estimate: Result<Vec<f64>, String>,
     contrast: f64,
+    /// The contrast in the stage's zone (NaN without one).
+    zone: f64,
     /// The frame over its unaberrated peak, where it is settled and usable, and the whole
     /// pixels that move its star onto the geometry's.
     normalised: Option<(Array2<f64>, (i64, i64))>,

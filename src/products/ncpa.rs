@@ -6,7 +6,7 @@
 //! (`report.html`, `report.md`).
 
 use super::report::format::{sig, with_error};
-use super::schema::{NcpaJson, NcpaNoiseJson, NcpaRunJson};
+use super::schema::{NcpaJson, NcpaNoiseJson, NcpaRunJson, NcpaZoneJson};
 use crate::io::atomic::{self, StagedDir};
 use crate::io::json::to_text;
 use crate::io::table::{write_parquet, Table};
@@ -45,7 +45,7 @@ pub fn write(exp: &Experiment, stage: &StagedDir) -> Result<(), IoError> {
 
 /// `time_s`, `command_<mode>`, `estimate_<mode>`, `residual_<mode>` (rad RMS; `modes` the
 /// labels, `4` for Noll 4), `sensed_rms`, `outside_rms` (rad), `strehl`,
-/// `dark_hole_contrast` (of the peak), `flag`.
+/// `dark_hole_contrast` and, with a zone, `zone_contrast` (of the peak), `flag`.
 fn write_telemetry(run: &LoopRun, modes: &[String], path: &std::path::Path) -> Result<(), IoError> {
     let f = &run.frames;
     let col = |g: &dyn Fn(&crate::sim::science_loop::LoopFrame) -> f64| f.iter().map(g).collect();
@@ -59,11 +59,15 @@ fn write_telemetry(run: &LoopRun, modes: &[String], path: &std::path::Path) -> R
             )
             .f64(&format!("residual_{label}"), col(&|x| x.sensed[m]));
     }
-    let mut df = t
+    t = t
         .f64("sensed_rms", col(&|x| x.sensed_rms))
         .f64("outside_rms", col(&|x| x.outside_rms))
         .f64("strehl", col(&|x| x.strehl))
-        .f64("dark_hole_contrast", col(&|x| x.contrast))
+        .f64("dark_hole_contrast", col(&|x| x.contrast));
+    if run.zone.is_some() {
+        t = t.f64("zone_contrast", col(&|x| x.zone_contrast));
+    }
+    let mut df = t
         .str(
             "flag",
             f.iter()
@@ -126,6 +130,8 @@ fn summary(exp: &Experiment) -> NcpaJson {
                 settled_frames: r.settled.frames,
                 settled_sensed_rms: r.settled.sensed_rms,
                 settled_outside_rms: r.settled.outside_rms,
+                settled_zone_contrast: r.zone.map(|z| z.mean),
+                settled_zone_contrast_error: r.zone.map(|z| z.error),
             })
             .collect(),
         improvement: closed.0,
@@ -147,6 +153,18 @@ fn summary(exp: &Experiment) -> NcpaJson {
                 measured_residual: m.measured_residual,
             })
             .collect(),
+        zone: exp.zone.map(|z| {
+            let (closed, oracle) = exp.zone_improvements();
+            NcpaZoneJson {
+                centre_lod: z.centre_lod,
+                radius_lod: z.radius_lod,
+                design_floor: z.floor,
+                improvement: closed.0,
+                improvement_error: closed.1,
+                oracle_improvement: oracle.0,
+                oracle_improvement_error: oracle.1,
+            }
+        }),
     }
 }
 
@@ -194,15 +212,19 @@ fn floor_line(exp: &Experiment, name: &str) -> Series {
 /// hide the trend.
 const CONTRAST_POINTS: usize = 50;
 
-/// `(time, mean contrast)` of consecutive groups of `per` unflagged frames.
-fn binned(frames: &[crate::sim::science_loop::LoopFrame], per: usize) -> Vec<(f64, f64)> {
-    let used: Vec<_> = frames.iter().filter(|f| f.contrast.is_finite()).collect();
+/// `(time, mean of measure)` of consecutive groups of `per` frames where it is finite.
+fn binned(
+    frames: &[crate::sim::science_loop::LoopFrame],
+    per: usize,
+    measure: fn(&crate::sim::science_loop::LoopFrame) -> f64,
+) -> Vec<(f64, f64)> {
+    let used: Vec<_> = frames.iter().filter(|f| measure(f).is_finite()).collect();
     used.chunks(per.max(1))
         .map(|c| {
             let n = c.len() as f64;
             (
                 c.iter().map(|f| f.time_s).sum::<f64>() / n,
-                c.iter().map(|f| f.contrast).sum::<f64>() / n,
+                c.iter().map(|f| measure(f)).sum::<f64>() / n,
             )
         })
         .collect()
@@ -211,7 +233,17 @@ fn binned(frames: &[crate::sim::science_loop::LoopFrame], per: usize) -> Vec<(f6
 fn contrast_picture(exp: &Experiment, path: &std::path::Path) -> Result<(), IoError> {
     let frames = exp.runs.iter().map(|r| r.frames.len()).max().unwrap_or(1);
     let per = frames.div_ceil(CONTRAST_POINTS);
-    let points: Vec<Vec<(f64, f64)>> = exp.runs.iter().map(|r| binned(&r.frames, per)).collect();
+    let points: Vec<Vec<(f64, f64)>> = exp
+        .runs
+        .iter()
+        .map(|r| binned(&r.frames, per, |f| f.contrast))
+        .collect();
+    let zone_points: Vec<Vec<(f64, f64)>> = exp
+        .runs
+        .iter()
+        .filter(|_| exp.zone.is_some())
+        .map(|r| binned(&r.frames, per, |f| f.zone_contrast))
+        .collect();
     let mut series: Vec<Series> = exp
         .runs
         .iter()
@@ -228,9 +260,21 @@ fn contrast_picture(exp: &Experiment, path: &std::path::Path) -> Result<(), IoEr
             dashed: false,
         })
         .collect();
+    series.extend(exp.runs.iter().zip(&zone_points).map(|(r, p)| Series {
+        name: Some(format!(
+            "{}: zone, settled {}",
+            r.correction.name(),
+            sig(r.zone.map_or(f64::NAN, |z| z.mean), 3)
+        )),
+        points: p.iter().map(|&(t, c)| (t, lg(c))).collect(),
+        color: colour(&r.correction),
+        width: 1,
+        dashed: true,
+    }));
     series.push(floor_line(exp, "design floor (noise-free)"));
     let values = points
         .iter()
+        .chain(&zone_points)
         .flatten()
         .map(|p| p.1)
         .chain([exp.floor.mean_cmws]);
@@ -348,6 +392,8 @@ struct Page {
     lower_limit: String,
     oracle: String,
     floor: String,
+    /// The zone's improvements and floor, one sentence (empty without a zone).
+    zone: String,
     head: Vec<String>,
     rows: Vec<Vec<String>>,
     noise_head: Vec<String>,
@@ -372,7 +418,7 @@ fn page(s: &NcpaJson, stage: &StagedDir) -> Result<(), IoError> {
     for (file, caption) in [
         (
             "contrast_time.png",
-            "the mean dark-hole contrast of every frame (the contrast stage), each run, against time; dashed: the design's noise-free floor",
+            "the mean dark-hole contrast of every frame (the contrast stage), each run, against time (thin dashed: in the stage's zone, where it has one); grey dashed: the design's noise-free floor",
         ),
         (
             "radial_contrast.png",
@@ -407,6 +453,17 @@ fn page(s: &NcpaJson, stage: &StagedDir) -> Result<(), IoError> {
         lower_limit: sig(s.improvement_lower_limit, 3),
         oracle: with_error(s.oracle_improvement, s.oracle_improvement_error),
         floor: sig(s.design_floor, 3),
+        zone: s.zone.as_ref().map_or_else(String::new, |z| {
+            format!(
+                "in the zone of radius {} lambda/D about ({}, {}) lambda/D: improvement {}, oracle {}, design floor {}",
+                z.radius_lod,
+                z.centre_lod[0],
+                z.centre_lod[1],
+                with_error(z.improvement, z.improvement_error),
+                with_error(z.oracle_improvement, z.oracle_improvement_error),
+                sig(z.design_floor, 3)
+            )
+        }),
         head: [
             "run",
             "frames",
@@ -416,13 +473,19 @@ fn page(s: &NcpaJson, stage: &StagedDir) -> Result<(), IoError> {
             "sensed residual (rad)",
             "outside (rad)",
         ]
+        .into_iter()
+        .chain(s.zone.as_ref().map(|_| "settled zone contrast"))
         .map(String::from)
-        .to_vec(),
+        .collect(),
         rows: s
             .runs
             .iter()
             .map(|r| {
-                vec![
+                let zone = r
+                    .settled_zone_contrast
+                    .zip(r.settled_zone_contrast_error)
+                    .map(|(m, e)| with_error(m, e));
+                [
                     r.run.clone(),
                     r.frames.to_string(),
                     r.flagged.to_string(),
@@ -431,6 +494,9 @@ fn page(s: &NcpaJson, stage: &StagedDir) -> Result<(), IoError> {
                     sig(r.settled_sensed_rms, 3),
                     sig(r.settled_outside_rms, 3),
                 ]
+                .into_iter()
+                .chain(zone)
+                .collect()
             })
             .collect(),
         noise_head: [

@@ -279,6 +279,22 @@ pub struct NcpaJson {
     /// about the truth per frame and the settled residual, each measured and predicted from
     /// the photon, read and dark noise of the apertures' fluxes (type-B metric only).
     pub noise: Vec<NcpaNoiseJson>,
+    /// The `contrast` stage's zone, where it has one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub zone: Option<NcpaZoneJson>,
+}
+
+/// `experiment.json`'s `zone`: a disc of the dark hole (lambda0/D from the star), the
+/// design's noise-free contrast there and the improvements in it (as the hole's).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NcpaZoneJson {
+    pub centre_lod: [f64; 2],
+    pub radius_lod: f64,
+    pub design_floor: f64,
+    pub improvement: f64,
+    pub improvement_error: f64,
+    pub oracle_improvement: f64,
+    pub oracle_improvement_error: f64,
 }
 
 /// One mode of `experiment.json`'s `noise`.
@@ -306,4 +322,10 @@ pub struct NcpaRunJson {
     /// (rad at lambda0).
     pub settled_sensed_rms: f64,
     pub settled_outside_rms: f64,
+    /// The settled mean contrast in the `contrast` stage's zone and its error, where it has
+    /// one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub settled_zone_contrast: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub settled_zone_contrast_error: Option<f64>,
 }

@@ -179,6 +179,8 @@ pub struct LoopFrame {
     pub strehl: f64,
     /// The `contrast` stage's dark-hole contrast (NaN where flagged).
     pub contrast: f64,
+    /// Its contrast in the stage's zone (NaN where flagged or without a zone).
+    pub zone_contrast: f64,
     /// The photometry's `(I_k+, I_k-)` per sensed mode (ADU; empty where flagged).
     pub fluxes: Vec<(f64, f64)>,
 }
@@ -189,7 +191,7 @@ impl LoopFrame {
         truth: &Truth,
         command: &[f64],
         estimate: Result<Vec<f64>, String>,
-        contrast: f64,
+        (contrast, zone_contrast): (f64, f64),
         fluxes: Vec<(f64, f64)>,
     ) -> Self {
         let sensed_rms = truth.sensed.iter().map(|a| a * a).sum::<f64>().sqrt();
@@ -210,6 +212,7 @@ impl LoopFrame {
                 .sqrt(),
             strehl: truth.strehl,
             contrast,
+            zone_contrast,
             fluxes,
         }
     }
@@ -224,6 +227,8 @@ pub struct LoopRun {
     /// normalised image, against separation (lambda0/D).
     pub radial: Vec<RadialBin>,
     pub settled: Settled,
+    /// The settled mean of the zone's contrast (none without a zone).
+    pub zone: Option<Settled>,
 }
 
 /// The experiment: the three runs on one seed and the design's own floors.
@@ -241,6 +246,18 @@ pub struct Experiment {
     pub frames_per_s: f64,
     /// The closed run's noise, mode by mode, against the photon-noise prediction.
     pub noise: Vec<ModeNoise>,
+    /// The `contrast` stage's zone and the design's noise-free contrast in it, where the
+    /// stage has one.
+    pub zone: Option<ZoneFloor>,
+}
+
+/// A zone of the dark hole and the design's own contrast there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ZoneFloor {
+    pub centre_lod: [f64; 2],
+    pub radius_lod: f64,
+    /// The unaberrated, noise-free frame's mean over the zone (of the peak).
+    pub floor: f64,
 }
 
 impl Experiment {
@@ -252,9 +269,27 @@ impl Experiment {
     /// `open / closed` and `open / oracle` settled contrast, each with its error (NaN
     /// without the runs).
     pub fn improvements(&self) -> ((f64, f64), (f64, f64)) {
-        let of = |name: &str| match (self.run("open"), self.run(name)) {
-            (Some(o), Some(r)) => improvement(&o.settled, &r.settled),
-            _ => (f64::NAN, f64::NAN),
+        self.improvements_of(|r| Some(r.settled))
+    }
+
+    /// The same in the zone (NaN without one).
+    pub fn zone_improvements(&self) -> ((f64, f64), (f64, f64)) {
+        self.improvements_of(|r| r.zone)
+    }
+
+    fn improvements_of(
+        &self,
+        settled: impl Fn(&LoopRun) -> Option<Settled>,
+    ) -> ((f64, f64), (f64, f64)) {
+        let of = |name: &str| {
+            let pair = (
+                self.run("open").and_then(&settled),
+                self.run(name).and_then(&settled),
+            );
+            match pair {
+                (Some(o), Some(r)) => improvement(&o, &r),
+                _ => (f64::NAN, f64::NAN),
+            }
         };
         (of("closed"), of("oracle"))
     }
@@ -352,16 +387,26 @@ pub struct Settled {
 }
 
 impl Settled {
-    /// Over the unflagged frames from `after_s` on.
+    /// The dark-hole contrast over the unflagged frames from `after_s` on.
     pub fn of(frames: &[LoopFrame], after_s: f64) -> Self {
+        Self::of_measure(frames, after_s, |f| f.contrast)
+    }
+
+    /// The contrast `measure` reads from each frame, over the unflagged frames from
+    /// `after_s` on where it is finite.
+    pub fn of_measure(
+        frames: &[LoopFrame],
+        after_s: f64,
+        measure: impl Fn(&LoopFrame) -> f64,
+    ) -> Self {
         let used: Vec<&LoopFrame> = frames
             .iter()
-            .filter(|f| f.time_s >= after_s && f.flag.is_none() && f.contrast.is_finite())
+            .filter(|f| f.time_s >= after_s && f.flag.is_none() && measure(f).is_finite())
             .collect();
         let n = used.len();
         let mean_of =
             |f: &dyn Fn(&LoopFrame) -> f64| used.iter().map(|x| f(x)).sum::<f64>() / n as f64;
-        let mean = mean_of(&|f| f.contrast);
+        let mean = mean_of(&|f| measure(f));
         let blocks = ERROR_BLOCKS.min(n);
         let error = if blocks < 2 {
             f64::NAN
@@ -369,7 +414,7 @@ impl Settled {
             let means: Vec<f64> = (0..blocks)
                 .map(|b| {
                     let part = &used[b * n / blocks..(b + 1) * n / blocks];
-                    part.iter().map(|f| f.contrast).sum::<f64>() / part.len() as f64
+                    part.iter().map(|f| measure(f)).sum::<f64>() / part.len() as f64
                 })
                 .collect();
             let m = means.iter().sum::<f64>() / blocks as f64;
@@ -523,6 +568,7 @@ mod tests {
             outside_rms: 0.0,
             strehl: 1.0,
             contrast: c,
+            zone_contrast: f64::NAN,
             fluxes: vec![],
         };
         let mut frames: Vec<LoopFrame> = (0..100).map(|k| frame(k as f64, 1e-3)).collect();

@@ -108,7 +108,14 @@ fn the_loop_on_the_ideal_scenario_deepens_the_dark_hole_to_the_designs_floor() {
 /// The ideal scenario with `from` replaced by `to`, written into `dir`; its design path made
 /// absolute.
 fn scenario_with(dir: &std::path::Path, from: &str, to: &str) -> std::path::PathBuf {
-    let text = std::fs::read_to_string(repo("data/scenarios/ncpa-ideal.toml")).unwrap();
+    scenario_of("ncpa-ideal", dir, from, to)
+}
+
+/// The shipped scenario `name` with `from` replaced by `to`, written into `dir`; its design
+/// path made absolute.
+fn scenario_of(name: &str, dir: &std::path::Path, from: &str, to: &str) -> std::path::PathBuf {
+    let file = repo(&format!("data/scenarios/{name}.toml"));
+    let text = std::fs::read_to_string(file).unwrap();
     assert!(text.contains(from), "fixture `{from}` not in the scenario");
     let designs = repo("data/designs");
     let text = text
@@ -218,4 +225,48 @@ fn a_loop_makes_the_same_bytes_on_one_thread_as_on_all() {
         );
         assert!(a == b, "{file} differs between 1 thread and all");
     }
+}
+
+#[test]
+fn the_fourier_zone_sensor_clears_its_zone_of_the_realistic_static_aberrations() {
+    // the realistic NCPA (0.12 rad over Noll 4-91) without the post-AO residual, whose
+    // halo would otherwise set the zone's floor: 10 s, the last 6 s (300 frames) averaged
+    let dir = tempfile::tempdir().unwrap();
+    let atmosphere = "[atmosphere]\n# the post-AO residual of cmws-ncpa.toml: Kolmogorov of D/r0 = 0.2 at 650 nm\nseeing_arcsec = 0.0035\nouter_scale_m = 20.0\nwind_speed_m_s = 10.0\nwind_direction_deg = 0.0\nscreen_length_px = 16384\n";
+    let scenario = scenario_of("ncpa-realistic-fourier", dir.path(), atmosphere, "");
+    let out = dir.path().join("out");
+    cmws()
+        .arg("ncpa")
+        .arg(&scenario)
+        .arg("--pipeline")
+        .arg(repo("pipelines/ncpa-realistic-fourier.toml"))
+        .args(["--frames", "500", "--settled-after", "4"])
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .success();
+    let exp: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("experiment.json")).unwrap())
+            .unwrap();
+    let zone = &exp["zone"];
+    let (closed, oracle) = (
+        zone["improvement"].as_f64().unwrap(),
+        zone["oracle_improvement"].as_f64().unwrap(),
+    );
+    println!("zone: closed {closed:.2}x, oracle {oracle:.2}x");
+    // the oracle (the ten modes corrected perfectly) clears the zone: 32x over 30 s, the
+    // issue's aim 10x; the whole 2.7-6 lambda/D hole, fed by far more frequencies, only
+    // 1.28x, so a zone measure that fell back to the hole's would fail here
+    assert!(oracle >= 10.0, "oracle {oracle}");
+    let hole = exp["oracle_improvement"].as_f64().unwrap();
+    assert!(hole < 0.3 * oracle, "hole {hole}, zone {oracle}");
+    // the sensor's loop: 7x over 30 s, held back by its linear crosstalk from the unsensed
+    // aberrations (up to 0.014 rad a mode, reports/VALIDATION.md); 3x is well above what a
+    // loop that did not sense the zone's modes, or corrected them with the wrong sign, gives
+    assert!(closed >= 3.0, "closed {closed}");
+    // the zone is in the telemetry and the summary, beside the design's own floor there
+    let floor = zone["design_floor"].as_f64().unwrap();
+    assert!(floor > 0.0 && floor < 1e-5, "{floor}");
+    let z = f64_column(&out.join("closed/loop.parquet"), "zone_contrast");
+    assert_eq!(z.len(), 500);
 }

@@ -8,7 +8,8 @@
 //! not inflated by 1/Strehl. With the 1-sigma spread of the hole's pixels. A design without
 //! an APP has no dark hole and is refused. Columns: `dark_hole_contrast`,
 //! `dark_hole_contrast_sigma` (both in units of that peak); stacks carry the contrast's mean
-//! and standard error.
+//! and standard error. With a `zone` (a disc of the hole a Fourier-zone sensor clears), also
+//! `zone_contrast` (frames only): the same mean over the hole's pixels inside that disc.
 
 use crate::design::app::AppSpec;
 use crate::optics::metrics::{radial_bins, RadialBin};
@@ -35,6 +36,7 @@ pub const KIND: Kind = Kind {
         ("dark_hole_contrast", "of peak"),
         ("dark_hole_contrast_sigma", "of peak"),
         ("sem_dark_hole_contrast", "of peak"),
+        ("zone_contrast", "of peak"),
     ],
     required: false,
 };
@@ -48,6 +50,23 @@ pub struct ContrastParams {
     /// Radius (lambda0/D) of the discs left out at `exclude_lod`.
     #[serde(default = "default_radius")]
     pub exclude_radius_lod: f64,
+    /// A disc of the hole whose contrast is also measured (`zone_contrast`).
+    #[serde(default)]
+    pub zone: Option<Zone>,
+}
+
+/// A disc of the dark hole, in lambda0/D from the star.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Zone {
+    pub centre_lod: [f64; 2],
+    pub radius_lod: f64,
+}
+
+impl Zone {
+    fn holds(&self, u: (f64, f64)) -> bool {
+        (u.0 - self.centre_lod[0]).hypot(u.1 - self.centre_lod[1]) <= self.radius_lod
+    }
 }
 
 fn default_radius() -> f64 {
@@ -56,7 +75,11 @@ fn default_radius() -> f64 {
 
 impl Params for ContrastParams {
     fn check(&self) -> Result<(), Invalid> {
-        Invalid::unless_positive("exclude_radius_lod", self.exclude_radius_lod)
+        Invalid::unless_positive("exclude_radius_lod", self.exclude_radius_lod)?;
+        match self.zone {
+            Some(z) => Invalid::unless_positive("zone.radius_lod", z.radius_lod),
+            None => Ok(()),
+        }
     }
 
     fn uses_detector_psf(&self) -> bool {
@@ -81,6 +104,9 @@ pub struct DarkHole {
     pub sigma: f64,
     /// Pixels averaged.
     pub pixels: usize,
+    /// The mean over the hole's pixels in the stage's zone, in the same units (none without
+    /// a zone).
+    pub zone: Option<f64>,
 }
 
 /// The stage.
@@ -96,6 +122,7 @@ pub struct Contrast {
     /// The unaberrated PSF's on-axis intensity per unit of its light on the detector: times
     /// a frame's flux, the peak its contrast is in units of.
     pub peak_per_flux: f64,
+    pub zone: Option<Zone>,
 }
 
 impl Contrast {
@@ -116,6 +143,17 @@ impl Contrast {
                 "the design has no APP, so no dark hole to measure",
             ));
         };
+        if let Some(z) = p.zone {
+            let k = sensor.observed_ratio();
+            let [u, v] = z.centre_lod;
+            if !app.in_dark_hole(u / k, v / k) {
+                return Err(Invalid::new(
+                    "zone.centre_lod",
+                    format!("{:?}", z.centre_lod),
+                    "is outside the design's dark hole",
+                ));
+            }
+        }
         let r = sensor.aperture_radius_lod();
         let mut left_out: Vec<((f64, f64), f64)> = sensor
             .aperture_centres_lod()
@@ -134,6 +172,7 @@ impl Contrast {
             wavelength_ratio: sensor.observed_ratio(),
             left_out,
             peak_per_flux: on_axis(sensor, geometry.scale_px_per_lod) / detector_total,
+            zone: p.zone,
         })
     }
 
@@ -207,13 +246,19 @@ impl Stage for Contrast {
             lo..=hi
         };
         let (mut sum, mut sq, mut n) = (0.0, 0.0, 0usize);
+        let (mut zone_sum, mut zone_n) = (0.0, 0usize);
         for y in span(star.1, ny) {
             for x in span(star.0, nx) {
-                if self.counts(self.focal(x as f64, y as f64, star)) {
+                let u = self.focal(x as f64, y as f64, star);
+                if self.counts(u) {
                     let v = (f.image.at((y, x)) - bg) / top;
                     sum += v;
                     sq += v * v;
                     n += 1;
+                    if self.zone.is_some_and(|z| z.holds(u)) {
+                        zone_sum += v;
+                        zone_n += 1;
+                    }
                 }
             }
         }
@@ -229,6 +274,7 @@ impl Stage for Contrast {
             contrast: mean,
             sigma,
             pixels: n,
+            zone: self.zone.map(|_| zone_sum / zone_n as f64),
         });
         Ok(())
     }
@@ -248,7 +294,10 @@ fn on_axis(sensor: &Sensor, q: f64) -> f64 {
 }
 
 fn columns(rows: &[FrameRecord], _: &[String]) -> Vec<Column> {
-    vec![
+    let zoned = rows
+        .iter()
+        .any(|r| r.get::<DarkHole>().is_some_and(|d| d.zone.is_some()));
+    let mut cols = vec![
         (
             "dark_hole_contrast".into(),
             column(rows, |d: &DarkHole| d.contrast),
@@ -257,7 +306,14 @@ fn columns(rows: &[FrameRecord], _: &[String]) -> Vec<Column> {
             "dark_hole_contrast_sigma".into(),
             column(rows, |d: &DarkHole| d.sigma),
         ),
-    ]
+    ];
+    if zoned {
+        cols.push((
+            "zone_contrast".into(),
+            column(rows, |d: &DarkHole| d.zone.unwrap_or(f64::NAN)),
+        ));
+    }
+    cols
 }
 
 #[cfg(test)]

@@ -11,6 +11,17 @@ use crate::test_support::{sensor_a, sensor_a_compensated};
 /// A noise-free 256 x 256 frame of `sensor` at 4 px per lambda0/D, the star on pixel
 /// `(128, 128)` moved by `shift` px, read by the stage.
 fn contrast_of(sensor: &Sensor, shift: (f64, f64)) -> DarkHole {
+    contrast_with(sensor, shift, "", |_| {})
+}
+
+/// The same frame changed by `change` (in units of its unaberrated peak), read by the stage
+/// of `params` (a pipeline file's stage table).
+fn contrast_with(
+    sensor: &Sensor,
+    shift: (f64, f64),
+    params: &str,
+    change: impl Fn(&mut Array2<f64>),
+) -> DarkHole {
     let q = 4.0;
     let g = Geometry {
         scale_px_per_lod: q,
@@ -24,7 +35,7 @@ fn contrast_of(sensor: &Sensor, shift: (f64, f64)) -> DarkHole {
         nx: 256,
         ny: 256,
     };
-    let img = sensor.psf(None, &frame, Optics::Full) * 1e6;
+    let mut img = sensor.psf(None, &frame, Optics::Full) * 1e6;
     // the light the unaberrated PSF puts on this detector, the star at the geometry's offset
     let total = crate::reduce::stages::detector_psf(sensor, &g, (256, 256)).sum();
     let origin = Origin {
@@ -34,10 +45,14 @@ fn contrast_of(sensor: &Sensor, shift: (f64, f64)) -> DarkHole {
         group: None,
     };
     let flux = img.sum();
+    let top = 1e6 * sensor.psf(None, &FocalGrid::centred(q, 0.0), Optics::Full)[[0, 0]];
+    img /= top;
+    change(&mut img);
+    img *= top;
     let mut f = FrameRecord::new(origin, img);
     f.put(crate::reduce::stages::register::Shift(shift.0, shift.1));
     f.put(crate::reduce::stages::detrend::Flux(flux));
-    let p: ContrastParams = toml::from_str("").unwrap();
+    let p: ContrastParams = toml::from_str(params).unwrap();
     Contrast::new("contrast", sensor, g, &p, total)
         .unwrap()
         .run(&mut f)
@@ -105,6 +120,50 @@ fn a_design_without_an_app_has_no_dark_hole_to_measure() {
     let e = Contrast::new("contrast", &s, g, &p, 1.0).err().unwrap();
     assert!(
         e.value.contains("hmws-zernike6") && e.reason.contains("no APP"),
+        "{e:?}"
+    );
+}
+
+#[test]
+fn a_zone_reads_the_mean_of_the_holes_pixels_inside_it() {
+    let (s, _) = sensor_a_compensated();
+    let zone = "zone = { centre_lod = [0.0, 4.0], radius_lod = 0.5 }";
+    let plain = contrast_with(s, (0.0, 0.0), zone, |_| {});
+    // a speckle of 1e-4 of the peak over the zone's pixels (counted independently: within
+    // 2 px, 0.5 lambda/D at 4 px per lambda/D, of pixel (128, 144)) and none elsewhere; the
+    // flux is the plain frame's, so the normalisation is unchanged
+    let inside = |x: usize, y: usize| (x as f64 - 128.0).hypot(y as f64 - 144.0) <= 2.0;
+    let lit = contrast_with(s, (0.0, 0.0), zone, |img| {
+        for ((y, x), v) in img.indexed_iter_mut() {
+            if inside(x, y) {
+                *v += 1e-4;
+            }
+        }
+    });
+    let (z0, z1) = (plain.zone.unwrap(), lit.zone.unwrap());
+    // the zone rises by the speckle to rounding; the hole by its share of the hole's pixels
+    assert!((z1 - z0 - 1e-4).abs() < 1e-9, "{z0:.3e} -> {z1:.3e}");
+    let n = (0..256 * 256).filter(|i| inside(i % 256, i / 256)).count() as f64;
+    let share = 1e-4 * n / plain.pixels as f64;
+    assert!(
+        (lit.contrast - plain.contrast - share).abs() < 1e-9,
+        "{} vs {share}",
+        lit.contrast - plain.contrast
+    );
+    // the noise-free zone sits on the design's floor (2.7e-6 for this hole at (0, 4))
+    assert!(z0 > 0.0 && z0 < 1e-5, "{z0:.3e}");
+    assert!(contrast_of(s, (0.0, 0.0)).zone.is_none());
+    // a zone outside the hole is refused, naming the key and value
+    let p: ContrastParams =
+        toml::from_str("zone = { centre_lod = [0.0, -4.0], radius_lod = 0.5 }").unwrap();
+    let g = Geometry {
+        scale_px_per_lod: 4.0,
+        rotation_rad: 0.0,
+        offset_px: (128.0, 128.0),
+    };
+    let e = Contrast::new("contrast", s, g, &p, 1.0).err().unwrap();
+    assert!(
+        e.key == "zone.centre_lod" && e.value.contains("-4.0") && e.reason.contains("outside"),
         "{e:?}"
     );
 }
