@@ -52,27 +52,30 @@ fn sensor_a_converges_within_seven_iterations_at_unit_gain_up_to_0_8_rad() {
     }
 }
 
+/// The shipped scenario `name`'s static aberrations on `s`'s pupil: their Noll modes
+/// (orthonormalised on the aperture) and coefficients.
+fn static_ncpa(name: &str, s: &Sensor) -> (crate::optics::modes::ModeBasis, Vec<(usize, f64)>) {
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let file = root.join(format!("data/scenarios/{name}.toml"));
+    let sc = super::scenario::Scenario::from_file(&file, false).unwrap();
+    let ids: Vec<usize> = sc.static_aberrations.iter().map(|(j, _)| *j).collect();
+    let basis =
+        crate::optics::modes::ModeBasis::zernike(&s.grid, &ids).orthonormalised(&s.aperture);
+    (basis, sc.static_aberrations)
+}
+
 /// The realistic scenario's NCPA on sensor A's compensated pupil, noise-free: the dark hole's
 /// light above the design's floor from each radial order alone, and what perfect corrections
 /// of Noll 4-9 and 4-17 leave. The hole (2.7-6 lambda/D) is fed by 2.7-6 cycles per pupil,
 /// radial orders of about 5 and up; the sensed orders 2-3 reach it only through their wings.
 #[test]
 fn the_realistic_holes_light_comes_from_the_orders_no_zernike_sensor_senses() {
-    use crate::optics::modes::ModeBasis;
     use crate::optics::zernike::noll_to_nm;
-    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let sc = super::scenario::Scenario::from_file(
-        &root.join("data/scenarios/ncpa-realistic.toml"),
-        false,
-    )
-    .unwrap();
     let s = &crate::test_support::sensor_a_compensated().0;
     let app = s.design.app.clone().unwrap();
-    let ids: Vec<usize> = sc.static_aberrations.iter().map(|(j, _)| *j).collect();
-    let basis = ModeBasis::zernike(&s.grid, &ids).orthonormalised(&s.aperture);
+    let (basis, ncpa) = static_ncpa("ncpa-realistic", s);
     let hole = |keep: &dyn Fn(usize) -> bool| {
-        let c: Vec<f64> = sc
-            .static_aberrations
+        let c: Vec<f64> = ncpa
             .iter()
             .map(|&(j, a)| if keep(j) { a } else { 0.0 })
             .collect();
@@ -106,4 +109,60 @@ fn the_realistic_holes_light_comes_from_the_orders_no_zernike_sensor_senses() {
     assert!(low < 0.25 * total, "orders 2-3: {low:.3e} of {total:.3e}");
     assert!(all / without_4_9 < 1.2, "{}", all / without_4_9);
     assert!(all > 10.0 * floor);
+}
+
+/// The Fourier-zone sensor under the realistic NCPA, noise-free, in the design model: what
+/// its estimates make of the 80 unsensed modes (its crosstalk), and where a loop that nulls
+/// its estimates leaves the zone (radius 0.5 lambda/D about (0, 4) lambda/D): the sensed
+/// modes at minus the crosstalk, against the oracle (the sensed modes removed).
+#[test]
+fn the_fourier_zone_sensors_loop_is_held_by_its_linear_crosstalk() {
+    use crate::optics::focal::FocalGrid;
+    use crate::sensing::Optics;
+    let d = crate::test_support::design("cmws-fourier-zone-app180-compensated.toml");
+    let s = Sensor::build(&d).unwrap();
+    let rm = s.calibrate();
+    let (noll, ncpa) = static_ncpa("ncpa-realistic-fourier", &s);
+    let c: Vec<f64> = ncpa.iter().map(|x| x.1).collect();
+    let phi = noll.phase(&c);
+    let unsensed = &phi - &s.basis.phase(&s.basis.project(&phi, &s.aperture));
+    let crosstalk = |opd: &ndarray::Array2<f64>| rm.reconstruct(&s.metric(Some(opd)));
+    let x = crosstalk(&unsensed);
+    let half = crosstalk(&(&unsensed * 0.5));
+    let closed = &unsensed - &s.basis.phase(&x);
+    let grid = FocalGrid::centred(4.0, 7.0);
+    let peak = s.psf(None, &FocalGrid::centred(4.0, 0.0), Optics::Full)[[0, 0]];
+    let zone = |opd: &ndarray::Array2<f64>| {
+        let psf = s.psf(Some(opd), &grid, Optics::Full);
+        let (mut sum, mut n) = (0.0, 0);
+        for ((j, i), v) in psf.indexed_iter() {
+            if grid.u(i).hypot(grid.v(j) - 4.0) <= 0.5 {
+                sum += v / peak;
+                n += 1;
+            }
+        }
+        sum / n as f64
+    };
+    let (open, oracle, nulled) = (zone(&phi), zone(&unsensed), zone(&closed));
+    let rms = x.iter().map(|v| v * v).sum::<f64>().sqrt();
+    println!(
+        "crosstalk {x:.4?} (RMS {rms:.4} rad); zone open {open:.2e}, oracle {oracle:.2e} ({:.1}x), nulled {nulled:.2e} ({:.1}x)",
+        open / oracle,
+        open / nulled
+    );
+    // linear: half the unsensed aberration, half the misreading, to its second-order terms
+    // (a few % at 0.12 rad)
+    for (a, h) in x.iter().zip(&half) {
+        assert!((2.0 * h - a).abs() < 0.1 * rms, "{a} vs 2 x {h}");
+    }
+    // large enough to matter: 0.02 rad in all (printed), against the sensed modes' own
+    // 0.04 rad of this NCPA
+    assert!(rms > 0.01, "{rms}");
+    // the oracle clears the zone 35x, the nulled loop 10x (the `cmws ncpa` loop without
+    // turbulence measures both: reports/VALIDATION.md); the crosstalk costs the most of the gap
+    assert!(open / oracle > 10.0, "oracle {}", open / oracle);
+    assert!(
+        open / nulled > 5.0 && nulled > 2.0 * oracle,
+        "nulled {nulled:.2e}, oracle {oracle:.2e}"
+    );
 }

@@ -254,16 +254,17 @@ fn the_fourier_zone_sensor_clears_its_zone_of_the_realistic_static_aberrations()
         zone["oracle_improvement"].as_f64().unwrap(),
     );
     println!("zone: closed {closed:.2}x, oracle {oracle:.2}x");
-    // the oracle (the ten modes corrected perfectly) clears the zone: 32x over 30 s, the
+    // the oracle (the ten modes corrected perfectly) clears the zone: 37x over 30 s, the
     // issue's aim 10x; the whole 2.7-6 lambda/D hole, fed by far more frequencies, only
-    // 1.28x, so a zone measure that fell back to the hole's would fail here
+    // 1.27x, so a zone measure that fell back to the hole's would fail here
     assert!(oracle >= 10.0, "oracle {oracle}");
     let hole = exp["oracle_improvement"].as_f64().unwrap();
     assert!(hole < 0.3 * oracle, "hole {hole}, zone {oracle}");
-    // the sensor's loop: 7x over 30 s, held back by its linear crosstalk from the unsensed
-    // aberrations (up to 0.014 rad a mode, reports/VALIDATION.md); 3x is well above what a
-    // loop that did not sense the zone's modes, or corrected them with the wrong sign, gives
-    assert!(closed >= 3.0, "closed {closed}");
+    // the sensor's loop: 9.9x over 30 s, held back by its linear crosstalk from the
+    // unsensed aberrations (up to 0.011 rad a mode, the design model's to 0.0008 rad:
+    // reports/VALIDATION.md); 5x is far above what a loop that did not sense the zone's
+    // modes, or corrected them with the wrong sign (below 1x), gives
+    assert!(closed >= 5.0, "closed {closed}");
     // the zone is in the telemetry and the summary, beside the design's own floor there
     let floor = zone["design_floor"].as_f64().unwrap();
     assert!(floor > 0.0 && floor < 1e-5, "{floor}");
