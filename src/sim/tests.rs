@@ -166,3 +166,50 @@ fn the_fourier_zone_sensors_loop_is_held_by_its_linear_crosstalk() {
         "nulled {nulled:.2e}, oracle {oracle:.2e}"
     );
 }
+
+/// The 14-mode Zernike sensor under the realistic NCPA, noise-free and without turbulence:
+/// a loop at gain 0.5 on the design model. On the paper's 24 lambda/D circle (copies 5.4
+/// lambda/D apart) the unsensed Noll 18-91 are misread by more than the sensed modes hold and
+/// the loop runs away, as `cmws ncpa` measured it did; on the shipped 30 lambda/D circle it
+/// converges below the open loop's residual.
+#[test]
+fn the_14_mode_loop_runs_away_on_the_papers_circle_and_converges_on_the_shipped_one() {
+    use crate::design::config::LayoutSpec;
+    let shipped = crate::test_support::design("cmws-zernike14-app180-compensated.toml");
+    let mut papers = shipped.clone();
+    if let LayoutSpec::Circular { radius_lod, .. } = &mut papers.layout {
+        *radius_lod = 24.0;
+    }
+    let rms = |v: &[f64]| v.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let run = |d: &crate::design::Design| {
+        let s = Sensor::build(d).unwrap();
+        let rm = s.calibrate();
+        let (noll, ncpa) = static_ncpa("ncpa-realistic-14", &s);
+        let phi = noll.phase(&ncpa.iter().map(|x| x.1).collect::<Vec<_>>());
+        let truth = s.basis.project(&phi, &s.aperture);
+        let unsensed = &phi - &s.basis.phase(&truth);
+        let crosstalk = rms(&rm.reconstruct(&s.metric(Some(&unsensed))));
+        let mut command = vec![0.0; truth.len()];
+        let mut residual = Vec::new();
+        for _ in 0..30 {
+            let e = rm.reconstruct(&s.metric(Some(&(&phi - &s.basis.phase(&command)))));
+            command.iter_mut().zip(&e).for_each(|(c, e)| *c += 0.5 * e);
+            let r: Vec<f64> = truth.iter().zip(&command).map(|(t, c)| t - c).collect();
+            residual.push(rms(&r));
+        }
+        (rms(&truth), crosstalk, residual)
+    };
+    let (open, x24, r24) = run(&papers);
+    let (_, x30, r30) = run(&shipped);
+    println!("sensed {open:.3} rad; 24 lambda/D: crosstalk {x24:.3}, residual {r24:.3?}; 30 lambda/D: crosstalk {x30:.3}, residual {r30:.3?}");
+    // measured: 0.18 rad of crosstalk against 0.075 in the sensed modes, the residual past
+    // 0.8 rad within 15 iterations; at 30 lambda/D 0.048 rad, settling at 0.048 (the last
+    // five iterations within 1e-3 of each other)
+    assert!(x24 > open && r24.iter().any(|r| *r > 5.0 * open), "{r24:?}");
+    assert!(x30 < open, "{x30}");
+    let tail = &r30[25..];
+    assert!(
+        tail.iter().all(|r| *r < open && (r - tail[0]).abs() < 0.01),
+        "{r30:?}"
+    );
+}
