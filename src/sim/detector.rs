@@ -121,9 +121,16 @@ fn poisson(mean: f64, rng: &mut impl Rng) -> f64 {
     if mean <= 0.0 {
         0.0
     } else if mean < KNUTH_BELOW {
+        let mut p: f64 = rng.random();
+        // `1 - mean <= exp(-mean)`: a first uniform below it, with a few ulps for the
+        // rounding of both, is below the limit too, and the draw is 0 without the exp (most
+        // pixels of a coronagraphic frame, whose means are a small fraction of a photon;
+        // the same draws and numbers as computing the limit)
+        if p < 1.0 - mean - 4.0 * f64::EPSILON {
+            return 0.0;
+        }
         let limit = (-mean).exp();
         let mut result = 1.0;
-        let mut p: f64 = rng.random();
         while p > limit {
             p *= rng.random::<f64>();
             result += 1.0;
@@ -154,6 +161,36 @@ mod tests {
             cosmic_ray_rate_hz: 0.0,
             cosmic_ray_e: 5000.0,
         }
+    }
+
+    #[test]
+    fn the_poisson_draws_are_knuths_with_or_without_the_limits_exp() {
+        // Knuth's multiplication of uniforms with the limit always computed, as `rand_distr`
+        // writes it: the short cut must consume the same uniforms and give the same counts
+        let knuth = |mean: f64, rng: &mut ChaCha8Rng| {
+            let limit = (-mean).exp();
+            let (mut result, mut p) = (1.0, rng.random::<f64>());
+            while p > limit {
+                p *= rng.random::<f64>();
+                result += 1.0;
+            }
+            result - 1.0
+        };
+        let (mut a, mut b) = (ChaCha8Rng::seed_from_u64(3), ChaCha8Rng::seed_from_u64(3));
+        let mut nonzero = 0;
+        for k in 0..200_000 {
+            // means from 1e-12 to 11, most of them small, as a dark hole's pixels
+            let mean = 11.0 * ((k % 997) as f64 / 996.0).powi(6) + 1e-12;
+            let (x, y) = (poisson(mean, &mut a), knuth(mean, &mut b));
+            assert_eq!(x, y, "draw {k}, mean {mean}");
+            nonzero += usize::from(x > 0.0);
+        }
+        assert!(nonzero > 10_000, "{nonzero}");
+        assert_eq!(
+            a.random::<u64>(),
+            b.random::<u64>(),
+            "the same uniforms consumed"
+        );
     }
 
     #[test]
