@@ -165,36 +165,54 @@ const GEOMETRY_SHARPNESS: f64 = 0.9;
 /// all qualify, up to [`GEOMETRY_FILES`] of them (memory stays a few frames).
 #[derive(Default)]
 struct SharpestFiles {
-    /// `(sharpness, co-add, frames)`, sharpest first.
-    kept: Vec<(f64, Array2<f64>, usize)>,
+    /// `(sharpness, co-add)`, sharpest first.
+    kept: Vec<(f64, Centred)>,
+}
+
+/// Frames shifted by whole pixels so that their zeroth order's centroid sits on the centre
+/// pixel, and added.
+struct Centred {
+    coadd: Array2<f64>,
+    frames: usize,
+    /// The sum of the frames' shifts (px): their centroids' offsets from the centre pixel.
+    moved: (i64, i64),
+}
+
+impl Centred {
+    /// The frames' mean shift (whole px): the co-add moved by it is in the frames' own
+    /// coordinates, its star where theirs is on average.
+    fn back(&self) -> (i64, i64) {
+        let mean = |m: i64| (m as f64 / self.frames.max(1) as f64).round() as i64;
+        (mean(self.moved.0), mean(self.moved.1))
+    }
 }
 
 impl SharpestFiles {
-    /// Offers a file's co-add of `frames` frames; `q` is its nominal pixels per lambda0/D
-    /// (the peak is sought within 1.5 lambda0/D of the frame's centre, where the co-add
-    /// put the zeroth order).
-    fn offer(&mut self, coadd: Array2<f64>, frames: usize, q: f64) {
-        let s = zeroth_order_sharpness(&coadd, q);
+    /// Offers a file's co-add; `q` is its nominal pixels per lambda0/D (the peak is sought
+    /// within 1.5 lambda0/D of the frame's centre, where the co-add put the zeroth order).
+    fn offer(&mut self, c: Centred, q: f64) {
+        let s = zeroth_order_sharpness(&c.coadd, q);
         let at = self.kept.partition_point(|k| k.0 >= s);
-        self.kept.insert(at, (s, coadd, frames));
+        self.kept.insert(at, (s, c));
         self.kept.truncate(GEOMETRY_FILES);
     }
 
-    /// The co-add of the kept files within [`GEOMETRY_SHARPNESS`] of the sharpest, and its
-    /// frame count; `None` without any file.
-    fn coadd(self) -> Option<(Array2<f64>, usize)> {
+    /// The co-add of the kept files within [`GEOMETRY_SHARPNESS`] of the sharpest; `None`
+    /// without any file.
+    fn coadd(self) -> Option<Centred> {
         let best = self.kept.first()?.0;
-        let mut out: Option<(Array2<f64>, usize)> = None;
-        for (s, c, n) in self.kept {
+        let mut out: Option<Centred> = None;
+        for (s, c) in self.kept {
             if s < GEOMETRY_SHARPNESS * best {
                 break;
             }
             match &mut out {
-                Some((acc, m)) => {
-                    *acc += &c;
-                    *m += n;
+                Some(acc) => {
+                    acc.coadd += &c.coadd;
+                    acc.frames += c.frames;
+                    acc.moved = (acc.moved.0 + c.moved.0, acc.moved.1 + c.moved.1);
                 }
-                None => out = Some((c, n)),
+                None => out = Some(c),
             }
         }
         out
@@ -280,10 +298,10 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
             });
         }
     }
-    let (stacked, stacked_frames) = sharpest.coadd().unzip();
-    let stacked_frames = stacked_frames.unwrap_or(0);
+    let centred = sharpest.coadd();
+    let stacked_frames = centred.as_ref().map_or(0, |c| c.frames);
     let first = &sources[0].path;
-    let stacked = stacked.ok_or_else(|| {
+    let centred = centred.ok_or_else(|| {
         input_err(
             first,
             match &unusable {
@@ -294,7 +312,7 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
             },
         )
     })?;
-    let dims = stacked.dim();
+    let dims = centred.coadd.dim();
     let q = given_scale
         .or(seen_sampling)
         .ok_or_else(|| input_err(first, NO_SCALE))?;
@@ -318,10 +336,10 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
         || match register {
             Some(RegisterParams {
                 geometry: Some(g), ..
-            }) => Ok(given_geometry(&sensor, g, &stacked)),
+            }) => Ok(given_geometry(&sensor, g, &centred.coadd)),
             Some(_) => {
                 let copies = reference_centroids(&sensor, q);
-                solve_geometry(&stacked, &copies, q, None).ok_or_else(|| {
+                solve_geometry(&centred.coadd, &copies, q, None).ok_or_else(|| {
                     input_err(
                         first,
                         format!(
@@ -334,7 +352,19 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
         },
         || response_of(cfg, &sensor),
     );
-    let geometry = geometry?;
+    // an offset found on the co-add (solved, or placed on its zeroth order) moved back into
+    // the frames' own coordinates, with the co-add itself: the shift-and-add centred the
+    // frames' zeroth-order centroids, which for a one-sided APP core sit off the star
+    let back = centred.back();
+    let from_coadd =
+        register.is_some_and(|p| p.geometry.as_ref().is_none_or(|g| g.offset_px.is_none()));
+    let mut geometry = geometry?;
+    if from_coadd {
+        geometry.offset_px.0 += back.0 as f64;
+        geometry.offset_px.1 += back.1 as f64;
+    }
+    let mut stacked = Array2::zeros(dims);
+    add_shifted(&mut stacked, &centred.coadd, back.0, back.1, 0.0);
     let night_start_s = infos
         .iter()
         .filter_map(|i| i.start_s)
@@ -392,7 +422,8 @@ fn survey_inputs(
     for s in sources {
         let (mut reader, info) = Reader::open(s, group_key)?;
         reader.check_memory(per_file, 2, "register.geometry_frames")?;
-        let mut file: Option<(Array2<f64>, usize)> = None;
+        // the co-add, its frames and the sum of the whole-pixel shifts that centred them
+        let mut file: Option<(Array2<f64>, usize, (i64, i64))> = None;
         let mut read_here = 0usize;
         for raw in reader.chunk(per_file)? {
             let origin = Origin {
@@ -439,9 +470,11 @@ fn survey_inputs(
             };
             let reach = (ny.min(nx) / 16).max(2) as f64;
             let (dx, dy) = frame_shift(&img, &centre, reach, 0.0).unwrap_or((0.0, 0.0));
-            let (acc, n) = file.get_or_insert_with(|| (Array2::zeros(img.dim()), 0));
-            add_shifted(acc, &img, -(dx.round() as i64), -(dy.round() as i64), 0.0);
+            let (dx, dy) = (dx.round() as i64, dy.round() as i64);
+            let (acc, n, moved) = file.get_or_insert_with(|| (Array2::zeros(img.dim()), 0, (0, 0)));
+            add_shifted(acc, &img, -dx, -dy, 0.0);
             *n += 1;
+            *moved = (moved.0 + dx, moved.1 + dy);
         }
         seen_sampling = seen_sampling.or(info.sampling);
         // a geometry fitted to one or two frames' copies is off by a degree and percents of
@@ -453,12 +486,19 @@ fn survey_inputs(
         } else {
             1
         };
-        if let Some((coadd, n)) = file.filter(|f| f.1 >= enough) {
+        if let Some((coadd, n, moved)) = file.filter(|f| f.1 >= enough) {
             let q_file = given_scale
                 .or(info.sampling)
                 .or(seen_sampling)
                 .ok_or_else(|| input_err(&s.path, NO_SCALE))?;
-            sharpest.offer(coadd, n, q_file);
+            sharpest.offer(
+                Centred {
+                    coadd,
+                    frames: n,
+                    moved,
+                },
+                q_file,
+            );
         }
         infos.push(info);
     }
@@ -721,31 +761,69 @@ mod tests {
         img
     }
 
+    /// A file's co-add of `frames` frames that needed no shift.
+    fn file(coadd: Array2<f64>, frames: usize) -> Centred {
+        Centred {
+            coadd,
+            frames,
+            moved: (0, 0),
+        }
+    }
+
+    #[test]
+    fn the_coadd_goes_back_by_its_frames_mean_whole_pixel_shift() {
+        // three frames whose centroids sat 1, 1 and 0 px right and -2, -1, -2 px down of
+        // the centre pixel: on average 0.67 and -1.67, so back by 1 and -2 px
+        let mut s = SharpestFiles::default();
+        s.offer(
+            Centred {
+                coadd: coadd(50.0, 0.0),
+                frames: 2,
+                moved: (2, -3),
+            },
+            4.0,
+        );
+        s.offer(
+            Centred {
+                coadd: coadd(49.0, 0.0),
+                frames: 1,
+                moved: (0, -2),
+            },
+            4.0,
+        );
+        let c = s.coadd().unwrap();
+        assert_eq!((c.frames, c.moved, c.back()), (3, (2, -5), (1, -2)));
+    }
+
     #[test]
     fn the_geometry_coadds_the_sharpest_files_only() {
         let mut s = SharpestFiles::default();
         // peaks (of 100) and frames: the four sharpest are within 90 % of the best
         for (i, peak) in [50.0, 46.0, 45.5, 10.0, 45.2, 45.1].into_iter().enumerate() {
-            s.offer(coadd(peak, 0.0), i + 1, 4.0);
+            s.offer(file(coadd(peak, 0.0), i + 1), 4.0);
         }
-        let (img, frames) = s.coadd().unwrap();
+        let Centred {
+            coadd: img, frames, ..
+        } = s.coadd().unwrap();
         // at most four files: 50 (1 frame), 46 (2), 45.5 (3) and 45.2 (5); 45.1 is the fifth
         assert_eq!(frames, 1 + 2 + 3 + 5);
         assert!((img[[32, 32]] - (50.0 + 46.0 + 45.5 + 45.2)).abs() < 1e-9);
 
         // one under 90 % of the best (45 of 50) is left out
         let mut s = SharpestFiles::default();
-        s.offer(coadd(50.0, 0.0), 1, 4.0);
-        s.offer(coadd(44.0, 0.0), 1, 4.0);
-        assert_eq!(s.coadd().unwrap().1, 1);
+        s.offer(file(coadd(50.0, 0.0), 1), 4.0);
+        s.offer(file(coadd(44.0, 0.0), 1), 4.0);
+        assert_eq!(s.coadd().unwrap().frames, 1);
 
         // a defocused file whose bias-cancelling copy outshines every zeroth order is not
         // taken for sharp: only the light about the centre counts
         let mut s = SharpestFiles::default();
-        s.offer(coadd(30.0, 0.0), 20, 4.0);
-        s.offer(coadd(10.0, 60.0), 20, 4.0);
-        s.offer(coadd(26.0, 0.0), 20, 4.0);
-        let (img, frames) = s.coadd().unwrap();
+        s.offer(file(coadd(30.0, 0.0), 20), 4.0);
+        s.offer(file(coadd(10.0, 60.0), 20), 4.0);
+        s.offer(file(coadd(26.0, 0.0), 20), 4.0);
+        let Centred {
+            coadd: img, frames, ..
+        } = s.coadd().unwrap();
         assert_eq!(
             (frames, img[[32, 32]]),
             (20, 30.0),
