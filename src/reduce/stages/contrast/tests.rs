@@ -1,6 +1,7 @@
 //! The stage against the design model: on noise-free frames of sensor A, plain and with its
 //! APP re-optimised through the hologram, the stage's contrast is `design build`'s
-//! `dark_hole_mean_contrast_cmws` (and `_compensated`).
+//! `dark_hole_mean_contrast_cmws` (and `_compensated`); the mask turned with the detector,
+//! scaled with the wavelength, a background taken off, ghosts and zones.
 
 use super::*;
 use crate::optics::focal::FocalGrid;
@@ -22,12 +23,29 @@ fn contrast_with(
     params: &str,
     change: impl Fn(&mut Array2<f64>),
 ) -> DarkHole {
-    let q = 4.0;
-    let g = Geometry {
-        scale_px_per_lod: q,
-        rotation_rad: 0.0,
-        offset_px: (128.0, 128.0),
-    };
+    let mut f = frame_of(sensor, 4.0, shift);
+    f.img /= f.top;
+    change(&mut f.img);
+    f.img *= f.top;
+    read(sensor, &f, 0.0, params, 0.0)
+}
+
+/// A noise-free frame and what the stage is told about it.
+struct Noiseless {
+    img: Array2<f64>,
+    q: f64,
+    shift: (f64, f64),
+    /// Its light, and the unaberrated PSF's on the detector with the star at the offset.
+    flux: f64,
+    total: f64,
+    /// The on-axis intensity of the unaberrated PSF in the frame's units.
+    top: f64,
+}
+
+/// `sensor`'s unaberrated PSF on a 256 x 256 detector at `q` px per lambda0/D, the star on
+/// pixel `(128, 128)` moved by `shift` px, scaled to 1e6 of incident light.
+fn frame_of(sensor: &Sensor, q: f64, shift: (f64, f64)) -> Noiseless {
+    let g = geometry(q, 0.0);
     let frame = FocalGrid {
         q,
         x0: -128 - shift.0 as i64,
@@ -35,29 +53,49 @@ fn contrast_with(
         nx: 256,
         ny: 256,
     };
-    let mut img = sensor.psf(None, &frame, Optics::Full) * 1e6;
-    // the light the unaberrated PSF puts on this detector, the star at the geometry's offset
-    let total = crate::reduce::stages::detector_psf(sensor, &g, (256, 256)).sum();
+    let img = sensor.psf(None, &frame, Optics::Full) * 1e6;
+    Noiseless {
+        flux: img.sum(),
+        total: crate::reduce::stages::detector_psf(sensor, &g, (256, 256)).sum(),
+        top: 1e6 * sensor.psf(None, &FocalGrid::centred(q, 0.0), Optics::Full)[[0, 0]],
+        img,
+        q,
+        shift,
+    }
+}
+
+fn geometry(q: f64, rotation_deg: f64) -> Geometry {
+    Geometry {
+        scale_px_per_lod: q,
+        rotation_rad: rotation_deg.to_radians(),
+        offset_px: (128.0, 128.0),
+    }
+}
+
+/// `f` read by the stage of `params` at `rotation_deg`, `background` ADU already in it.
+fn read(
+    sensor: &Sensor,
+    f: &Noiseless,
+    rotation_deg: f64,
+    params: &str,
+    background: f64,
+) -> DarkHole {
     let origin = Origin {
         file: "a.fits".into(),
         frame: 0,
         time_s: 0.0,
         group: None,
     };
-    let flux = img.sum();
-    let top = 1e6 * sensor.psf(None, &FocalGrid::centred(q, 0.0), Optics::Full)[[0, 0]];
-    img /= top;
-    change(&mut img);
-    img *= top;
-    let mut f = FrameRecord::new(origin, img);
-    f.put(crate::reduce::stages::register::Shift(shift.0, shift.1));
-    f.put(crate::reduce::stages::detrend::Flux(flux));
+    let mut r = FrameRecord::new(origin, f.img.clone());
+    r.background = background;
+    r.put(crate::reduce::stages::register::Shift(f.shift.0, f.shift.1));
+    r.put(crate::reduce::stages::detrend::Flux(f.flux));
     let p: ContrastParams = toml::from_str(params).unwrap();
-    Contrast::new("contrast", sensor, g, &p, total)
+    Contrast::new("contrast", sensor, geometry(f.q, rotation_deg), &p, f.total)
         .unwrap()
-        .run(&mut f)
+        .run(&mut r)
         .unwrap();
-    *f.get::<DarkHole>().unwrap()
+    *r.get::<DarkHole>().unwrap()
 }
 
 #[test]
@@ -166,4 +204,90 @@ fn a_zone_reads_the_mean_of_the_holes_pixels_inside_it() {
         e.key == "zone.centre_lod" && e.value.contains("-4.0") && e.reason.contains("outside"),
         "{e:?}"
     );
+}
+
+#[test]
+fn the_mask_turns_with_the_detector_scales_with_the_wavelength_and_ignores_the_background() {
+    let s = &sensor_a().0;
+    let plain = frame_of(s, 4.0, (0.0, 0.0));
+    let at = read(s, &plain, 0.0, "", 0.0);
+    let close = |a: f64, b: f64, tol: f64| (a / b - 1.0).abs() < tol;
+    // the detector turned 90 degrees: pixel (x, y) about the star holds what the sky puts
+    // at focal (y, -x), the stage's convention (focal u = cos x + sin y, v = -sin x + cos y)
+    let mut turned = Noiseless {
+        img: Array2::zeros((256, 256)),
+        ..frame_of(s, 4.0, (0.0, 0.0))
+    };
+    for ((y, x), v) in turned.img.indexed_iter_mut() {
+        let (dx, dy) = (x as i64 - 128, y as i64 - 128);
+        let (sy, sx) = (128 - dx, 128 + dy);
+        if (0..256).contains(&sy) && (0..256).contains(&sx) {
+            *v = plain.img[[sy as usize, sx as usize]];
+        }
+    }
+    turned.flux = turned.img.sum();
+    let right = read(s, &turned, 90.0, "", 0.0);
+    // the same pixels (but for the one edge row that left the detector, 1e-9 of the light,
+    // and pixels on the hole's edges that sin(pi/2)'s rounding may move): 0.1 %
+    assert!(
+        close(right.contrast, at.contrast, 1e-3),
+        "{right:?} vs {at:?}"
+    );
+    // turned the wrong way, the mask lands on the APP's bright side: far brighter
+    let wrong = read(s, &turned, -90.0, "", 0.0);
+    assert!(wrong.contrast > 10.0 * at.contrast, "{wrong:?}");
+
+    // 25 % redder: the PSF is the same in lambda/D, so 3.2 px per lambda0/D samples it as
+    // 4 px per lambda0/D did at the design wavelength; the hole's radii scale with it
+    let red = s.clone().observed_at(1.25 * s.design.wavelength_nm);
+    let redder = read(&red, &frame_of(&red, 3.2, (0.0, 0.0)), 0.0, "", 0.0);
+    assert_eq!(redder.pixels, at.pixels);
+    assert!(
+        close(redder.contrast, at.contrast, 1e-6),
+        "{redder:?} vs {at:?}"
+    );
+
+    // a background the detrend stage measured is taken off every pixel
+    let mut lifted = frame_of(s, 4.0, (0.0, 0.0));
+    lifted.img += 7.5;
+    let off = read(s, &lifted, 0.0, "", 7.5);
+    assert!(close(off.contrast, at.contrast, 1e-9), "{off:?} vs {at:?}");
+    let kept = read(s, &lifted, 0.0, "", 0.0);
+    assert!(kept.contrast > at.contrast + 0.5 * 7.5 / plain.top * plain.total / plain.flux);
+}
+
+#[test]
+fn a_ghost_in_the_hole_counts_unless_it_is_left_out() {
+    let s = &sensor_a().0;
+    // a ghost of 1e-3 of the peak over a disc of 3 px (0.75 lambda/D) at (0, 4.5) lambda/D,
+    // pixel (128, 146); its pixels counted here, independently of the stage
+    let ghost = |x: usize, y: usize| (x as f64 - 128.0).hypot(y as f64 - 146.0) <= 3.0;
+    let lit = |img: &mut Array2<f64>| {
+        for ((y, x), v) in img.indexed_iter_mut() {
+            if ghost(x, y) {
+                *v += 1e-3;
+            }
+        }
+    };
+    let n = (0..256 * 256).filter(|i| ghost(i % 256, i / 256)).count() as f64;
+    let (plain, ghosted) = (
+        contrast_with(s, (0.0, 0.0), "", |_| {}),
+        contrast_with(s, (0.0, 0.0), "", lit),
+    );
+    let share = 1e-3 * n / plain.pixels as f64;
+    assert!(
+        ((ghosted.contrast - plain.contrast) / share - 1.0).abs() < 1e-6,
+        "{} vs {share}",
+        ghosted.contrast - plain.contrast
+    );
+    // left out by `exclude_lod` (the copies' apertures go through the same test): the hole
+    // reads as if there were no ghost, less the disc's pixels (pi 4^2 = 50 of them)
+    let out = "exclude_lod = [[0.0, 4.5]]\nexclude_radius_lod = 1.0";
+    let (plain_out, ghosted_out) = (
+        contrast_with(s, (0.0, 0.0), out, |_| {}),
+        contrast_with(s, (0.0, 0.0), out, lit),
+    );
+    assert_eq!(ghosted_out, plain_out);
+    let gone = plain.pixels - plain_out.pixels;
+    assert!((45..=55).contains(&gone), "{gone}");
 }
