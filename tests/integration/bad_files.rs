@@ -48,17 +48,19 @@ fn refused(input: &Path, set: &[String], needles: &[&str]) {
 }
 
 #[test]
-fn a_negative_sampling_keyword_is_named() {
+fn a_non_positive_sampling_cadence_or_exposure_keyword_is_named() {
     let dir = tempfile::tempdir().unwrap();
     let good = scan(dir.path());
-    let bad = dir.path().join("bad.fits");
-    write_image(
-        &bad,
-        &frame(&good),
-        &[Key::Float("SAMPLING", -4.0, "px per lambda/D")],
-    )
-    .unwrap();
-    refused(&bad, &[], &["bad.fits", "SAMPLING = -4"]);
+    for (key, value, says) in [
+        ("SAMPLING", -4.0, "SAMPLING = -4"),
+        ("CADENCE", 0.0, "CADENCE = 0"),
+        ("EXPTIME", -0.02, "EXPTIME = -0.02"),
+    ] {
+        let bad = dir.path().join(format!("bad-{key}.fits"));
+        write_image(&bad, &frame(&good), &[Key::Float(key, value, "")]).unwrap();
+        let name = bad.file_name().unwrap().to_str().unwrap().to_string();
+        refused(&bad, &[], &[&name, says, "must be a positive number"]);
+    }
 }
 
 #[test]
