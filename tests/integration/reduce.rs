@@ -264,12 +264,32 @@ fn a_reduction_killed_mid_way_leaves_no_product_and_the_rerun_matches_a_clean_ru
     assert!(reduce(&clean).status().unwrap().success());
     let out = dir.path().join("killed");
     let mut child = reduce(&out).spawn().unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(300));
+    // killed once its staging folder (a dot-named sibling of `out`) exists: the run has
+    // begun its product and not committed it
+    let staging = || {
+        std::fs::read_dir(dir.path())
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .any(|e| e.file_name().to_string_lossy().starts_with('.'))
+    };
+    let started = std::time::Instant::now();
+    while !staging() && started.elapsed().as_secs() < 120 {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "ended before it staged"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    assert!(staging(), "no staging folder within 120 s");
     child.kill().unwrap(); // SIGKILL: no chance to clean up
     let status = child.wait().unwrap();
-    if !status.success() {
-        assert!(!out.exists(), "a killed run must not leave a product");
-    }
+    use std::os::unix::process::ExitStatusExt;
+    assert_eq!(
+        status.signal(),
+        Some(9),
+        "the kill landed mid-run: {status:?}"
+    );
+    assert!(!out.exists(), "a killed run must not leave a product");
     assert!(reduce(&out).status().unwrap().success());
     for f in [
         "frames.parquet",
