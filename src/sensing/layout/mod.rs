@@ -226,3 +226,44 @@ pub fn optimise(
         sensor,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_parallel_starts_and_judging_give_the_same_layout_on_one_or_two_threads() {
+        // three starts annealed and judged in parallel (rayon), no refinement: the same
+        // layout and figures whatever the pool and whichever start finishes first
+        let d = crate::test_support::design("hmws-zernike6.toml");
+        let c = Constraints {
+            max_radius_lod: 12.0,
+            term_clearance_lod: 3.5,
+            moves_per_mode: 300,
+            ..Constraints::default()
+        };
+        let run = |threads| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| optimise(&d, &c, 3, 0, &|_| {}).unwrap())
+        };
+        let (one, two) = (run(1), run(2));
+        assert_eq!(one.design.layout, two.design.layout);
+        assert_eq!(format!("{:?}", one.after), format!("{:?}", two.after));
+        // and the starts differ, so the judging chose among candidates: a fourth seed moves it
+        let other = optimise(
+            &d,
+            &Constraints {
+                seed: c.seed + 7,
+                ..c.clone()
+            },
+            1,
+            0,
+            &|_| {},
+        )
+        .unwrap();
+        assert_ne!(other.design.layout, one.design.layout);
+    }
+}
