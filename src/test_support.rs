@@ -46,3 +46,13 @@ pub fn sensor_a_compensated() -> &'static (Sensor, Design) {
         (Sensor::build(&d).unwrap(), d)
     })
 }
+
+/// `f` run on a rayon pool of `threads` threads: for the tests that the results do not
+/// depend on the thread count.
+pub fn on_threads<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> R {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("a thread pool")
+        .install(f)
+}

@@ -45,11 +45,9 @@ fn the_same_seed_gives_the_same_layout_on_one_or_two_threads_and_a_lower_cost() 
         ..Constraints::default()
     };
     let run = |threads| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(|| optimise(&start, &strengths, &c, d.grid_px, &|_| {}).unwrap())
+        crate::test_support::on_threads(threads, || {
+            optimise(&start, &strengths, &c, d.grid_px, &|_| {}).unwrap()
+        })
     };
     let (one, two) = (run(1), run(2));
     assert_eq!(one.carriers, two.carriers);

@@ -243,11 +243,7 @@ mod tests {
             ..Constraints::default()
         };
         let run = |threads| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap()
-                .install(|| optimise(&d, &c, 3, 0, &|_| {}).unwrap())
+            crate::test_support::on_threads(threads, || optimise(&d, &c, 3, 0, &|_| {}).unwrap())
         };
         let (one, two) = (run(1), run(2));
         assert_eq!(one.design.layout, two.design.layout);

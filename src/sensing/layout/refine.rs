@@ -110,12 +110,10 @@ mod tests {
         };
         let at = judge(&d, &start, c.term_clearance_lod).unwrap();
         let run = |threads| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap()
-                .install(|| refine(&d, &strengths, &c, (start.clone(), at.clone()), 1, &|| {}))
-                .unwrap()
+            crate::test_support::on_threads(threads, || {
+                refine(&d, &strengths, &c, (start.clone(), at.clone()), 1, &|| {})
+            })
+            .unwrap()
         };
         let (one, two) = (run(1), run(2));
         assert_eq!(one.0, two.0);
