@@ -7,13 +7,18 @@
 //! panic, abort or hang.
 //!
 //! - `cargo test --test fuzz` (in `make test`): every input in `tests/fuzz/corpus/<reader>/`
-//!   (crashes found earlier, kept as regression tests), then a short fresh run per reader.
+//!   (crashes found earlier, kept as regression tests), each under a watchdog that fails the
+//!   run if one takes over 10 s, then a short fresh run per reader; a fresh mutant that
+//!   panics fails the test and is kept under `target/tmp/fuzz-found/<reader>/`, not in the
+//!   source tree.
 //! - `cargo test --test fuzz -- --seconds S [--reader R] [--seed N]` (`make fuzz`; the test
 //!   profile, whose overflow checks and debug assertions turn silent wrap-arounds into finds):
 //!   each reader for `S` seconds in a child process the parent watches; a panic, abort or
 //!   signal saves the mutant to the corpus as `crash-<hash>`, one over 10 s as `hang-<hash>`,
-//!   and the run goes on with the next seed. Prints executions, refusals and findings.
-//! - `... -- --mutants N [--binary target/release/cmws] [--seed N]`: see [`mutants`].
+//!   and the run goes on with the next seed. Prints executions, refusals and findings, and
+//!   exits 1 if it found any (`make fuzz` fails).
+//! - `... -- --mutants N [--binary target/release/cmws] [--seed N]`: see [`mutants`]; exits 1
+//!   on a panic, hang, staging leftover or wrongly accepted frame (`make fuzz-mutants`).
 
 mod mutants;
 mod mutate;
@@ -80,8 +85,9 @@ fn main() {
         let binary = a
             .binary
             .unwrap_or_else(|| PathBuf::from("target/release/cmws"));
-        mutants::run(n, &binary, a.seed, &a.only);
-        return;
+        let found = mutants::run(n, &binary, a.seed, &a.only);
+        // a finding fails `make fuzz-mutants`
+        std::process::exit(i32::from(found > 0));
     }
     let work = tempfile::tempdir().expect("a temporary folder");
     if a.child {
@@ -97,9 +103,9 @@ fn main() {
     match a.seconds {
         None => regression(work.path()),
         Some(s) => {
-            for r in &a.readers {
-                supervise(r, a.seed, s);
-            }
+            let found: usize = a.readers.iter().map(|r| supervise(r, a.seed, s)).sum();
+            // a crash or hang fails `make fuzz` (each saved to the corpus)
+            std::process::exit(i32::from(found > 0));
         }
     }
 }
@@ -115,6 +121,25 @@ fn regression(work: &Path) {
         std::panic::set_hook(quiet);
         panic!("{why}");
     };
+    // a corpus input that hangs again (the fix behind a `hang-*` file regressed) fails the
+    // test instead of hanging it
+    let running: std::sync::Arc<std::sync::Mutex<Option<(PathBuf, Instant)>>> = Default::default();
+    {
+        let running = running.clone();
+        std::thread::spawn(move || loop {
+            std::thread::sleep(Duration::from_millis(500));
+            if let Some((f, since)) = running.lock().expect("the watchdog's lock").as_ref() {
+                if since.elapsed() > HANG {
+                    eprintln!(
+                        "{}: still running after {} s, a hang",
+                        f.display(),
+                        HANG.as_secs()
+                    );
+                    std::process::exit(1);
+                }
+            }
+        });
+    }
     let mut replayed = 0;
     for name in targets::NAMES {
         let target = Target::new(name, work);
@@ -126,7 +151,10 @@ fn regression(work: &Path) {
         files.sort();
         for f in files {
             let bytes = std::fs::read(&f).expect("a corpus file");
-            if let Err(why) = target.run_caught(&bytes) {
+            *running.lock().expect("the watchdog's lock") = Some((f.clone(), Instant::now()));
+            let result = target.run_caught(&bytes);
+            *running.lock().expect("the watchdog's lock") = None;
+            if let Err(why) = result {
                 fail(format!("{}: {why}", f.display()));
             }
             replayed += 1;
@@ -183,12 +211,22 @@ fn fuzz(target: &Target, seed: u64, budget: Duration, record: bool) -> (u64, u64
         match target.run_caught(&mutant) {
             Ok(true) => {}
             Ok(false) => refused += 1,
+            Err(why) if !record => {
+                // `make test` writes nothing into the source tree: the mutant is kept under
+                // target/ for whoever moves it into the corpus with the fix
+                let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
+                    .join("fuzz-found")
+                    .join(target.name);
+                let kept = save_in(&dir, "crash", &mutant);
+                panic!(
+                    "{} mutant {execs} of seed {seed}: {why} (kept as {})",
+                    target.name,
+                    kept.display()
+                );
+            }
             Err(why) => {
-                // kept for the regression replay either way
+                // kept for the regression replay
                 save(target.name, "crash", &mutant);
-                if !record {
-                    panic!("{} mutant {execs} of seed {seed}: {why}", target.name);
-                }
                 eprintln!("FOUND {why}");
             }
         }
@@ -219,18 +257,24 @@ pub fn panic_text(p: &(dyn std::any::Any + Send)) -> String {
 }
 
 /// Saves a finding to the reader's corpus under its content's hash.
-fn save(reader: &str, what: &str, bytes: &[u8]) {
-    let dir = corpus_dir(reader);
-    let _ = std::fs::create_dir_all(&dir);
+fn save(reader: &str, what: &str, bytes: &[u8]) -> PathBuf {
+    save_in(&corpus_dir(reader), what, bytes)
+}
+
+/// Saves `bytes` in `dir` as `<what>-<hash>`; returns the file's path.
+fn save_in(dir: &Path, what: &str, bytes: &[u8]) -> PathBuf {
+    let _ = std::fs::create_dir_all(dir);
     let hash = bytes.iter().fold(0xcbf29ce484222325u64, |h, &b| {
         (h ^ b as u64).wrapping_mul(0x100000001b3)
     });
-    let _ = std::fs::write(dir.join(format!("{what}-{hash:016x}")), bytes);
+    let path = dir.join(format!("{what}-{hash:016x}"));
+    let _ = std::fs::write(&path, bytes);
+    path
 }
 
 /// `make fuzz`: `reader` for `seconds` in child processes, restarted with the next seed when
-/// one dies; the mutant that killed it is saved.
-fn supervise(reader: &str, seed: u64, seconds: f64) {
+/// one dies; the mutant that killed it is saved. Returns the crashes and hangs found.
+fn supervise(reader: &str, seed: u64, seconds: f64) -> usize {
     let started = Instant::now();
     let exe = std::env::current_exe().expect("the fuzzer's own path");
     let work = tempfile::tempdir().expect("a temporary folder");
@@ -277,4 +321,5 @@ fn supervise(reader: &str, seed: u64, seconds: f64) {
         "fuzz {reader}: {execs} mutants in {:.0} s, {refused} refused, {deaths} crashes or hangs",
         started.elapsed().as_secs_f64()
     );
+    deaths
 }

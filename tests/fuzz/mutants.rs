@@ -87,7 +87,8 @@ fn reduce(binary: &Path, input: &Path, out: &Path) -> (Option<i32>, bool, String
 /// Where the mutants that came back exit 0 with a wrong frame accepted are kept.
 const KEPT: &str = "reports/fuzz-mutants";
 
-pub fn run(n: usize, binary: &Path, seed: u64, only: &[usize]) {
+/// Returns the findings: panics, hangs, staging leftovers and wrongly accepted frames.
+pub fn run(n: usize, binary: &Path, seed: u64, only: &[usize]) -> usize {
     let work = tempfile::tempdir().expect("a temporary folder");
     let arch = work.path().join("scan");
     let s =
@@ -154,6 +155,7 @@ pub fn run(n: usize, binary: &Path, seed: u64, only: &[usize]) {
     println!(
         "{n} mutants: {panics} panics, {hangs} hangs, {leftovers} staging leftovers, {refused} refused, {ok} exit 0 of which {garbage} accepted a wrong frame"
     );
+    panics + hangs + leftovers + garbage
 }
 
 /// What the mutant's accepted frames got wrong against the clean reduction's.
