@@ -117,9 +117,11 @@ ncpa: build
 	done
 	@echo "reports: reports/ncpa/{ideal,faint,realistic,realistic-14,realistic-fourier}/report.html"
 
-## The whole test suite (unit, physics and CLI integration tests).
+## The whole test suite (unit, physics and CLI integration tests, the fuzz replay, and any
+## doc tests, which `--all-targets` leaves out).
 test:
 	$(CARGO) test --all-targets
+	$(CARGO) test --doc
 
 ## The fuzzer (tests/fuzz/): each reader (FITS, MCAP, and the pipeline, design and scenario
 ## TOML readers) for FUZZ_SECONDS, crashes and hangs saved to tests/fuzz/corpus/ (replayed by
