@@ -105,7 +105,7 @@ pub fn experiment(
         floor: dark_hole::measure(sensor, &app, None),
         frames_per_s,
         noise,
-        zone: loop_.zone_floor(),
+        zone: loop_.zone_floor,
     };
     crate::products::ncpa::write(&exp, &stage)?;
     Ok((stage.commit()?, exp))
@@ -131,9 +131,8 @@ pub struct ScienceLoop<'a> {
     segment: &'a Segment,
     prepared: Prepared,
     contrast: Contrast,
-    /// The unaberrated, noise-free frame on this detector (the star at the geometry's
-    /// offset), for the design's floor in the contrast stage's zone.
-    unaberrated: Array2<f64>,
+    /// The contrast stage's zone and the design's floor there (none without a zone).
+    zone_floor: Option<ZoneFloor>,
 }
 
 impl<'a> ScienceLoop<'a> {
@@ -214,29 +213,8 @@ impl<'a> ScienceLoop<'a> {
             observer,
             segment,
             prepared,
+            zone_floor: zone_floor(&contrast, unaberrated),
             contrast,
-            unaberrated,
-        })
-    }
-
-    /// The contrast stage's zone and the design's floor there: the stage run on the
-    /// unaberrated, noise-free frame.
-    pub fn zone_floor(&self) -> Option<ZoneFloor> {
-        let zone = self.contrast.zone?;
-        let origin = Origin {
-            file: "unaberrated".into(),
-            frame: 0,
-            time_s: 0.0,
-            group: None,
-        };
-        let mut f = FrameRecord::new(origin, self.unaberrated.clone());
-        f.put(crate::reduce::stages::register::Shift(0.0, 0.0));
-        f.put(Flux(self.unaberrated.sum()));
-        self.contrast.run(&mut f).ok()?;
-        Some(ZoneFloor {
-            centre_lod: zone.centre_lod,
-            radius_lod: zone.radius_lod,
-            floor: f.get::<DarkHole>()?.zone?,
         })
     }
 
@@ -471,4 +449,26 @@ fn record_of(frame: &Frame, k: usize) -> FrameRecord {
         group: None,
     };
     FrameRecord::new(origin, &frame.image)
+}
+
+/// The contrast stage's zone and the design's floor there: the stage run on `unaberrated`,
+/// the noise-free frame of the design on this detector (the star at the geometry's offset).
+fn zone_floor(contrast: &Contrast, unaberrated: Array2<f64>) -> Option<ZoneFloor> {
+    let zone = contrast.zone?;
+    let origin = Origin {
+        file: "unaberrated".into(),
+        frame: 0,
+        time_s: 0.0,
+        group: None,
+    };
+    let flux = unaberrated.sum();
+    let mut f = FrameRecord::new(origin, unaberrated);
+    f.put(crate::reduce::stages::register::Shift(0.0, 0.0));
+    f.put(Flux(flux));
+    contrast.run(&mut f).ok()?;
+    Some(ZoneFloor {
+        centre_lod: zone.centre_lod,
+        radius_lod: zone.radius_lod,
+        floor: f.get::<DarkHole>()?.zone?,
+    })
 }
