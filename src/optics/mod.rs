@@ -11,6 +11,7 @@ pub mod mft;
 pub mod modes;
 pub mod noll;
 pub mod propagate;
+pub mod scratch;
 pub mod trig;
 pub mod zernike;
 

@@ -11,6 +11,7 @@
 use super::focal::FocalGrid;
 use super::grid::PupilGrid;
 use super::mft::Mft;
+use super::scratch::with_taken;
 use super::trig::sin_cos;
 use crate::vectorise::vectorised;
 use ndarray::{Array2, Zip};
@@ -171,8 +172,7 @@ impl Propagator {
             .iter()
             .map(|g| Array2::zeros((g.ny, g.nx)))
             .collect();
-        WORK.with(|w| {
-            let work = &mut *w.borrow_mut();
+        with_taken(&WORK, |work| {
             let mut field = std::mem::take(&mut work.field);
             if field.raw_dim() != self.amplitude.raw_dim() {
                 field = Array2::zeros(self.amplitude.raw_dim());

@@ -235,20 +235,29 @@ impl<'a> ScienceLoop<'a> {
         if let Some(a) = archive.as_deref_mut() {
             a.begin(self.segment)?;
         }
+        // the previous block's frames are written while this block's are made
+        let mut unwritten: Vec<Frame> = Vec::new();
         while next < total {
             let end = ctl.known_until().min(total).min(next + CHUNK_FRAMES);
-            let made: Vec<(Frame, Sensed)> = (next..end)
-                .into_par_iter()
-                .map(|k| {
-                    let command = ctl.command(k);
-                    let dm = (correction != Correction::Open).then_some(command);
-                    let frame = self.observer.frame_corrected(self.segment, k, dm);
-                    let settled = frame.truth.time_s >= settled_after_s;
-                    let sensed = self.sense(record_of(&frame, k), settled);
-                    tick();
-                    (frame, sensed)
-                })
-                .collect();
+            // this thread writes (the FITS file stays on it) while the pool makes the block
+            let mut made: Vec<(Frame, Sensed)> = Vec::new();
+            rayon::in_place_scope(|scope| {
+                scope.spawn(|_| {
+                    made = (next..end)
+                        .into_par_iter()
+                        .map(|k| {
+                            let command = ctl.command(k);
+                            let dm = (correction != Correction::Open).then_some(command);
+                            let frame = self.observer.frame_corrected(self.segment, k, dm);
+                            let settled = frame.truth.time_s >= settled_after_s;
+                            let sensed = self.sense(record_of(&frame, k), settled);
+                            tick();
+                            (frame, sensed)
+                        })
+                        .collect();
+                });
+                write(archive.as_deref_mut(), std::mem::take(&mut unwritten))
+            })?;
             let mut images = Vec::with_capacity(made.len());
             for (k, (frame, sensed)) in (next..end).zip(made) {
                 let estimate = match correction {
@@ -270,11 +279,10 @@ impl<'a> ScienceLoop<'a> {
                 ));
                 images.push(frame);
             }
-            if let Some(a) = archive.as_deref_mut() {
-                a.push(images)?;
-            }
+            unwritten = images;
             next = end;
         }
+        write(archive, unwritten)?;
         let radial = match sum {
             Some(s) => self.radial(&(s / summed as f64)),
             None => Vec::new(),
@@ -438,6 +446,14 @@ struct Sensed {
     normalised: Option<(Array2<f64>, (i64, i64))>,
     /// The photometry's `(I+, I-)` per mode (ADU), where usable.
     fluxes: Vec<(f64, f64)>,
+}
+
+/// Appends `frames` to the archive, if there is one.
+fn write(archive: Option<&mut ArchiveWriter<'_>>, frames: Vec<Frame>) -> Result<(), PipelineError> {
+    match archive {
+        Some(a) if !frames.is_empty() => Ok(a.push(frames)?),
+        _ => Ok(()),
+    }
 }
 
 /// Frame `k` as the stages take it.

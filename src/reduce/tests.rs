@@ -66,7 +66,9 @@ fn injected_slm_aberrations_come_back_from_detector_frames() {
         assert!(est.signum() == a.signum(), "{}: {est}", seg.stem);
         if a.abs() <= 0.5 {
             // the mask-jitter error of one frame: the paper finds ~0.04 rad per mode; measured
-            // here 0.008-0.086 rad over Noll 4-9 for every +-0.5 rad setting
+            // here 0.008-0.117 rad over Noll 4-9, every +-0.5 rad setting and four frames of
+            // each (the largest, coma's, spread 0.066-0.117 from frame to frame with the photon
+            // noise): the bound catches a spread grown by half
             let img = to_f64(&obs.frame(seg, global - 1).image);
             let sigma = crate::reduce::stages::jitter::errors::spread(
                 &img,
@@ -77,7 +79,7 @@ fn injected_slm_aberrations_come_back_from_detector_frames() {
                 offset,
             );
             assert!(
-                sigma.iter().all(|s| (0.003..0.1).contains(s)),
+                sigma.iter().all(|s| (0.003..0.15).contains(s)),
                 "{}: {sigma:?}",
                 seg.stem
             );

@@ -2,9 +2,11 @@
 //! pixels, cosmic rays at a rate, read noise, gain (e-/ADU), bias, and an n-bit ADC that
 //! saturates. Photons in, unsigned ADU out.
 
-use ndarray::{Array2, Zip};
-use rand::{Rng, RngExt};
+use ndarray::{s, Array2, Axis, Zip};
+use rand::{Rng, RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal, Poisson};
+use rayon::prelude::*;
 
 /// Detector settings.
 #[derive(Debug, Clone, PartialEq)]
@@ -63,7 +65,9 @@ impl Detector {
     }
 
     /// Reads out one exposure of `exposure_s` seconds of `photons` (expected photons per
-    /// pixel).
+    /// pixel). The frame is read in bands of [`BAND_ROWS`] rows, each with its own random
+    /// stream seeded from `rng` in order, so the bands run in parallel and the frame's bytes
+    /// do not depend on the thread count; the cosmic rays are drawn from `rng` after.
     pub fn expose(
         &self,
         photons: &Array2<f64>,
@@ -72,34 +76,46 @@ impl Detector {
         rng: &mut impl Rng,
     ) -> (Array2<u16>, ExposureEvents) {
         let (ny, nx) = photons.dim();
-        let mut electrons = Array2::<f64>::zeros((ny, nx));
-        Zip::from(&mut electrons)
-            .and(photons)
-            .and(&map.dark)
-            .and(&map.response)
-            .for_each(|e, &p, &d, &r| {
-                let mean = p * self.quantum_efficiency * r + d * exposure_s;
-                *e = poisson(mean, rng);
-            });
+        let bands = ny.div_ceil(BAND_ROWS);
+        let seeds: Vec<u64> = (0..bands).map(|_| rng.random()).collect();
         let hits = poisson(self.cosmic_ray_rate_hz * exposure_s, rng) as usize;
-        for _ in 0..hits {
-            let (y, x) = (rng.random_range(0..ny), rng.random_range(0..nx));
-            let share: f64 = rng.random_range(0.5..1.0);
-            electrons[[y, x]] += share * self.cosmic_ray_e;
-            electrons[[y, (x + 1) % nx]] += (1.0 - share) * self.cosmic_ray_e;
-        }
+        let rays: Vec<(usize, usize, f64)> = (0..hits)
+            .map(|_| {
+                let (y, x) = (rng.random_range(0..ny), rng.random_range(0..nx));
+                (y, x, rng.random_range(0.5..1.0))
+            })
+            .collect();
         let read = Normal::new(0.0, self.read_noise_e.max(0.0)).expect("finite read noise");
-        let max = self.max_adu();
-        let mut saturated = 0;
-        let adu = electrons.mapv(|e| {
-            let v = (self.bias_adu + (e + read.sample(rng)) / self.gain_e_per_adu).round();
-            if v >= max as f64 {
-                saturated += 1;
-                max
-            } else {
-                v.max(0.0) as u16
-            }
-        });
+        let mut adu = Array2::<u16>::zeros((ny, nx));
+        let saturated: usize = adu
+            .axis_chunks_iter_mut(Axis(0), BAND_ROWS)
+            .into_par_iter()
+            .zip(seeds)
+            .enumerate()
+            .map(|(b, (mut out, seed))| {
+                let rows = b * BAND_ROWS..b * BAND_ROWS + out.nrows();
+                let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                let mut electrons = Zip::from(photons.slice(s![rows.clone(), ..]))
+                    .and(map.dark.slice(s![rows.clone(), ..]))
+                    .and(map.response.slice(s![rows.clone(), ..]))
+                    .map_collect(|&p, &d, &r| {
+                        poisson(p * self.quantum_efficiency * r + d * exposure_s, &mut rng)
+                    });
+                for &(y, x, share) in rays.iter().filter(|r| rows.contains(&r.0)) {
+                    let y = y - rows.start;
+                    electrons[[y, x]] += share * self.cosmic_ray_e;
+                    electrons[[y, (x + 1) % nx]] += (1.0 - share) * self.cosmic_ray_e;
+                }
+                let mut saturated = 0;
+                Zip::from(&mut out).and(&electrons).for_each(|o, &e| {
+                    let v = self.bias_adu + (e + read.sample(&mut rng)) / self.gain_e_per_adu;
+                    let (level, full) = to_adu(v, self.max_adu());
+                    *o = level;
+                    saturated += usize::from(full);
+                });
+                saturated
+            })
+            .sum();
         (
             adu,
             ExposureEvents {
@@ -110,36 +126,64 @@ impl Detector {
     }
 }
 
-/// Below this mean `rand_distr`'s `Poisson` uses Knuth's method.
-const KNUTH_BELOW: f64 = 12.0;
+/// Rows of the frame read with one random stream (a frame of 256 rows: 16 bands).
+pub const BAND_ROWS: usize = 16;
 
-/// A Poisson deviate of `mean`. Below [`KNUTH_BELOW`] Knuth's multiplication of uniforms,
-/// written out as `rand_distr` 0.6 does it (the same draws, the same numbers) without
-/// building a distribution per pixel: most of a coronagraphic frame's pixels see a small
-/// fraction of a photon, and the set-up cost more than the draw.
-fn poisson(mean: f64, rng: &mut impl Rng) -> f64 {
-    if mean <= 0.0 {
-        0.0
-    } else if mean < KNUTH_BELOW {
-        let mut p: f64 = rng.random();
-        // `1 - mean <= exp(-mean)`: a first uniform below it, with a few ulps for the
-        // rounding of both, is below the limit too, and the draw is 0 without the exp (most
-        // pixels of a coronagraphic frame, whose means are a small fraction of a photon;
-        // the same draws and numbers as computing the limit)
-        if p < 1.0 - mean - 4.0 * f64::EPSILON {
-            return 0.0;
-        }
-        let limit = (-mean).exp();
-        let mut result = 1.0;
-        while p > limit {
-            p *= rng.random::<f64>();
-            result += 1.0;
-        }
-        result - 1.0
+/// The ADC: `v` (ADU) rounded to the nearest level, half up, and clipped to `0..=max`;
+/// whether it saturated. `v + 0.5` truncated is the rounding for `v >= -0.5` (the cast
+/// takes a negative value to 0), without a call to `round`.
+fn to_adu(v: f64, max: u16) -> (u16, bool) {
+    if v >= max as f64 - 0.5 {
+        (max, true)
     } else {
-        Poisson::new(mean).map_or(mean, |p| p.sample(rng))
+        ((v + 0.5) as u16, false)
     }
 }
+
+/// Below this mean a Poisson deviate is drawn by inverting its distribution function.
+const INVERT_BELOW: f64 = 24.0;
+
+/// A Poisson deviate of `mean`. Below [`INVERT_BELOW`] one uniform `u` and the smallest
+/// count whose cumulative probability reaches it (one uniform and one `exp` per pixel, where
+/// Knuth's method takes one uniform per photon); above, `rand_distr`'s PTRS.
+fn poisson(mean: f64, rng: &mut impl Rng) -> f64 {
+    if mean <= 0.0 {
+        return 0.0;
+    }
+    if mean >= INVERT_BELOW {
+        return Poisson::new(mean).map_or(mean, |p| p.sample(rng));
+    }
+    let u: f64 = rng.random();
+    // `1 - m + m^2/2 - m^3/6 <= exp(-m)` (Taylor's remainder, `m^4/24 exp(-x)`, is
+    // positive): a uniform below it, with a few ulps for the rounding of both, is a count
+    // of 0 without the exp (most pixels of a dark hole, and most zeros up to m ~ 1.5)
+    if u < 1.0 - mean * (1.0 - mean * (0.5 - mean / 6.0)) - 8.0 * f64::EPSILON {
+        return 0.0;
+    }
+    let (mut k, mut p) = (0u32, (-mean).exp());
+    let mut cumulative = p;
+    // the terms past ~mean + 12 sqrt(mean) + 30 are below 1e-30: a uniform the sum's
+    // rounding left above it stops there
+    let last = (mean + 12.0 * mean.sqrt() + 30.0) as u32;
+    while u >= cumulative && k < last {
+        k += 1;
+        p *= mean * RECIPROCALS[k as usize];
+        cumulative += p;
+    }
+    k as f64
+}
+
+/// `1 / k` for the counts the inversion reaches (below `24 + 12 sqrt(24) + 30 = 113`): a
+/// multiplication in the search's chain where a division would take several times as long.
+const RECIPROCALS: [f64; 128] = {
+    let mut r = [0.0; 128];
+    let mut k = 1;
+    while k < 128 {
+        r[k] = 1.0 / k as f64;
+        k += 1;
+    }
+    r
+};
 
 #[cfg(test)]
 mod tests {
@@ -163,34 +207,97 @@ mod tests {
         }
     }
 
+    /// The inversion as written without the zero short cut: the exp always computed.
+    fn inverted(mean: f64, rng: &mut ChaCha8Rng) -> f64 {
+        let u: f64 = rng.random();
+        let (mut k, mut p) = (0.0, (-mean).exp());
+        let mut cumulative = p;
+        while u >= cumulative {
+            k += 1.0;
+            p *= mean * RECIPROCALS[k as usize];
+            cumulative += p;
+        }
+        k
+    }
+
     #[test]
-    fn the_poisson_draws_are_knuths_with_or_without_the_limits_exp() {
-        // Knuth's multiplication of uniforms with the limit always computed, as `rand_distr`
-        // writes it: the short cut must consume the same uniforms and give the same counts
-        let knuth = |mean: f64, rng: &mut ChaCha8Rng| {
-            let limit = (-mean).exp();
-            let (mut result, mut p) = (1.0, rng.random::<f64>());
-            while p > limit {
-                p *= rng.random::<f64>();
-                result += 1.0;
-            }
-            result - 1.0
-        };
+    fn the_zero_short_cut_gives_the_inversions_draws() {
         let (mut a, mut b) = (ChaCha8Rng::seed_from_u64(3), ChaCha8Rng::seed_from_u64(3));
         let mut nonzero = 0;
         for k in 0..200_000 {
-            // means from 1e-12 to 11, most of them small, as a dark hole's pixels
-            let mean = 11.0 * ((k % 997) as f64 / 996.0).powi(6) + 1e-12;
-            let (x, y) = (poisson(mean, &mut a), knuth(mean, &mut b));
+            // means from 1e-12 to 23, most of them small, as a dark hole's pixels
+            let mean = 23.0 * ((k % 997) as f64 / 996.0).powi(6) + 1e-12;
+            let (x, y) = (poisson(mean, &mut a), inverted(mean, &mut b));
             assert_eq!(x, y, "draw {k}, mean {mean}");
             nonzero += usize::from(x > 0.0);
         }
         assert!(nonzero > 10_000, "{nonzero}");
-        assert_eq!(
-            a.random::<u64>(),
-            b.random::<u64>(),
-            "the same uniforms consumed"
-        );
+        assert_eq!(a.random::<u64>(), b.random::<u64>(), "one uniform a draw");
+    }
+
+    #[test]
+    fn the_counts_follow_poissons_law_on_both_sides_of_the_inversions_limit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let draws = 200_000;
+        for mean in [0.05, 0.7, 3.0, 11.0, 23.5, 24.5, 60.0] {
+            let mut counts = vec![0usize; 200];
+            for _ in 0..draws {
+                counts[(poisson(mean, &mut rng) as usize).min(199)] += 1;
+            }
+            // the law's own probabilities, from logarithms (not the recursion drawn with)
+            let ln_fact = |k: usize| (1..=k).map(|i| (i as f64).ln()).sum::<f64>();
+            let pmf = |k: usize| (k as f64 * mean.ln() - mean - ln_fact(k)).exp();
+            let (mut chi2, mut bins) = (0.0, 0);
+            for (k, &c) in counts.iter().enumerate() {
+                let want = pmf(k) * draws as f64;
+                if want >= 20.0 {
+                    chi2 += (c as f64 - want).powi(2) / want;
+                    bins += 1;
+                }
+            }
+            // chi-square of `bins - 1` degrees of freedom: mean dof, sd sqrt(2 dof); the
+            // bound is 6 sd above (a correct sampler fails it with odds below 1e-6)
+            let dof = (bins - 1).max(1) as f64;
+            assert!(
+                chi2 < dof + 6.0 * (2.0 * dof).sqrt(),
+                "mean {mean}: chi2 {chi2:.1} over {bins} bins"
+            );
+        }
+    }
+
+    #[test]
+    fn the_frames_bytes_do_not_depend_on_the_thread_count() {
+        let d = Detector {
+            cosmic_ray_rate_hz: 200.0,
+            hot_pixel_fraction: 0.01,
+            hot_dark_e_per_s: 1e4,
+            cold_pixel_fraction: 0.01,
+            ..camera()
+        };
+        // a ramp of means from 0 to 100 photons over 70 rows (five bands, the last short)
+        let photons = Array2::from_shape_fn((70, 40), |(y, x)| (y * 40 + x) as f64 / 28.0);
+        let read = |threads| {
+            crate::test_support::on_threads(threads, || {
+                let mut rng = ChaCha8Rng::seed_from_u64(5);
+                let map = d.pixel_map(70, 40, &mut rng);
+                d.expose(&photons, 0.02, &map, &mut rng)
+            })
+        };
+        let (one, two) = (read(1), read(2));
+        assert_eq!(one, two);
+        assert!(one.1.cosmic_rays > 0, "the rays are drawn: {:?}", one.1);
+    }
+
+    #[test]
+    fn the_adc_rounds_half_up_and_clips() {
+        assert_eq!(to_adu(-3.0, 4095), (0, false));
+        assert_eq!(to_adu(-0.4, 4095), (0, false));
+        assert_eq!(to_adu(0.5, 4095), (1, false));
+        assert_eq!(to_adu(101.49, 4095), (101, false));
+        assert_eq!(to_adu(101.5, 4095), (102, false));
+        assert_eq!(to_adu(4094.49, 4095), (4094, false));
+        assert_eq!(to_adu(4094.5, 4095), (4095, true));
+        assert_eq!(to_adu(1e9, 4095), (4095, true));
     }
 
     #[test]

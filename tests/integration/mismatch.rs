@@ -96,7 +96,9 @@ fn a_run_that_rejects_every_frame_fails_and_writes_nothing() {
         .code(2)
         .stderr(
             predicate::str::contains("every one of the inputs' 18 frames was rejected")
-                .and(predicate::str::contains("18 by `register`"))
+                // most by `register` (a cosmic ray that saturates the 12-bit camera flags
+                // its frame first, at random)
+                .and(predicate::str::is_match(r"1[0-8] by `register`").unwrap())
                 .and(predicate::str::contains("exceeds 0.001 px")),
         );
     assert!(!out.exists());

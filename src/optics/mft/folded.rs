@@ -10,10 +10,12 @@
 use super::twiddle;
 use crate::optics::focal::FocalGrid;
 use crate::optics::grid::PupilGrid;
+use crate::optics::scratch::with_taken;
 use crate::vectorise::{fused, vectorised};
 use ndarray::linalg::general_mat_mul;
 use ndarray::{s, Array2, ArrayView2, ArrayViewMut2, Axis};
 use num_complex::Complex64;
+use rayon::prelude::*;
 use std::cell::RefCell;
 
 /// The folded plan: pupil rows or columns in pairs `j <-> (n - pairs + j, pairs - 1 - j)` at
@@ -175,13 +177,13 @@ impl Folded {
     /// The focal field on every patch, as [`super::Mft::forward`].
     pub(super) fn forward(&self, field: &Array2<Complex64>) -> Vec<Array2<Complex64>> {
         assert_eq!(field.dim(), (self.n, self.n), "field on the planned grid");
-        SCRATCH.with(|cell| {
+        with_taken(&SCRATCH, |scratch| {
             let Scratch {
                 parts,
                 products,
                 even,
                 odd,
-            } = &mut *cell.borrow_mut();
+            } = scratch;
             vectorised(
                 #[inline(always)]
                 || self.fold(field, parts),
@@ -284,31 +286,41 @@ impl FoldedPatch {
         let (lo, len) = (2 * self.col_offset, 2 * self.nx);
         let rows = self.signs.len();
         // a detector-sized patch in strips of rows, so that the products' buffers stay
-        // small and in cache instead of megabytes of fresh pages
+        // small and in cache instead of megabytes of fresh pages; the strips run in
+        // parallel (each element is the same chain of operations on any thread)
         let strip = rows.clamp(1, STRIP_ROWS);
-        let (mut x, mut y) = (vec![0.0; strip * len], vec![0.0; strip * len]);
-        let mut out = Vec::with_capacity(rows * self.nx);
-        for r0 in (0..rows).step_by(strip) {
-            let r1 = (r0 + strip).min(rows);
-            let (x, y) = (&mut x[..(r1 - r0) * len], &mut y[..(r1 - r0) * len]);
+        let mut out = Array2::<Complex64>::zeros((rows, self.nx));
+        let fill = |(r0, mut rows_out): (usize, ArrayViewMut2<'_, Complex64>)| {
+            let r1 = r0 + rows_out.nrows();
+            let (mut x, mut y) = (vec![0.0; (r1 - r0) * len], vec![0.0; (r1 - r0) * len]);
             fused(
                 #[inline(always)]
                 || {
-                    product(self.cos_y.slice(s![r0..r1, ..]), te, lo, x);
-                    product(self.sin_y.slice(s![r0..r1, ..]), to, lo, y);
+                    product(self.cos_y.slice(s![r0..r1, ..]), te, lo, &mut x);
+                    product(self.sin_y.slice(s![r0..r1, ..]), to, lo, &mut y);
                 },
             );
-            for ((x, y), &sg) in x
+            for (((x, y), &sg), mut o) in x
                 .chunks_exact(len)
                 .zip(y.chunks_exact(len))
                 .zip(&self.signs[r0..r1])
+                .zip(rows_out.rows_mut())
             {
-                for (x, y) in x.chunks_exact(2).zip(y.chunks_exact(2)) {
-                    out.push(Complex64::new(x[0] + sg * y[1], x[1] - sg * y[0]));
+                for ((x, y), o) in x.chunks_exact(2).zip(y.chunks_exact(2)).zip(o.iter_mut()) {
+                    *o = Complex64::new(x[0] + sg * y[1], x[1] - sg * y[0]);
                 }
             }
+        };
+        let strips = out.axis_chunks_iter_mut(Axis(0), strip);
+        if rows > strip {
+            strips
+                .into_par_iter()
+                .enumerate()
+                .for_each(|(i, o)| fill((i * strip, o)));
+        } else {
+            strips.enumerate().for_each(|(i, o)| fill((i * strip, o)));
         }
-        Array2::from_shape_vec((rows, self.nx), out).expect("rows x columns")
+        out
     }
 }
 
