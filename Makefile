@@ -10,7 +10,7 @@ PAPER   ?= reports/paper
 SCENARIOS := defocus-scan broadband-seeing lab-calibration cmws-ncpa
 CMWS    := target/release/cmws
 
-.PHONY: ncpa demo paper test bench compare lint build clean reduce reports fuzz fuzz-mutants cluster-test stream-demo layouts
+.PHONY: ncpa demo paper test bench compare lint build clean reduce reports fuzz fuzz-mutants cluster-test stream-demo layouts python python-test
 
 build:
 	$(CARGO) build --release
@@ -117,11 +117,29 @@ ncpa: build
 	done
 	@echo "reports: reports/ncpa/{ideal,faint,realistic,realistic-14,realistic-fourier}/report.html"
 
-## The whole test suite (unit, physics and CLI integration tests, the fuzz replay, and any
-## doc tests, which `--all-targets` leaves out).
+## The whole test suite (unit, physics and CLI integration tests, the fuzz replay, any
+## doc tests, which `--all-targets` leaves out, and the Python package's tests).
 test:
 	$(CARGO) test --all-targets
 	$(CARGO) test --doc
+	$(MAKE) python-test
+
+## The Python package (python/, `import cmws`), built by maturin into a virtual environment
+## the Makefile makes (target/pyenv: maturin, numpy, pytest, mypy from PyPI), installed in
+## place; `make python-test` runs its pytest suite against the test build's binary and checks
+## the type stubs with mypy.
+PYENV := target/pyenv
+PY    := $(PYENV)/bin/python
+$(PY):
+	python3 -m venv $(PYENV)
+	$(PYENV)/bin/pip install -q maturin numpy pytest mypy
+
+python: $(PY)
+	VIRTUAL_ENV=$(abspath $(PYENV)) $(PYENV)/bin/maturin develop -q -m python/Cargo.toml
+
+python-test: python
+	CMWS=$(abspath target/debug/cmws) $(PY) -m pytest -q python/tests
+	$(PYENV)/bin/mypy --strict python/tests python/examples
 
 ## The fuzzer (tests/fuzz/): each reader (FITS, MCAP, and the pipeline, design and scenario
 ## TOML readers) for FUZZ_SECONDS, crashes and hangs saved to tests/fuzz/corpus/ (replayed by

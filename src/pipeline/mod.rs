@@ -6,6 +6,7 @@
 pub mod calibrate;
 pub mod config;
 pub mod filing;
+pub mod in_memory;
 pub mod inputs;
 pub mod merge;
 pub mod prepare;
