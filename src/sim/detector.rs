@@ -2,6 +2,7 @@
 //! pixels, cosmic rays at a rate, read noise, gain (e-/ADU), bias, and an n-bit ADC that
 //! saturates. Photons in, unsigned ADU out.
 
+use crate::vectorise::vectorised;
 use ndarray::{s, Array2, Axis, Zip};
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -95,12 +96,13 @@ impl Detector {
             .map(|(b, (mut out, seed))| {
                 let rows = b * BAND_ROWS..b * BAND_ROWS + out.nrows();
                 let mut rng = ChaCha8Rng::seed_from_u64(seed);
-                let mut electrons = Zip::from(photons.slice(s![rows.clone(), ..]))
+                let means = Zip::from(photons.slice(s![rows.clone(), ..]))
                     .and(map.dark.slice(s![rows.clone(), ..]))
                     .and(map.response.slice(s![rows.clone(), ..]))
-                    .map_collect(|&p, &d, &r| {
-                        poisson(p * self.quantum_efficiency * r + d * exposure_s, &mut rng)
-                    });
+                    .map_collect(|&p, &d, &r| p * self.quantum_efficiency * r + d * exposure_s);
+                let counts = poisson_counts(means.as_slice().expect("a new array"), &mut rng);
+                let mut electrons =
+                    Array2::from_shape_vec(means.dim(), counts).expect("one count a pixel");
                 for &(y, x, share) in rays.iter().filter(|r| rows.contains(&r.0)) {
                     let y = y - rows.start;
                     electrons[[y, x]] += share * self.cosmic_ray_e;
@@ -147,30 +149,175 @@ const INVERT_BELOW: f64 = 24.0;
 /// count whose cumulative probability reaches it (one uniform and one `exp` per pixel, where
 /// Knuth's method takes one uniform per photon); above, `rand_distr`'s PTRS.
 fn poisson(mean: f64, rng: &mut impl Rng) -> f64 {
+    match first_draw(mean, rng) {
+        Draw::Count(count) => count,
+        Draw::Search(u) => search(&[Pending { at: 0, mean, u }])[0],
+    }
+}
+
+/// [`poisson`] of every mean in order, the same counts: each pixel takes its draws from
+/// `rng` in pixel order, and the inversions' searches, which draw nothing, run after, four
+/// at a time in independent chains (a pixel's search is a count-long chain of dependent
+/// multiplications ending in a mispredicted branch; four side by side share the branch and
+/// overlap their latencies).
+fn poisson_counts(means: &[f64], rng: &mut impl Rng) -> Vec<f64> {
+    let mut counts = vec![0.0; means.len()];
+    let mut pending = Vec::new();
+    for (at, &mean) in means.iter().enumerate() {
+        match first_draw(mean, rng) {
+            Draw::Count(count) => counts[at] = count,
+            Draw::Search(u) => pending.push(Pending { at, mean, u }),
+        }
+    }
+    vectorised(
+        #[inline(always)]
+        || {
+            for group in pending.chunks(LANES) {
+                for (p, count) in group.iter().zip(search(group)) {
+                    counts[p.at] = count;
+                }
+            }
+        },
+    );
+    counts
+}
+
+/// A deviate's first step: its count, or the uniform whose inversion is still to search.
+enum Draw {
+    Count(f64),
+    Search(f64),
+}
+
+/// An inversion to search: the pixel, its mean and its uniform.
+#[derive(Clone, Copy)]
+struct Pending {
+    at: usize,
+    mean: f64,
+    u: f64,
+}
+
+fn first_draw(mean: f64, rng: &mut impl Rng) -> Draw {
     if mean <= 0.0 {
-        return 0.0;
+        return Draw::Count(0.0);
     }
     if mean >= INVERT_BELOW {
-        return Poisson::new(mean).map_or(mean, |p| p.sample(rng));
+        return Draw::Count(Poisson::new(mean).map_or(mean, |p| p.sample(rng)));
     }
     let u: f64 = rng.random();
     // `1 - m + m^2/2 - m^3/6 <= exp(-m)` (Taylor's remainder, `m^4/24 exp(-x)`, is
     // positive): a uniform below it, with a few ulps for the rounding of both, is a count
     // of 0 without the exp (most pixels of a dark hole, and most zeros up to m ~ 1.5)
     if u < 1.0 - mean * (1.0 - mean * (0.5 - mean / 6.0)) - 8.0 * f64::EPSILON {
-        return 0.0;
+        return Draw::Count(0.0);
     }
-    let (mut k, mut p) = (0u32, (-mean).exp());
-    let mut cumulative = p;
-    // the terms past ~mean + 12 sqrt(mean) + 30 are below 1e-30: a uniform the sum's
-    // rounding left above it stops there
-    let last = (mean + 12.0 * mean.sqrt() + 30.0) as u32;
-    while u >= cumulative && k < last {
-        k += 1;
-        p *= mean * RECIPROCALS[k as usize];
-        cumulative += p;
+    Draw::Search(u)
+}
+
+/// Searches run side by side.
+const LANES: usize = 4;
+
+/// The smallest count whose cumulative probability reaches each of up to [`LANES`]
+/// inversions' uniforms (the rest of the lanes idle). Every lane runs the scalar chain's
+/// operations in its order (`p *= mean / k`, then `cumulative += p`), so the counts are
+/// what one search at a time gives; a lane that has stopped keeps its values, and a lane
+/// still going is at the step's count, so the lanes share `1 / k` and step without branches
+/// (in AVX registers where the CPU has them).
+#[inline(always)]
+fn search(group: &[Pending]) -> [f64; LANES] {
+    // an idle lane: a uniform below any probability stops it at once
+    let (mut mean, mut u) = ([0.0; LANES], [-1.0; LANES]);
+    for (i, p) in group.iter().take(LANES).enumerate() {
+        (mean[i], u[i]) = (p.mean, p.u);
     }
-    k as f64
+    let lanes = Lanes::new(mean, u);
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU has AVX
+        return unsafe { lanes.search_avx() };
+    }
+    lanes.search()
+}
+
+/// The searches' inputs, a lane each: the mean, the uniform, `exp(-mean)` and the last
+/// count.
+#[derive(Clone, Copy)]
+struct Lanes {
+    mean: [f64; LANES],
+    u: [f64; LANES],
+    p: [f64; LANES],
+    last: [f64; LANES],
+}
+
+impl Lanes {
+    fn new(mean: [f64; LANES], u: [f64; LANES]) -> Self {
+        Self {
+            mean,
+            u,
+            p: mean.map(|m| (-m).exp()),
+            // the terms past ~mean + 12 sqrt(mean) + 30 are below 1e-30: a uniform the
+            // sum's rounding left above it stops there
+            last: mean.map(|m| f64::from((m + 12.0 * m.sqrt() + 30.0) as u32)),
+        }
+    }
+
+    fn search(self) -> [f64; LANES] {
+        let Lanes {
+            mean,
+            u,
+            mut p,
+            last,
+        } = self;
+        let (mut cumulative, mut count) = (p, [0.0; LANES]);
+        for reciprocal in &RECIPROCALS[1..] {
+            let mut going = false;
+            for i in 0..LANES {
+                if u[i] >= cumulative[i] && count[i] < last[i] {
+                    going = true;
+                    p[i] *= mean[i] * reciprocal;
+                    cumulative[i] += p[i];
+                    count[i] += 1.0;
+                }
+            }
+            if !going {
+                break;
+            }
+        }
+        count
+    }
+
+    /// [`Lanes::search`] in one AVX register a quantity: the same operations lane by lane.
+    ///
+    /// # Safety
+    /// The CPU has AVX.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    unsafe fn search_avx(self) -> [f64; LANES] {
+        use std::arch::x86_64::*;
+        let load = |a: &[f64; LANES]| _mm256_loadu_pd(a.as_ptr());
+        let (mean, u, mut p, last) = (
+            load(&self.mean),
+            load(&self.u),
+            load(&self.p),
+            load(&self.last),
+        );
+        let (mut cumulative, mut count, one) = (p, _mm256_setzero_pd(), _mm256_set1_pd(1.0));
+        for &reciprocal in &RECIPROCALS[1..] {
+            let going = _mm256_and_pd(
+                _mm256_cmp_pd::<_CMP_GE_OQ>(u, cumulative),
+                _mm256_cmp_pd::<_CMP_LT_OQ>(count, last),
+            );
+            if _mm256_movemask_pd(going) == 0 {
+                break;
+            }
+            let term = _mm256_mul_pd(p, _mm256_mul_pd(mean, _mm256_set1_pd(reciprocal)));
+            p = _mm256_blendv_pd(p, term, going);
+            cumulative = _mm256_blendv_pd(cumulative, _mm256_add_pd(cumulative, term), going);
+            count = _mm256_add_pd(count, _mm256_and_pd(going, one));
+        }
+        let mut out = [0.0; LANES];
+        _mm256_storeu_pd(out.as_mut_ptr(), count);
+        out
+    }
 }
 
 /// `1 / k` for the counts the inversion reaches (below `24 + 12 sqrt(24) + 30 = 113`): a
@@ -233,6 +380,50 @@ mod tests {
         }
         assert!(nonzero > 10_000, "{nonzero}");
         assert_eq!(a.random::<u64>(), b.random::<u64>(), "one uniform a draw");
+    }
+
+    #[test]
+    fn the_searches_side_by_side_give_one_at_a_times_counts() {
+        // means from 0 to 60 (PTRS above 24 draws a variable number of uniforms) in runs
+        // whose lengths leave groups of one to four inversions
+        let means: Vec<f64> = (0..50_000)
+            .map(|k| match k % 13 {
+                0 => 0.0,
+                1 => 24.0 + (k % 37) as f64,
+                _ => 23.9 * ((k % 991) as f64 / 990.0).powi(3),
+            })
+            .collect();
+        let (mut a, mut b) = (ChaCha8Rng::seed_from_u64(5), ChaCha8Rng::seed_from_u64(5));
+        let together = poisson_counts(&means, &mut a);
+        let alone: Vec<f64> = means.iter().map(|&m| inverted_or_ptrs(m, &mut b)).collect();
+        assert_eq!(together, alone);
+        assert_eq!(a.random::<u64>(), b.random::<u64>(), "the same draws taken");
+        assert!(together.iter().filter(|&&c| c > 5.0).count() > 10_000);
+    }
+
+    /// [`poisson`] with the reference inversion below the limit.
+    fn inverted_or_ptrs(mean: f64, rng: &mut ChaCha8Rng) -> f64 {
+        match mean {
+            m if m <= 0.0 => 0.0,
+            m if m >= INVERT_BELOW => poisson(m, rng),
+            m => inverted(m, rng),
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_avx_search_is_the_portable_one() {
+        if !std::arch::is_x86_feature_detected!("avx") {
+            return;
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        for k in 0..20_000 {
+            let mean = [0.3, 2.0, 11.0, 23.9].map(|m| m * (1.0 + (k % 7) as f64 / 7.0) % 24.0);
+            let lanes = Lanes::new(mean, mean.map(|_| rng.random()));
+            // SAFETY: the CPU has AVX (checked above)
+            let avx = unsafe { lanes.search_avx() };
+            assert_eq!(lanes.search(), avx, "means {mean:?}");
+        }
     }
 
     #[test]

@@ -227,7 +227,8 @@ impl Observer {
             .remove(0);
         self.add_ghosts(&mut intensity, &upstream);
         let scale = self.photons_per_frame * self.grid.pixel_area() / self.propagator.total_flux();
-        let photons = intensity.mapv(|i| (i * scale).max(0.0));
+        let mut photons = intensity;
+        photons.mapv_inplace(|i| (i * scale).max(0.0));
         let mut rng = seeded(self.scenario.seed, index as u64);
         let (image, events) = self.scenario.detector.expose(
             &photons,
@@ -244,6 +245,9 @@ impl Observer {
     /// Filter ghosts and the cover-plate reflection; `upstream` is the phase before the SLM
     /// (the reflection sees the turbulence and the telescope, not the SLM).
     fn add_ghosts(&self, img: &mut Array2<f64>, upstream: &Array2<f64>) {
+        if self.cover_plate.is_none() && self.scenario.ghosts.filter_offsets_lod.is_empty() {
+            return;
+        }
         let ghost = self.ghosts(img, upstream);
         *img += &ghost;
     }

@@ -198,10 +198,7 @@ impl Folded {
             let [ae, be, ao, bo] = products.each_mut().map(|p| reused(p, product));
             let even = self.columns_spectrum(ae.view(), be.view(), even);
             let odd = self.columns_spectrum(ao.view(), bo.view(), odd);
-            self.patches
-                .iter()
-                .map(|p| p.field(even.view(), odd.view()))
-                .collect()
+            self.patches.iter().map(|p| p.field(even, odd)).collect()
         })
     }
 
@@ -255,26 +252,34 @@ impl Folded {
 
     /// `t(j, u) = A(j, |u|) - i sign(u) B(j, |u|)` for every union column, from a part
     /// against `cos` (`A`) and its partner against `sin` (`B`): `slots x 2 Nu`, re and im
-    /// interleaved per column.
+    /// interleaved per column, each row [`ROW_PAD`] values longer than it needs.
     fn columns_spectrum<'s>(
         &self,
         a: ArrayView2<f64>,
         b: ArrayView2<f64>,
         buf: &'s mut Vec<f64>,
-    ) -> ArrayViewMut2<'s, f64> {
-        let m = self.slots();
-        let mut t = reused(buf, (m, 2 * self.columns.len()));
-        for (j, mut out) in t.rows_mut().into_iter().enumerate() {
-            let out = out.as_slice_mut().expect("standard layout");
+    ) -> Operand<'s> {
+        let (m, cols) = (self.slots(), 2 * self.columns.len());
+        let stride = cols + ROW_PAD;
+        if buf.len() < m * stride {
+            buf.resize(m * stride, 0.0);
+        }
+        let values = &mut buf[..m * stride];
+        for (j, out) in values.chunks_exact_mut(stride).enumerate() {
             let (ar, ai, br, bi) = (row(a, j), row(a, m + j), row(b, j), row(b, m + j));
-            for (pair, &(k, sg)) in out.chunks_exact_mut(2).zip(&self.columns) {
+            for (pair, &(k, sg)) in out[..cols].chunks_exact_mut(2).zip(&self.columns) {
                 pair[0] = ar[k] + sg * bi[k];
                 pair[1] = ai[k] - sg * br[k];
             }
         }
-        t
+        Operand { values, stride }
     }
 }
+
+/// The padding of a column spectrum's rows: one cache line. Rows of 512 values lie 4 KiB
+/// apart, all in one set of the L1 cache, and a tile of the patch products reads its
+/// columns down every row: without the padding each read misses.
+const ROW_PAD: usize = 8;
 
 impl FoldedPatch {
     /// `E(v, u) = X - i sign(v) Y` with `X = cos_y . te` and `Y = sin_y . to` on this patch's
@@ -282,7 +287,7 @@ impl FoldedPatch {
     /// each element is accumulated over the slots in order by fused multiply-adds from zero,
     /// which is what the matrix-product kernels compute for such a product (the same bits,
     /// up to 256 slots: a pupil of 512 px) without their packing of the operands.
-    fn field(&self, te: ArrayView2<f64>, to: ArrayView2<f64>) -> Array2<Complex64> {
+    fn field(&self, te: Operand, to: Operand) -> Array2<Complex64> {
         let (lo, len) = (2 * self.col_offset, 2 * self.nx);
         let rows = self.signs.len();
         // a detector-sized patch in strips of rows, so that the products' buffers stay
@@ -332,15 +337,11 @@ const STRIP_ROWS: usize = 16;
 /// by eight columns (then four, two, one) are accumulated in registers: independent chains,
 /// so the adds' latency overlaps.
 #[inline(always)]
-fn product(w: ArrayView2<f64>, t: ArrayView2<f64>, lo: usize, out: &mut [f64]) {
+fn product(w: ArrayView2<f64>, t: Operand, lo: usize, out: &mut [f64]) {
     let rows = w.nrows();
     let len = out.len() / rows.max(1);
     let w = w.as_slice().expect("standard layout");
     let slots = w.len() / rows.max(1);
-    let t = Operand {
-        values: t.to_slice().expect("standard layout"),
-        stride: t.ncols(),
-    };
     let mut r = 0;
     while r < rows {
         let mut block = Block {
@@ -500,7 +501,11 @@ mod tests {
         let w = Array2::from_shape_fn((rows, slots), |(i, j)| value(i * slots + j));
         let t = Array2::from_shape_fn((slots, cols + lo + 2), |(j, c)| value(5 + j * 41 + c));
         let mut out = vec![0.0; rows * cols];
-        fused(|| product(w.view(), t.view(), lo, &mut out));
+        let operand = Operand {
+            values: t.as_slice().expect("standard layout"),
+            stride: t.ncols(),
+        };
+        fused(|| product(w.view(), operand, lo, &mut out));
         let expected = w.dot(&t.slice(s![.., lo..lo + cols]));
         for (got, want) in out.iter().zip(&expected) {
             // a different order of the same 19 products could differ by a few ulps
