@@ -7,9 +7,9 @@ use cmws::design::Design as DesignConfig;
 use cmws::io::pixels::{Pixels, U16Be};
 use cmws::pipeline::in_memory::InMemory;
 use cmws::pipeline::{Overrides, PipelineConfig};
-use cmws::sensing::{ResponseMatrix, Sensor as SensorModel};
+use cmws::sensing::{Optics, ResponseMatrix, Sensor as SensorModel};
 use ndarray::{Array2, ArrayView3, Axis};
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray3};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2, PyReadonlyArray3};
 use polars::prelude::{DataType, Series};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
@@ -113,6 +113,43 @@ struct Sensor {
     response: ResponseMatrix,
 }
 
+impl Sensor {
+    /// The pupil phase of `coefficients` plus `phase`, each checked against the sensor.
+    fn phase_of(
+        &self,
+        coefficients: Option<&[f64]>,
+        phase: Option<Array2<f64>>,
+    ) -> PyResult<Array2<f64>> {
+        let n = self.inner.grid.n();
+        let mut opd = match phase {
+            Some(p) if p.dim() != (n, n) => {
+                return Err(input_error(format!(
+                    "phase: shape {:?}; the sensor's pupil grid is ({n}, {n})",
+                    p.dim()
+                )))
+            }
+            Some(p) => p,
+            None => Array2::zeros((n, n)),
+        };
+        if let Some(c) = coefficients {
+            let modes = self.inner.basis.len();
+            if c.len() != modes {
+                return Err(input_error(format!(
+                    "coefficients: {} values for the sensor's {modes} modes",
+                    c.len()
+                )));
+            }
+            opd += &self.inner.basis.phase(c);
+        }
+        if let Some(bad) = opd.iter().find(|v| !v.is_finite()) {
+            return Err(input_error(format!(
+                "phase: a value of {bad}; the phase must be finite"
+            )));
+        }
+        Ok(opd)
+    }
+}
+
 #[pymethods]
 impl Sensor {
     #[getter]
@@ -168,6 +205,68 @@ impl Sensor {
             .iter()
             .map(|c| self.inner.copy_label(c))
             .collect()
+    }
+
+    /// The pupil grid's shape `(n, n)`: the shape of a `phase` given to [`Sensor::psf`].
+    #[getter]
+    fn pupil_shape(&self) -> (usize, usize) {
+        (self.inner.grid.n(), self.inner.grid.n())
+    }
+
+    /// The pupil's aperture (transmission 0 to 1) on the pupil grid.
+    #[getter]
+    fn aperture<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        self.inner.aperture.clone().into_pyarray(py)
+    }
+
+    /// The grid of [`Sensor::psf`]'s images, as `design build`'s `psf.fits`: its sampling
+    /// (pixels per lambda0/D) and the optical axis's pixel `(x, y)` (0-based).
+    #[getter]
+    fn psf_grid(&self) -> (f64, (usize, usize)) {
+        let g = self.inner.picture_grid();
+        (g.q, ((-g.x0) as usize, (-g.y0) as usize))
+    }
+
+    /// The pupil phase (radians at lambda0) of modal `coefficients` (rad RMS, one per mode).
+    fn mode_phase<'py>(
+        &self,
+        py: Python<'py>,
+        coefficients: Vec<f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        Ok(self.phase_of(Some(&coefficients), None)?.into_pyarray(py))
+    }
+
+    /// The sensor's image (units of the hologram-free PSF's peak, as `psf.fits`) of the
+    /// wavefront `coefficients` (rad RMS, one per mode) plus `phase` (radians at lambda0 on
+    /// the pupil grid, from HCIPy or aotools, say), on [`Sensor::psf_grid`]; `optics` is
+    /// `"full"` (APP and hologram), `"coronagraph"` (the APP alone) or `"none"` (the bare
+    /// aperture). Without the GIL.
+    #[pyo3(signature = (coefficients=None, *, phase=None, optics="full", threads=None))]
+    fn psf<'py>(
+        &self,
+        py: Python<'py>,
+        coefficients: Option<Vec<f64>>,
+        phase: Option<PyReadonlyArray2<'py, f64>>,
+        optics: &str,
+        threads: Option<usize>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let optics = match optics {
+            "full" => Optics::Full,
+            "coronagraph" => Optics::Coronagraph,
+            "none" => Optics::None,
+            other => {
+                return Err(input_error(format!(
+                    "optics = {other:?}: \"full\", \"coronagraph\" or \"none\""
+                )))
+            }
+        };
+        let phase = phase.map(|p| p.as_array().to_owned());
+        let opd = self.phase_of(coefficients.as_deref(), phase)?;
+        let sensor = Arc::clone(&self.inner);
+        let image = detached(py, threads, move || {
+            sensor.psf(Some(&opd), &sensor.picture_grid(), optics)
+        })?;
+        Ok(image.into_pyarray(py))
     }
 
     /// The APP's dark-hole mean raw contrast after its optimisation (`None` without an APP).

@@ -44,6 +44,50 @@ def test_a_built_sensor_has_the_clis_response(sensor: cmws.Sensor, tmp_path: Pat
     assert sensor.mean_contrast is None, "no APP in this design"
 
 
+def test_psf_is_the_design_builds_and_reads_a_known_wavefront(
+    sensor: cmws.Sensor, tmp_path: Path
+) -> None:
+    out = tmp_path / "z6"
+    run_cli("design", "build", str(DESIGN), "--out", str(out))
+    psf = sensor.psf()
+    built = cmws.read_cube(out / "psf.fits")
+    assert built.shape == (1, *psf.shape)
+    # the same propagation as `design build`'s psf.fits, which stores it in float32
+    np.testing.assert_allclose(psf, built[0], rtol=0, atol=1e-7 * psf.max())
+    q, (x0, y0) = sensor.psf_grid
+    n = sensor.pupil_shape
+    assert sensor.aperture.shape == n and sensor.aperture.max() == pytest.approx(1.0)
+    # a wavefront given as coefficients or as the pupil phase they make: the same image
+    c = np.array([0.0, 0.1, 0.0, -0.05, 0.0, 0.0])
+    np.testing.assert_array_equal(sensor.psf(c), sensor.psf(phase=sensor.mode_phase(c)))
+    # the modal wavefront sensor's physics: a mode's aberration of the opposite sign to a
+    # copy's bias brightens that copy's core, the other darkens (0.15 rad, first order)
+    def core(image: np.ndarray, label: str) -> float:
+        u, v = sensor.copy_positions[sensor.copy_labels.index(label)]
+        x, y = int(round(x0 + u * q)), int(round(y0 + v * q))
+        return float(image[y - 1 : y + 2, x - 1 : x + 2].sum())
+
+    for k, mode in enumerate(sensor.modes):
+        for a in (0.15, -0.15):
+            coefficients = np.zeros(len(sensor.modes))
+            coefficients[k] = a
+            image = sensor.psf(coefficients)
+            difference = core(image, f"Z{mode}-") - core(image, f"Z{mode}+")
+            assert np.sign(difference) == np.sign(a), (mode, a, difference)
+            # and by more than the unaberrated copies differ (their asymmetry, if any)
+            assert abs(difference) > 10 * abs(core(psf, f"Z{mode}-") - core(psf, f"Z{mode}+"))
+    bare = sensor.psf(optics="none")
+    assert bare[y0, x0] == pytest.approx(1.0, rel=1e-9), "the bare aperture's peak is 1"
+    with pytest.raises(cmws.InputError, match="5 values for the sensor's 6 modes"):
+        sensor.psf([0.1] * 5)
+    with pytest.raises(cmws.InputError, match=r"shape \(64, 64\).*pupil grid"):
+        sensor.psf(phase=np.zeros((64, 64)))
+    with pytest.raises(cmws.InputError, match="NaN.*finite"):
+        sensor.psf(phase=np.full(n, np.nan))
+    with pytest.raises(cmws.InputError, match='optics = "app"'):
+        sensor.psf(optics="app")  # type: ignore[arg-type]
+
+
 def test_reconstruct_equals_cmws_reduce_frame_by_frame(
     ncpa_archive: Path, ncpa_reduction: Path
 ) -> None:

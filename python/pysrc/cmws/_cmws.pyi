@@ -1,7 +1,7 @@
 """Type stubs of the compiled module (checked by mypy in `make test`)."""
 
 from os import PathLike
-from typing import Dict, List, Literal, Optional, Tuple, Union, overload
+from typing import Dict, List, Literal, Optional, Sequence, Tuple, Union, overload
 
 import numpy as np
 import numpy.typing as npt
@@ -11,6 +11,7 @@ __version__: str
 class InputError(ValueError): ...
 
 _Path = Union[str, "PathLike[str]"]
+_Coefficients = Union[Sequence[float], npt.NDArray[np.float64]]
 _Frames = Union[npt.NDArray[np.uint16], npt.NDArray[np.float32], npt.NDArray[np.float64]]
 
 class Design:
@@ -43,6 +44,21 @@ class Sensor:
     def copy_labels(self) -> List[str]: ...
     @property
     def mean_contrast(self) -> Optional[float]: ...
+    @property
+    def pupil_shape(self) -> Tuple[int, int]: ...
+    @property
+    def aperture(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def psf_grid(self) -> Tuple[float, Tuple[int, int]]: ...
+    def mode_phase(self, coefficients: _Coefficients) -> npt.NDArray[np.float64]: ...
+    def psf(
+        self,
+        coefficients: Optional[_Coefficients] = None,
+        *,
+        phase: Optional[npt.NDArray[np.float64]] = None,
+        optics: Literal["full", "coronagraph", "none"] = "full",
+        threads: Optional[int] = None,
+    ) -> npt.NDArray[np.float64]: ...
 
 class Pipeline:
     @staticmethod
