@@ -308,6 +308,8 @@ pub struct Scenario {
     pub cadence_hz: f64,
     pub date_obs: String,
     pub instrument: String,
+    /// The telescope's name (`telescope.name`).
+    pub telescope: String,
     pub pixels_per_lod: f64,
     pub roi_px: (usize, usize),
     pub detector: Detector,
@@ -671,6 +673,7 @@ impl Scenario {
             cadence_hz,
             date_obs: e.date_obs.clone(),
             instrument: dt.instrument.clone(),
+            telescope: raw.telescope.name.clone(),
             pixels_per_lod: q,
             roi_px: (dt.roi_px[0], dt.roi_px[1]),
             detector,

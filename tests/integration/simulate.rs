@@ -31,6 +31,23 @@ fn a_small_focus_scan_reads_back_from_fits_and_mcap_and_matches_its_truth() {
     assert_eq!(fits::read_key_f64(&cube, "NAXIS").unwrap(), 3.0);
     assert_eq!(fits::read_key_f64(&cube, "FOCUSPOS").unwrap(), -1.0);
     assert_eq!(fits::read_key_string(&cube, "OBJECT").unwrap(), "Arcturus");
+    // the standard keywords an astronomer's tools look for, from the scenario's camera
+    let text = |k: &str| fits::read_key_string(&cube, k).unwrap();
+    let number = |k: &str| fits::read_key_f64(&cube, k).unwrap();
+    assert_eq!(text("TELESCOP"), "WHT (42.3 cm off-axis sub-aperture)");
+    assert_eq!(text("BUNIT"), "ADU");
+    assert_eq!(
+        [number("GAIN"), number("RDNOISE"), number("BIASLVL")],
+        [4.0, 20.0, 64.0]
+    );
+    assert_eq!(number("SATURATE"), 4095.0, "12 bits");
+    // a linear WCS in lambda0/D about the zeroth order at 4 px per lambda0/D
+    assert_eq!([text("CTYPE1"), text("CTYPE2")], ["U_LOD", "V_LOD"]);
+    assert_eq!([number("CRPIX1"), number("CRPIX2")], [129.0, 129.0]);
+    assert_eq!(
+        [number("CRVAL1"), number("CDELT1"), number("CDELT2")],
+        [0.0, 0.25, 0.25]
+    );
     let frame0 = &data[..256 * 256];
     // in focus (the middle file) the zeroth order stands far above the background near CRPIX
     // (image motion at D/r0 ~ 3 is ~1 lambda/D RMS = 4 px); nothing saturates
