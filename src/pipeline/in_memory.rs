@@ -6,8 +6,8 @@
 use super::prepare::{prepare_stream, Prepared};
 use super::{PipelineConfig, PipelineError};
 use crate::io::pixels::Pixels;
-use crate::reduce::stage::{FrameRecord, Origin};
-use crate::reduce::stages::photometry::Reading;
+use crate::reduce::stage::{run_all, FrameRecord, Origin};
+use crate::reduce::stages::photometry::usable_reading;
 use rayon::prelude::*;
 
 /// One frame's result: its coefficients (rad RMS per sensed mode), or why it was flagged.
@@ -54,16 +54,8 @@ impl InMemory {
     }
 
     fn reading(&self, mut record: FrameRecord) -> FrameReading {
-        for stage in &self.prepared.stages {
-            if stage.run(&mut record).is_err() {
-                break;
-            }
-        }
-        match (record.get::<Reading>(), &record.rejection, record.stopped) {
-            (Some(r), None, false) => Ok(r.coeffs.clone()),
-            (_, Some(why), _) => Err(why.clone()),
-            _ => Err("stopped before photometry".into()),
-        }
+        run_all(&self.prepared.stages, &mut record);
+        usable_reading(&record).map(|r| r.coeffs.clone())
     }
 }
 

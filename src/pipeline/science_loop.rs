@@ -17,10 +17,10 @@ use crate::io::pixels::Pixel;
 use crate::optics::metrics::RadialBin;
 use crate::products::archive::{ArchiveWriter, Format, CHUNK_FRAMES};
 use crate::reduce::analysis::stacks::add_shifted;
-use crate::reduce::stage::{FrameRecord, Origin, Stage};
+use crate::reduce::stage::{run_all, FrameRecord, Origin, Stage};
 use crate::reduce::stages::contrast::{Contrast, ContrastParams, DarkHole};
 use crate::reduce::stages::detrend::Flux;
-use crate::reduce::stages::photometry::Reading;
+use crate::reduce::stages::photometry::usable_reading;
 use crate::sensing::dark_hole;
 use crate::sim::control::LoopSettings;
 use crate::sim::observe::{Frame, Observer};
@@ -303,25 +303,14 @@ impl<'a> ScienceLoop<'a> {
 
     /// A frame through the pipeline's stages.
     fn sense(&self, mut record: FrameRecord, keep_image: bool) -> Sensed {
-        for stage in &self.prepared.stages {
-            if stage.run(&mut record).is_err() {
-                break;
-            }
-        }
-        let usable = record.rejection.is_none() && !record.stopped;
-        let why = || {
-            record
-                .rejection
-                .clone()
-                .unwrap_or_else(|| "stopped before photometry".into())
-        };
-        let reading = record.get::<Reading>().filter(|_| usable);
-        let estimate = match reading {
-            Some(r) => Ok(r.coeffs.clone()),
-            None => Err(why()),
-        };
-        let fluxes = reading.map_or_else(Vec::new, |r| r.fluxes.clone());
-        let dark = record.get::<DarkHole>().filter(|_| usable);
+        run_all(&self.prepared.stages, &mut record);
+        let reading = usable_reading(&record);
+        let estimate = reading
+            .as_ref()
+            .map(|r| r.coeffs.clone())
+            .map_err(String::clone);
+        let fluxes = reading.map_or_else(|_| Vec::new(), |r| r.fluxes.clone());
+        let dark = record.get::<DarkHole>().filter(|_| record.usable());
         let contrast = dark.map_or(f64::NAN, |d| d.contrast);
         let zone = dark.and_then(|d| d.zone).unwrap_or(f64::NAN);
         let flux = record

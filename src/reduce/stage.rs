@@ -66,6 +66,11 @@ impl FrameRecord {
         });
     }
 
+    /// Whether the frame went through the stages unflagged and unstopped.
+    pub fn usable(&self) -> bool {
+        self.rejection.is_none() && !self.stopped
+    }
+
     /// Records a stage's result, kept with the frame's row (replacing one of the same type).
     pub fn put<T: Any + Send + Sync>(&mut self, value: T) {
         Self::store(&mut self.kept, value);

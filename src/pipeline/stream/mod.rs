@@ -14,8 +14,8 @@ use super::config::PipelineConfig;
 use super::prepare::prepare_stream;
 use super::PipelineError;
 use crate::products::stream_log::{FrameBatches, FrameResult, FrameTimes, StreamLog};
-use crate::reduce::stage::{FrameRecord, Stage};
-use crate::reduce::stages::photometry::Reading;
+use crate::reduce::stage::{run_all, FrameRecord, Stage};
+use crate::reduce::stages::photometry::usable_reading;
 use sink::{SinkSpec, Sinks};
 use source::{Arrival, FrameSource, SourceSpec, Stamp};
 use std::path::PathBuf;
@@ -111,16 +111,9 @@ fn reduce_and_send(
     stamp: Stamp,
     sinks: &mut Sinks,
 ) -> Result<FrameResult, PipelineError> {
-    for stage in stages {
-        if stage.run(&mut record).is_err() {
-            break;
-        }
-    }
-    let reading = record
-        .get::<Reading>()
-        .filter(|_| record.rejection.is_none() && !record.stopped);
-    Ok(match reading {
-        Some(r) => {
+    run_all(stages, &mut record);
+    Ok(match usable_reading(&record) {
+        Ok(r) => {
             let posted = sinks.post(&r.coeffs, stamp)?;
             FrameResult {
                 times: FrameTimes {
@@ -130,12 +123,9 @@ fn reduce_and_send(
                 coeffs: Ok(r.coeffs.clone()),
             }
         }
-        None => FrameResult {
+        Err(why) => FrameResult {
             times: unsent(stamp),
-            coeffs: Err(record
-                .rejection
-                .clone()
-                .unwrap_or_else(|| "stopped before photometry".into())),
+            coeffs: Err(why),
         },
     })
 }

@@ -135,6 +135,16 @@ pub struct Reading {
     pub coeffs: Vec<f64>,
 }
 
+/// The frame's reading where the stages let it through ([`FrameRecord::usable`]), else why
+/// not: its flag, or that a stage stopped it before the photometry.
+pub fn usable_reading(record: &FrameRecord) -> Result<&Reading, String> {
+    match (record.get::<Reading>(), &record.rejection) {
+        (Some(r), _) if record.usable() => Ok(r),
+        (_, Some(why)) => Err(why.clone()),
+        _ => Err("stopped before photometry".into()),
+    }
+}
+
 /// `sigma_wfs` of modal coefficients: their quadrature sum (rad RMS).
 pub fn sigma_wfs(coeffs: &[f64]) -> f64 {
     coeffs.iter().map(|a| a * a).sum::<f64>().sqrt()
