@@ -596,6 +596,20 @@ impl Stream {
         }
         // SAFETY: an open stream with semaphores
         let s = unsafe { cmws_isio_semindex(self.image) };
+        if s < 0 {
+            // every semaphore's reader pid is a live process other than this one
+            return Err(ShmError::Field {
+                stream: self.name.clone(),
+                field: "sem",
+                found: format!(
+                    "{} semaphores, every one held by a live reader ({} readers)",
+                    info.semaphores, info.semaphores
+                ),
+                expected: "a free one: stop a reader, or have the producer create the stream \
+                           with more semaphores"
+                    .into(),
+            });
+        }
         // SAFETY: a valid index
         unsafe { cmws_isio_flush(self.image, s) };
         self.semaphore = Some(s);

@@ -12,6 +12,7 @@ mod ncpa;
 mod out_safety;
 mod reduce;
 mod response_curve;
+mod shm_bench;
 mod shm_interop;
 mod simulate;
 mod stream_files;

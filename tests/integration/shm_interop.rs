@@ -48,14 +48,14 @@ fn peer() -> &'static Path {
     })
 }
 
-fn peer_cmd() -> Command {
+pub fn peer_cmd() -> Command {
     let mut c = Command::new(peer());
     c.env("MILK_SHM_DIR", shm_dir());
     c
 }
 
 /// `cmws simulate` of the lab scenario (one frame per setting) playing into stream `name`.
-fn producer(name: &str, rate: &str, seconds: &str, stdout: Stdio) -> std::process::Child {
+pub fn producer(name: &str, rate: &str, seconds: &str, stdout: Stdio) -> std::process::Child {
     Command::new(assert_cmd::cargo::cargo_bin("cmws"))
         .env("MILK_SHM_DIR", shm_dir())
         .args(["--no-progress", "simulate"])

@@ -203,6 +203,7 @@ int cmws_isio_semindex(IMAGE *image) { return ImageStreamIO_getsemwaitindex(imag
 /* Waits on semaphore `index` for at most `timeout_ns`: 0 posted, 1 timed out, 2 interrupted
  * by a signal, -1 error. */
 int cmws_isio_wait(IMAGE *image, int index, int64_t timeout_ns) {
+    if (index < 0 || index >= image->md->sem) return -1;
     struct timespec ts;
     clock_gettime(CLOCK_REALTIME, &ts); /* sem_timedwait's clock */
     int64_t ns = ts.tv_nsec + timeout_ns % 1000000000;
@@ -213,7 +214,9 @@ int cmws_isio_wait(IMAGE *image, int index, int64_t timeout_ns) {
 }
 
 /* Drains semaphore `index` (frames posted before the reader started). */
-void cmws_isio_flush(IMAGE *image, int index) { ImageStreamIO_semflush(image, index); }
+void cmws_isio_flush(IMAGE *image, int index) {
+    if (index >= 0 && index < image->md->sem) ImageStreamIO_semflush(image, index);
+}
 
 /* Copies the data out if no write is under way and none began during the copy: 0 copied,
  * 1 a write is under way (or began), -1 wrong size. `cnt0` and the write time of the copy. */

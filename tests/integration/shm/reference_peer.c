@@ -3,7 +3,9 @@
  *
  *   reference_peer write NAME FRAMES PERIOD_MS   uint16 32 x 16 frames, pixel k of frame i
  *                                                = (i * 7 + k) % 65536, keyword FRAME = i
- *   reference_peer read NAME                     waits for one post, prints the fields  */
+ *   reference_peer read NAME                     waits for one post, prints the fields
+ *   reference_peer hold NAME SECONDS             claims a reader's semaphore, prints
+ *                                                "held INDEX", sleeps  */
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -64,10 +66,22 @@ static int read_one(const char *name) {
     return 0;
 }
 
+static int hold(const char *name, int seconds) {
+    IMAGE image;
+    if (ImageStreamIO_openIm(&image, name) != IMAGESTREAMIO_SUCCESS) return 2;
+    printf("held %d\n", ImageStreamIO_getsemwaitindex(&image, 0));
+    fflush(stdout);
+    sleep(seconds);
+    ImageStreamIO_closeIm(&image);
+    return 0;
+}
+
 int main(int argc, char **argv) {
     if (argc == 5 && !strcmp(argv[1], "write"))
         return write_frames(argv[2], atoi(argv[3]), atoi(argv[4]));
     if (argc == 3 && !strcmp(argv[1], "read")) return read_one(argv[2]);
-    fprintf(stderr, "usage: reference_peer write NAME FRAMES PERIOD_MS | read NAME\n");
+    if (argc == 4 && !strcmp(argv[1], "hold")) return hold(argv[2], atoi(argv[3]));
+    fprintf(stderr,
+            "usage: reference_peer write NAME FRAMES PERIOD_MS | read NAME | hold NAME SECONDS\n");
     return 1;
 }
