@@ -32,6 +32,7 @@ pub fn read_scale_and_rotation(path: &Path) -> Result<KnownGeometry, PipelineErr
         scale_px_per_lod: g.scale_px_per_lod,
         rotation_deg: g.rotation_deg,
         offset_px: None,
+        frame_px: None,
     })
 }
 

@@ -76,3 +76,24 @@ fn a_stream_whose_semaphores_all_have_readers_is_refused_naming_them() {
     }
     s.destroy().unwrap();
 }
+
+#[test]
+fn a_stream_of_another_image_size_than_the_pipelines_geometry_is_refused() {
+    shm_dir();
+    let name = format!("bench-size-{}", std::process::id());
+    // a 128 x 128 float32 camera for the lab pipeline's 256 x 256 frames: before the check,
+    // reduced with exit 0, the copies' apertures placed on the wrong pixels
+    let mut s = Stream::create(&name, (128, 128), DataType::F32, 4, 0, 0).unwrap();
+    s.write(&vec![0u8; 128 * 128 * 4], &[], None).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let run = stream_from(&name, "1", &out, &[]);
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert_eq!(run.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("frame_px") && err.contains("[256, 256]") && err.contains("128 x 128"),
+        "{err}"
+    );
+    assert!(!out.exists(), "no half-written product");
+    s.destroy().unwrap();
+}

@@ -133,7 +133,8 @@ fn a_known_geometry_is_read_and_checked() {
         Some(KnownGeometry {
             scale_px_per_lod: 4.1,
             rotation_deg: 0.0,
-            offset_px: Some([127.5, 128.0])
+            offset_px: Some([127.5, 128.0]),
+            frame_px: None,
         })
     );
     let e = with_register("geometry = { scale_px_per_lod = -4.0, offset_px = [128.0, 128.0] }")
@@ -171,7 +172,8 @@ fn a_geometry_is_taken_from_an_earlier_reduction() {
         Some(KnownGeometry {
             scale_px_per_lod: 4.01,
             rotation_deg: 0.09,
-            offset_px: None
+            offset_px: None,
+            frame_px: None,
         })
     );
     // a file without the scale is named, with the key

@@ -87,6 +87,11 @@ pub struct KnownGeometry {
     /// The star's pixel (x, y), zero-based; without it, the zeroth order's centroid in the
     /// co-add.
     pub offset_px: Option<[f64; 2]>,
+    /// The frames' `[width, height]` (px) this geometry was measured on: frames of another
+    /// size (a camera's other region of interest or binning) are refused before any is
+    /// reduced. Without it, any size that holds the copies.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frame_px: Option<[usize; 2]>,
 }
 
 /// How a frame's tip-tilt shift is measured.
@@ -143,7 +148,30 @@ impl Params for RegisterParams {
         if let Some(q) = self.pixels_per_lod {
             Invalid::unless_positive("pixels_per_lod", q)?;
         }
+        if let Some([w, h]) = self.geometry.and_then(|g| g.frame_px) {
+            if w == 0 || h == 0 {
+                return Err(Invalid::new(
+                    "geometry.frame_px",
+                    format!("[{w}, {h}]"),
+                    "must be a width and a height of at least 1 px",
+                ));
+            }
+        }
         Ok(())
+    }
+
+    fn check_frames(&self, (rows, columns): (usize, usize)) -> Result<(), Invalid> {
+        match self.geometry.and_then(|g| g.frame_px) {
+            Some([w, h]) if (w, h) != (columns, rows) => Err(Invalid::new(
+                "geometry.frame_px",
+                format!("[{w}, {h}]"),
+                format!(
+                    "the frames are {columns} x {rows} px: the geometry (scale, rotation, \
+                     offset) was given for frames of {w} x {h} px"
+                ),
+            )),
+            _ => Ok(()),
+        }
     }
 
     fn resolve_paths(&mut self, base: &Path) {
