@@ -59,14 +59,16 @@ pub fn run(args: DmArgs, _ctx: &Context) -> CliResult {
         leak: args.leak,
         commands: args.commands,
         stop: &stop,
+        say: &|notice| eprintln!("{}: {notice}", args.from),
     };
     match mirror::run(&spec)? {
         None => println!("stopped before {} appeared", args.from),
         Some(m) => {
             let rms = m.command.iter().map(|c| c * c).sum::<f64>().sqrt();
             println!(
-                "{} commands from {} -> {} at gain {}, {} missed; last command {rms:.4} rad RMS",
-                m.commands, args.from, args.to, args.gain, m.missed
+                "{} commands from {} -> {} at gain {}, {} missed, {} restarts followed; last \
+                 command {rms:.4} rad RMS",
+                m.commands, args.from, args.to, args.gain, m.missed, m.restarts
             );
         }
     }

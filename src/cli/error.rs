@@ -47,8 +47,12 @@ pub type CliResult<T = ()> = Result<T, CliError>;
 
 impl CliError {
     /// The process's exit code: 2 for bad input (the message names the file, key and
-    /// value), 1 for any other failure.
+    /// value), 3 for a stream source that fell silent for `--timeout`, 1 for any other
+    /// failure.
     pub fn exit_code(&self) -> i32 {
+        if matches!(self, Self::Pipeline(PipelineError::Silent { .. })) {
+            return 3;
+        }
         let bad_input = match self {
             Self::Usage(_) | Self::Design(_) | Self::Stream(_) => true,
             Self::Io(e) => e.is_bad_input(),

@@ -12,6 +12,7 @@ use clap::Args;
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
+use std::time::Duration;
 
 #[derive(Debug, Args)]
 pub struct StreamArgs {
@@ -33,6 +34,11 @@ pub struct StreamArgs {
     /// Stop after this many frames (default: at Ctrl-C).
     #[arg(long)]
     frames: Option<u64>,
+    /// End the run when no frame has come for this many seconds (a stream or directory
+    /// source; while waiting for a stream to be created or its producer to restart too):
+    /// the frames so far are written, and the exit code is 3 (default: wait for ever).
+    #[arg(long, value_name = "SECONDS")]
+    timeout: Option<f64>,
 }
 
 /// A `--to mcap:` log: always a new file.
@@ -107,6 +113,13 @@ pub fn run(args: StreamArgs, _ctx: &Context) -> CliResult {
     if args.frames == Some(0) {
         return Err(UsageError("--frames 0: at least one frame".into()).into());
     }
+    let timeout = match args.timeout {
+        Some(t) if t.is_finite() && t > 0.0 && t < 1e9 => Some(Duration::from_secs_f64(t)),
+        Some(t) => {
+            return Err(UsageError(format!("--timeout {t}: a positive number of seconds")).into())
+        }
+        None => None,
+    };
     let cfg = PipelineConfig::from_file(&args.pipeline, &Overrides::default())?;
     let stage = StagedDir::new(&args.out, ProductKind::Stream, &[args.pipeline.as_path()])?;
     let stop = stop_on_signals()?;
@@ -115,6 +128,7 @@ pub fn run(args: StreamArgs, _ctx: &Context) -> CliResult {
         to,
         frames_dir: stage.path("frames"),
         frames: args.frames,
+        timeout,
         stop,
     };
     println!(
@@ -143,5 +157,18 @@ pub fn run(args: StreamArgs, _ctx: &Context) -> CliResult {
         q(1.0),
         dir.display()
     );
+    if let Some((waited_s, why)) = log.silent_s.zip(log.silent_because) {
+        return Err(crate::pipeline::PipelineError::Silent {
+            from: args.from,
+            waited_s,
+            why,
+            after: format!(
+                "the run ended; its {} frames are in {}",
+                log.frames.len(),
+                dir.display()
+            ),
+        }
+        .into());
+    }
     Ok(())
 }

@@ -50,6 +50,16 @@ pub enum PipelineError {
     Io(#[from] crate::io::IoError),
     #[error(transparent)]
     Stream(#[from] crate::io::shm::ShmError),
+    /// A live source gave no frame for the run's `--timeout` (exit code 3).
+    #[error("{from}: no frame for {waited_s} s ({why}); {after}")]
+    Silent {
+        from: String,
+        waited_s: f64,
+        /// What the source looked like: no stream file, a producer that ended, no post.
+        why: String,
+        /// What the run did before it ended.
+        after: String,
+    },
 }
 
 impl PipelineError {
@@ -57,6 +67,7 @@ impl PipelineError {
     pub fn is_bad_input(&self) -> bool {
         match self {
             Self::Io(e) => e.is_bad_input(),
+            Self::Silent { .. } => false,
             _ => true,
         }
     }

@@ -179,6 +179,14 @@ pub struct StreamJson {
     pub latency_p50_us: Option<f64>,
     pub latency_p99_us: Option<f64>,
     pub latency_max_us: Option<f64>,
+    /// Times the source stream was re-created by a restarted producer and followed.
+    #[serde(default)]
+    pub restarts: u64,
+    /// The run ended because no frame came for this long (`--timeout`, s), and why.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub silent_s: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub silent_because: Option<String>,
 }
 
 /// `loop.json` of a loop through the streams (`cmws simulate --dm`).

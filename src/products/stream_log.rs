@@ -48,6 +48,11 @@ pub struct StreamLog {
     /// The frames after the first.
     pub frames: Vec<FrameTimes>,
     pub missed: u64,
+    /// Times the source stream was re-created (its producer restarted) and followed.
+    pub restarts: u64,
+    /// Set when the run ended because no frame came for this long (s), and why.
+    pub silent_s: Option<f64>,
+    pub silent_because: Option<String>,
 }
 
 impl StreamLog {
@@ -110,6 +115,9 @@ pub fn write(
         latency_p50_us: log.latency_quantile_us(0.5),
         latency_p99_us: log.latency_quantile_us(0.99),
         latency_max_us: log.latency_quantile_us(1.0),
+        restarts: log.restarts,
+        silent_s: log.silent_s,
+        silent_because: log.silent_because.clone(),
     };
     atomic::write_file(&stage.path("stream.json"), to_text(&summary).as_bytes())
 }

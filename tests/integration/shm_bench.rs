@@ -2,7 +2,7 @@
 //! readers holding every semaphore, a producer's frames of the wrong size, a dead
 //! producer's stream, a producer that restarts.
 
-use super::shm_interop::{peer_cmd, shm_dir};
+use super::shm_interop::{opened, peer_cmd, producer, shm_dir};
 use cmws::io::shm::{DataType, Stream};
 use std::io::{BufRead, BufReader};
 use std::path::Path;
@@ -28,6 +28,18 @@ fn stream_from(from: &str, frames: &str, out: &Path, extra: &[&str]) -> std::pro
         .timeout(Duration::from_secs(60))
         .output()
         .unwrap()
+}
+
+/// Runs `cmws stream` from `shm:from` (with `extra` options) and checks that it ends with
+/// exit `code`, its message holding every one of `said`, and leaves no product.
+fn refused(from: &str, extra: &[&str], code: i32, said: &[&str]) {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let run = stream_from(from, "5", &out, extra);
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert_eq!(run.status.code(), Some(code), "{err}");
+    assert!(said.iter().all(|s| err.contains(s)), "{said:?} in {err}");
+    assert!(!out.exists(), "no half-written product");
 }
 
 /// A reference reader holding one of `name`'s semaphores (for 30 s), and its index.
@@ -59,17 +71,8 @@ fn a_stream_whose_semaphores_all_have_readers_is_refused_naming_them() {
     let mut indices: Vec<i32> = held.iter().map(|h| h.1).collect();
     indices.sort();
     assert_eq!(indices, [0, 1], "the two readers hold both semaphores");
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("out");
-    let run = stream_from(&name, "1", &out, &[]);
-    let err = String::from_utf8_lossy(&run.stderr);
     // before the fix: a wait on semaphore -1, a segmentation fault (exit 139 in a shell)
-    assert_eq!(run.status.code(), Some(2), "{err}");
-    assert!(
-        err.contains(&name) && err.contains("`sem`") && err.contains("2 readers"),
-        "{err}"
-    );
-    assert!(!out.exists(), "no half-written product");
+    refused(&name, &[], 2, &[&name, "`sem`", "2 readers"]);
     for (child, _) in &mut held {
         child.kill().ok();
         child.wait().unwrap();
@@ -85,15 +88,116 @@ fn a_stream_of_another_image_size_than_the_pipelines_geometry_is_refused() {
     // reduced with exit 0, the copies' apertures placed on the wrong pixels
     let mut s = Stream::create(&name, (128, 128), DataType::F32, 4, 0, 0).unwrap();
     s.write(&vec![0u8; 128 * 128 * 4], &[], None).unwrap();
+    refused(&name, &[], 2, &["frame_px", "[256, 256]", "128 x 128"]);
+    s.destroy().unwrap();
+}
+
+/// The `cnt0` column of a stream run's `latency.parquet`.
+fn counters(out: &Path) -> Vec<i64> {
+    let df = cmws::io::table::read_parquet(&out.join("latency.parquet")).unwrap();
+    let c = df.column("cnt0").unwrap().i64().unwrap().clone();
+    (0..c.len()).map(|i| c.get(i).unwrap()).collect()
+}
+
+/// Waits until stream `name` has posted `frames` frames.
+fn posted(name: &str, frames: u64) {
+    let s = opened(name);
+    let start = std::time::Instant::now();
+    while s.cnt0() < frames {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "{name}: no frames"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// `cmws stream` of the lab pipeline started in the background.
+fn stream_started(from: &str, frames: &str, out: &Path) -> Child {
+    std::process::Command::new(assert_cmd::cargo::cargo_bin("cmws"))
+        .env("MILK_SHM_DIR", shm_dir())
+        .args(["--no-progress", "stream"])
+        .arg(Path::new(ROOT).join("pipelines/stream-lab.toml"))
+        .args(["--from", &format!("shm:{from}"), "--to"])
+        .arg(format!("mcap:{}", out.with_extension("mcap").display()))
+        .args(["--frames", frames, "--timeout", "30", "--out"])
+        .arg(out)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+#[test]
+fn a_dead_producers_stream_is_not_read_and_a_silent_one_ends_the_run_with_exit_3() {
+    shm_dir();
+    let name = format!("bench-dead-{}", std::process::id());
+    let mut old = producer(&name, "100", "30", Stdio::null());
+    posted(&name, 150);
+    old.kill().unwrap();
+    old.wait().unwrap();
+    // the killed producer's file stays, its last frame 150 posts in
+    // before: its stale frame reduced and posted, then a wait for ever
+    let said = [name.as_str(), "has ended", "no frame for 1 s"];
+    refused(&name, &["--timeout", "1"], 3, &said);
+    // started while the stream is dead, the run takes the new producer's frames alone
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("fresh");
+    let waiting = stream_started(&name, "20", &out);
+    std::thread::sleep(Duration::from_millis(500));
+    let mut new = producer(&name, "100", "30", Stdio::null());
+    let run = waiting.wait_with_output().unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let cnt0 = counters(&out);
+    assert_eq!(cnt0.len(), 20);
+    // the old stream's frames were 150 and up; the new producer's count from 1
+    assert!(cnt0.iter().all(|&c| c < 150), "{cnt0:?}");
+    assert!(cnt0.windows(2).all(|w| w[1] == w[0] + 1), "{cnt0:?}");
+    new.kill().ok();
+    new.wait().unwrap();
+    std::fs::remove_file(Stream::path_of(&name).unwrap()).ok();
+}
+
+#[test]
+fn a_restarted_producers_new_stream_is_followed_from_its_first_frame() {
+    shm_dir();
+    let name = format!("bench-restart-{}", std::process::id());
+    let mut first = producer(&name, "50", "60", Stdio::null());
+    posted(&name, 1);
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
-    let run = stream_from(&name, "1", &out, &[]);
+    let run = stream_started(&name, "150", &out);
+    // the first producer runs 2 s at 50 Hz (100 frames at most), then dies; a new one
+    // re-creates the stream (a new file of the same name) and plays on
+    std::thread::sleep(Duration::from_secs(2));
+    first.kill().unwrap();
+    first.wait().unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let mut second = producer(&name, "50", "60", Stdio::null());
+    let run = run.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&run.stderr);
-    assert_eq!(run.status.code(), Some(2), "{err}");
-    assert!(
-        err.contains("frame_px") && err.contains("[256, 256]") && err.contains("128 x 128"),
-        "{err}"
-    );
-    assert!(!out.exists(), "no half-written product");
-    s.destroy().unwrap();
+    // before: the old mapping followed, nothing more read, a wait for ever
+    assert!(run.status.success(), "{err}");
+    assert!(err.contains("re-created by pid"), "{err}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("stream.json")).unwrap()).unwrap();
+    assert_eq!(summary["restarts"], 1, "{summary}");
+    let cnt0 = counters(&out);
+    assert_eq!(cnt0.len(), 150);
+    // where the new stream's counter starts again (at the table's start if the set-up
+    // outlasted the first producer)
+    let new = cnt0
+        .windows(2)
+        .position(|w| w[1] < w[0])
+        .map_or(0, |d| d + 1);
+    // every frame of the new stream, from its first: none passed over
+    assert_eq!(cnt0[new], 1, "{cnt0:?}");
+    assert!(cnt0[new..].windows(2).all(|w| w[1] == w[0] + 1), "{cnt0:?}");
+    second.kill().ok();
+    second.wait().unwrap();
+    std::fs::remove_file(Stream::path_of(&name).unwrap()).ok();
 }

@@ -375,6 +375,8 @@ fn a_stream_that_is_not_there_or_not_frames_is_named_with_exit_2() {
                 "shm:unused-out",
                 "--frames",
                 "1",
+                "--timeout",
+                "0.5",
                 "--out",
             ])
             .arg(dir.path().join("out"))
@@ -382,9 +384,14 @@ fn a_stream_that_is_not_there_or_not_frames_is_named_with_exit_2() {
             .output()
             .unwrap()
     };
+    // an absent stream is waited for (its producer may be starting), here for 0.5 s
     let absent = stream(&format!("shm:{name}"));
-    assert_eq!(absent.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&absent.stderr).contains("no stream file"));
+    let err = String::from_utf8_lossy(&absent.stderr);
+    assert_eq!(absent.status.code(), Some(3), "{err}");
+    assert!(
+        err.contains("no stream file") && err.contains("no frame for 0.5 s"),
+        "{err}"
+    );
     // a stream of 64-bit integers is not a frame stream
     let s = Stream::create(&name, (16, 16), DataType::I64, 1, 0, 0).unwrap();
     let wrong = stream(&format!("shm:{name}"));

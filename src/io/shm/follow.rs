@@ -1,9 +1,12 @@
 //! Following a stream frame by frame: every frame in `cnt0` order, from the stream's circular
 //! buffer while the reader is behind (as cmws's writers keep it), a frame gone from it
 //! counted as missed; waiting on the reader's own semaphore when there is nothing new, never
-//! spinning. And waiting for a stream that a live process has yet to create.
+//! spinning. While it waits it watches the producer: a producer that ends is noticed, and a
+//! stream re-created under the same name (a restarted producer: a new file) is followed from
+//! its first frame. And waiting for a stream that a live process has yet to create.
 
 use super::{Frame, ShmError, Stream, Wait};
+use std::os::unix::fs::MetadataExt;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -14,6 +17,8 @@ pub const WRITE_PATIENCE: Duration = Duration::from_millis(100);
 const WAKE: Duration = Duration::from_millis(100);
 /// How often a stream yet to appear is looked for.
 const LOOK: Duration = Duration::from_millis(20);
+/// How long a stream's file may fail to open while its producer creates it.
+const CREATING: Duration = Duration::from_secs(1);
 
 /// Where a [`Follower`] starts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -37,8 +42,28 @@ pub struct Follower {
     pub stream: Stream,
     /// The last frame read (`cnt0`); `None` before the first.
     last: Option<u64>,
-    /// Frames gone from the buffer before they were reached.
+    /// Frames gone from the buffer before they were reached, or posted to a stream that
+    /// was re-created before they were read.
     pub missed: u64,
+    /// Times the stream was re-created (its producer restarted) and followed.
+    pub restarts: u64,
+    /// The file the stream is mapped from (device and inode).
+    file: Option<(u64, u64)>,
+    /// The producer has been seen to end (said once).
+    producer_gone: bool,
+    /// What was noticed and not yet said: a producer that ended, a stream re-created.
+    notices: Vec<String>,
+}
+
+/// The device and inode of stream `name`'s file, if it is there.
+fn file_of(name: &str) -> Option<(u64, u64)> {
+    let m = std::fs::metadata(Stream::path_of(name).ok()?).ok()?;
+    Some((m.dev(), m.ino()))
+}
+
+/// Whether process `pid` is running.
+pub fn alive(pid: i32) -> bool {
+    pid > 0 && Path::new(&format!("/proc/{pid}")).exists()
 }
 
 impl Follower {
@@ -48,10 +73,76 @@ impl Follower {
             Start::First => Some(0),
         };
         Self {
+            file: file_of(stream.name()),
             stream,
             last,
             missed: 0,
+            restarts: 0,
+            producer_gone: false,
+            notices: Vec::new(),
         }
+    }
+
+    /// What was noticed since the last call (a producer that ended, a stream re-created),
+    /// as sentences naming the stream.
+    pub fn notices(&mut self) -> Vec<String> {
+        std::mem::take(&mut self.notices)
+    }
+
+    /// Whether the stream's producer has been seen to end (and not restarted).
+    pub fn producer_gone(&self) -> bool {
+        self.producer_gone
+    }
+
+    /// Looks at the producer while nothing is posted: a new file under the stream's name is
+    /// a restarted producer, followed from its first frame once its creator is running (an
+    /// image of another shape or type is refused); a creator that has ended is noticed.
+    fn watch_producer(&mut self) -> Result<(), ShmError> {
+        let name = self.stream.name().to_string();
+        let file = file_of(&name);
+        if file.is_some() && file != self.file {
+            // a file being created may not open yet: looked at again at the next wake
+            let Ok(fresh) = Stream::open(&name) else {
+                return Ok(());
+            };
+            let (old, new) = (self.stream.info(), fresh.info());
+            // adopted once its creator runs and has posted a frame (its metadata whole)
+            if !alive(new.creator_pid) || new.cnt0 == 0 {
+                return Ok(());
+            }
+            if (new.naxis, new.size, new.datatype) != (old.naxis, old.size, old.datatype) {
+                return Err(ShmError::Field {
+                    stream: name,
+                    field: "size",
+                    found: format!(
+                        "{:?} of type code {} after its producer restarted",
+                        new.size, new.datatype
+                    ),
+                    expected: format!("{:?} of type code {}, as before", old.size, old.datatype),
+                });
+            }
+            let unread = old.cnt0.saturating_sub(self.last.unwrap_or(old.cnt0));
+            self.missed += unread;
+            self.notices.push(format!(
+                "stream `{name}`: re-created by pid {} (its producer restarted): following the \
+                 new stream from its first frame; {unread} frames of the old one unread",
+                new.creator_pid
+            ));
+            self.stream = fresh;
+            self.file = file;
+            self.last = Some(0);
+            self.restarts += 1;
+            self.producer_gone = false;
+            return Ok(());
+        }
+        let pid = self.stream.info().creator_pid;
+        if !self.producer_gone && !alive(pid) {
+            self.producer_gone = true;
+            self.notices.push(format!(
+                "stream `{name}`: its producer (pid {pid}) has ended; waiting for it to restart"
+            ));
+        }
+        Ok(())
     }
 
     /// Passes over every frame posted so far; returns how many had not been read.
@@ -84,8 +175,15 @@ impl Follower {
             }
             let waiting = self.last.is_none_or(|l| self.stream.cnt0() <= l);
             // posts of frames already taken from the buffer return at once, and loop
-            if waiting && self.stream.wait(WAKE)? != Wait::Posted {
-                continue;
+            if waiting {
+                match self.stream.wait(WAKE)? {
+                    Wait::Posted => {}
+                    Wait::TimedOut => {
+                        self.watch_producer()?;
+                        continue;
+                    }
+                    Wait::Interrupted => continue,
+                }
             }
             if let Some(l) = self.last {
                 if self.stream.cnt0() <= l {
@@ -127,19 +225,62 @@ pub fn await_live(
     stop: &AtomicBool,
     patience: Duration,
 ) -> Result<Option<Stream>, ShmError> {
-    let path = Stream::path_of(name)?;
     let start = Instant::now();
-    while !stop.load(Ordering::Relaxed) && start.elapsed() < patience {
+    let until = start + patience;
+    Ok(match wait_for_live(name, stop, Some(until))? {
+        Awaited::Live(stream) => Some(stream),
+        _ => None,
+    })
+}
+
+/// What waiting for a live stream found.
+pub enum Awaited {
+    Live(Stream),
+    /// No stream file appeared.
+    Absent,
+    /// The file is there, but its creator (this pid) has ended.
+    Dead(i32),
+    /// `stop` was set.
+    Stopped,
+}
+
+/// Opens stream `name` once it exists and its creator is running; when `until` passes (or
+/// `stop` is set) first, what was there instead.
+pub fn wait_for_live(
+    name: &str,
+    stop: &AtomicBool,
+    until: Option<Instant>,
+) -> Result<Awaited, ShmError> {
+    let path = Stream::path_of(name)?;
+    // since when the file has been there but would not open
+    let mut unopened: Option<Instant> = None;
+    loop {
+        let mut found = Awaited::Absent;
         if path.exists() {
-            let stream = Stream::open(name)?;
-            let pid = stream.info().creator_pid;
-            if Path::new(&format!("/proc/{pid}")).exists() {
-                return Ok(Some(stream));
+            match Stream::open(name) {
+                Ok(stream) => {
+                    unopened = None;
+                    let pid = stream.info().creator_pid;
+                    if alive(pid) {
+                        return Ok(Awaited::Live(stream));
+                    }
+                    found = Awaited::Dead(pid);
+                }
+                // a file its producer is still creating opens a moment later
+                Err(e) if unopened.is_some_and(|t| t.elapsed() > CREATING) => return Err(e),
+                Err(_) => {
+                    unopened.get_or_insert_with(Instant::now);
+                }
             }
+        }
+        if stop.load(Ordering::Relaxed) {
+            return Ok(Awaited::Stopped);
+        }
+        if until.is_some_and(|u| Instant::now() >= u) {
+            return Ok(found);
         }
         std::thread::sleep(LOOK);
     }
-    Ok(None)
 }
 
 #[cfg(test)]

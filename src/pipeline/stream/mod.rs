@@ -19,8 +19,9 @@ use crate::reduce::stages::photometry::usable_reading;
 use sink::{SinkSpec, Sinks};
 use source::{Arrival, FrameSource, SourceSpec, Stamp};
 use std::path::PathBuf;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 /// Where a stream run reads and writes, and when it ends.
 pub struct StreamSpec {
@@ -30,18 +31,27 @@ pub struct StreamSpec {
     pub frames_dir: PathBuf,
     /// Frames to reduce (after the first); `None` until `stop` or the source's end.
     pub frames: Option<u64>,
+    /// The run ends when no frame has come for this long (a stream or directory source):
+    /// [`PipelineError::Silent`] before the first frame, [`StreamLog::silent_s`] after it.
+    pub timeout: Option<Duration>,
     pub stop: Arc<AtomicBool>,
 }
 
 /// Runs the stream; returns the design's name and what was measured.
 pub fn run(cfg: &PipelineConfig, spec: &StreamSpec) -> Result<(String, StreamLog), PipelineError> {
     let label = spec.from.to_string();
-    let mut source = FrameSource::open(&spec.from, &spec.stop)?;
+    let mut source = FrameSource::open(&spec.from, &spec.stop, spec.timeout)?;
     let mut log = StreamLog::default();
+    let deadline = || spec.timeout.map(|t| Instant::now() + t);
     let (mut first, stamp) = loop {
-        match source.next(&spec.stop)? {
+        let arrival = source.next(&spec.stop, deadline());
+        say(&mut source, &label);
+        match arrival? {
             Some(Arrival::Frame(record, stamp)) => break (record, stamp),
             Some(Arrival::Unreadable(_, why)) => eprintln!("{label}: passed over: {why}"),
+            None if !spec.stop.load(Ordering::Relaxed) && spec.timeout.is_some() => {
+                return Err(silent(spec, &source, "nothing reduced".into()));
+            }
             None => {
                 return Err(PipelineError::Input {
                     path: label,
@@ -77,7 +87,13 @@ pub fn run(cfg: &PipelineConfig, spec: &StreamSpec) -> Result<(String, StreamLog
     log.passed_over = source.skip_to_now();
     log.first = Some(reduce(Arrival::Frame(Box::new(fresh), stamp))?);
     while spec.frames.is_none_or(|n| (log.frames.len() as u64) < n) {
-        let Some(arrival) = source.next(&spec.stop)? else {
+        let arrival = source.next(&spec.stop, deadline());
+        say(&mut source, &label);
+        let Some(arrival) = arrival? else {
+            if !spec.stop.load(Ordering::Relaxed) {
+                log.silent_s = spec.timeout.map(|t| t.as_secs_f64());
+                log.silent_because = log.silent_s.map(|_| source.quiet_because());
+            }
             break;
         };
         log.frames.push(reduce(arrival)?);
@@ -85,7 +101,25 @@ pub fn run(cfg: &PipelineConfig, spec: &StreamSpec) -> Result<(String, StreamLog
     batches.finish()?;
     sinks.finish()?;
     log.missed = source.missed();
+    log.restarts = source.restarts();
     Ok((prepared.setup.sensor.design.name.clone(), log))
+}
+
+/// Says on stderr what the source noticed (a producer that ended or restarted).
+fn say(source: &mut FrameSource, label: &str) {
+    for notice in source.notices() {
+        eprintln!("{label}: {notice}");
+    }
+}
+
+/// The run's end when its source gave nothing for `--timeout`, `after` saying what it did.
+fn silent(spec: &StreamSpec, source: &FrameSource, after: String) -> PipelineError {
+    PipelineError::Silent {
+        from: spec.from.to_string(),
+        waited_s: spec.timeout.map_or(0.0, |t| t.as_secs_f64()),
+        why: source.quiet_because(),
+        after,
+    }
 }
 
 /// A record of the same frame, as it arrived (set-up works on the first frame in place).

@@ -8,7 +8,7 @@ use super::super::PipelineError;
 use crate::io::growing::GrowingFile;
 use crate::io::pixels::{Pixels, U16Be};
 use crate::io::raw::summarise;
-use crate::io::shm::follow::{Follower, Start};
+use crate::io::shm::follow::{wait_for_live, Awaited, Follower, Start};
 use crate::io::shm::{DataType, Frame, ShmError, Stream};
 use crate::reduce::stage::{FrameRecord, Origin};
 use crate::vectorise::vectorised;
@@ -81,14 +81,20 @@ pub enum FrameSource {
 }
 
 impl FrameSource {
-    /// Opens `spec` (a stream or file that must be there; a directory may be empty).
-    pub fn open(spec: &SourceSpec, stop: &Arc<AtomicBool>) -> Result<Self, PipelineError> {
+    /// Opens `spec`: a file or directory that must be there, or a stream, waited for until
+    /// it exists and its producer runs (a file left by a producer that has ended is not
+    /// read), saying so on stderr; after `timeout`, [`PipelineError::Silent`].
+    pub fn open(
+        spec: &SourceSpec,
+        stop: &Arc<AtomicBool>,
+        timeout: Option<Duration>,
+    ) -> Result<Self, PipelineError> {
         let missing = |p: &Path, e: std::io::Error| PipelineError::Input {
             path: spec.to_string(),
             message: format!("cannot open {}: {e}", p.display()),
         };
         Ok(match spec {
-            SourceSpec::Shm(name) => Self::Shm(ShmSource::open(name)?),
+            SourceSpec::Shm(name) => Self::Shm(ShmSource::open(name, stop, timeout)?),
             SourceSpec::Mcap(path) => {
                 let file = std::fs::File::open(path).map_err(|e| missing(path, e))?;
                 let source = Source {
@@ -115,10 +121,15 @@ impl FrameSource {
         })
     }
 
-    /// The next frame, or `None` once `stop` is set or a file source has ended.
-    pub fn next(&mut self, stop: &AtomicBool) -> Result<Option<Arrival>, PipelineError> {
+    /// The next frame, or `None` once `stop` is set, `until` has passed (a stream or a
+    /// directory) or a file source has ended.
+    pub fn next(
+        &mut self,
+        stop: &AtomicBool,
+        until: Option<Instant>,
+    ) -> Result<Option<Arrival>, PipelineError> {
         match self {
-            Self::Shm(s) => Ok(s.next(stop)?),
+            Self::Shm(s) => Ok(s.next(stop, until)?),
             Self::Mcap { reader, label } => match reader.chunk(1) {
                 Ok(mut frames) => {
                     let Some(raw) = frames.pop() else {
@@ -142,7 +153,36 @@ impl FrameSource {
                 Err(_) if stop.load(Ordering::Relaxed) => Ok(None),
                 Err(e) => Err(e),
             },
-            Self::Dir(d) => d.next(stop),
+            Self::Dir(d) => d.next(stop, until),
+        }
+    }
+
+    /// Why no frame is coming, as a [`PipelineError::Silent`] would say it.
+    pub fn quiet_because(&self) -> String {
+        match self {
+            Self::Shm(s) if s.follower.producer_gone() => format!(
+                "its producer (pid {}) has ended",
+                s.follower.stream.info().creator_pid
+            ),
+            Self::Shm(_) => "nothing posted".into(),
+            _ => "no new file".into(),
+        }
+    }
+
+    /// Times the stream was re-created by a restarted producer and followed.
+    pub fn restarts(&self) -> u64 {
+        match self {
+            Self::Shm(s) => s.follower.restarts,
+            _ => 0,
+        }
+    }
+
+    /// What the source noticed since the last call, to be said (a stream's producer
+    /// ending or restarting).
+    pub fn notices(&mut self) -> Vec<String> {
+        match self {
+            Self::Shm(s) => s.follower.notices(),
+            _ => Vec::new(),
         }
     }
 
@@ -183,25 +223,68 @@ pub struct ShmSource {
 }
 
 impl ShmSource {
-    fn open(name: &str) -> Result<Self, ShmError> {
-        let stream = Stream::open(name)?;
+    fn open(
+        name: &str,
+        stop: &AtomicBool,
+        timeout: Option<Duration>,
+    ) -> Result<Self, PipelineError> {
+        let until = timeout.map(|t| Instant::now() + t);
+        let silent = |why: String| PipelineError::Silent {
+            from: format!("shm:{name}"),
+            waited_s: timeout.map_or(0.0, |t| t.as_secs_f64()),
+            why,
+            after: "nothing reduced".into(),
+        };
+        let mut awaited = wait_for_live(name, stop, Some(Instant::now()))?;
+        if !matches!(awaited, Awaited::Live(_)) {
+            let file = Stream::path_of(name)?;
+            let what = match awaited {
+                Awaited::Dead(pid) => format!("its producer (pid {pid}) has ended"),
+                _ => format!("no stream file {}", file.display()),
+            };
+            eprintln!("shm:{name}: {what}; waiting for a running producer to create it");
+            awaited = wait_for_live(name, stop, until)?;
+        }
+        let stream = match awaited {
+            Awaited::Live(s) => s,
+            Awaited::Stopped => {
+                return Err(PipelineError::Input {
+                    path: format!("shm:{name}"),
+                    message: "stopped while waiting for a running producer to create it".into(),
+                })
+            }
+            Awaited::Absent => {
+                return Err(silent(format!(
+                    "no stream file {}",
+                    Stream::path_of(name)?.display()
+                )))
+            }
+            Awaited::Dead(pid) => {
+                return Err(silent(format!("its producer (pid {pid}) has ended")))
+            }
+        };
         let info = stream.info();
         let dims = (if info.naxis >= 2 { info.size[1] } else { 1 }, info.size[0]);
         let types = [DataType::U16, DataType::F32];
         stream.expect(&types, (dims.1, dims.0))?;
         let datatype = DataType::from_code(info.datatype).expect("checked");
+        let follower = Follower::new(stream, Start::Current);
         Ok(Self {
-            words: vec![0; stream.frame_bytes().div_ceil(4)],
-            follower: Follower::new(stream, Start::Current),
+            words: vec![0; follower.stream.frame_bytes().div_ceil(4)],
+            follower,
             datatype,
             dims: (dims.0 as usize, dims.1 as usize),
         })
     }
 
-    fn next(&mut self, stop: &AtomicBool) -> Result<Option<Arrival>, ShmError> {
+    fn next(
+        &mut self,
+        stop: &AtomicBool,
+        until: Option<Instant>,
+    ) -> Result<Option<Arrival>, ShmError> {
         let len = self.follower.stream.frame_bytes();
         let bytes = &mut bytemuck::cast_slice_mut::<u32, u8>(&mut self.words)[..len];
-        let Some(read) = self.follower.next(bytes, stop, None)? else {
+        let Some(read) = self.follower.next(bytes, stop, until)? else {
             return Ok(None);
         };
         let stamp = Stamp {
@@ -264,7 +347,11 @@ pub struct DirSource {
 }
 
 impl DirSource {
-    fn next(&mut self, stop: &AtomicBool) -> Result<Option<Arrival>, PipelineError> {
+    fn next(
+        &mut self,
+        stop: &AtomicBool,
+        until: Option<Instant>,
+    ) -> Result<Option<Arrival>, PipelineError> {
         loop {
             if let Some((reader, name, ns)) = &mut self.current {
                 let frames = reader.chunk(1);
@@ -303,7 +390,7 @@ impl DirSource {
                 }
                 continue;
             }
-            if stop.load(Ordering::Relaxed) {
+            if stop.load(Ordering::Relaxed) || until.is_some_and(|u| Instant::now() >= u) {
                 return Ok(None);
             }
             self.look().map_err(|e| PipelineError::Input {

@@ -29,6 +29,9 @@ pub struct MirrorSpec<'a> {
     /// Commands to post; `None` until `stop`.
     pub commands: Option<u64>,
     pub stop: &'a AtomicBool,
+    /// Told what the mirror noticed: its coefficient stream's producer ending or
+    /// restarting (a restarted sensor's new stream is followed from its first post).
+    pub say: &'a dyn Fn(&str),
 }
 
 /// What the mirror did.
@@ -37,6 +40,8 @@ pub struct Mirrored {
     pub commands: u64,
     /// Coefficient posts gone from their buffer before the mirror reached them.
     pub missed: u64,
+    /// Times the coefficient stream was re-created (the sensor restarted) and followed.
+    pub restarts: u64,
     /// The last command (rad RMS per mode).
     pub command: Vec<f64>,
 }
@@ -64,7 +69,11 @@ pub fn run(spec: &MirrorSpec) -> Result<Option<Mirrored>, ShmError> {
     let mut bytes = vec![0u8; 4 * modes as usize];
     let mut posted = 0u64;
     while spec.commands.is_none_or(|n| posted < n) {
-        let Some(read) = follower.next(&mut measured, spec.stop, None)? else {
+        let read = follower.next(&mut measured, spec.stop, None);
+        for notice in follower.notices() {
+            (spec.say)(&notice);
+        }
+        let Some(read) = read? else {
             break;
         };
         for (e, m) in estimates.iter_mut().zip(measured.chunks_exact(4)) {
@@ -84,6 +93,7 @@ pub fn run(spec: &MirrorSpec) -> Result<Option<Mirrored>, ShmError> {
     Ok(Some(Mirrored {
         commands: posted,
         missed: follower.missed,
+        restarts: follower.restarts,
         command: controller.latest().to_vec(),
     }))
 }
