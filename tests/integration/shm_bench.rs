@@ -90,6 +90,11 @@ fn a_stream_of_another_image_size_than_the_pipelines_geometry_is_refused() {
     s.write(&vec![0u8; 128 * 128 * 4], &[], None).unwrap();
     refused(&name, &[], 2, &["frame_px", "[256, 256]", "128 x 128"]);
     s.destroy().unwrap();
+    // a vector is not a camera: named as such, not blamed on detrend.border_px
+    let mut s = Stream::create(&name, (65536, 1), DataType::F32, 4, 0, 0).unwrap();
+    s.write(&vec![0u8; 65536 * 4], &[], None).unwrap();
+    refused(&name, &[], 2, &["`naxis`", "a vector of 65536 elements"]);
+    s.destroy().unwrap();
 }
 
 /// The `cnt0` column of a stream run's `latency.parquet`.
@@ -182,7 +187,10 @@ fn a_restarted_producers_new_stream_is_followed_from_its_first_frame() {
     let err = String::from_utf8_lossy(&run.stderr);
     // before: the old mapping followed, nothing more read, a wait for ever
     assert!(run.status.success(), "{err}");
-    assert!(err.contains("re-created by pid"), "{err}");
+    assert!(
+        err.contains("has ended") && err.contains("re-created by pid"),
+        "{err}"
+    );
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("stream.json")).unwrap()).unwrap();
     assert_eq!(summary["restarts"], 1, "{summary}");

@@ -160,3 +160,56 @@ fn frames_arriving_as_files_or_in_a_growing_mcap_are_reduced_and_logged() {
         assert!(!refused.exists());
     }
 }
+
+#[test]
+fn a_flagged_file_is_said_and_a_silent_directory_ends_the_run_with_exit_3_and_its_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let arch = dir.path().join("arch");
+    cmws()
+        .arg("simulate")
+        .arg(Path::new(ROOT).join("data/scenarios/lab-calibration.toml"))
+        .args(["--frames", "2", "--out"])
+        .arg(&arch)
+        .assert()
+        .success();
+    let cube = std::fs::read_dir(&arch)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|e| e == "fits"))
+        .unwrap();
+    let incoming = dir.path().join("incoming");
+    std::fs::create_dir(&incoming).unwrap();
+    std::fs::copy(&cube, incoming.join("a.fits")).unwrap();
+    // not FITS: flagged after a second of trying, and said
+    std::fs::write(incoming.join("b.fits"), b"not a FITS file").unwrap();
+    let (log, out) = (dir.path().join("modes.mcap"), dir.path().join("out"));
+    let run = stream(&format!("dir:{}", incoming.display()), &log, &out)
+        .args(["--timeout", "2"])
+        .stderr(Stdio::piped())
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&run.stderr);
+    // nothing more arrives: the run ends after 2 s, its frames written
+    assert_eq!(run.status.code(), Some(3), "{said}");
+    assert!(said.contains("no frame for 2 s"), "{said}");
+    assert!(
+        said.contains("frame 3 flagged") && said.contains("b.fits"),
+        "{said}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("stream.json")).unwrap()).unwrap();
+    assert_eq!(
+        (
+            &summary["frames"],
+            &summary["flagged"],
+            &summary["silent_s"]
+        ),
+        (&2.into(), &1.into(), &2.0.into()),
+        "{summary}"
+    );
+    assert_eq!(
+        sigmas(&out).len(),
+        3,
+        "the first frame, the second, the flagged file"
+    );
+}

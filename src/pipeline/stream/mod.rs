@@ -65,19 +65,20 @@ pub fn run(cfg: &PipelineConfig, spec: &StreamSpec) -> Result<(String, StreamLog
     let ids = prepared.setup.sensor.basis.ids().to_vec();
     let mut sinks = Sinks::open(&spec.to, &ids)?;
     let mut batches = FrameBatches::new(spec.frames_dir.clone(), &ids)?;
+    let mut flags = FlagLog::new(&label);
     let mut reduce = |arrival: Arrival| -> Result<FrameTimes, PipelineError> {
         let result = match arrival {
             Arrival::Frame(record, stamp) => {
                 reduce_and_send(&prepared.stages, *record, stamp, &mut sinks)?
             }
-            Arrival::Unreadable(stamp, why) => {
-                eprintln!("{label}: flagged: {why}");
-                FrameResult {
-                    times: unsent(stamp),
-                    coeffs: Err(format!("unreadable: {why}")),
-                }
-            }
+            Arrival::Unreadable(stamp, why) => FrameResult {
+                times: unsent(stamp),
+                coeffs: Err(format!("unreadable: {why}")),
+            },
         };
+        if let Err(why) = &result.coeffs {
+            flags.flagged(result.times.cnt0, why);
+        }
         let times = result.times;
         batches.push(result)?;
         Ok(times)
@@ -98,11 +99,60 @@ pub fn run(cfg: &PipelineConfig, spec: &StreamSpec) -> Result<(String, StreamLog
         };
         log.frames.push(reduce(arrival)?);
     }
+    flags.finish();
     batches.finish()?;
     sinks.finish()?;
     log.missed = source.missed();
     log.restarts = source.restarts();
     Ok((prepared.setup.sensor.design.name.clone(), log))
+}
+
+/// Says flagged frames on stderr without flooding it: at most one line a second, naming the
+/// frame and why, and how many were flagged since the last line.
+struct FlagLog<'a> {
+    label: &'a str,
+    said_at: Option<Instant>,
+    unsaid: u64,
+}
+
+impl<'a> FlagLog<'a> {
+    /// One line a second at most.
+    const EVERY: Duration = Duration::from_secs(1);
+
+    fn new(label: &'a str) -> Self {
+        Self {
+            label,
+            said_at: None,
+            unsaid: 0,
+        }
+    }
+
+    fn flagged(&mut self, cnt0: u64, why: &str) {
+        if self.said_at.is_some_and(|t| t.elapsed() < Self::EVERY) {
+            self.unsaid += 1;
+            return;
+        }
+        let since = match self.unsaid {
+            0 => String::new(),
+            n => format!(" ({n} more flagged since the last said)"),
+        };
+        eprintln!(
+            "{}: frame {cnt0} flagged, not used: {why}{since}",
+            self.label
+        );
+        self.said_at = Some(Instant::now());
+        self.unsaid = 0;
+    }
+
+    /// Says how many were flagged after the last line.
+    fn finish(self) {
+        if self.unsaid > 0 {
+            eprintln!(
+                "{}: {} more frames flagged, not used (frames/ names each and why)",
+                self.label, self.unsaid
+            );
+        }
+    }
 }
 
 /// Says on stderr what the source noticed (a producer that ended or restarted).

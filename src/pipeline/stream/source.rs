@@ -267,6 +267,15 @@ impl ShmSource {
         let dims = (if info.naxis >= 2 { info.size[1] } else { 1 }, info.size[0]);
         let types = [DataType::U16, DataType::F32];
         stream.expect(&types, (dims.1, dims.0))?;
+        if info.naxis < 2 || dims.0 < 2 {
+            return Err(ShmError::Field {
+                stream: name.into(),
+                field: "naxis",
+                found: format!("{} (a vector of {} elements)", info.naxis, info.nelement),
+                expected: "2: a stream of camera images".into(),
+            }
+            .into());
+        }
         let datatype = DataType::from_code(info.datatype).expect("checked");
         let follower = Follower::new(stream, Start::Current);
         Ok(Self {
