@@ -198,6 +198,84 @@ extern "C" {
     ) -> c_int;
     fn cmws_isio_filename(name: *const c_char, out: *mut c_char, len: usize) -> c_int;
     fn cmws_isio_keyword_at(image: *const Image, k: c_int, out: *mut RawKeyword) -> c_int;
+    fn cmws_isio_layout(
+        path: *const c_char,
+        file_size: *mut u64,
+        expected_size: *mut u64,
+        imdatamemsize: *mut u64,
+        data_bytes: *mut u64,
+    ) -> c_int;
+}
+
+/// A stream file's layout as this build's structures read it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Layout {
+    file_size: u64,
+    /// What this build's structures make of the file's metadata (0: it cannot be sized).
+    expected_size: u64,
+    imdatamemsize: u64,
+    /// `nelement` times the element size.
+    data_bytes: u64,
+}
+
+impl Layout {
+    fn of(path: &std::path::Path) -> Option<Self> {
+        let c = CString::new(path.as_os_str().as_encoded_bytes()).ok()?;
+        let mut l = Layout {
+            file_size: 0,
+            expected_size: 0,
+            imdatamemsize: 0,
+            data_bytes: 0,
+        };
+        // SAFETY: a C string and four outputs; the shim maps the file read-only
+        let code = unsafe {
+            cmws_isio_layout(
+                c.as_ptr(),
+                &mut l.file_size,
+                &mut l.expected_size,
+                &mut l.imdatamemsize,
+                &mut l.data_bytes,
+            )
+        };
+        (code == 0).then_some(l)
+    }
+
+    /// The mismatch a producer of another build (other fields, `DAO_COMPAT`, write
+    /// history) leaves, naming both numbers; `None` if the layout is this build's.
+    fn mismatch(&self, stream: &str) -> Option<ShmError> {
+        let field = |field, found, expected| {
+            Some(ShmError::Field {
+                stream: stream.into(),
+                field,
+                found,
+                expected,
+            })
+        };
+        if self.imdatamemsize != self.data_bytes {
+            return field(
+                "imdatamemsize",
+                format!("{} bytes", self.imdatamemsize),
+                format!(
+                    "{} (nelement x the element size): the producer lays out the metadata \
+                     otherwise than structure version \"{VERSION}\" here",
+                    self.data_bytes
+                ),
+            );
+        }
+        if self.file_size != self.expected_size {
+            return field(
+                "file size",
+                format!("{} bytes", self.file_size),
+                format!(
+                    "{} bytes, as structure version \"{VERSION}\" lays out this stream: the \
+                     producer's build adds or drops fields (DAO_COMPAT, write history) without \
+                     changing the version",
+                    self.expected_size
+                ),
+            );
+        }
+        None
+    }
 }
 
 /// The streams' clock (`CLOCK_TAI` where the system has it), in nanoseconds: the clock of
@@ -420,12 +498,26 @@ impl Stream {
                 detail: format!("no stream file {}", path.display()),
             });
         }
+        let layout = Layout::of(&path);
         let (image, c) = Self::handle(name)?;
         // SAFETY: image is a fresh IMAGE, c a C string
         let code = unsafe { cmws_isio_open(image, c.as_ptr()) };
+        if code == 0 {
+            if let Some(e) = layout.and_then(|l| l.mismatch(name)) {
+                // SAFETY: opened above
+                unsafe {
+                    cmws_isio_close(image);
+                    cmws_isio_free(image);
+                }
+                return Err(e);
+            }
+        }
         if code != 0 {
             // SAFETY: allocated above; a failed open unmaps what it mapped
             unsafe { cmws_isio_free(image) };
+            if let Some(e) = layout.and_then(|l| l.mismatch(name)) {
+                return Err(e);
+            }
             let mut e = Self::refused(name, "opening it", code);
             if let ShmError::Library { detail, .. } = &e {
                 if detail.contains("version") {

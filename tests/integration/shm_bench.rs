@@ -209,3 +209,24 @@ fn a_restarted_producers_new_stream_is_followed_from_its_first_frame() {
     second.wait().unwrap();
     std::fs::remove_file(Stream::path_of(&name).unwrap()).ok();
 }
+
+#[test]
+fn a_stream_laid_out_by_another_build_is_refused_naming_both_sizes() {
+    shm_dir();
+    let name = format!("bench-layout-{}", std::process::id());
+    let mut s = Stream::create(&name, (256, 256), DataType::U16, 4, 0, 0).unwrap();
+    s.write(&vec![0u8; 256 * 256 * 2], &[], None).unwrap();
+    let file = Stream::path_of(&name).unwrap();
+    let size = std::fs::metadata(&file).unwrap().len();
+    // a build whose structures carry 64 more bytes (DAO_COMPAT, write history) under the
+    // same version string: before, the library's "Error in the file", no numbers
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&file)
+        .unwrap()
+        .set_len(size + 64)
+        .unwrap();
+    let (found, expected) = (format!("{} bytes", size + 64), format!("{size} bytes"));
+    refused(&name, &[], 2, &["file size", &found, &expected]);
+    s.destroy().unwrap();
+}

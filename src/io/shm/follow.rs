@@ -256,7 +256,9 @@ pub fn wait_for_live(
     let mut unopened: Option<Instant> = None;
     loop {
         let mut found = Awaited::Absent;
-        if path.exists() {
+        if !path.exists() {
+            unopened = None;
+        } else {
             match Stream::open(name) {
                 Ok(stream) => {
                     unopened = None;
@@ -276,7 +278,8 @@ pub fn wait_for_live(
         if stop.load(Ordering::Relaxed) {
             return Ok(Awaited::Stopped);
         }
-        if until.is_some_and(|u| Instant::now() >= u) {
+        // a file that would not open is given its moment even past `until`
+        if unopened.is_none() && until.is_some_and(|u| Instant::now() >= u) {
             return Ok(found);
         }
         std::thread::sleep(LOOK);

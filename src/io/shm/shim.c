@@ -2,6 +2,10 @@
  * out, so the Rust side needs no mirror of the IMAGE structures. Errors the library reports
  * are kept (per thread) for the caller to read, not printed. */
 #include <errno.h>
+#include <fcntl.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
+#include <unistd.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -21,7 +25,16 @@ static errno_t keep_error(const char *file, const char *func, int line, errno_t 
 
 const char *cmws_isio_last_error(void) { return last_error; }
 
-void cmws_isio_quiet(void) { ImageStreamIO_set_printError(keep_error); }
+/* Called once, before any other call (Rust's Once orders it before every other thread's
+ * calls): besides quieting the library, it makes the library settle its stream directory.
+ * ImageStreamIO_filename fills a static directory name on its first call without a lock;
+ * two threads making their first calls at once could read it half-written, find no such
+ * directory and fall back to /tmp for the rest of the process. */
+void cmws_isio_quiet(void) {
+    char settle[4096];
+    ImageStreamIO_set_printError(keep_error);
+    ImageStreamIO_filename(settle, sizeof settle, "cmws");
+}
 
 typedef struct {
     char version[32];
@@ -259,4 +272,38 @@ int cmws_isio_keyword_at(const IMAGE *image, int k, cmws_isio_keyword *out) {
 /* The file a stream of this name lives in ($MILK_SHM_DIR/<name>.im.shm). */
 int cmws_isio_filename(const char *name, char *out, size_t len) {
     return ImageStreamIO_filename(out, len, name);
+}
+
+/* The layout of stream file `path` as this build reads it: the file's size, the size this
+ * build's structures give a stream of its metadata (0 where the metadata cannot be sized),
+ * its imdatamemsize and nelement x the element size. 0 read, -1 the file cannot be read. */
+int cmws_isio_layout(const char *path, uint64_t *file_size, uint64_t *expected_size,
+                     uint64_t *imdatamemsize, uint64_t *data_bytes) {
+    *file_size = *expected_size = *imdatamemsize = *data_bytes = 0;
+    int fd = open(path, O_RDONLY);
+    if (fd < 0) return -1;
+    struct stat st;
+    if (fstat(fd, &st) != 0) {
+        close(fd);
+        return -1;
+    }
+    *file_size = (uint64_t)st.st_size;
+    if ((size_t)st.st_size < sizeof(IMAGE_METADATA)) {
+        close(fd);
+        return 0;
+    }
+    uint8_t *map = mmap(0, st.st_size, PROT_READ, MAP_PRIVATE, fd, 0);
+    close(fd);
+    if (map == MAP_FAILED) return -1;
+    IMAGE probe;
+    memset(&probe, 0, sizeof probe);
+    probe.md = (IMAGE_METADATA *)map;
+    *imdatamemsize = probe.md->imdatamemsize;
+    int size = ImageStreamIO_typesize(probe.md->datatype);
+    if (size > 0) *data_bytes = probe.md->nelement * (uint64_t)size;
+    /* sizing reads the metadata and writes only into `probe` */
+    if (ImageStreamIO_image_sizing(&probe, map) == IMAGESTREAMIO_SUCCESS)
+        *expected_size = probe.memsize;
+    munmap(map, st.st_size);
+    return 0;
 }
