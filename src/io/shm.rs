@@ -728,8 +728,9 @@ impl Stream {
     }
 
     /// Copies frame `cnt0` out of the circular buffer into `dst`, or `None` when the buffer
-    /// does not hold it whole (no buffer, not yet written, overwritten or being overwritten,
-    /// or a writer that does not keep the buffer's per-frame metadata).
+    /// does not hold it whole (no buffer, not yet written, overwritten or about to be). A
+    /// frame from a writer that keeps no per-slot metadata (the reference library's
+    /// `UpdateIm`) is taken by its place in the buffer, its times unknown (-1).
     pub fn read_kept(&self, cnt0: u64, dst: &mut [u8]) -> Result<Option<Frame>, ShmError> {
         self.check_length(dst.len(), "to read into")?;
         let (mut wt, mut at) = (0, 0);

@@ -230,3 +230,31 @@ fn a_stream_laid_out_by_another_build_is_refused_naming_both_sizes() {
     refused(&name, &[], 2, &["file size", &found, &expected]);
     s.destroy().unwrap();
 }
+
+#[test]
+fn frames_the_reference_library_kept_in_its_circular_buffer_are_read_in_order() {
+    use cmws::io::shm::follow::{Follower, Start};
+    shm_dir();
+    let name = format!("bench-kept-{}", std::process::id());
+    // 40 frames into a 64-frame buffer by ImageStreamIO_UpdateIm, which leaves the slots'
+    // metadata unset: before, none was taken from the buffer, 39 of 40 missed
+    let status = peer_cmd()
+        .args(["write-kept", &name, "40", "1", "64"])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let mut from_first = Follower::new(Stream::open(&name).unwrap(), Start::First);
+    let mut frame = vec![0u8; 32 * 16 * 2];
+    for i in 0..40u64 {
+        let read = from_first.next(&mut frame, &stop, None).unwrap().unwrap();
+        assert_eq!((read.frame.cnt0, read.kept), (i + 1, i < 39));
+        for (k, px) in frame.chunks_exact(2).enumerate() {
+            let v = u64::from(u16::from_ne_bytes([px[0], px[1]]));
+            assert_eq!(v, (i * 7 + k as u64) % 65536, "frame {i} pixel {k}");
+        }
+    }
+    assert_eq!(from_first.missed, 0);
+    drop(from_first);
+    std::fs::remove_file(Stream::path_of(&name).unwrap()).ok();
+}

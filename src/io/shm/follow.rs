@@ -195,12 +195,13 @@ impl Follower {
                     let kept = frame.cnt0 < now;
                     return Ok(Some(Read { frame, kept }));
                 }
-                // gone from the buffer: on from the oldest frame it still holds
+                // gone from the buffer: on from the oldest frame it still holds whole (the
+                // one after, where a writer's next post is about to take the oldest's slot)
                 let oldest = self.oldest_kept();
-                if oldest > l + 1 {
-                    if let Some(frame) = self.stream.read_kept(oldest, dst)? {
-                        self.missed += oldest - l - 1;
-                        self.last = Some(oldest);
+                for from in [oldest, oldest + 1].into_iter().filter(|&f| f > l + 1) {
+                    if let Some(frame) = self.stream.read_kept(from, dst)? {
+                        self.missed += from - l - 1;
+                        self.last = Some(from);
                         return Ok(Some(Read { frame, kept: true }));
                     }
                 }

@@ -184,13 +184,18 @@ int cmws_isio_write(IMAGE *image, const void *data, uint64_t bytes,
 uint64_t cmws_isio_cnt0(const IMAGE *image) { return ((volatile IMAGE_METADATA *)image->md)->cnt0; }
 
 /* Copies frame `cnt0` out of the circular buffer: 0 copied (with its times), 1 not there
- * (no buffer, not yet written, overwritten, or being overwritten), -1 wrong size. */
+ * (no buffer, not yet written, overwritten, or being overwritten), -1 wrong size.
+ * A slot whose CBFRAMEMD names the frame (cmws's writer) gives its times. A writer that
+ * leaves CBFRAMEMD unset (ImageStreamIO_UpdateIm: the reference library) still writes frame
+ * c into slot c mod CBsize (CBindex starts at 0 and each post moves it one on before cnt0++):
+ * the frame is taken from there while the writer is at least two posts from overwriting it,
+ * its times unknown (-1). */
 int cmws_isio_read_kept(IMAGE *image, uint64_t cnt0, void *dst, uint64_t bytes,
                         int64_t *writetime_ns, int64_t *atime_ns) {
     if (bytes != cmws_isio_bytes(image)) return -1;
     volatile IMAGE_METADATA *md = image->md;
     uint32_t n = md->CBsize;
-    if (n == 0) return 1;
+    if (n == 0 || cnt0 == 0) return 1;
     for (uint32_t slot = 0; slot < n; slot++) {
         volatile CBFRAMEMD *cb = &image->CircBuff_md[slot];
         if (cb->cnt0 != cnt0) continue;
@@ -204,7 +209,21 @@ int cmws_isio_read_kept(IMAGE *image, uint64_t cnt0, void *dst, uint64_t bytes,
         *atime_ns = at;
         return 0;
     }
-    return 1;
+    /* by position: the writer copies frame cnt0 + n into this slot while its counter is at
+     * cnt0 + n - 1, so the copy is whole if the counter stays below that throughout */
+    uint64_t now = md->cnt0;
+    __sync_synchronize();
+    uint32_t index = md->CBindex;
+    if (cnt0 > now || now + 1 >= cnt0 + n) return 1;
+    /* the writer's buffer is in step with its counter (or one post on, mid-update) */
+    if (index != now % n && index != (now + 1) % n) return 1;
+    uint32_t slot = (uint32_t)(cnt0 % n);
+    memcpy(dst, (uint8_t *)image->CBimdata + md->imdatamemsize * slot, bytes);
+    __sync_synchronize();
+    if (md->cnt0 + 1 >= cnt0 + n) return 1;
+    *writetime_ns = -1;
+    *atime_ns = -1;
+    return 0;
 }
 
 /* Sets `write` to 1 and leaves it there, as a writer that dies mid-write does (for tests). */

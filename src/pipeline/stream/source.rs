@@ -296,10 +296,18 @@ impl ShmSource {
         let Some(read) = self.follower.next(bytes, stop, until)? else {
             return Ok(None);
         };
+        // a frame a reference writer kept has no times of its own: stamped as it is read
+        let known = |ns: i64| {
+            if ns >= 0 {
+                ns
+            } else {
+                crate::io::shm::now_ns()
+            }
+        };
         let stamp = Stamp {
             cnt0: read.frame.cnt0,
-            frame_ns: read.frame.writetime_ns,
-            atime_ns: read.frame.atime_ns,
+            frame_ns: known(read.frame.writetime_ns),
+            atime_ns: known(read.frame.atime_ns),
             kept: read.kept,
         };
         Ok(Some(Arrival::Frame(

@@ -3,6 +3,9 @@
  *
  *   reference_peer write NAME FRAMES PERIOD_MS   uint16 32 x 16 frames, pixel k of frame i
  *                                                = (i * 7 + k) % 65536, keyword FRAME = i
+ *   reference_peer write-kept NAME FRAMES PERIOD_MS KEPT
+ *                                                the same, the last KEPT frames in the
+ *                                                stream's circular buffer
  *   reference_peer read NAME                     waits for one post, prints the fields
  *   reference_peer hold NAME SECONDS             claims a reader's semaphore, prints
  *                                                "held INDEX", sleeps  */
@@ -13,11 +16,11 @@
 #include <unistd.h>
 #include "ImageStreamIO.h"
 
-static int write_frames(const char *name, int frames, int period_ms) {
+static int write_frames(const char *name, int frames, int period_ms, int kept) {
     IMAGE image;
     uint32_t size[2] = {32, 16};
     if (ImageStreamIO_createIm_gpu(&image, name, 2, size, _DATATYPE_UINT16, -1, 1, 4, 2,
-                                   MATH_DATA, 0) != IMAGESTREAMIO_SUCCESS)
+                                   MATH_DATA, kept) != IMAGESTREAMIO_SUCCESS)
         return 2;
     for (int i = 0; i < frames; i++) {
         image.md->write = 1;
@@ -78,10 +81,13 @@ static int hold(const char *name, int seconds) {
 
 int main(int argc, char **argv) {
     if (argc == 5 && !strcmp(argv[1], "write"))
-        return write_frames(argv[2], atoi(argv[3]), atoi(argv[4]));
+        return write_frames(argv[2], atoi(argv[3]), atoi(argv[4]), 0);
+    if (argc == 6 && !strcmp(argv[1], "write-kept"))
+        return write_frames(argv[2], atoi(argv[3]), atoi(argv[4]), atoi(argv[5]));
     if (argc == 3 && !strcmp(argv[1], "read")) return read_one(argv[2]);
     if (argc == 4 && !strcmp(argv[1], "hold")) return hold(argv[2], atoi(argv[3]));
     fprintf(stderr,
-            "usage: reference_peer write NAME FRAMES PERIOD_MS | read NAME | hold NAME SECONDS\n");
+            "usage: reference_peer write NAME FRAMES PERIOD_MS | write-kept NAME FRAMES "
+            "PERIOD_MS KEPT | read NAME | hold NAME SECONDS\n");
     return 1;
 }
