@@ -111,48 +111,84 @@ fn the_realistic_holes_light_comes_from_the_orders_no_zernike_sensor_senses() {
     assert!(all > 10.0 * floor);
 }
 
-/// The Fourier-zone sensor under the realistic NCPA, noise-free, in the design model: what
-/// its estimates make of the 80 unsensed modes (its crosstalk), and where a loop that nulls
-/// its estimates leaves the zone (radius 0.5 lambda/D about (0, 4) lambda/D): the sensed
-/// modes at minus the crosstalk, against the oracle (the sensed modes removed).
+/// The Fourier-zone design `d` under the realistic NCPA, noise-free, in the design model:
+/// what its estimates make of the unsensed modes (its crosstalk, per sensed mode), and the
+/// zone's mean contrast (radius 0.5 lambda/D about (0, 4) lambda/D) open, with the sensed
+/// modes removed (the oracle), and where a loop that nulls its estimates leaves it (the
+/// sensed modes at minus the crosstalk). Also the crosstalk of half the unsensed aberration.
+struct ZoneModel {
+    crosstalk: Vec<f64>,
+    half: Vec<f64>,
+    open: f64,
+    oracle: f64,
+    nulled: f64,
+}
+
+impl ZoneModel {
+    fn of(d: &crate::design::Design) -> Self {
+        use crate::optics::focal::FocalGrid;
+        use crate::sensing::Optics;
+        let s = Sensor::build(d).unwrap();
+        let rm = s.calibrate();
+        let (noll, ncpa) = static_ncpa("ncpa-realistic-fourier", &s);
+        let c: Vec<f64> = ncpa.iter().map(|x| x.1).collect();
+        let phi = noll.phase(&c);
+        let unsensed = &phi - &s.basis.phase(&s.basis.project(&phi, &s.aperture));
+        let crosstalk = |opd: &ndarray::Array2<f64>| rm.reconstruct(&s.metric(Some(opd)));
+        let x = crosstalk(&unsensed);
+        let half = crosstalk(&(&unsensed * 0.5));
+        let closed = &unsensed - &s.basis.phase(&x);
+        let grid = FocalGrid::centred(4.0, 7.0);
+        let peak = s.psf(None, &FocalGrid::centred(4.0, 0.0), Optics::Full)[[0, 0]];
+        let zone = |opd: &ndarray::Array2<f64>| {
+            let psf = s.psf(Some(opd), &grid, Optics::Full);
+            let (mut sum, mut n) = (0.0, 0);
+            for ((j, i), v) in psf.indexed_iter() {
+                if grid.u(i).hypot(grid.v(j) - 4.0) <= 0.5 {
+                    sum += v / peak;
+                    n += 1;
+                }
+            }
+            sum / n as f64
+        };
+        Self {
+            open: zone(&phi),
+            oracle: zone(&unsensed),
+            nulled: zone(&closed),
+            crosstalk: x,
+            half,
+        }
+    }
+
+    fn rms(&self) -> f64 {
+        self.crosstalk.iter().map(|v| v * v).sum::<f64>().sqrt()
+    }
+
+    fn say(&self, name: &str) {
+        println!(
+            "{name}: crosstalk {:.4?} (RMS {:.4} rad); zone open {:.2e}, oracle {:.2e} ({:.1}x), nulled {:.2e} ({:.1}x)",
+            self.crosstalk,
+            self.rms(),
+            self.open,
+            self.oracle,
+            self.open / self.oracle,
+            self.nulled,
+            self.open / self.nulled
+        );
+    }
+}
+
+/// The shipped Fourier-zone sensor's loop is held by its linear crosstalk.
 #[test]
 fn the_fourier_zone_sensors_loop_is_held_by_its_linear_crosstalk() {
-    use crate::optics::focal::FocalGrid;
-    use crate::sensing::Optics;
-    let d = crate::test_support::design("cmws-fourier-zone-app180-compensated.toml");
-    let s = Sensor::build(&d).unwrap();
-    let rm = s.calibrate();
-    let (noll, ncpa) = static_ncpa("ncpa-realistic-fourier", &s);
-    let c: Vec<f64> = ncpa.iter().map(|x| x.1).collect();
-    let phi = noll.phase(&c);
-    let unsensed = &phi - &s.basis.phase(&s.basis.project(&phi, &s.aperture));
-    let crosstalk = |opd: &ndarray::Array2<f64>| rm.reconstruct(&s.metric(Some(opd)));
-    let x = crosstalk(&unsensed);
-    let half = crosstalk(&(&unsensed * 0.5));
-    let closed = &unsensed - &s.basis.phase(&x);
-    let grid = FocalGrid::centred(4.0, 7.0);
-    let peak = s.psf(None, &FocalGrid::centred(4.0, 0.0), Optics::Full)[[0, 0]];
-    let zone = |opd: &ndarray::Array2<f64>| {
-        let psf = s.psf(Some(opd), &grid, Optics::Full);
-        let (mut sum, mut n) = (0.0, 0);
-        for ((j, i), v) in psf.indexed_iter() {
-            if grid.u(i).hypot(grid.v(j) - 4.0) <= 0.5 {
-                sum += v / peak;
-                n += 1;
-            }
-        }
-        sum / n as f64
-    };
-    let (open, oracle, nulled) = (zone(&phi), zone(&unsensed), zone(&closed));
-    let rms = x.iter().map(|v| v * v).sum::<f64>().sqrt();
-    println!(
-        "crosstalk {x:.4?} (RMS {rms:.4} rad); zone open {open:.2e}, oracle {oracle:.2e} ({:.1}x), nulled {nulled:.2e} ({:.1}x)",
-        open / oracle,
-        open / nulled
-    );
+    let m = ZoneModel::of(&crate::test_support::design(
+        "cmws-fourier-zone-app180-compensated.toml",
+    ));
+    m.say("shipped");
+    let rms = m.rms();
     // linear: half the unsensed aberration, half the misreading, to its second-order terms
     // (a few % at 0.12 rad)
-    for (a, h) in x.iter().zip(&half) {
+    for (a, h) in m.crosstalk.iter().zip(&m.half) {
         assert!((2.0 * h - a).abs() < 0.1 * rms, "{a} vs 2 x {h}");
     }
     // large enough to matter: 0.02 rad in all (printed), against the sensed modes' own
@@ -160,10 +196,68 @@ fn the_fourier_zone_sensors_loop_is_held_by_its_linear_crosstalk() {
     assert!(rms > 0.01, "{rms}");
     // the oracle clears the zone 35x, the nulled loop 10x (the `cmws ncpa` loop without
     // turbulence measures both: reports/VALIDATION.md); the crosstalk costs the most of the gap
+    let (open, oracle, nulled) = (m.open, m.oracle, m.nulled);
     assert!(open / oracle > 10.0, "oracle {}", open / oracle);
     assert!(
         open / nulled > 5.0 && nulled > 2.0 * oracle,
         "nulled {nulled:.2e}, oracle {oracle:.2e}"
+    );
+}
+
+/// Sensing more of the zone's neighbouring frequencies does not buy back the crosstalk on a
+/// 64 lambda/D detector: the 3 x 3 grid of frequencies about (0, 4) lambda/D (eighteen
+/// modes) needs 36 copies, which fit 5 lambda/D apart only on a 30 lambda/D circle, and there
+/// the aberrated copies' wings misread the unsensed NCPA more than the ten modes on 26 do.
+#[test]
+fn eighteen_fourier_modes_misread_the_unsensed_ncpa_more_than_the_shipped_ten() {
+    let shipped = crate::test_support::design("cmws-fourier-zone-app180-compensated.toml");
+    let text = std::fs::read_to_string(&shipped.source).unwrap();
+    let points = [
+        (0, 4),
+        (1, 4),
+        (-1, 4),
+        (0, 5),
+        (0, 3),
+        (1, 5),
+        (-1, 5),
+        (1, 3),
+        (-1, 3),
+    ];
+    let sensed: Vec<String> = (1..=points.len())
+        .flat_map(|p| [format!("\"F{p}S\""), format!("\"F{p}C\"")])
+        .collect();
+    let listed: Vec<String> = points
+        .iter()
+        .map(|(x, y)| format!("[{x}.0, {y}.0]"))
+        .collect();
+    let grid9: String = text
+        .lines()
+        .map(|l| match l.split(" =").next() {
+            Some("sensed") => format!("sensed = [{}]", sensed.join(", ")),
+            Some("fourier_points_lod") => format!("fourier_points_lod = [{}]", listed.join(", ")),
+            Some("radius_lod") => "radius_lod = 30.0".into(),
+            _ => l.to_string(),
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    let d = crate::design::Design::from_toml(&grid9, "grid9.toml").unwrap();
+    assert_eq!(d.modes.len(), 18);
+    let (ten, eighteen) = (ZoneModel::of(&shipped), ZoneModel::of(&d));
+    ten.say("ten modes, 26 lambda/D");
+    eighteen.say("eighteen modes, 30 lambda/D");
+    // measured: 0.022 and 0.085 rad, the nulled zone 10.0x and 0.5x against oracles of 34.6x
+    // and 26.4x; the bound leaves room for the APP's re-optimisation and the layout's details
+    assert!(
+        eighteen.rms() > 2.0 * ten.rms(),
+        "{} vs {}",
+        eighteen.rms(),
+        ten.rms()
+    );
+    assert!(
+        eighteen.oracle / eighteen.nulled < 0.5 * (ten.oracle / ten.nulled),
+        "the nulled zone over the oracle's: {:.2} vs {:.2}",
+        eighteen.oracle / eighteen.nulled,
+        ten.oracle / ten.nulled
     );
 }
 
