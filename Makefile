@@ -125,16 +125,19 @@ test:
 	$(MAKE) python-test
 
 ## The Python package (python/, `import cmws`), built by maturin into a virtual environment
-## the Makefile makes (target/pyenv: maturin, numpy, pytest, mypy from PyPI), installed in
-## place; `make python-test` runs its pytest suite against the test build's binary and checks
-## the type stubs with mypy.
+## the Makefile makes (target/pyenv: maturin, numpy, pytest, mypy, and astropy and pyarrow
+## for the tests that read the products back, from PyPI), installed in place; `make
+## python-test` runs its pytest suite against the test build's binary and checks the type
+## stubs with mypy.
 PYENV := target/pyenv
 PY    := $(PYENV)/bin/python
-$(PY):
+PYDEPS := $(PYENV)/.deps-2
+$(PYDEPS):
 	python3 -m venv $(PYENV)
-	$(PYENV)/bin/pip install -q maturin numpy pytest mypy
+	$(PYENV)/bin/pip install -q maturin numpy pytest mypy astropy pyarrow
+	touch $@
 
-python: $(PY)
+python: $(PYDEPS)
 	VIRTUAL_ENV=$(abspath $(PYENV)) $(PYENV)/bin/maturin develop -q -m python/Cargo.toml
 
 python-test: python

@@ -39,3 +39,21 @@ def ncpa_reduction(ncpa_archive: Path, tmp_path_factory: pytest.TempPathFactory)
         str(out),
     )
     return out
+
+
+@pytest.fixture(scope="session")
+def scan_reduction(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The CLI's reduction of a small focus scan (three frames a position): its stacks,
+    their co-add and the focus fit."""
+    root = tmp_path_factory.mktemp("scan")
+    run_cli("simulate", "data/scenarios/defocus-scan.toml", "--frames", "3", "--out", str(root / "scan"))
+    out = root / "reduced"
+    run_cli(
+        "reduce",
+        "pipelines/defocus-scan.toml",
+        "--input",
+        str(root / "scan"),
+        "--out",
+        str(out),
+    )
+    return out

@@ -163,11 +163,38 @@ fn setup_logging(verbose: u8, quiet: bool) {
         (false, 2) => log::LevelFilter::Debug,
         _ => log::LevelFilter::Trace,
     };
-    env_logger::Builder::new()
+    let shown = env_logger::Builder::new()
         .filter_level(level)
         .parse_env("CMWS_LOG")
         .format_timestamp(None)
         // a user reads `[WARN ] ...`, not the module that said it (CMWS_LOG keeps filtering)
         .format_target(false)
-        .init();
+        .build();
+    let max = shown.filter().max(log::LevelFilter::Warn);
+    if log::set_boxed_logger(Box::new(Recording(shown))).is_ok() {
+        log::set_max_level(max);
+    }
+}
+
+/// The terminal's logger, which also keeps every warning (shown or, with `--quiet`, not)
+/// for the products' processing logs.
+struct Recording(env_logger::Logger);
+
+impl log::Log for Recording {
+    fn enabled(&self, m: &log::Metadata) -> bool {
+        m.level() <= log::Level::Warn || self.0.enabled(m)
+    }
+
+    fn log(&self, r: &log::Record) {
+        if r.level() <= log::Level::Warn {
+            crate::io::runlog::record_warning(r.args().to_string());
+        }
+        if self.0.matches(r) {
+            self.0.log(r);
+        }
+    }
+
+    fn flush(&self) {
+        self.0.flush();
+    }
 }

@@ -432,6 +432,8 @@ pub struct StagedDir {
     /// removed (`--force`); otherwise the commit is refused naming them.
     drop_old: DropOld,
     committed: bool,
+    /// When it was begun, for its processing log.
+    started: jiff::Timestamp,
 }
 
 impl StagedDir {
@@ -460,6 +462,7 @@ impl StagedDir {
             kind,
             drop_old: DropOld::Refused,
             committed: false,
+            started: jiff::Timestamp::now(),
         })
     }
 
@@ -527,7 +530,20 @@ impl StagedDir {
         self.ensure_manifest()?;
         fault_point("commit");
         check_out(&self.target, self.kind)?;
-        carry::carry_over(&self.target, &self.staging, self.kind, self.drop_old)?;
+        carry::carry_over(
+            &self.target,
+            &self.staging,
+            self.kind,
+            self.drop_old,
+            &[super::runlog::FILE],
+        )?;
+        // last, so that it holds every warning, the carrying over's too; like the manifest
+        // it is the product's own without being listed
+        super::runlog::write(
+            &self.path(super::runlog::FILE),
+            self.kind.name(),
+            self.started,
+        )?;
         if !exists(&self.target) {
             std::fs::rename(&self.staging, &self.target)
                 .map_err(|e| IoError::file(&self.target, e))?;

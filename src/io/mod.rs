@@ -1,7 +1,7 @@
 //! File formats and safe writing: FITS images (cfitsio through `fitsio`; uncompressed frames
 //! read straight into [`pixels::Pixels`]), tables (polars:
-//! Parquet and CSV), JSON products, FITS dates, and atomic products (temporary file or
-//! directory, then rename).
+//! Parquet and CSV), JSON products, FITS dates, atomic products (temporary file or
+//! directory, then rename) and their processing logs.
 
 pub mod atomic;
 pub mod fits;
@@ -12,6 +12,7 @@ pub mod limits;
 pub mod mcap;
 pub mod pixels;
 pub mod raw;
+pub mod runlog;
 pub mod shm;
 pub mod table;
 pub mod time;

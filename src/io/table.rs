@@ -59,9 +59,58 @@ pub fn write_csv(df: &mut DataFrame, path: &Path) -> Result<(), IoError> {
 
 /// Writes `df` as Parquet.
 pub fn write_parquet(df: &mut DataFrame, path: &Path) -> Result<(), IoError> {
+    write_parquet_with(df, path, Vec::new())
+}
+
+/// The file-metadata key under which [`write_parquet_with_units`] stores the columns' units.
+pub const UNITS_KEY: &str = "cmws.units";
+
+/// Writes `df` as Parquet with each column's unit from `unit_of` (columns without one are
+/// left out) as a JSON object `{"column": "unit"}` under [`UNITS_KEY`] in the file's
+/// key-value metadata (`pyarrow.parquet.read_metadata(path).metadata[b"cmws.units"]`).
+pub fn write_parquet_with_units(
+    df: &mut DataFrame,
+    path: &Path,
+    unit_of: impl Fn(&str) -> &'static str,
+) -> Result<(), IoError> {
+    let units: serde_json::Map<String, serde_json::Value> = df
+        .get_column_names()
+        .iter()
+        .map(|c| (c.to_string(), unit_of(c)))
+        .filter(|(_, u)| !u.is_empty())
+        .map(|(c, u)| (c, serde_json::Value::from(u)))
+        .collect();
+    let units = serde_json::Value::Object(units).to_string();
+    write_parquet_with(df, path, vec![(UNITS_KEY.to_string(), units)])
+}
+
+/// The units [`write_parquet_with_units`] stored in the Parquet file at `path` (empty for
+/// a file without them).
+pub fn read_units(path: &Path) -> Result<std::collections::BTreeMap<String, String>, IoError> {
+    let f = std::fs::File::open(path).map_err(|e| IoError::file(path, e))?;
+    let mut reader = ParquetReader::new(f);
+    let meta = reader.get_metadata().map_err(|e| table_err(path, e))?;
+    let text = meta
+        .key_value_metadata()
+        .as_ref()
+        .and_then(|kv| kv.iter().find(|k| k.key == UNITS_KEY))
+        .and_then(|k| k.value.clone());
+    match text {
+        None => Ok(Default::default()),
+        Some(t) => serde_json::from_str(&t).map_err(|e| table_err(path, e)),
+    }
+}
+
+fn write_parquet_with(
+    df: &mut DataFrame,
+    path: &Path,
+    metadata: Vec<(String, String)>,
+) -> Result<(), IoError> {
     let mut buf = Vec::new();
+    let kv = (!metadata.is_empty()).then(|| KeyValueMetadata::from_static(metadata));
     ParquetWriter::new(&mut buf)
         .with_row_group_size(one_group(df.height()))
+        .with_key_value_metadata(kv)
         .finish(df)
         .map_err(|e| table_err(path, e))?;
     super::atomic::write_file(path, &buf)

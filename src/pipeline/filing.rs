@@ -5,7 +5,7 @@
 //! frame is filed as soon as it arrives.
 
 use crate::io::pixels::Pixels;
-use crate::reduce::analysis::stacks::{Stack, Stacker};
+use crate::reduce::analysis::stacks::{Coadd, Stack, Stacker};
 use crate::reduce::outliers::FluxOutliers;
 use crate::reduce::reduction::Model;
 use crate::reduce::stage::FrameRecord;
@@ -71,11 +71,13 @@ impl<'a> Filing<'a> {
         std::mem::take(&mut self.spare)
     }
 
-    /// The rows and the stacks, once every chunk is filed.
-    pub fn finish(mut self) -> (Vec<FrameRecord>, Vec<Stack>) {
+    /// The rows, the stacks and their co-add, once every chunk is filed.
+    pub fn finish(mut self) -> (Vec<FrameRecord>, Vec<Stack>, Option<Coadd>) {
         self.close_block();
-        let stacks = self.stacker.map_or_else(Vec::new, |s| s.finish(self.model));
-        (self.rows, stacks)
+        let (stacks, coadd) = self
+            .stacker
+            .map_or_else(|| (Vec::new(), None), |s| s.finish(self.model));
+        (self.rows, stacks, coadd)
     }
 
     fn close_block(&mut self) {

@@ -3,10 +3,11 @@
 //! frame rows in archive order, stacks renumbered, the jitter table's frame rows before its
 //! stack rows. The shards must share configuration, inputs and shard count, and all be there.
 
+use super::products::write_table;
 use super::PipelineError;
 use crate::io::atomic::{self, ProductKind, StagedDir};
 use crate::io::json::{from_text, to_text};
-use crate::io::table::{read_parquet, true_count, write_parquet};
+use crate::io::table::{read_parquet, true_count};
 use crate::io::IoError;
 use crate::products::schema::ReductionManifest;
 use polars::prelude::*;
@@ -130,12 +131,12 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<usize, Pipelin
     // the frames marked rejected (flagged or refused by a stage)
     let rejected = true_count(&frames, "rejected").map_err(|e| table_err(out, e))?;
     let mut n_stacks = 0;
-    write_parquet(&mut frames.clone(), &stage.path("frames.parquet"))?;
+    write_table(&mut frames.clone(), &stage.path("frames.parquet"))?;
     if let Some(parts) = read("stacks.parquet")? {
         let mut st = concat(parts, out)?;
         renumber(&mut st, "stack", out)?;
         n_stacks = st.height();
-        write_parquet(&mut st, &stage.path("stacks.parquet"))?;
+        write_table(&mut st, &stage.path("stacks.parquet"))?;
     }
     if let Some(parts) = read("jitter.parquet")? {
         let (mut per_frame, mut per_stack) = (Vec::new(), Vec::new());
@@ -156,7 +157,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<usize, Pipelin
         let mut all = concat(per_frame, out)?;
         all.vstack_mut(&stacks).map_err(|e| table_err(out, e))?;
         all.rechunk_mut();
-        write_parquet(&mut all, &stage.path("jitter.parquet"))?;
+        write_table(&mut all, &stage.path("jitter.parquet"))?;
     }
     for name in ["config.json", "geometry.json", "geometry.png"] {
         let from = shards[0].dir.join(name);

@@ -15,7 +15,7 @@ use super::runner::Reduction;
 use super::PipelineError;
 use crate::io::atomic::{self, ProductKind, StagedDir};
 use crate::io::json::{from_text, to_text};
-use crate::io::table::{write_csv, write_parquet, Table};
+use crate::io::table::{write_csv, write_parquet_with_units, Table};
 use crate::io::IoError;
 use crate::products::schema::{ConfigJson, GeometryJson, InputJson, ReductionManifest};
 use crate::reduce::stage::FrameRecord;
@@ -99,6 +99,7 @@ pub fn frames_table(cfg: &PipelineConfig, red: &Reduction) -> DataFrame {
         "rejected",
         rows.iter().map(|r| r.rejection.is_some()).collect(),
     )
+    .str("status", rows.iter().map(|r| status(r).into()).collect())
     .str(
         "reason",
         rows.iter()
@@ -106,6 +107,16 @@ pub fn frames_table(cfg: &PipelineConfig, red: &Reduction) -> DataFrame {
             .collect(),
     )
     .frame()
+}
+
+/// A frame's `status`: `used`; `flagged` (its values kept, not used); or `rejected` (a
+/// stage stopped it, the later stages' values NaN). `rejected` is true for both of the last.
+fn status(r: &FrameRecord) -> &'static str {
+    match (&r.rejection, r.stopped) {
+        (None, _) => "used",
+        (Some(_), false) => "flagged",
+        (Some(_), true) => "rejected",
+    }
 }
 
 /// The per-stack table.
@@ -189,11 +200,17 @@ fn table(
     name: &str,
     csv: bool,
 ) -> Result<(), PipelineError> {
-    write_parquet(df, &stage.path(&format!("{name}.parquet")))?;
+    write_table(df, &stage.path(&format!("{name}.parquet")))?;
     if csv {
         write_csv(df, &stage.path(&format!("{name}.csv")))?;
     }
     Ok(())
+}
+
+/// Writes a reduction's table as Parquet with its columns' units
+/// ([`crate::reduce::stages::unit_of`]) in the file's metadata.
+pub fn write_table(df: &mut DataFrame, path: &Path) -> Result<(), IoError> {
+    write_parquet_with_units(df, path, crate::reduce::stages::unit_of)
 }
 
 /// The running stage whose parameters are a `P`, if its products are saved.
@@ -211,7 +228,7 @@ pub fn write_all(
     // the pictures are drawn on one core while the tables and analyses are written on the
     // other
     let (written, drawn) = rayon::join(
-        || write_tables(cfg, red, stage),
+        || write_tables(cfg, red, fingerprint, stage),
         || crate::products::reduction_plots::write(&red.archive, stage),
     );
     written?;
@@ -249,6 +266,7 @@ pub fn write_all(
 fn write_tables(
     cfg: &PipelineConfig,
     red: &Reduction,
+    fingerprint: &str,
     stage: &StagedDir,
 ) -> Result<(), PipelineError> {
     table(&mut frames_table(cfg, red), stage, "frames", cfg.csv)?;
@@ -298,6 +316,19 @@ fn write_tables(
         frame_px: [setup.dims.1, setup.dims.0],
     };
     write_typed(stage, "geometry.json", &geometry)?;
+    if let Some(c) = &archive.coadd {
+        let design = &setup.sensor.design;
+        let from = crate::products::coadd::Provenance {
+            design: &design.name,
+            wavelength_nm: design.wavelength_nm,
+            pipeline_file: &cfg.file,
+            fingerprint,
+        };
+        crate::products::coadd::write(c, &g, &from, &stage.path("coadd.fits"))?;
+        if let Some(cc) = crate::reduce::analysis::coadd_contrast::analyse(archive) {
+            crate::products::coadd_contrast::write(&cc, stage)?;
+        }
+    }
     Ok(())
 }
 

@@ -292,7 +292,7 @@ pub fn run_shard(
             }
         })?;
     }
-    let (rows, stacks) = filing.finish();
+    let (rows, stacks, coadd) = filing.finish();
     refuse_all_rejected(&rows, &sources)?;
     log::info!(
         "{} frames reduced in {:.3} s",
@@ -310,6 +310,7 @@ pub fn run_shard(
             measures: cfg.measures(),
             rows,
             stacks,
+            coadd,
             truth,
         },
         shard,

@@ -4,6 +4,8 @@
 pub mod archive;
 pub mod atmosphere;
 pub mod closed_loop;
+pub mod coadd;
+pub mod coadd_contrast;
 pub mod contrast;
 pub mod design_build;
 pub mod focus_scan;

@@ -163,11 +163,18 @@ fn coefficient_panels(red: &ReducedArchive, stage: &StagedDir) -> Result<(), IoE
 
 /// `<name>.png`: the accepted frames' measure against time, and against `sigma_wfs`.
 fn measure_plot(red: &ReducedArchive, m: &Measure, stage: &StagedDir) -> Result<(), IoError> {
+    // a measure over decades in log10 (its values at or below zero left out)
+    let shown = |v: f64| if m.log10 { v.log10() } else { v };
     let points: Vec<(f64, f64, f64)> = red
         .readings()
-        .filter_map(|(r, x)| Some((r.origin.time_s, x.sigma_wfs(), (m.value)(r)?)))
+        .filter_map(|(r, x)| Some((r.origin.time_s, x.sigma_wfs(), shown((m.value)(r)?))))
         .filter(|p| p.0.is_finite() && p.1.is_finite() && p.2.is_finite())
         .collect();
+    let y_label = if m.log10 {
+        format!("log10 {}", m.title)
+    } else {
+        m.title.to_string()
+    };
     if points.len() < 2 {
         return Ok(());
     }
@@ -188,7 +195,7 @@ fn measure_plot(red: &ReducedArchive, m: &Measure, stage: &StagedDir) -> Result<
     let against_time = LinePlot {
         title: format!("{name}: {} per frame", m.title),
         x_label: "time (s)".into(),
-        y_label: m.title.into(),
+        y_label: y_label.clone(),
         x_range: range(&mut points.iter().map(|p| p.0)),
         y_range: y,
         series: Vec::new(),
@@ -197,7 +204,7 @@ fn measure_plot(red: &ReducedArchive, m: &Measure, stage: &StagedDir) -> Result<
     let against_wfs = LinePlot {
         title: format!("{} against the sensed wavefront", m.title),
         x_label: "sigma_wfs = sqrt(sum a_k^2) (rad RMS)".into(),
-        y_label: m.title.into(),
+        y_label,
         x_range: range(&mut points.iter().map(|p| p.1)),
         y_range: y,
         series: Vec::new(),

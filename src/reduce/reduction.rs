@@ -3,7 +3,7 @@
 //! reference), the per-frame stages, every frame's record with its image dropped, and the stacks. The pipeline
 //! builds it; `reduce`'s analyses and `products`' writers need nothing else.
 
-use crate::reduce::analysis::stacks::{Stack, StackBy};
+use crate::reduce::analysis::stacks::{Coadd, Stack, StackBy};
 use crate::reduce::stage::{FrameRecord, Stage};
 use crate::reduce::stages::photometry::Reading;
 use crate::reduce::stages::register::geometry::Geometry;
@@ -123,6 +123,8 @@ pub struct ReducedArchive {
     pub measures: Vec<&'static Measure>,
     pub rows: Vec<FrameRecord>,
     pub stacks: Vec<Stack>,
+    /// The registered co-add of the stacks' accepted frames (none without a stack stage).
+    pub coadd: Option<Coadd>,
     /// The simulation truth beside the inputs, when they are a simulated archive.
     pub truth: Option<Truth>,
 }

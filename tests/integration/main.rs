@@ -10,6 +10,7 @@ mod mismatch;
 mod mixups;
 mod ncpa;
 mod out_safety;
+mod products_say;
 mod reduce;
 mod response_curve;
 mod shm_bench;

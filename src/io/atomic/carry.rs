@@ -23,12 +23,14 @@ pub enum DropOld {
 }
 
 /// Carries the entries of `target` that its product did not write into `staging`, or
-/// refuses (bad input) as the module docs say.
+/// refuses (bad input) as the module docs say; `to_come` are the files the commit writes
+/// after (they clash as the staged ones do).
 pub(super) fn carry_over(
     target: &Path,
     staging: &Path,
     kind: ProductKind,
     drop_old: DropOld,
+    to_come: &[&str],
 ) -> Result<(), IoError> {
     let Ok(entries) = std::fs::read_dir(target) else {
         return Ok(());
@@ -40,11 +42,16 @@ pub(super) fn carry_over(
     let (mut carried, mut clashing, mut dropped) = (Vec::new(), Vec::new(), Vec::new());
     for e in entries.flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
-        if name == "manifest.json" {
+        // the product's own without being listed: its manifest, and its processing log
+        // (a file of that name that is not one is a user's)
+        if name == "manifest.json"
+            || (name == crate::io::runlog::FILE && crate::io::runlog::is_log(&e.path()))
+        {
             continue;
         }
         let is_dir = e.file_type().is_ok_and(|t| t.is_dir());
-        let replaced = std::fs::symlink_metadata(staging.join(&name)).is_ok();
+        let replaced = to_come.contains(&name.as_str())
+            || std::fs::symlink_metadata(staging.join(&name)).is_ok();
         match (written.owns(&name, is_dir), replaced) {
             (true, true) => {}
             (true, false) => dropped.push(name),

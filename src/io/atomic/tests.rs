@@ -35,13 +35,13 @@ fn uncommitted_directories_vanish_and_committed_ones_replace() {
     assert_eq!(std::fs::read_dir(root.path()).unwrap().count(), 0);
     stage_with(&target, ProductKind::Design, "b.txt").unwrap();
     stage_with(&target, ProductKind::Design, "b.txt").unwrap();
-    assert_eq!(names(&target), ["b.txt", "manifest.json"]);
+    assert_eq!(names(&target), ["b.txt", "log.json", "manifest.json"]);
     let d = StagedDir::new(&target, ProductKind::Design, &[])
         .unwrap()
         .with_force(true);
     std::fs::write(d.path("c.txt"), "c.txt").unwrap();
     d.commit().unwrap();
-    assert_eq!(names(&target), ["c.txt", "manifest.json"]);
+    assert_eq!(names(&target), ["c.txt", "log.json", "manifest.json"]);
     assert_eq!(
         names(root.path()),
         ["out"],
@@ -258,7 +258,14 @@ fn a_rebuild_carries_over_what_its_product_did_not_write_and_names_it() {
     commit_with(&target, ProductKind::Design, &["psf.fits", "fig/"], None).unwrap();
     assert_eq!(
         names(&target),
-        ["defocus.csv", "fig", "manifest.json", "notes", "psf.fits"]
+        [
+            "defocus.csv",
+            "fig",
+            "log.json",
+            "manifest.json",
+            "notes",
+            "psf.fits"
+        ]
     );
     assert_eq!(
         std::fs::read_to_string(target.join("defocus.csv")).unwrap(),
@@ -333,7 +340,7 @@ fn a_run_that_would_overwrite_a_users_file_or_drop_a_products_is_refused_whole()
     .unwrap();
     assert_eq!(
         names(&target),
-        ["frames.parquet", "manifest.json", "report.html"]
+        ["frames.parquet", "log.json", "manifest.json", "report.html"]
     );
 }
 
@@ -349,5 +356,36 @@ fn a_manifest_written_before_folders_were_listed_owns_its_folders() {
     )
     .unwrap();
     commit_with(&target, ProductKind::Paper, &["index.md", "fig2/"], None).unwrap();
-    assert_eq!(names(&target), ["fig2", "index.md", "manifest.json"]);
+    assert_eq!(
+        names(&target),
+        ["fig2", "index.md", "log.json", "manifest.json"]
+    );
+}
+
+#[test]
+fn a_products_log_is_replaced_and_a_users_file_of_that_name_is_not() {
+    let root = tempfile::tempdir().unwrap();
+    let target = root.path().join("z6");
+    crate::io::runlog::record_warning("seeing poor".into());
+    commit_with(&target, ProductKind::Design, &["psf.fits"], None).unwrap();
+    let log: crate::io::runlog::ProcessingLog =
+        serde_json::from_str(&std::fs::read_to_string(target.join("log.json")).unwrap()).unwrap();
+    assert_eq!(log.product, "design");
+    assert!(log.run_s >= 0.0 && log.threads >= 1);
+    assert!(
+        log.warnings.iter().any(|w| w == "seeing poor"),
+        "{:?}",
+        log.warnings
+    );
+    // the product's own log is replaced by the rebuild's
+    commit_with(&target, ProductKind::Design, &["psf.fits"], None).unwrap();
+    assert_eq!(names(&target), ["log.json", "manifest.json", "psf.fits"]);
+    // a user's file of that name is not the product's: the rebuild refuses to replace it
+    std::fs::write(target.join("log.json"), "night 1: clouds").unwrap();
+    let e = commit_with(&target, ProductKind::Design, &["psf.fits"], None).unwrap_err();
+    assert!(e.to_string().contains("log.json"), "{e}");
+    assert_eq!(
+        std::fs::read_to_string(target.join("log.json")).unwrap(),
+        "night 1: clouds"
+    );
 }

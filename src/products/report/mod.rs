@@ -102,6 +102,7 @@ fn caption(name: &str) -> String {
         "focus_recovered.png" => "Each position's reading inverted through the theory curve, with its 1-sigma error (the stack's standard error and the curve's Monte-Carlo error, through the curve's slope), the fitted line, and the simulation's truth when the archive has one.",
         "focus_scan_modes.png" => "The other modes against focus position with their mask-jitter errors (paper Fig. 9, bottom).",
         "geometry.png" => "The co-add the detector geometry was solved on, with the photometric apertures as placed.",
+        "radial_contrast.png" => "The co-added dark hole against separation (the paper's Fig. 3c convention), on a log axis: the azimuthal mean over the hole's angular span with its 1-sigma, the 5-sigma curve (five times the pixels' scatter in each annulus), the per-frame contrast's mean, and the design's noise-free floor.",
         "coefficients.png" => "Modal coefficients of the accepted frames against time, one panel per mode on a common scale: each frame's reading (light) and its running mean (dark).",
         "spectral.png" => "T(lambda) from the copies' radial spectra, above the chromatic response a_k(lambda) of every mode with its 2 pi W_k / lambda fit; the dashed line marks the calibration wavelength (paper Fig. 10).",
         "atmosphere_density.png" => "Frame density of sigma_cMWS against sigma_S with the least-squares line (paper Fig. 11).",
@@ -507,7 +508,8 @@ fn reason_kind(reason: &str) -> String {
 }
 
 /// The whole-archive analyses and the file each writes.
-const ANALYSIS_PRODUCTS: [(&str, &str); 3] = [
+const ANALYSIS_PRODUCTS: [(&str, &str); 4] = [
+    ("stack", "coadd.fits"),
     ("focus-fit", "focus_fit.json"),
     ("spectral", "spectral.json"),
     ("atmosphere", "atmosphere.json"),

@@ -6,10 +6,13 @@
 //! - [`focus_fit`]: the focus-scan fit with its seeing-aware theory curve.
 //! - [`atmosphere`]: modal variances, the D/r0 fit through the sensor, temporal spectra.
 //! - [`spectral`]: the broadband radial bins through a forward model of the band.
+//! - [`coadd_contrast`]: the co-added dark hole's radial and 5-sigma contrast (no kind of
+//!   its own: it runs with the `contrast` stage wherever stacks make a co-add).
 //! - [`seeing`]: Kolmogorov screens through the sensor, shared by the two above that model
 //!   turbulence.
 
 pub mod atmosphere;
+pub mod coadd_contrast;
 pub mod focus_fit;
 pub mod seeing;
 pub mod spectral;

@@ -73,6 +73,8 @@ pub struct Measure {
     /// Axis title, with its unit.
     pub title: &'static str,
     pub value: fn(&FrameRecord) -> Option<f64>,
+    /// Plotted as log10: a quantity spread over decades (the contrast).
+    pub log10: bool,
 }
 
 impl Debug for Kind {

@@ -3,7 +3,8 @@
 //! of the accepted frames' coefficients (the error allowing for consecutive frames'
 //! correlation, [`crate::reduce::analysis::stacks::autocorr`]), and a shift-and-add image (each frame moved by its
 //! whole-pixel shift) whose mask-jitter error gives the stack's error bar (paper Fig. 9).
-//! Only the open stack holds an image, so memory does not grow with the archive.
+//! Only the open stack holds an image, so memory does not grow with the archive; the stacks'
+//! images add up to the archive's registered co-add ([`Coadd`]).
 
 pub mod autocorr;
 
@@ -135,6 +136,27 @@ struct Open {
     measures: Vec<LaggedMoments>,
 }
 
+/// The registered co-add of every accepted frame of the stacks: each frame moved by its
+/// whole-pixel shift, as in a stack's image, the background taken off.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Coadd {
+    /// The mean registered frame above the background (ADU per frame).
+    pub image: Array2<f64>,
+    pub frames: usize,
+    /// Where the star sits in it: the geometry's offset plus the frames' mean sub-pixel
+    /// residual after the whole-pixel shifts (0-based pixel, x and y).
+    pub star_px: (f64, f64),
+}
+
+/// The running sum behind a [`Coadd`]: the stacks' images, their backgrounds, frames and
+/// residuals.
+struct Sum {
+    image: Array2<f64>,
+    background: f64,
+    frames: usize,
+    residual: (f64, f64),
+}
+
 /// Builds stacks from frames handed over in archive order.
 pub struct Stacker {
     by: StackBy,
@@ -143,6 +165,7 @@ pub struct Stacker {
     measures: Vec<&'static Measure>,
     open: Option<Open>,
     done: Vec<Stack>,
+    all: Option<Sum>,
 }
 
 impl Stacker {
@@ -153,6 +176,7 @@ impl Stacker {
             measures,
             open: None,
             done: Vec::new(),
+            all: None,
         }
     }
 
@@ -213,6 +237,19 @@ impl Stacker {
     fn close(&mut self, model: &Model) {
         let Some(o) = self.open.take() else { return };
         let used = (o.frames - o.rejected) as f64;
+        if let Some(img) = o.image.as_ref().filter(|_| used > 0.0) {
+            let all = self.all.get_or_insert_with(|| Sum {
+                image: Array2::zeros(img.dim()),
+                background: 0.0,
+                frames: 0,
+                residual: (0.0, 0.0),
+            });
+            all.image += img;
+            all.background += o.background;
+            all.frames += o.frames - o.rejected;
+            all.residual.0 += o.residual.0;
+            all.residual.1 += o.residual.1;
+        }
         let n = self.n_modes;
         let nan = vec![f64::NAN; n];
         let (mean, std, sem, coadded, jit) = match &o.image {
@@ -272,10 +309,20 @@ impl Stacker {
         });
     }
 
-    /// Closes the open stack and returns them all in order.
-    pub fn finish(mut self, model: &Model) -> Vec<Stack> {
+    /// Closes the open stack and returns them all in order, with the co-add of their
+    /// accepted frames (none without one).
+    pub fn finish(mut self, model: &Model) -> (Vec<Stack>, Option<Coadd>) {
         self.close(model);
-        self.done
+        let coadd = self.all.map(|s| {
+            let n = s.frames as f64;
+            let (x, y) = model.geometry.offset_px;
+            Coadd {
+                image: s.image.mapv(|v| (v - s.background) / n),
+                frames: s.frames,
+                star_px: (x + s.residual.0 / n, y + s.residual.1 / n),
+            }
+        });
+        (self.done, coadd)
     }
 }
 

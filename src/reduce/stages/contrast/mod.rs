@@ -31,6 +31,7 @@ pub const KIND: Kind = Kind {
         name: "dark_hole_contrast",
         title: "dark-hole contrast (of the peak)",
         value: |f| f.get::<DarkHole>().map(|d| d.contrast),
+        log10: true,
     }],
     units: &[
         ("dark_hole_contrast", "of peak"),
