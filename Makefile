@@ -10,7 +10,7 @@ PAPER   ?= reports/paper
 SCENARIOS := defocus-scan broadband-seeing lab-calibration cmws-ncpa
 CMWS    := target/release/cmws
 
-.PHONY: ncpa demo paper test bench compare lint build clean reduce reports fuzz fuzz-mutants cluster-test stream-demo layouts python python-test
+.PHONY: ncpa demo paper test bench compare lint build clean reduce reports fuzz fuzz-mutants cluster-test stream-demo layouts python python-test readme-check
 
 build:
 	$(CARGO) build --release
@@ -123,6 +123,18 @@ test:
 	$(CARGO) test --all-targets
 	$(CARGO) test --doc
 	$(MAKE) python-test
+	$(MAKE) readme-check
+
+## The README's first session (the block between its `tour` markers) run as written, with
+## the test build's `cmws` (README_BIN: another build's folder) first on PATH, into
+## reports/tour/; fails on the first command that does.
+README_BIN ?= target/debug
+readme-check:
+	$(CARGO) build
+	rm -rf reports/tour
+	awk '/<!-- tour:begin -->/{on=1; next} /<!-- tour:end -->/{on=0} on && !/^```/' README.md \
+	  > target/readme-tour.sh
+	PATH=$(abspath $(README_BIN)):$$PATH bash -e -x target/readme-tour.sh
 
 ## The Python package (python/, `import cmws`), built by maturin into a virtual environment
 ## the Makefile makes (target/pyenv: maturin, numpy, pytest, mypy, and astropy and pyarrow
