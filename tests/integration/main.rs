@@ -5,6 +5,7 @@ mod bad_input;
 mod dark_hole_measure;
 mod design_build;
 mod flagged_frames;
+mod golden;
 mod layering;
 mod mismatch;
 mod mixups;
