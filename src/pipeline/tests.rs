@@ -313,37 +313,94 @@ fn a_geometry_from_an_earlier_run_is_placed_on_this_runs_star() {
     }
 }
 
+/// Every product but the processing log, byte for byte, from a run on one thread and one on
+/// two, for three pipelines and their analyses (the focus fit, the co-add and its contrast,
+/// the spectral bins and the atmospheric statistics): files of several chunks
+/// (`chunk_frames = 5`, which divides no file's frames) with two in flight, and flux-outlier
+/// blocks of 20 frames judged across the chunks' boundaries.
 #[test]
-fn one_and_two_threads_give_identical_frame_tables() {
+fn every_product_is_the_same_on_one_and_two_threads() {
     let dir = tempfile::tempdir().unwrap();
-    let arch = dir.path().join("scan");
-    archive("defocus-scan.toml", 3, &arch, |_| {});
-    // the seeing curve with 32 screens: the claim is the order of its parallel sums, not
-    // its accuracy
-    let cfg = edited("defocus-scan.toml", |t| t + "screens = 32\n");
-    let run = |threads: usize, out: &Path| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        let outcome = pool.install(|| reduce(&cfg, &options(&arch, out, true)).unwrap());
-        let Outcome::Reduced { workers, .. } = outcome else {
-            panic!("a fresh output is reduced");
-        };
-        assert_eq!(
-            workers, threads,
-            "the frame loop ran on the caller's pool size"
-        );
-        PRODUCTS.map(|f| std::fs::read(out.join(f)).unwrap())
+    let cases = [
+        // the seeing curve with 32 screens: the claim is the order of its parallel sums, not
+        // its accuracy
+        ("defocus-scan", 22, "screens = 32\n"),
+        ("cmws-ncpa", 66, ""),
+        ("broadband-seeing", 66, ""),
+    ];
+    // the spectral model's screens and the Welch segments cut to the run's size: the
+    // claim is the order of the sums, not their accuracy
+    let smaller = |t: String| {
+        t.replace("screens = 16", "screens = 2")
+            .replace("welch_frames = 256", "welch_frames = 16\nscreens = 4")
     };
-    const PRODUCTS: [&str; 3] = ["frames.parquet", "stacks.parquet", "focus_fit.json"];
-    let (one, two) = (
-        run(1, &dir.path().join("t1")),
-        run(2, &dir.path().join("t2")),
-    );
-    // the focus fit's seeing curve averages screens reduced in parallel: summed serially
-    for (f, (a, b)) in PRODUCTS.iter().zip(one.iter().zip(&two)) {
-        assert!(a == b, "{f} differs between 1 and 2 threads");
+    for (name, frames, tail) in cases {
+        let arch = dir.path().join(name);
+        archive(&format!("{name}.toml"), frames, &arch, |_| {});
+        let cfg = edited(&format!("{name}.toml"), |t| {
+            let chunked = if t.contains("chunk_frames = 32") {
+                t.replace("chunk_frames = 32", "chunk_frames = 5")
+            } else {
+                format!("chunk_frames = 5\n{t}")
+            };
+            smaller(chunked).replacen(
+                "kind = \"detrend\"\n",
+                "kind = \"detrend\"\nflux_outlier_frames = 20\n",
+                1,
+            ) + tail
+        });
+        assert_eq!(cfg.chunk_frames, 5);
+        let run = |threads: usize| {
+            let out = dir.path().join(format!("{name}-{threads}"));
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let outcome = pool.install(|| reduce(&cfg, &options(&arch, &out, true)).unwrap());
+            let Outcome::Reduced { workers, .. } = outcome else {
+                panic!("a fresh output is reduced");
+            };
+            assert_eq!(
+                workers, threads,
+                "the frame loop ran on the caller's pool size"
+            );
+            let mut files = std::collections::BTreeMap::new();
+            for e in std::fs::read_dir(&out).unwrap() {
+                let p = e.unwrap().path();
+                let f = p.file_name().unwrap().to_string_lossy().into_owned();
+                if f != crate::io::runlog::FILE {
+                    files.insert(f, std::fs::read(&p).unwrap());
+                }
+            }
+            files
+        };
+        let (one, two) = (run(1), run(2));
+        assert_eq!(
+            one.keys().collect::<Vec<_>>(),
+            two.keys().collect::<Vec<_>>(),
+            "{name}"
+        );
+        for (f, a) in &one {
+            assert!(*a == two[f], "{name}: {f} differs between 1 and 2 threads");
+        }
+        // the analyses each case is there for ran
+        let expected: &[&str] = match name {
+            "defocus-scan" => &[
+                "focus_fit.json",
+                "coadd.fits",
+                "jitter.parquet",
+                "geometry.png",
+            ],
+            "cmws-ncpa" => &[
+                "radial_contrast.parquet",
+                "coadd.fits",
+                "dark_hole_contrast.png",
+            ],
+            _ => &["spectral.json", "atmosphere.json"],
+        };
+        for f in expected {
+            assert!(one.contains_key(*f), "{name}: no {f} in {:?}", one.keys());
+        }
     }
 }
 
