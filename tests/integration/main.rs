@@ -35,6 +35,15 @@ pub fn f64_column(path: &std::path::Path, name: &str) -> Vec<f64> {
     (0..c.len()).map(|i| c.get(i).unwrap_or(f64::NAN)).collect()
 }
 
+/// The string column `name` of the Parquet table at `path` (empty for nulls).
+pub fn str_column(path: &std::path::Path, name: &str) -> Vec<String> {
+    let df = cmws::io::table::read_parquet(path).unwrap();
+    let c = df.column(name).unwrap().str().unwrap().clone();
+    (0..c.len())
+        .map(|i| c.get(i).unwrap_or("").to_string())
+        .collect()
+}
+
 /// The names in `dir`, sorted.
 pub fn names(dir: &std::path::Path) -> Vec<String> {
     let mut n: Vec<String> = std::fs::read_dir(dir)

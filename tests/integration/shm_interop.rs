@@ -227,6 +227,7 @@ fn the_producer_plays_a_scenario_at_its_rate_with_counters_and_times() {
     assert_eq!(info.keywords, 3);
     let mut frame = vec![0u8; stream.frame_bytes()];
     let mut seen: Vec<(i64, i64, i64)> = Vec::new();
+    let mut received: Vec<i64> = Vec::new();
     while seen.len() < 20 {
         assert_eq!(stream.wait(Duration::from_secs(5)).unwrap(), Wait::Posted);
         let got = stream.read(&mut frame, Duration::from_millis(100)).unwrap();
@@ -242,12 +243,24 @@ fn the_producer_plays_a_scenario_at_its_rate_with_counters_and_times() {
             continue;
         }
         seen.push((count, got.atime_ns, got.cnt0 as i64));
+        received.push(cmws::io::shm::now_ns());
     }
     for w in seen.windows(2) {
         let ((k0, t0, c0), (k1, t1, c1)) = (w[0], w[1]);
         assert!(k1 > k0 && c1 - c0 == k1 - k0, "{seen:?}");
         // deadlines k / 200 Hz after the start, to the nanosecond's rounding
         assert!(((t1 - t0) - (k1 - k0) * 5_000_000).abs() <= 1, "{seen:?}");
+    }
+    // when the frames were actually there, by this reader's reading of the streams' clock
+    // (not the producer's stamps): never before their deadline, so the producer plays at its
+    // rate rather than as fast as it can (which would have put all twenty here within a few
+    // milliseconds of the first); on a loaded machine a frame may come late, never early
+    for ((k, deadline, _), at) in seen.iter().zip(&received) {
+        assert!(
+            at >= deadline,
+            "frame {k} read {} ns before its deadline",
+            deadline - at
+        );
     }
     let out = producer.wait_with_output().unwrap();
     assert!(out.status.success());
@@ -292,10 +305,11 @@ fn the_stream_reduces_frames_as_they_arrive_and_posts_their_coefficients() {
     drop(opened(&frames_in));
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("stream");
+    let pipeline = crate::stream_files::lab_pipeline_at_the_star(dir.path());
     let run = crate::cmws()
         .env("MILK_SHM_DIR", shm_dir())
         .arg("stream")
-        .arg(Path::new(ROOT).join("pipelines/stream-lab.toml"))
+        .arg(&pipeline)
         .args([
             "--from",
             &format!("shm:{frames_in}"),
@@ -344,6 +358,40 @@ fn the_stream_reduces_frames_as_they_arrive_and_posts_their_coefficients() {
         summary["latency_p50_us"].as_f64().unwrap() > 0.0,
         "{summary}"
     );
+    // every frame's coefficients as `cmws reduce` reads the same scenario's archive: the
+    // producer posts the scenario's frames (one a setting) in order, cycling, post c being
+    // frame (c - 1) mod their count, made as `simulate` makes them
+    let arch = dir.path().join("arch");
+    crate::cmws()
+        .arg("simulate")
+        .arg(Path::new(ROOT).join("data/scenarios/lab-calibration.toml"))
+        .args(["--frames", "1", "--out"])
+        .arg(&arch)
+        .assert()
+        .success();
+    let reduction = dir.path().join("reduced");
+    crate::stream_files::reduced(&pipeline, &arch, &reduction);
+    let by_file = crate::stream_files::coefficients(&[reduction.join("frames.parquet")]);
+    let files = crate::str_column(&reduction.join("frames.parquet"), "file");
+    let order = crate::str_column(&arch.join("truth.parquet"), "file");
+    let streamed = crate::stream_files::numbered(&crate::stream_files::parts(&out));
+    assert!(streamed.len() >= 30, "{}", streamed.len());
+    let expected: Vec<Vec<f64>> = streamed
+        .iter()
+        .map(|(c, _)| {
+            let file = &order[(*c as usize - 1) % order.len()];
+            by_file[files.iter().position(|f| f == file).unwrap()].clone()
+        })
+        .collect();
+    let got: Vec<Vec<f64>> = streamed.into_iter().map(|r| r.1).collect();
+    crate::stream_files::assert_same("streamed against the archive", &got, &expected);
+    // and the posted float32 values are the last frame's, to float32 rounding
+    for (c, e) in coeffs.iter().zip(got.last().unwrap()) {
+        assert!(
+            (f64::from(*c) - e).abs() < 1e-6 * e.abs().max(1.0),
+            "{coeffs:?} vs {e}"
+        );
+    }
     let latency = polars::prelude::ParquetReader::new(
         std::fs::File::open(out.join("latency.parquet")).unwrap(),
     );

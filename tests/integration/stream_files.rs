@@ -11,10 +11,19 @@ use std::time::Duration;
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
 
 fn stream(from: &str, log: &Path, out: &Path) -> Command {
+    stream_with(
+        &Path::new(ROOT).join("pipelines/stream-lab.toml"),
+        from,
+        log,
+        out,
+    )
+}
+
+fn stream_with(pipeline: &Path, from: &str, log: &Path, out: &Path) -> Command {
     let mut c = Command::new(assert_cmd::cargo::cargo_bin("cmws"));
     c.arg("--no-progress")
         .arg("stream")
-        .arg(Path::new(ROOT).join("pipelines/stream-lab.toml"))
+        .arg(pipeline)
         .args(["--from", from, "--to"])
         .arg(format!("mcap:{}", log.display()))
         .arg("--out")
@@ -26,18 +35,118 @@ fn stream(from: &str, log: &Path, out: &Path) -> Command {
 /// `(cnt0, sigma_wfs)` of every frame in a run's `frames/` parts.
 fn sigmas(out: &Path) -> Vec<(i64, f64)> {
     let mut rows = Vec::new();
-    let mut parts: Vec<PathBuf> = std::fs::read_dir(out.join("frames"))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .collect();
-    parts.sort();
-    for part in parts {
+    for part in parts(out) {
         let df = cmws::io::table::read_parquet(&part).unwrap();
         let cnt0 = df.column("cnt0").unwrap().i64().unwrap().clone();
         let sigma = df.column("sigma_wfs").unwrap().f64().unwrap().clone();
         rows.extend((0..df.height()).map(|i| (cnt0.get(i).unwrap(), sigma.get(i).unwrap())));
     }
     rows
+}
+
+/// Every frame's coefficients (`a_<j>` columns in order) in a run's `frames/` parts, in
+/// `cnt0` order, or in a reduction's `frames.parquet` in archive order.
+pub fn coefficients(tables: &[PathBuf]) -> Vec<Vec<f64>> {
+    numbered(tables).into_iter().map(|r| r.1).collect()
+}
+
+/// [`coefficients`] with each frame's `cnt0` (its row in archive order for a reduction).
+pub fn numbered(tables: &[PathBuf]) -> Vec<(i64, Vec<f64>)> {
+    let mut rows: Vec<(i64, Vec<f64>)> = Vec::new();
+    for t in tables {
+        let df = cmws::io::table::read_parquet(t).unwrap();
+        let names: Vec<String> = df
+            .get_column_names()
+            .iter()
+            .map(|c| c.to_string())
+            .filter(|c| c.starts_with("a_"))
+            .collect();
+        let order: Vec<i64> = match df.column("cnt0") {
+            Ok(c) => {
+                let c = c.i64().unwrap();
+                (0..c.len()).map(|i| c.get(i).unwrap()).collect()
+            }
+            Err(_) => (0..df.height() as i64)
+                .map(|i| i + rows.len() as i64)
+                .collect(),
+        };
+        let cols: Vec<Vec<f64>> = names.iter().map(|n| crate::f64_column(t, n)).collect();
+        for (i, k) in order.into_iter().enumerate() {
+            rows.push((k, cols.iter().map(|c| c[i]).collect()));
+        }
+    }
+    rows.sort_by_key(|r| r.0);
+    rows
+}
+
+/// The lab stream's pipeline, written into `dir`, with the star's pixel given (the
+/// simulator's, 128, 128), so that the stream (which otherwise places it on its first frame)
+/// and `cmws reduce` (on the co-add of the first frames) read through the same geometry.
+pub fn lab_pipeline_at_the_star(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(Path::new(ROOT).join("pipelines/stream-lab.toml"))
+        .unwrap()
+        .replace("\"../data/", &format!("\"{ROOT}/data/"))
+        .replace(
+            "frame_px = [256, 256] }",
+            "frame_px = [256, 256], offset_px = [128.0, 128.0] }",
+        );
+    assert!(text.contains("offset_px"));
+    let pipeline = dir.join("stream-lab.toml");
+    std::fs::write(&pipeline, text).unwrap();
+    pipeline
+}
+
+/// `cmws reduce` of `input` through the pipeline file `pipeline` into `out`.
+pub fn reduced(pipeline: &Path, input: &Path, out: &Path) {
+    cmws()
+        .arg("reduce")
+        .arg(pipeline)
+        .arg("--input")
+        .arg(input)
+        .arg("--out")
+        .arg(out)
+        .assert()
+        .success();
+}
+
+/// The parts of a stream run's `frames/`, in order.
+pub fn parts(out: &Path) -> Vec<PathBuf> {
+    let mut parts: Vec<PathBuf> = std::fs::read_dir(out.join("frames"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    parts.sort();
+    parts
+}
+
+/// `(file, frame)` of each frame of a simulated archive's MCAP, in its order.
+fn mcap_frames(archive: &Path) -> Vec<(String, i64)> {
+    let bytes = std::fs::read(archive).unwrap();
+    mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .filter(|m| m.channel.topic == "/camera/meta")
+        .map(|m| {
+            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            (
+                v["file"].as_str().unwrap().to_string(),
+                v["frame"].as_i64().unwrap(),
+            )
+        })
+        .collect()
+}
+
+/// Coefficients equal to float rounding (the stream and the archive read the same u16
+/// pixels through the same stages; the summation order of u16 and f32 pixels differs by
+/// 1e-9 rad at most).
+pub fn assert_same(what: &str, a: &[Vec<f64>], b: &[Vec<f64>]) {
+    assert_eq!(a.len(), b.len(), "{what}: frames");
+    for (k, (x, y)) in a.iter().zip(b).enumerate() {
+        assert_eq!(x.len(), y.len(), "{what}: modes");
+        for (u, v) in x.iter().zip(y) {
+            assert!((u - v).abs() < 1e-9, "{what}, frame {k}: {x:?} vs {y:?}");
+        }
+    }
 }
 
 /// `(cnt0, sigma_wfs)` of every `/cmws/modes` message of a log.
@@ -76,14 +185,21 @@ fn frames_arriving_as_files_or_in_a_growing_mcap_are_reduced_and_logged() {
     cubes.sort();
     let frames = 2 * cubes.len();
 
+    let pipeline = lab_pipeline_at_the_star(dir.path());
+
     // FITS files arrive one by one, each written under a dot name and then renamed
     let incoming = dir.path().join("incoming");
     std::fs::create_dir(&incoming).unwrap();
     let (log, out) = (dir.path().join("dir.mcap"), dir.path().join("from-dir"));
-    let mut run = stream(&format!("dir:{}", incoming.display()), &log, &out)
-        .args(["--frames", &(frames - 1).to_string()])
-        .spawn()
-        .unwrap();
+    let mut run = stream_with(
+        &pipeline,
+        &format!("dir:{}", incoming.display()),
+        &log,
+        &out,
+    )
+    .args(["--frames", &(frames - 1).to_string()])
+    .spawn()
+    .unwrap();
     for cube in &cubes {
         let name = cube.file_name().unwrap().to_string_lossy();
         let hidden = incoming.join(format!(".{name}"));
@@ -107,9 +223,14 @@ fn frames_arriving_as_files_or_in_a_growing_mcap_are_reduced_and_logged() {
     let growing = dir.path().join("growing.mcap");
     std::fs::write(&growing, &whole[..whole.len() / 2]).unwrap();
     let (log2, out2) = (dir.path().join("mcap.mcap"), dir.path().join("from-mcap"));
-    let mut run = stream(&format!("mcap:{}", growing.display()), &log2, &out2)
-        .spawn()
-        .unwrap();
+    let mut run = stream_with(
+        &pipeline,
+        &format!("mcap:{}", growing.display()),
+        &log2,
+        &out2,
+    )
+    .spawn()
+    .unwrap();
     std::thread::sleep(Duration::from_millis(300));
     assert!(run.try_wait().unwrap().is_none(), "follows the file");
     let mut f = std::fs::OpenOptions::new()
@@ -129,16 +250,39 @@ fn frames_arriving_as_files_or_in_a_growing_mcap_are_reduced_and_logged() {
         serde_json::from_str(&std::fs::read_to_string(out2.join("stream.json")).unwrap()).unwrap();
     let p50 = summary["latency_p50_us"].as_f64().unwrap();
     assert!(p50 > 0.0 && p50 < 1e6, "latency p50 {p50} us");
-    // the same pixels, in whatever order the two containers hold the frames: the same
-    // coefficients, but for the summation order of u16 and f32 pixels (1e-9 rad)
-    let sorted = |v: &[(i64, f64)]| {
-        let mut s: Vec<f64> = v.iter().map(|r| r.1).collect();
-        s.sort_by(f64::total_cmp);
-        s
+    // every coefficient of every frame as `cmws reduce` reads it from the archive, with the
+    // same pipeline: the directory's frames in the archive's order, the MCAP's matched by the
+    // file and frame its metadata names
+    let reduction = dir.path().join("reduced");
+    reduced(&pipeline, &arch, &reduction);
+    let table = reduction.join("frames.parquet");
+    let by_archive = coefficients(std::slice::from_ref(&table));
+    assert!(
+        by_archive.iter().flatten().any(|a| a.abs() > 0.05),
+        "the lab's SLM settings are read as aberrations, not zeros"
+    );
+    assert_same(
+        "from the directory",
+        &coefficients(&parts(&out)),
+        &by_archive,
+    );
+    let files = {
+        let df = cmws::io::table::read_parquet(&table).unwrap();
+        let f = df.column("file").unwrap().str().unwrap().clone();
+        let k = df.column("frame").unwrap().i64().unwrap().clone();
+        (0..df.height())
+            .map(|i| (f.get(i).unwrap().to_string(), k.get(i).unwrap()))
+            .collect::<Vec<_>>()
     };
-    for (a, b) in sorted(&from_dir).iter().zip(sorted(&from_mcap)) {
-        assert!((a - b).abs() < 1e-9, "{a} vs {b}");
-    }
+    let in_mcap_order: Vec<Vec<f64>> = mcap_frames(&arch.join("archive.mcap"))
+        .iter()
+        .map(|f| by_archive[files.iter().position(|g| g == f).unwrap()].clone())
+        .collect();
+    assert_same(
+        "from the MCAP",
+        &coefficients(&parts(&out2)),
+        &in_mcap_order,
+    );
 
     // refused: an existing log file, a missing directory; nothing written either way
     for (from, log, why) in [
