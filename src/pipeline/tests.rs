@@ -1026,3 +1026,49 @@ fn the_dark_hole_contrast_follows_the_drifting_quasi_static_wavefront() {
             > 5000
     );
 }
+
+/// The wide kernels (AVX2, FMA, the AVX lanes of the Poisson search, the MFT's intrinsics,
+/// where the CPU has them) and their portable paths give the same bits: an archive of the
+/// coronagraphic scenario and its reduction, made both ways, are byte for byte the same.
+#[test]
+fn the_wide_kernels_and_their_portable_paths_give_the_same_bytes() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = pipeline("cmws-ncpa.toml");
+    let make = |tag: &str| {
+        let (arch, out) = (
+            dir.path().join(format!("arch-{tag}")),
+            dir.path().join(format!("red-{tag}")),
+        );
+        archive("cmws-ncpa.toml", 4, &arch, |_| {});
+        reduce(&cfg, &options(&arch, &out, false)).unwrap();
+        let mut bytes = std::collections::BTreeMap::new();
+        for (at, names) in [
+            (&arch, &["seeing.fits", "truth.parquet"][..]),
+            (
+                &out,
+                &[
+                    "frames.parquet",
+                    "stacks.parquet",
+                    "jitter.parquet",
+                    "geometry.json",
+                    "radial_contrast.parquet",
+                ][..],
+            ),
+        ] {
+            for n in names {
+                bytes.insert(n.to_string(), std::fs::read(at.join(n)).unwrap());
+            }
+        }
+        let (_, pixels) = crate::io::fits::read_primary(&out.join("coadd.fits")).unwrap();
+        bytes.insert(
+            "coadd pixels".into(),
+            pixels.iter().flat_map(|v| v.to_le_bytes()).collect(),
+        );
+        bytes
+    };
+    let wide = make("wide");
+    let portable = crate::vectorise::tests::portable(|| make("portable"));
+    for (name, w) in &wide {
+        assert!(*w == portable[name], "{name} differs on the portable paths");
+    }
+}

@@ -231,7 +231,7 @@ fn search(group: &[Pending]) -> [f64; LANES] {
     }
     let lanes = Lanes::new(mean, u);
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx") {
+    if crate::vectorise::wide_allowed() && std::arch::is_x86_feature_detected!("avx") {
         // SAFETY: the CPU has AVX
         return unsafe { lanes.search_avx() };
     }

@@ -106,6 +106,15 @@ fn corrupt_frames_are_flagged_with_their_reason_and_the_rest_are_not() {
     // a frame with 40 % more light than its neighbours (above the offset), the star's peak
     // still under saturation
     planes[11].mapv_inplace(|v| 64.0 + (v - 64.0) * 1.4);
+    // a frame whose star is sharper than the design allows: its core (the 5 x 5 pixels
+    // about the zeroth order's peak, ~700 ADU) three times as bright, a Strehl of about 1.5
+    // where a hologram's ceiling is 1 (a hot cluster, or a frame another camera mode wrote)
+    for y in 126..131 {
+        for x in 126..131 {
+            let v = &mut planes[19][[y, x]];
+            *v = 64.0 + (*v - 64.0) * 3.0;
+        }
+    }
     let keys = [
         Key::Float("SAMPLING", 4.0, "px per lambda/D"),
         Key::Float("EXPTIME", 0.02, "s"),
@@ -131,6 +140,11 @@ fn corrupt_frames_are_flagged_with_their_reason_and_the_rest_are_not() {
         r[5]
     );
     assert!(r[11].contains("x its block's median"), "{}", r[11]);
+    assert!(
+        r[19].contains("above the design's ceiling 1.000"),
+        "{}",
+        r[19]
+    );
     for k in [24, 25] {
         assert!(
             r[k].contains("FOCUSPOS = unknown is not a finite number"),
@@ -152,12 +166,12 @@ fn corrupt_frames_are_flagged_with_their_reason_and_the_rest_are_not() {
         .enumerate()
         .filter(|&(_, i)| hits.get(i).unwrap() > 0.0)
         .map(|(k, _)| k)
-        .chain([5, 11, 24, 25])
+        .chain([5, 11, 19, 24, 25])
         .collect();
     expected.sort_unstable();
     expected.dedup();
     for &k in &expected {
-        if ![5, 11, 24, 25].contains(&k) {
+        if ![5, 11, 19, 24, 25].contains(&k) {
             assert!(r[k].contains("saturation_adu"), "{}", r[k]);
         }
     }

@@ -439,7 +439,9 @@ mod wide {
     /// Whether the CPU has AVX2 and FMA (the answer is cached by the standard library).
     #[inline(always)]
     pub(super) fn available() -> bool {
-        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        crate::vectorise::wide_allowed()
+            && std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma")
     }
 
     /// [`super::tile`] for `W` a multiple of four, on a CPU that [`available`] says has the
@@ -452,7 +454,11 @@ mod wide {
         assert!(slots > 0 && b.w.len() >= (R - 1) * slots + slots);
         assert!(b.t.values.len() >= (slots - 1) * b.t.stride + b.lo + at + W);
         assert!(b.out.len() >= (R - 1) * b.len + at + W);
-        assert!(available());
+        // the CPU's (not the portable test's switch, which another thread may flip meanwhile)
+        assert!(
+            std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+        );
         // SAFETY: the CPU has AVX2 and FMA, and the bounds were checked above
         unsafe { kernel::<R, W>(b, at) }
     }
