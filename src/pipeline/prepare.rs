@@ -359,6 +359,9 @@ pub fn prepare(cfg: &PipelineConfig, sources: &[Source]) -> Result<Prepared, Pip
     let from_coadd =
         register.is_some_and(|p| p.geometry.as_ref().is_none_or(|g| g.offset_px.is_none()));
     let mut geometry = geometry?;
+    if matches!(geometry_source, GeometrySource::Solved) && !cfg.ignore_headers {
+        check_solved_scale(geometry.scale_px_per_lod, q, given_scale.is_some(), first)?;
+    }
     if from_coadd {
         geometry.offset_px.0 += back.0 as f64;
         geometry.offset_px.1 += back.1 as f64;
@@ -559,6 +562,42 @@ fn check_headers(
         }
     }
     Ok(())
+}
+
+/// How far a solved scale may lie from the one the solve started from (the header's
+/// `SAMPLING` or `register.pixels_per_lod`): the simulated archives solve within 0.3 % of
+/// theirs; a start twice the truth (SAMPLING = 8 for 4) ended 4.4 % from it, on copies that
+/// were not the design's.
+pub const SCALE_TOLERANCE: f64 = 0.03;
+
+/// Refuses a solved scale further than [`SCALE_TOLERANCE`] from its start `q`, naming both:
+/// the start was wrong, or the solve found something other than the design's copies.
+fn check_solved_scale(
+    solved: f64,
+    q: f64,
+    from_pipeline: bool,
+    first: &Path,
+) -> Result<(), PipelineError> {
+    let off = solved / q - 1.0;
+    if off.abs() <= SCALE_TOLERANCE {
+        return Ok(());
+    }
+    let start = if from_pipeline {
+        format!("register.pixels_per_lod = {q}")
+    } else {
+        format!("the header's SAMPLING = {q}")
+    };
+    Err(input_err(
+        first,
+        format!(
+            "the geometry solved at {solved:.3} px per lambda/D, {:.1} % from {start} it started \
+             from (more than {:.0} %): the sampling given is not the frames', or the copies found \
+             are not the design's; give the frames' own as register.pixels_per_lod \
+             (--ignore-headers reduces them all the same)",
+            100.0 * off.abs(),
+            100.0 * SCALE_TOLERANCE
+        ),
+    ))
 }
 
 /// A geometry given in the pipeline file; without an offset, placed on `image`'s zeroth

@@ -128,12 +128,18 @@ fn refuse_all_rejected(
         .into_iter()
         .max_by_key(|&(stage, (n, _))| (n, std::cmp::Reverse(stage)))
         .expect("rows");
+    // a stage's flag names no stage (`label: ` is a rejection's)
+    let by = if stage.is_empty() {
+        format!("{n} flagged")
+    } else {
+        format!("{n} by `{stage}`")
+    };
     Err(PipelineError::Input {
         path: sources
             .first()
             .map_or(String::new(), |s| s.path.display().to_string()),
         message: format!(
-            "every one of the inputs' {} frames was rejected ({n} by `{stage}`, e.g. \"{example}\"): \
+            "every one of the inputs' {} frames was rejected ({by}, e.g. \"{example}\"): \
              nothing was measured and nothing was written; is this the archive the pipeline is for?",
             rows.len()
         ),

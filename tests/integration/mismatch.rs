@@ -17,9 +17,28 @@ fn relabelled(
     design: &str,
     filter: &str,
 ) -> std::path::PathBuf {
+    let sampling = FitsCube::open(&scan.join("focus_04.fits"))
+        .unwrap()
+        .key_f64("SAMPLING")
+        .unwrap();
+    resampled(scan, dir, name, (design, filter, sampling))
+}
+
+/// [`relabelled`] with its `SAMPLING` too.
+fn resampled(
+    scan: &Path,
+    dir: &Path,
+    name: &str,
+    (design, filter, sampling): (&str, &str, f64),
+) -> std::path::PathBuf {
     let mut cube = FitsCube::open(&scan.join("focus_04.fits")).unwrap();
-    let sampling = cube.key_f64("SAMPLING").unwrap();
-    let planes = vec![cube.read(0, 1).unwrap().remove(0).to_f64()];
+    let n = cube.planes;
+    let planes: Vec<_> = cube
+        .read(0, n)
+        .unwrap()
+        .iter()
+        .map(|p| p.to_f64())
+        .collect();
     let out = dir.join(name);
     std::fs::create_dir_all(&out).unwrap();
     let keys = [
@@ -82,6 +101,38 @@ fn another_sensors_or_filters_archive_is_refused_naming_both_values() {
         .arg("--ignore-headers")
         .assert()
         .success();
+}
+
+#[test]
+fn a_sampling_header_the_frames_do_not_have_is_refused_when_the_solve_departs_from_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let scan = dir.path().join("scan");
+    // enough frames for the geometry's co-add (with one, every frame is refused anyway, its
+    // Strehl read against the wrong scale above the ceiling)
+    simulate_scan(&scan, 20).success();
+    let out = dir.path().join("reduced");
+    let labels = ("wht-hmws-zernike6", "NB650/10");
+    // twice the frames' 4 px per lambda/D: the solve ends at 7.43 on copies that are not
+    // the design's, and its frames were reduced (exit 0) before
+    let doubled = resampled(&scan, dir.path(), "doubled", (labels.0, labels.1, 8.0));
+    reduce_cmd("defocus-scan.toml", &doubled, &out)
+        .assert()
+        .code(2)
+        .stderr(
+            predicate::str::contains("the header's SAMPLING = 8")
+                .and(predicate::str::contains("solved at 7."))
+                .and(predicate::str::contains("register.pixels_per_lod")),
+        );
+    assert!(!out.exists(), "nothing written");
+    // 2 % off: the solve finds the frames' own scale, within the 3 % allowed
+    let near = resampled(&scan, dir.path(), "near", (labels.0, labels.1, 4.08));
+    reduce_cmd("defocus-scan.toml", &near, &out)
+        .assert()
+        .success();
+    let g: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("geometry.json")).unwrap()).unwrap();
+    let scale = g["scale_px_per_lod"].as_f64().unwrap();
+    assert!((scale / 4.0 - 1.0).abs() < 0.01, "solved at {scale}");
 }
 
 #[test]
