@@ -60,6 +60,9 @@ impl FitsCube {
                     ));
                 }
                 let raw = raw_image(&mut file, &hdu, path, (ny, nx));
+                if let (Some(r), true) = (&raw, i + 1 == n) {
+                    check_length(path, r, planes)?;
+                }
                 return Ok(Self {
                     file,
                     hdu,
@@ -143,6 +146,42 @@ impl FitsCube {
     }
 }
 
+/// Refuses a plain FITS file whose last image's data, as its header describes them, do not
+/// end the file: longer than the data and their padding (bytes inserted, which shift every
+/// pixel after them, or something appended), or shorter than the data (bytes lost, or the
+/// file cut short); a file without its final padding is read.
+fn check_length(path: &Path, raw: &RawImage, planes: usize) -> Result<(), IoError> {
+    let len = raw
+        .file
+        .metadata()
+        .map_err(|e| IoError::file(path, e))?
+        .len();
+    let bytes = (raw.format.bitpix.unsigned_abs() / 8) as u64;
+    // a header may claim any size: the product must not wrap
+    let data_end = (planes as u64)
+        .saturating_mul(raw.format.plane as u64)
+        .saturating_mul(bytes)
+        .saturating_add(raw.offset);
+    let n = |b: u64| format!("{b} byte{}", if b == 1 { "" } else { "s" });
+    let why = if len > raw.end {
+        format!(
+            "{} longer than its header's data and their padding ({}): bytes were inserted \
+             (which moves every pixel after them) or something appended",
+            n(len - raw.end),
+            n(raw.end)
+        )
+    } else if len < data_end {
+        format!(
+            "{} short of the data its header describes ({planes} planes end at byte \
+             {data_end}): bytes were lost, or the file is cut short",
+            n(data_end - len)
+        )
+    } else {
+        return Ok(());
+    };
+    Err(err(path, why))
+}
+
 /// Frame buffers kept for reuse: more than a few chunks' worth are never in flight.
 const MAX_SPARE: usize = 1024;
 
@@ -183,6 +222,7 @@ fn raw_image(
     Some(RawImage {
         file: std::sync::Arc::new(disk),
         offset: start as u64,
+        end: end as u64,
         format: Format {
             bitpix,
             zero,

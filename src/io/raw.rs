@@ -23,6 +23,9 @@ pub struct RawImage {
     pub file: Arc<File>,
     /// Byte offset of the first pixel.
     pub offset: u64,
+    /// Byte offset just past the HDU's data and their padding: the next HDU's, or the file's
+    /// length.
+    pub end: u64,
     pub format: Format,
 }
 
@@ -386,6 +389,7 @@ mod tests {
         let image = RawImage {
             file: Arc::new(File::open(&path).unwrap()),
             offset: 0,
+            end: 2 * 2 * 64 * 64,
             format: Format {
                 bitpix: 16,
                 zero: 32_768.0,

@@ -38,55 +38,50 @@ fn reduce(input: &Path, out: &Path) {
 }
 
 #[test]
-fn a_byte_slipped_into_a_cube_flags_every_frame_after_it() {
+fn a_cube_whose_data_lost_or_gained_bytes_is_refused_naming_them() {
     let dir = tempfile::tempdir().unwrap();
     let arch = scan(dir.path());
-    let clean = arch.join("focus_04.fits");
-    reduce(&clean, &dir.path().join("clean"));
-    // one byte inserted in frame 16's pixels: every later 16-bit pixel is read across two
-    // (flux x6.6 and Strehl 3.74 with exit 0 before)
-    let mut bytes = std::fs::read(&clean).unwrap();
+    let clean = std::fs::read(arch.join("focus_04.fits")).unwrap();
     let data: usize = 24 * 256 * 256 * 2;
-    // the data ends the file, padded to whole 2880-byte blocks
-    let data_start = bytes.len() - data.div_ceil(2880) * 2880;
-    bytes.insert(data_start + (16 * 256 * 256 + 128 * 256) * 2 + 1, 0x5a);
-    let slipped = dir.path().join("slipped.fits");
-    std::fs::write(&slipped, &bytes).unwrap();
-    reduce(&slipped, &dir.path().join("slipped"));
-    let before = reasons(&dir.path().join("clean"));
-    let after = reasons(&dir.path().join("slipped"));
-    assert_eq!(
-        before[..16],
-        after[..16],
-        "frames before the slip are as they were"
-    );
-    for (k, why) in after.iter().enumerate().skip(16) {
-        assert!(!why.is_empty(), "frame {k} was accepted");
-    }
-}
-
-#[test]
-fn a_cube_corrupt_from_its_second_frame_is_refused_rather_than_fitted_to_one_frame() {
-    let dir = tempfile::tempdir().unwrap();
-    let arch = scan(dir.path());
-    let mut bytes = std::fs::read(arch.join("focus_04.fits")).unwrap();
-    let data_start = bytes.len() - (24usize * 256 * 256 * 2).div_ceil(2880) * 2880;
-    bytes.insert(data_start + 256 * 256 * 2 + 1001, 0x5a);
-    let slipped = dir.path().join("slipped.fits");
-    std::fs::write(&slipped, &bytes).unwrap();
-    // a geometry solved on frame 0 alone was off by 0.9 degrees and 2 % of scale, and
-    // frame 0 read 0.37 rad off with exit 0
+    // the data end the file, padded to whole 2880-byte blocks
+    let data_start = clean.len() - data.div_ceil(2880) * 2880;
     let out = dir.path().join("never");
-    let a = super::reduce_cmd("defocus-scan.toml", &slipped, &out)
+    let refused = |bytes: &[u8], says: &str| {
+        let bad = dir.path().join("bad").join("focus_04.fits");
+        std::fs::create_dir_all(bad.parent().unwrap()).unwrap();
+        std::fs::write(&bad, bytes).unwrap();
+        let a = super::reduce_cmd("defocus-scan.toml", bad.parent().unwrap(), &out)
+            .args(["--set", "register.geometry_frames=4", "--skip", "focus-fit"])
+            .assert()
+            .code(2);
+        let err = String::from_utf8_lossy(&a.get_output().stderr).into_owned();
+        assert!(err.contains("focus_04.fits") && err.contains(says), "{err}");
+        assert!(!out.exists());
+    };
+    // one byte slipped into frame 16's pixels: every later 16-bit pixel is read across two
+    // (before: frames 16-23 flagged by their flux, the file reduced; with the slip at frame
+    // 1, a geometry fitted to frame 0 alone, 0.9 degrees and 2 % of scale off)
+    for frame in [16, 1] {
+        let mut bytes = clean.clone();
+        bytes.insert(data_start + (frame * 256 * 256 + 128 * 256) * 2 + 1, 0x5a);
+        refused(
+            &bytes,
+            "1 byte longer than its header's data and their padding",
+        );
+    }
+    // a byte lost: the padding is 2880 - (data mod 2880) bytes, so lose more than that
+    let pad = data.div_ceil(2880) * 2880 - data;
+    let mut bytes = clean.clone();
+    bytes.drain(data_start + 1000..data_start + 1000 + pad + 1);
+    refused(&bytes, "1 byte short of the data its header describes");
+    // the final padding alone missing is read (some writers leave it off)
+    let unpadded = dir.path().join("unpadded");
+    std::fs::create_dir_all(&unpadded).unwrap();
+    std::fs::write(unpadded.join("focus_04.fits"), &clean[..data_start + data]).unwrap();
+    super::reduce_cmd("defocus-scan.toml", &unpadded, &dir.path().join("read"))
         .args(["--set", "register.geometry_frames=4", "--skip", "focus-fit"])
         .assert()
-        .code(2);
-    let err = String::from_utf8_lossy(&a.get_output().stderr).into_owned();
-    assert!(
-        err.contains("usable frames") && err.contains("slipped.fits frame 1"),
-        "{err}"
-    );
-    assert!(!out.exists());
+        .success();
 }
 
 #[test]
