@@ -27,7 +27,7 @@ pub struct StreamArgs {
     /// sensed mode; created or replaced) or `mcap:PATH` (a new MCAP log, `/cmws/modes`).
     #[arg(long, num_args = 1.., required = true)]
     to: Vec<String>,
-    /// Output directory for `frames/`, `latency.parquet`, `latency.png` and `stream.json`
+    /// Output directory for `frames/`, `latency.png` and `stream.json`
     /// (appears when the run ends).
     #[arg(long)]
     out: PathBuf,
@@ -147,11 +147,11 @@ pub fn run(args: StreamArgs, _ctx: &Context) -> CliResult {
     println!(
         "{design}: {} frames from {} -> {}, {} missed, {} flagged; latency p50 {} us, p99 {} us, \
          max {} us -> {}",
-        log.frames.len(),
+        log.frames,
         args.from,
         to,
         log.missed,
-        log.frames.iter().filter(|f| f.posted_ns.is_none()).count(),
+        log.flagged,
         q(0.5),
         q(0.99),
         q(1.0),
@@ -164,7 +164,7 @@ pub fn run(args: StreamArgs, _ctx: &Context) -> CliResult {
             why,
             after: format!(
                 "the run ended; its {} frames are in {}",
-                log.frames.len(),
+                log.frames,
                 dir.display()
             ),
         }

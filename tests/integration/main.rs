@@ -35,6 +35,13 @@ pub fn f64_column(path: &std::path::Path, name: &str) -> Vec<f64> {
     (0..c.len()).map(|i| c.get(i).unwrap_or(f64::NAN)).collect()
 }
 
+/// The integer column `name` of the Parquet table at `path`.
+pub fn i64_column(path: &std::path::Path, name: &str) -> Vec<i64> {
+    let df = cmws::io::table::read_parquet(path).unwrap();
+    let c = df.column(name).unwrap().i64().unwrap().clone();
+    (0..c.len()).map(|i| c.get(i).unwrap()).collect()
+}
+
 /// The string column `name` of the Parquet table at `path` (empty for nulls).
 pub fn str_column(path: &std::path::Path, name: &str) -> Vec<String> {
     let df = cmws::io::table::read_parquet(path).unwrap();

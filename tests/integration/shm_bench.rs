@@ -97,11 +97,15 @@ fn a_stream_of_another_image_size_than_the_pipelines_geometry_is_refused() {
     s.destroy().unwrap();
 }
 
-/// The `cnt0` column of a stream run's `latency.parquet`.
+/// The `cnt0` of the frames a stream run reduced after the first (its set-up frame), in the
+/// order it read them (its `frames/` parts' rows; a restarted producer counts from 1 again).
 fn counters(out: &Path) -> Vec<i64> {
-    let df = cmws::io::table::read_parquet(&out.join("latency.parquet")).unwrap();
-    let c = df.column("cnt0").unwrap().i64().unwrap().clone();
-    (0..c.len()).map(|i| c.get(i).unwrap()).collect()
+    let mut cnt0: Vec<i64> = crate::stream_files::parts(out)
+        .iter()
+        .flat_map(|p| crate::i64_column(p, "cnt0"))
+        .collect();
+    cnt0.remove(0);
+    cnt0
 }
 
 /// Waits until stream `name` has posted `frames` frames.

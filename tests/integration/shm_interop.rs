@@ -392,11 +392,17 @@ fn the_stream_reduces_frames_as_they_arrive_and_posts_their_coefficients() {
             "{coeffs:?} vs {e}"
         );
     }
-    let latency = polars::prelude::ParquetReader::new(
-        std::fs::File::open(out.join("latency.parquet")).unwrap(),
+    // each frame's latency is in the parts, the first (the set-up's) and the thirty after
+    let latency: Vec<f64> = crate::stream_files::parts(&out)
+        .iter()
+        .flat_map(|p| crate::f64_column(p, "latency_us"))
+        .collect();
+    assert_eq!(latency.len(), 31);
+    assert!(
+        latency.iter().all(|l| l.is_finite() && *l > 0.0),
+        "{latency:?}"
     );
-    use polars::prelude::SerReader;
-    assert_eq!(latency.finish().unwrap().height(), 30);
+    assert!(!out.join("latency.parquet").exists());
     drop(modes);
     producer.kill().ok();
     producer.wait().unwrap();

@@ -87,7 +87,7 @@ pub fn run(cfg: &PipelineConfig, spec: &StreamSpec) -> Result<(String, StreamLog
     // sent: a frame sent in answer to that result (a closed loop's next) must be read
     log.passed_over = source.skip_to_now();
     log.first = Some(reduce(Arrival::Frame(Box::new(fresh), stamp))?);
-    while spec.frames.is_none_or(|n| (log.frames.len() as u64) < n) {
+    while spec.frames.is_none_or(|n| log.frames < n) {
         let arrival = source.next(&spec.stop, deadline());
         say(&mut source, &label);
         let Some(arrival) = arrival? else {
@@ -97,7 +97,8 @@ pub fn run(cfg: &PipelineConfig, spec: &StreamSpec) -> Result<(String, StreamLog
             }
             break;
         };
-        log.frames.push(reduce(arrival)?);
+        let times = reduce(arrival)?;
+        log.record(&times);
     }
     flags.finish();
     batches.finish()?;
