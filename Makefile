@@ -164,9 +164,13 @@ FUZZ_READER  ?=
 fuzz:
 	$(CARGO) test --test fuzz -- --seconds $(FUZZ_SECONDS) $(if $(FUZZ_READER),--reader $(FUZZ_READER))
 
-## 200 FITS mutants of a focus-scan cube through the release binary, against the clean cube.
+## 200 FITS mutants of a focus-scan cube through the release binary, against the clean cube
+## (FUZZ_MUTATOR=structural: the second mutator's blocks, frames and shape cards; FUZZ_SEED).
+FUZZ_MUTATOR ?=
+FUZZ_SEED    ?= 1
 fuzz-mutants: build
-	$(CARGO) test --release --test fuzz -- --mutants 200 --binary $(CMWS)
+	$(CARGO) test --release --test fuzz -- --mutants 200 --binary $(CMWS) --seed $(FUZZ_SEED) \
+	  $(if $(FUZZ_MUTATOR),--mutator $(FUZZ_MUTATOR))
 
 ## A single-node Slurm cluster on this machine (slurm-wlm and munge installed from Debian when
 ## missing, as root): the focus scan reduced as a job array with the dependent merge, compared

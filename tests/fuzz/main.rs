@@ -17,7 +17,8 @@
 //!   signal saves the mutant to the corpus as `crash-<hash>`, one over 10 s as `hang-<hash>`,
 //!   and the run goes on with the next seed. Prints executions, refusals and findings, and
 //!   exits 1 if it found any (`make fuzz` fails).
-//! - `... -- --mutants N [--binary target/release/cmws] [--seed N]`: see [`mutants`]; exits 1
+//! - `... -- --mutants N [--binary target/release/cmws] [--seed N] [--mutator structural]`:
+//!   see [`mutants`]; exits 1
 //!   on a panic, hang, staging leftover or wrongly accepted frame (`make fuzz-mutants`).
 
 mod mutants;
@@ -46,6 +47,7 @@ struct Args {
     mutants: Option<usize>,
     binary: Option<PathBuf>,
     only: Vec<usize>,
+    structural: bool,
 }
 
 fn args() -> Args {
@@ -57,6 +59,7 @@ fn args() -> Args {
         mutants: None,
         binary: None,
         only: Vec::new(),
+        structural: false,
     };
     let v: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
@@ -69,6 +72,7 @@ fn args() -> Args {
             "--mutants" => a.mutants = next.parse().ok(),
             "--binary" => a.binary = Some(PathBuf::from(next)),
             "--only" => a.only = next.split(',').filter_map(|x| x.parse().ok()).collect(),
+            "--mutator" => a.structural = next == "structural",
             _ => {
                 i += 1;
                 continue;
@@ -85,7 +89,7 @@ fn main() {
         let binary = a
             .binary
             .unwrap_or_else(|| PathBuf::from("target/release/cmws"));
-        let found = mutants::run(n, &binary, a.seed, &a.only);
+        let found = mutants::run(n, &binary, a.seed, &a.only, a.structural);
         // a finding fails `make fuzz-mutants`
         std::process::exit(i32::from(found > 0));
     }

@@ -5,7 +5,8 @@
 //! staging folders left behind, refusals (exit 2), and exit-0 runs that accepted a frame
 //! more than 20 % off the clean frame's flux, or 0.3 rad off in a coefficient, or with a
 //! Strehl above 1. Those are kept in `reports/fuzz-mutants/` with the clean cube; `--only
-//! I,J,...` reruns just those mutants of the seeded sequence.
+//! I,J,...` reruns just those mutants of the seeded sequence; `--mutator structural` draws them
+//! from the second mutator ([`mutate::structural`]: blocks, frames and shape cards).
 
 use crate::mutate::{self, Kind, Rng};
 use std::path::{Path, PathBuf};
@@ -88,7 +89,7 @@ fn reduce(binary: &Path, input: &Path, out: &Path) -> (Option<i32>, bool, String
 const KEPT: &str = "reports/fuzz-mutants";
 
 /// Returns the findings: panics, hangs, staging leftovers and wrongly accepted frames.
-pub fn run(n: usize, binary: &Path, seed: u64, only: &[usize]) -> usize {
+pub fn run(n: usize, binary: &Path, seed: u64, only: &[usize], structural: bool) -> usize {
     let work = tempfile::tempdir().expect("a temporary folder");
     let arch = work.path().join("scan");
     let s =
@@ -109,7 +110,11 @@ pub fn run(n: usize, binary: &Path, seed: u64, only: &[usize]) -> usize {
     for i in 0..n {
         std::fs::create_dir_all(&runs).unwrap();
         let input = work.path().join(format!("m{i:03}.fits"));
-        let bytes = mutate::mutant(&mut rng, &seed_bytes, Kind::Fits);
+        let bytes = if structural {
+            mutate::structural(&mut rng, &seed_bytes, 256 * 256 * 2)
+        } else {
+            mutate::mutant(&mut rng, &seed_bytes, Kind::Fits)
+        };
         if !only.is_empty() && !only.contains(&i) {
             continue;
         }

@@ -184,3 +184,107 @@ fn text_value(rng: &mut Rng, v: &mut Vec<u8>) {
     }
     *v = (lines.join("\n") + "\n").into_bytes();
 }
+
+/// The second mutator (`--mutator structural`): damage of the shapes storage and cameras
+/// make, mostly keeping the file's length, aimed at a FITS cube of 16-bit frames of
+/// `frame_bytes` each after its header: whole 2880-byte data blocks swapped, zeroed or
+/// copied over others; one frame's rows rolled (the star moved), its bytes swapped (the
+/// other endianness), set to one value, or scaled; a frame copied over its neighbour; the
+/// cube's shape or scaling cards (NAXISn, BITPIX, BZERO, BSCALE) given near-miss values.
+pub fn structural(rng: &mut Rng, seed: &[u8], frame_bytes: usize) -> Vec<u8> {
+    let mut v = seed.to_vec();
+    let Some(data) = data_start(&v) else {
+        return v;
+    };
+    let frames = (v.len() - data) / frame_bytes.max(1);
+    if frames == 0 {
+        return v;
+    }
+    let frame = |rng: &mut Rng| data + rng.below(frames) * frame_bytes;
+    let blocks = (v.len() - data) / 2880;
+    for _ in 0..1 + rng.below(3) {
+        match rng.below(9) {
+            0 if blocks > 1 => {
+                let (a, b) = (rng.below(blocks), rng.below(blocks));
+                for k in 0..2880 {
+                    v.swap(data + a * 2880 + k, data + b * 2880 + k);
+                }
+            }
+            1 if blocks > 0 => {
+                let (a, n) = (rng.below(blocks), 1 + rng.below(8));
+                let end = (data + (a + n) * 2880).min(v.len());
+                v[data + a * 2880..end].fill(0);
+            }
+            2 if blocks > 1 => {
+                let (a, b) = (rng.below(blocks), rng.below(blocks));
+                let src: Vec<u8> = v[data + a * 2880..data + (a + 1) * 2880].to_vec();
+                v[data + b * 2880..data + (b + 1) * 2880].copy_from_slice(&src);
+            }
+            3 => {
+                // the frame's rows rolled by 5-40 rows of 512 bytes
+                let f = frame(rng);
+                let by = (5 + rng.below(36)) * 512;
+                v[f..f + frame_bytes].rotate_right(by.min(frame_bytes));
+            }
+            4 => {
+                let f = frame(rng);
+                v[f..f + frame_bytes]
+                    .chunks_exact_mut(2)
+                    .for_each(|p| p.swap(0, 1));
+            }
+            5 => {
+                let f = frame(rng);
+                let value = [0x00u8, 0x80, 0xff][rng.below(3)];
+                v[f..f + frame_bytes].fill(value);
+            }
+            6 => {
+                // the frame's counts above the bias scaled (a gain or exposure change)
+                let f = frame(rng);
+                let s = [0.5, 0.7, 1.5, 2.0][rng.below(4)];
+                for p in v[f..f + frame_bytes].chunks_exact_mut(2) {
+                    let x = i16::from_be_bytes([p[0], p[1]]) as f64 + 32768.0;
+                    let y = (100.0 + (x - 100.0) * s).clamp(0.0, 65535.0);
+                    p.copy_from_slice(&((y - 32768.0) as i16).to_be_bytes());
+                }
+            }
+            7 if frames > 1 => {
+                let k = rng.below(frames - 1);
+                let (a, b) = (data + k * frame_bytes, data + (k + 1) * frame_bytes);
+                let src: Vec<u8> = v[a..a + frame_bytes].to_vec();
+                v[b..b + frame_bytes].copy_from_slice(&src);
+            }
+            _ => near_miss_card(rng, &mut v[..data]),
+        }
+    }
+    v
+}
+
+/// Where a FITS file's data start: the block after the primary header's `END` card.
+fn data_start(v: &[u8]) -> Option<usize> {
+    let end = v
+        .chunks(80)
+        .position(|c| c.starts_with(b"END") && c[3..].iter().all(|&b| b == b' '))?;
+    Some(((end + 1) * 80).div_ceil(2880) * 2880)
+}
+
+/// One of the cube's shape or scaling cards given a value near its own (one more or less,
+/// another BITPIX, BZERO 0 or 32767, BSCALE 2 or 0.5).
+fn near_miss_card(rng: &mut Rng, header: &mut [u8]) {
+    let pick: &[(&[u8], &[&str])] = &[
+        (b"NAXIS1  ", &["255", "257", "128"]),
+        (b"NAXIS2  ", &["255", "257", "512"]),
+        (b"NAXIS3  ", &["19", "21", "1"]),
+        (b"BITPIX  ", &["8", "-16", "32", "-32"]),
+        (b"BZERO   ", &["0", "32767", "-32768"]),
+        (b"BSCALE  ", &["2", "0.5", "-1"]),
+    ];
+    let (key, values) = pick[rng.below(pick.len())];
+    let Some(c) = header.chunks(80).position(|c| c.starts_with(key)) else {
+        return;
+    };
+    let value = rng.pick(values).as_bytes();
+    let card = &mut header[c * 80..c * 80 + 80];
+    let mut field = [b' '; 70];
+    field[20 - value.len()..20].copy_from_slice(value);
+    card[10..80].copy_from_slice(&field);
+}
