@@ -415,15 +415,14 @@ mod tests {
         let mut c = FitsCube::open(&gz).unwrap();
         assert!(c.raw.is_none(), "a gzipped file goes through cfitsio");
         assert_eq!(c.read(1, 1).unwrap()[0].at((2, 3)), 23_000.0);
-        // the header and the first plane, not the second
+        // the header and the first plane, not the second: refused as it is opened, naming
+        // the bytes missing (a file cut short while it is read is refused at the frame, by
+        // the reduction's own test)
         let short = dir.path().join("short.fits");
         std::fs::write(&short, &bytes[..2880 + 24]).unwrap();
-        let mut c = FitsCube::open(&short).unwrap();
-        let e = c.read(0, 2).unwrap_err().to_string();
+        let e = FitsCube::open(&short).err().unwrap().to_string();
         assert!(
-            e.contains("short.fits")
-                && e.contains("frame 1 ends beyond")
-                && e.contains("shorter than its header"),
+            e.contains("short.fits") && e.contains("24 bytes short of the data"),
             "{e}"
         );
     }
