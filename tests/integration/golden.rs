@@ -58,32 +58,48 @@ fn hashes(product: &str, dir: &Path, into: &mut BTreeMap<String, String>) {
 fn golden_products_keep_their_bytes() {
     let dir = tempfile::tempdir().unwrap();
     let at = |p: &str| dir.path().join(p);
-    super::design_build("hmws-zernike6.toml", &at("design")).success();
-    cmws()
-        .arg("closed-loop")
-        .arg(super::shipped("cmws-zernike6-app180.toml"))
-        .args([
+    // the inputs named as a user in the repository names them: a product that records its
+    // input's path (`summary.json`'s `design_file`) holds the same bytes in any checkout
+    let run = |args: &[&str], out: &str| {
+        cmws()
+            .current_dir(repo(""))
+            .args(args)
+            .arg("--out")
+            .arg(at(out))
+            .assert()
+            .success();
+    };
+    run(
+        &["design", "build", "data/designs/hmws-zernike6.toml"],
+        "design",
+    );
+    run(
+        &[
+            "closed-loop",
+            "data/designs/cmws-zernike6-app180.toml",
             "--amplitude",
             "0.8",
             "--gain",
             "0.8",
             "--seed",
             "3",
-            "--out",
-        ])
-        .arg(at("loop"))
-        .assert()
-        .success();
-    cmws()
-        .arg("simulate")
-        .arg(repo("data/scenarios/defocus-scan.toml"))
-        .args(["--frames", "3", "--out"])
-        .arg(at("scan"))
-        .assert()
-        .success();
-    super::reduce_cmd("defocus-scan.toml", &at("scan"), &at("reduced"))
-        .assert()
-        .success();
+        ],
+        "loop",
+    );
+    run(
+        &[
+            "simulate",
+            "data/scenarios/defocus-scan.toml",
+            "--frames",
+            "3",
+        ],
+        "scan",
+    );
+    let scan = at("scan").display().to_string();
+    run(
+        &["reduce", "pipelines/defocus-scan.toml", "--input", &scan],
+        "reduced",
+    );
     let mut now = BTreeMap::new();
     for product in ["design", "loop", "scan", "reduced"] {
         hashes(product, &at(product), &mut now);
