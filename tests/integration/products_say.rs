@@ -11,14 +11,6 @@ fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
-fn str_column(dir: &Path, name: &str) -> Vec<String> {
-    let df = cmws::io::table::read_parquet(&dir.join("frames.parquet")).unwrap();
-    let ca = df.column(name).unwrap().str().unwrap().clone();
-    (0..ca.len())
-        .map(|i| ca.get(i).unwrap_or("").to_string())
-        .collect()
-}
-
 #[test]
 fn a_reduction_writes_its_registered_coadd_units_statuses_and_log() {
     let dir = tempfile::tempdir().unwrap();
@@ -30,7 +22,7 @@ fn a_reduction_writes_its_registered_coadd_units_statuses_and_log() {
         .success();
 
     // the co-add: every used frame, the star where the geometry puts it
-    let status = str_column(&out, "status");
+    let status = super::str_column(&out.join("frames.parquet"), "status");
     let used = status.iter().filter(|s| *s == "used").count();
     assert!(
         used > 0
