@@ -74,21 +74,22 @@ reports: build
 
 ## Copy layouts, circular against optimised (reports/layouts/; reports/VALIDATION.md reads
 ## them): `design optimise` of the 6- and 14-mode HMWS and of the 14-mode cMWS with its
-## 180-degree APP, its dark hole kept clear (before/after table, both PSFs; the shipped
+## 180-degree APP, its dark hole kept clear (before/after tables in the loop and on the
+## sensor, the verdict, both PSFs; the shipped
 ## *-optimised designs; the cMWS's is not shipped, reports/VALIDATION.md says why), the page
 ## reports/layouts/index.md gathering the three, and the 15 x 10 convergence maps of the
 ## 6-mode circular and optimised designs, all signs positive and with the signs of seed 1.
 LAYOUT_MAP := --amplitudes 0.1:1.5:15 --gains 0.1:1.0:10 --iterations 20
 layouts: build
 	$(CMWS) design optimise data/designs/hmws-zernike6.toml --out reports/layouts/z6 \
-	  --max-radius-lod 12 --term-clearance-lod 3.5 --restarts 4
+	  --max-radius-lod 12 --term-clearance-lod 3.5 --restarts 8 --refine-rounds 8
 	$(CMWS) design optimise data/designs/hmws-zernike14.toml --out reports/layouts/z14 \
 	  --max-radius-lod 20 --term-clearance-lod 2.2 --restarts 4 --refine-rounds 2
 	$(CMWS) design optimise data/designs/cmws-zernike14-app180.toml --out reports/layouts/c14 \
 	  --max-radius-lod 23 --term-clearance-lod 2.2 --restarts 4 --refine-rounds 1
 	{ echo "# Copy layouts: circular against optimised"; \
 	  for d in z6 z14 c14; do echo; \
-	    sed "s|](psf_|]($$d/psf_|g; s|^# |## |" reports/layouts/$$d/comparison.md; \
+	    sed "s|](psf_|]($$d/psf_|g; s|^## |### |; s|^# |## |" reports/layouts/$$d/comparison.md; \
 	  done; } > reports/layouts/index.md
 	for d in hmws-zernike6 hmws-zernike6-optimised; do \
 	  $(CMWS) convergence-map data/designs/$$d.toml $(LAYOUT_MAP) --out reports/layouts/map-$$d && \

@@ -12,8 +12,8 @@
 //! - [`optics`]: grids, apertures, mode bases, Fourier transforms, propagation, metrics. Imports nothing of cmws.
 //! - [`report`]: colour maps and plots. Imports `io`.
 //! - [`design`]: design files, copy layouts and their annealing, the hologram, the APP, the pupil. Imports `optics`.
-//! - [`sensing`]: the assembled [`sensing::Sensor`], photometry, metrics, calibration, reconstruction, dark-hole contrast, response curves, layouts judged by their sensor. Imports `design`, `optics`, `io`.
-//! - [`sim`]: atmosphere and detector, observing scenarios, the closed loops, the live stream actors. Imports `sensing` and below.
+//! - [`sensing`]: the assembled [`sensing::Sensor`], photometry, metrics, calibration, reconstruction, dark-hole contrast, response curves, a layout's figures on its sensor. Imports `design`, `optics`, `io`.
+//! - [`sim`]: atmosphere and detector, observing scenarios, the closed loops, the layout search judged by them, the live stream actors. Imports `sensing` and below.
 //! - [`reduce`]: the per-frame stages and whole-archive analyses of a reduction, pure computation. Imports `sensing` and below.
 //! - [`products`]: writers and pictures of result types, each into a staged folder or atomically. Imports `reduce`, `sim` and below.
 //! - [`pipeline`]: pipeline files, inputs, the streaming runner, which analyses run and which writers write them. Imports `products` and below.

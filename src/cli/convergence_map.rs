@@ -58,7 +58,7 @@ pub fn run(args: ConvergenceMapArgs, ctx: &Context) -> CliResult {
         sensor.design.name,
         cells.iter().filter(|c| c.converged).count(),
         cells.len(),
-        closed_loop::failure_amplitude(&setup.amplitudes, &cells)
+        crate::sim::convergence::failure_amplitude(&setup.amplitudes, &cells)
             .map_or("none".into(), |a| format!("{a:.2} rad")),
         dir.display()
     );

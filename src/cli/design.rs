@@ -8,6 +8,7 @@ use crate::design::config::{
 use crate::design::optimise::{Constraints, DarkHole};
 use crate::design::Design;
 use crate::products::{design_build, layout_optimise};
+use crate::sim::layout::Search;
 use clap::{Args, Subcommand};
 use std::path::PathBuf;
 
@@ -55,12 +56,14 @@ enum DesignCommand {
         /// Annealing moves per mode.
         #[arg(long, default_value_t = 6000)]
         moves_per_mode: usize,
-        /// A neighbouring copy's wing at the least separation, in units of a term's strength.
-        #[arg(long, default_value_t = 0.005)]
-        copy_weight: f64,
-        /// Rounds of refinement of the best start on the built sensor (0: none; each round
-        /// builds and judges up to 16 trials per mode: seconds for 6 modes, a minute or
-        /// more for 14).
+        /// Weight of the halos of aberrated copies and of the aberrated zeroth order in the
+        /// annealing cost, as measured on the design's own PSFs at its mean bias (1: as
+        /// measured; 0: no halo penalty, only the least separation).
+        #[arg(long, default_value_t = 1.0)]
+        wing_weight: f64,
+        /// Rounds of refinement of the best start on the built sensor and its loops (0: none;
+        /// each round builds and judges up to 16 trials per mode, each with two convergence
+        /// maps: tens of seconds for 6 modes, minutes for 14).
         #[arg(long, default_value_t = 0)]
         refine_rounds: usize,
     },
@@ -124,7 +127,7 @@ pub fn run(args: DesignArgs, ctx: &Context) -> CliResult {
             restarts,
             seed,
             moves_per_mode,
-            copy_weight,
+            wing_weight,
             refine_rounds,
         } => {
             let d = Design::to_optimise(&design)?;
@@ -155,7 +158,6 @@ pub fn run(args: DesignArgs, ctx: &Context) -> CliResult {
                 )?,
                 moves_per_mode,
                 seed,
-                copy_weight: positive("--copy-weight", copy_weight)?,
                 field_of_view_lod: keys.field_of_view_lod,
                 aperture_radius_lod: d.aperture_radius_lod,
                 dark_hole,
@@ -164,18 +166,31 @@ pub fn run(args: DesignArgs, ctx: &Context) -> CliResult {
             if restarts == 0 {
                 return Err(UsageError("--restarts 0: at least one start".into()).into());
             }
+            if !(wing_weight.is_finite() && wing_weight >= 0.0) {
+                return Err(UsageError(format!(
+                    "--wing-weight {wing_weight}: must be a number of 0 or more"
+                ))
+                .into());
+            }
+            let search = Search {
+                restarts,
+                refine_rounds,
+                wing_weight,
+                ..Search::default()
+            };
             // the terms, each start's annealing, each candidate's judgement, the refinement
             let pb = progress::bar(
                 1 + 2 * restarts as u64 + refine_rounds as u64,
                 "layout",
                 ctx.progress,
             );
-            let o = layout_optimise::run(&d, &c, restarts, refine_rounds, &out, &|what| {
+            let o = layout_optimise::run(&d, &c, &search, &out, &|what| {
                 pb.set_message(what.to_string());
                 pb.inc(1);
             })?;
             pb.finish_and_clear();
-            for f in [&o.before, &o.after] {
+            for j in [&o.before, &o.after] {
+                let f = &j.figures;
                 println!(
                     "{:>9}: R {:.1} lambda/D, copies {:.2} apart, worst term {} ({} above 2 % within {}), crosstalk {:.3}, condition {:.2}, zeroth order {:.3}",
                     f.layout,
@@ -192,11 +207,10 @@ pub fn run(args: DesignArgs, ctx: &Context) -> CliResult {
                     println!("{:>9}  mean dark-hole contrast {k:.2e}", "");
                 }
             }
-            if o.after.rank(&o.before) == std::cmp::Ordering::Greater {
-                println!(
-                    "the optimised layout ranks below the start (more terms above 2 % near a \
-                     copy, or more crosstalk): the circle is the better sensor"
-                );
+            if o.worse_in_the_loop {
+                log::warn!("{}", o.verdict);
+            } else {
+                println!("{}", o.verdict);
             }
             println!("{} -> {}", o.design.name, o.dir.display());
             Ok(())

@@ -8,7 +8,7 @@ use crate::io::IoError;
 use crate::pipeline::PipelineError;
 use crate::products::archive::ArchiveError;
 use crate::products::design_build::BuildError;
-use crate::sensing::layout::OptimiseError;
+use crate::sim::layout::OptimiseError;
 use crate::sim::live::player::PlayError;
 
 /// Bad input from the command line (as opposed to a failure while running).

@@ -38,6 +38,10 @@ use crate::optics::grid::PupilGrid;
 use ndarray::Array2;
 use rand::{RngExt, SeedableRng};
 
+pub mod wings;
+use wings::WingTable;
+pub use wings::Wings;
+
 /// What the optimiser must respect and aim at.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Constraints {
@@ -50,10 +54,10 @@ pub struct Constraints {
     pub term_clearance_lod: f64,
     /// Lattice step of the candidate positions (lambda0/D).
     pub lattice_lod: f64,
-    /// Weight of a neighbouring copy's wing at `min_separation_lod`, in units of a term's
-    /// relative strength (the wing falls as the Airy envelope, `d^-3`): it keeps copies
-    /// apart beyond the hard minimum, which the response's crosstalk asks for.
-    pub copy_weight: f64,
+    /// The halos of aberrated copies and of the zeroth order, in units of a term's relative
+    /// strength ([`wings`]): they keep copies apart beyond the hard minimum, and away from
+    /// the zeroth order, as the loop's capture range asks.
+    pub wings: Wings,
     /// Annealing moves per carrier.
     pub moves_per_mode: usize,
     pub seed: u64,
@@ -115,7 +119,7 @@ impl Default for Constraints {
             min_separation_lod: 5.0,
             term_clearance_lod: 2.2,
             lattice_lod: 0.25,
-            copy_weight: 0.005,
+            wings: Wings::airy(0.005, 5.0),
             moves_per_mode: 6000,
             seed: 1,
             field_of_view_lod: None,
@@ -212,6 +216,7 @@ struct Screen {
     field: f64,
     /// Per term, whether it is strong enough to be kept off the dark hole.
     kept_off: Vec<bool>,
+    wings: WingTable,
     constraints: Constraints,
 }
 
@@ -250,6 +255,9 @@ impl Screen {
             weight,
             field: grid_px as f64,
             kept_off,
+            // copies lie within the largest radius of the axis: no two farther apart than
+            // twice it
+            wings: WingTable::new(c.wings, 2.0 * c.max_radius_lod),
             constraints: c.clone(),
         }
     }
@@ -302,18 +310,25 @@ impl Screen {
         self.weight[t] * self.overlap(dist(tp, copy))
     }
 
-    /// Two copies (or a copy and the zeroth order): the hard minimum, and the soft wing.
+    /// Two copies `a` and `b`: the hard minimum, and each one's halo on the other.
     fn hard(&self, a: (f64, f64), b: (f64, f64)) -> f64 {
         let d = dist(a, b);
-        let (min_sep, copy_weight) = (
-            self.constraints.min_separation_lod,
-            self.constraints.copy_weight,
-        );
-        let wing = copy_weight * (min_sep / d.max(1e-6)).powi(3);
+        self.too_near(d) + self.wings.between_copies(d)
+    }
+
+    /// A copy at `a` and the zeroth order: the hard minimum, and the zeroth order's halo.
+    fn copy_and_zeroth(&self, a: (f64, f64)) -> f64 {
+        let d = a.0.hypot(a.1);
+        self.too_near(d) + self.wings.zeroth_on_copy(d)
+    }
+
+    /// The hard cost of two lights `d` apart.
+    fn too_near(&self, d: f64) -> f64 {
+        let min_sep = self.constraints.min_separation_lod;
         if d < min_sep {
-            HARD * (min_sep - d).powi(2) + wing
+            HARD * (min_sep - d).powi(2)
         } else {
-            wing
+            0.0
         }
     }
 
@@ -338,7 +353,7 @@ impl Screen {
             }
         }
         for c in mine {
-            cost += self.hard(c, (0.0, 0.0));
+            cost += self.copy_and_zeroth(c);
             for (m, &v) in u.iter().enumerate() {
                 if m != k {
                     cost += self.hard(c, v) + self.hard(c, (-v.0, -v.1));
@@ -360,7 +375,7 @@ impl Screen {
                 .sum::<f64>();
         }
         for (i, &a) in copies.iter().enumerate() {
-            cost += self.hard(a, (0.0, 0.0));
+            cost += self.copy_and_zeroth(a);
             for &b in &copies[i + 1..] {
                 cost += self.hard(a, b);
             }
@@ -607,7 +622,10 @@ pub fn optimise(
         .fold(0.0, f64::max)
         .max(1e-6);
     let (t0, t1) = (top, top * 1e-3);
-    let mut best = (screen.total(&u), u.clone());
+    // the running cost follows each accepted move's exact change (a total per improving
+    // move was most of a 14-mode run once the halos made most moves improve)
+    let mut current = screen.total(&u);
+    let mut best = (current, u.clone());
     for step in 0..steps {
         let frac = step as f64 / steps as f64;
         let temp = t0 * (t1 / t0).powf(frac);
@@ -632,11 +650,9 @@ pub fn optimise(
         u[k] = snap(proposal);
         let delta = screen.touching(k, &u) - before;
         if delta <= 0.0 || rng.random::<f64>() < (-delta / temp).exp() {
-            if delta < 0.0 {
-                let total = screen.total(&u);
-                if total < best.0 {
-                    best = (total, u.clone());
-                }
+            current += delta;
+            if delta < 0.0 && current < best.0 {
+                best = (current, u.clone());
             }
         } else {
             u[k] = old;
@@ -645,7 +661,8 @@ pub fn optimise(
             tick(1);
         }
     }
-    let (cost, carriers) = best;
+    let carriers = best.1;
+    let cost = screen.total(&carriers);
     let copies = layout::copies(&carriers);
     let sep = layout::min_separation(&copies);
     let radius = carriers.iter().map(|p| p.0.hypot(p.1)).fold(0.0, f64::max);

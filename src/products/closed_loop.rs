@@ -14,7 +14,7 @@ use crate::report::plots::{image_map, line_plot, ImageMap, LinePlot, Series};
 use crate::sensing::ResponseMatrix;
 use crate::sensing::{Optics, Sensor};
 use crate::sim::closed_loop::{self as sim, LoopRun, CONVERGED_RAD};
-use crate::sim::convergence::{self, Cell};
+use crate::sim::convergence::{self, failure_amplitude, Cell};
 use ndarray::Array2;
 use plotters::style::RGBColor;
 use std::path::{Path, PathBuf};
@@ -73,16 +73,6 @@ pub struct MapSetup {
     pub iterations: usize,
     pub signs: Vec<f64>,
     pub seed: Option<u64>,
-}
-
-/// The smallest amplitude at which no gain converges.
-pub fn failure_amplitude(amplitudes: &[f64], cells: &[Cell]) -> Option<f64> {
-    amplitudes.iter().copied().find(|&a| {
-        cells
-            .iter()
-            .filter(|c| c.amplitude == a)
-            .all(|c| !c.converged)
-    })
 }
 
 /// Runs a convergence map and writes `map.csv`, `map.json` and the two heat maps into `out`.

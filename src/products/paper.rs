@@ -3,13 +3,12 @@
 
 use crate::design::Design;
 use crate::io::atomic::{self, ProductKind, StagedDir};
-use crate::products::closed_loop::{
-    failure_amplitude, loop_product, map_product, LoopSetup, MapSetup,
-};
+use crate::products::closed_loop::{loop_product, map_product, LoopSetup, MapSetup};
 use crate::products::design_build::{self, BuildError, Summary};
 use crate::products::response_curve;
 use crate::sensing::response_curve::{compute as compute_curve, ResponseCurve};
 use crate::sensing::Sensor;
+use crate::sim::convergence::failure_amplitude;
 use crate::sim::convergence::Cell;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};

@@ -51,3 +51,13 @@ pub fn map(
         })
         .collect()
 }
+
+/// The smallest amplitude at which no gain converges.
+pub fn failure_amplitude(amplitudes: &[f64], cells: &[Cell]) -> Option<f64> {
+    amplitudes.iter().copied().find(|&a| {
+        cells
+            .iter()
+            .filter(|c| c.amplitude == a)
+            .all(|c| !c.converged)
+    })
+}

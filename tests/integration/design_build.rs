@@ -136,3 +136,19 @@ fn an_impossible_layout_is_refused_naming_the_constraint_and_the_best_found() {
     );
     assert!(!out.exists());
 }
+
+#[test]
+fn a_negative_wing_weight_is_refused_naming_the_flag_and_the_value() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("layout");
+    let a = cmws()
+        .args(["design", "optimise"])
+        .arg(shipped("hmws-zernike6.toml"))
+        .args(["--wing-weight", "-0.5", "--out"])
+        .arg(&out)
+        .assert()
+        .code(2);
+    let err = String::from_utf8_lossy(&a.get_output().stderr).into_owned();
+    assert!(err.contains("--wing-weight -0.5"), "{err}");
+    assert!(!out.exists());
+}

@@ -1,42 +1,22 @@
 //! The optimiser's best start refined on the physics: the annealing screen weighs terms by
-//! their kind's strength and a neighbouring copy by an Airy wing, so its ranking and the
-//! built sensor's disagree near the end (a term's real strength depends on the modes' shapes,
-//! crosstalk on more than distance). Here every carrier in turn is tried a step away in each
-//! of eight directions; each trial is built and judged as the candidates are (terms above 2 %
-//! of a copy peak near a copy, then crosstalk, then condition number:
-//! [`LayoutFigures::rank`]); the best trial that ranks above the layout is taken, and when
+//! their kind's strength and copies by fitted halos, so its ranking and the built sensor's
+//! disagree near the end (a term's real strength depends on the modes' shapes, the loop on
+//! more than distance). Here every carrier in turn is tried a step away in each of eight
+//! directions; each trial is built and judged as the candidates are (its terms, then its
+//! loops: [`Judged::rank`]); the best trial that ranks above the layout is taken, and when
 //! none does the step is halved, from 1/2 down to 1/8 lambda/D. Trials are judged in
 //! parallel but chosen by rank and then by their place in the fixed trial order, so the
 //! result does not depend on the thread count. Judged on the hologram alone, as the
 //! candidates are.
 
-use super::{figures, LayoutFigures};
+use super::merit::{judge, Judged, LoopBar};
 use crate::design::optimise::{admissible, Constraints, KindStrengths};
 use crate::design::{ConfigError, Design};
-use crate::sensing::Sensor;
 use rayon::prelude::*;
 
 /// The first and the last step of the refinement (lambda0/D).
 const FIRST_STEP_LOD: f64 = 0.5;
 const LAST_STEP_LOD: f64 = 0.125;
-
-/// `design` without its APP: the hologram whose terms and response the layout decides.
-pub fn plain(design: &Design) -> Design {
-    let mut d = design.clone();
-    d.app = None;
-    d
-}
-
-/// The figures of `design` with its `+` copies at `carriers`, terms counted within
-/// `clearance` lambda/D of a copy.
-pub fn judge(
-    design: &Design,
-    carriers: &[(f64, f64)],
-    clearance: f64,
-) -> Result<LayoutFigures, ConfigError> {
-    let d = design.with_carriers(carriers, &design.name, "");
-    Ok(figures(&Sensor::build(&d)?, "optimised", clearance))
-}
 
 /// `start` (carriers and their figures) refined for up to `rounds` rounds under `c`'s hard
 /// constraints (see the module's docs); `tick` is told each round.
@@ -44,10 +24,11 @@ pub fn refine(
     design: &Design,
     strengths: &KindStrengths,
     c: &Constraints,
-    start: (Vec<(f64, f64)>, LayoutFigures),
+    bar: LoopBar,
+    start: (Vec<(f64, f64)>, Judged),
     rounds: usize,
     tick: &(dyn Fn() + Sync),
-) -> Result<(Vec<(f64, f64)>, LayoutFigures), ConfigError> {
+) -> Result<(Vec<(f64, f64)>, Judged), ConfigError> {
     let (mut u, mut at) = start;
     let mut step = FIRST_STEP_LOD;
     for _ in 0..rounds {
@@ -64,24 +45,23 @@ pub fn refine(
             .collect();
         let judged = trials
             .par_iter()
-            .map(|v| judge(design, v, c.term_clearance_lod))
+            .map(|v| judge(design, v, c.term_clearance_lod, bar.map))
             .collect::<Result<Vec<_>, _>>()?;
         tick();
         log::info!(
             "refining at {step} lambda/D: {} trials, the best {:?}",
             trials.len(),
-            judged.iter().min_by(|a, b| a.rank(b)).map(|f| (
-                f.terms_above_2_percent,
-                f.crosstalk,
-                f.condition_number
-            ))
+            judged
+                .iter()
+                .min_by(|a, b| a.rank(b, bar.start))
+                .map(Judged::summary)
         );
         let best = judged
             .iter()
             .enumerate()
-            .min_by(|a, b| a.1.rank(b.1).then(a.0.cmp(&b.0)));
+            .min_by(|a, b| a.1.rank(b.1, bar.start).then(a.0.cmp(&b.0)));
         match best {
-            Some((i, f)) if f.rank(&at).is_lt() => {
+            Some((i, f)) if f.rank(&at, bar.start).is_lt() => {
                 u = trials[i].clone();
                 at = f.clone();
             }
@@ -97,6 +77,7 @@ mod tests {
     use super::*;
     use crate::design::layout;
     use crate::design::optimise::kind_strengths;
+    use crate::sim::layout::merit::{plain, LoopMap};
 
     #[test]
     fn a_round_of_refinement_ranks_no_worse_keeps_the_constraints_and_ignores_the_thread_count() {
@@ -108,18 +89,43 @@ mod tests {
             term_clearance_lod: 3.5,
             ..Constraints::default()
         };
-        let at = judge(&d, &start, c.term_clearance_lod).unwrap();
+        let map = LoopMap::coarse();
+        let at = judge(&d, &start, c.term_clearance_lod, &map).unwrap();
+        let reference = at.loop_figures.clone();
         let run = |threads| {
             crate::test_support::on_threads(threads, || {
-                refine(&d, &strengths, &c, (start.clone(), at.clone()), 1, &|| {})
+                refine(
+                    &d,
+                    &strengths,
+                    &c,
+                    LoopBar {
+                        map: &map,
+                        start: &reference,
+                    },
+                    (start.clone(), at.clone()),
+                    1,
+                    &|| {},
+                )
             })
             .unwrap()
         };
         let (one, two) = (run(1), run(2));
         assert_eq!(one.0, two.0);
+        assert_eq!(format!("{:?}", one.1), format!("{:?}", two.1));
         // the circle (21 terms above 2 % within 3.5 lambda/D) has a better neighbour a
-        // half lambda/D away, and the move keeps every hard constraint
-        assert!(one.1.rank(&at).is_lt(), "{:?} vs {:?}", one.1, at);
+        // half lambda/D away: fewer terms, and no worse in the loop than itself
+        assert!(
+            one.1.rank(&at, &reference).is_lt(),
+            "{:?} vs {:?}",
+            one.1,
+            at
+        );
+        assert!(one.1.figures.terms_above_2_percent < at.figures.terms_above_2_percent);
+        assert!(
+            !one.1.loop_figures.worse_anywhere_than(&reference),
+            "{:?}",
+            one.1
+        );
         assert!(admissible(&one.0, &strengths, &c, d.grid_px));
         assert_ne!(one.0, start);
     }
