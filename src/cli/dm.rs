@@ -1,6 +1,7 @@
 //! `cmws dm --from shm:MODES --to shm:DM --gain G [--every N] [--leak L] [--commands N]`: the
 //! deformable mirror of a loop through the streams.
 
+use super::realtime::RealTimeArgs;
 use super::stream::{stop_on_signals, stream_name};
 use super::CliResult;
 use super::{Context, UsageError};
@@ -30,6 +31,8 @@ pub struct DmArgs {
     /// Stop after this many commands (default: at Ctrl-C).
     #[arg(long)]
     commands: Option<u64>,
+    #[command(flatten)]
+    realtime: RealTimeArgs,
 }
 
 pub fn run(args: DmArgs, _ctx: &Context) -> CliResult {
@@ -49,6 +52,9 @@ pub fn run(args: DmArgs, _ctx: &Context) -> CliResult {
     }
     if args.commands == Some(0) {
         return Err(UsageError("--commands 0: at least one command".into()).into());
+    }
+    if let Some(applied) = args.realtime.apply()? {
+        log::info!("real time: {applied}");
     }
     let stop = stop_on_signals()?;
     let spec = MirrorSpec {

@@ -11,6 +11,7 @@ mod error;
 mod ncpa;
 mod paper;
 mod progress;
+mod realtime;
 mod reduce;
 mod response_curve;
 mod simulate;

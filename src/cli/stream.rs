@@ -1,5 +1,6 @@
 //! `cmws stream PIPELINE.toml --from SOURCE --to SINK... --out DIR [--frames N]`.
 
+use super::realtime::RealTimeArgs;
 use super::CliResult;
 use super::{Context, UsageError};
 use crate::io::atomic::{check_file_out, OutFile, ProductKind, StagedDir};
@@ -39,6 +40,8 @@ pub struct StreamArgs {
     /// the frames so far are written, and the exit code is 3 (default: wait for ever).
     #[arg(long, value_name = "SECONDS")]
     timeout: Option<f64>,
+    #[command(flatten)]
+    realtime: RealTimeArgs,
 }
 
 /// A `--to mcap:` log: always a new file.
@@ -121,6 +124,9 @@ pub fn run(args: StreamArgs, _ctx: &Context) -> CliResult {
         None => None,
     };
     let cfg = PipelineConfig::from_file(&args.pipeline, &Overrides::default())?;
+    if let Some(applied) = args.realtime.apply()? {
+        log::info!("real time: {applied}");
+    }
     let stage = StagedDir::new(&args.out, ProductKind::Stream, &[args.pipeline.as_path()])?;
     let stop = stop_on_signals()?;
     let spec = StreamSpec {

@@ -39,6 +39,7 @@ fn loop_through_streams(
     (scenario, pipeline): (&Path, &Path),
     (iterations, delay): (usize, usize),
     (gain, every): (&str, &str),
+    realtime: &[&str],
 ) -> (String, String, std::path::PathBuf) {
     let id = std::process::id();
     let tag = dir.file_name().unwrap().to_string_lossy().into_owned();
@@ -73,7 +74,9 @@ fn loop_through_streams(
             "--to",
             &format!("shm:{modes}"),
         ])
-        .args(["--frames", &iterations.to_string(), "--out"])
+        .args(["--frames", &iterations.to_string()])
+        .args(realtime)
+        .arg("--out")
         .arg(dir.join("sensor"))
         .stdout(Stdio::null())
         .spawn()
@@ -88,9 +91,11 @@ fn loop_through_streams(
         ])
         .args(["--gain", gain, "--every", every])
         .args(["--commands", &(iterations + 1).to_string()])
+        .args(realtime)
         .output()
         .unwrap();
-    let mirror_said = String::from_utf8_lossy(&mirror.stdout).into_owned();
+    let mirror_said = String::from_utf8_lossy(&mirror.stdout).into_owned()
+        + &String::from_utf8_lossy(&mirror.stderr);
     assert!(mirror.status.success(), "{mirror_said}");
     assert!(sensor.wait().unwrap().success());
     let out = producer.wait_with_output().unwrap();
@@ -112,6 +117,19 @@ fn the_loop_through_the_streams_converges_in_the_iterations_of_the_closed_loop()
     // noise (a floor near 1e-3 rad) cannot move the crossing
     let (gain, iterations) = ("0.7", "10");
     let dir = tempfile::tempdir().unwrap();
+    let cpus = allowed_cpus();
+    let realtime: Vec<&str> = if may_run_real_time() {
+        vec![
+            "-v",
+            "--rt-priority",
+            "10",
+            "--cpus",
+            &cpus,
+            "--lock-memory",
+        ]
+    } else {
+        Vec::new()
+    };
     let ideal = dir.path().join("closed-loop");
     let status = cmws()
         .arg("closed-loop")
@@ -131,7 +149,17 @@ fn the_loop_through_the_streams_converges_in_the_iterations_of_the_closed_loop()
         ),
         (10, 0),
         (gain, "1"),
+        // the sensor and the mirror as milk runs them, where this user may (root: CI's
+        // machine); a user who may not is refused, which the test below holds
+        &realtime,
     );
+    if may_run_real_time() {
+        assert!(
+            said.contains(&format!("real time: CPUs {cpus}, SCHED_FIFO 10 on"))
+                && said.contains("memory locked"),
+            "{said}"
+        );
+    }
     assert!(
         said.contains("11 commands") && said.contains("0 missed"),
         "{said}"
@@ -188,6 +216,7 @@ fn the_loop_through_the_streams_is_the_in_process_loop_with_its_delay_and_update
         (&scenario, &pipeline),
         (frames - 1, 1),
         (gain, every),
+        &[],
     );
     let expected = crate::f64_column(&in_process.join("closed/loop.parquet"), "sensed_rms");
     let got = residuals(&bench.join("loop.csv"));
@@ -203,4 +232,56 @@ fn the_loop_through_the_streams_is_the_in_process_loop_with_its_delay_and_update
         );
     }
     assert!(expected[frames - 1] < 0.2 * expected[0], "{expected:?}");
+}
+
+/// This process's CPUs as `taskset -c` lists them (`Cpus_allowed_list`).
+fn allowed_cpus() -> String {
+    std::fs::read_to_string("/proc/self/status")
+        .unwrap()
+        .lines()
+        .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+        .unwrap()
+        .trim()
+        .to_string()
+}
+
+/// Whether this user may take SCHED_FIFO 10 and lock memory without limit: root.
+fn may_run_real_time() -> bool {
+    Command::new("id").arg("-u").output().unwrap().stdout == b"0\n"
+}
+
+#[test]
+fn real_time_options_out_of_range_or_refused_end_the_run_naming_flag_and_value() {
+    let dir = tempfile::tempdir().unwrap();
+    let dm = |extra: &[&str]| {
+        let out = cmws()
+            .args(["dm", "--from", "shm:rt-absent-a", "--to", "shm:rt-absent-b"])
+            .args(["--gain", "0.5", "--commands", "1"])
+            .args(extra)
+            .current_dir(dir.path())
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (code, err) = dm(&["--rt-priority", "0"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("--rt-priority 0: a SCHED_FIFO priority is 1 to 99"),
+        "{err}"
+    );
+    let (code, err) = dm(&["--cpus", "4096"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("CPU 4096 is not among this process's CPUs"),
+        "{err}"
+    );
+    if !may_run_real_time() {
+        // a user without the right is told what is missing, before any stream is opened
+        let (code, err) = dm(&["--rt-priority", "10"]);
+        assert_eq!(code, Some(2), "{err}");
+        assert!(err.contains("the system refused it"), "{err}");
+    }
 }
