@@ -144,7 +144,7 @@ fn a_negative_wing_weight_is_refused_naming_the_flag_and_the_value() {
     let a = cmws()
         .args(["design", "optimise"])
         .arg(shipped("hmws-zernike6.toml"))
-        .args(["--wing-weight", "-0.5", "--out"])
+        .args(["--wing-weight=-0.5", "--out"])
         .arg(&out)
         .assert()
         .code(2);
