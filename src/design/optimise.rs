@@ -507,19 +507,8 @@ pub fn kind_strengths(
         let u: Vec<(f64, f64)> = modes.iter().map(|&m| carriers[m]).collect();
         let b: Vec<f64> = modes.iter().map(|&m| design.biases_rad[m]).collect();
         let maps: Vec<Array2<f64>> = modes.iter().map(|&m| pupil.basis.map(m).clone()).collect();
-        let h = crate::design::hologram::interferogram(&pupil.grid, &u, &b, &maps);
-        let phi = crate::design::hologram::binary_phase(
-            &h,
-            &pupil.aperture,
-            design.grating_amplitude_rad,
-        );
-        let f = FarField::new(&pupil.grid, &pupil.aperture, &phi);
-        let peak = u
-            .iter()
-            .flat_map(|&p| [p, (-p.0, -p.1)])
-            .map(|p| f.intensity(p))
-            .sum::<f64>()
-            / (2 * u.len()) as f64;
+        let f = FarField::of_hologram(design, &pupil, &u, &b, &maps);
+        let peak = f.mean_copy_peak(&u);
         (f, peak)
     };
     let mut out = Vec::new();
@@ -570,6 +559,34 @@ impl FarField {
             }
         }
         Self { samples, norm }
+    }
+
+    /// The far field of `design`'s binary hologram of `maps` at biases `b`, its `+` copies at
+    /// `carriers`, on `pupil`.
+    fn of_hologram(
+        design: &Design,
+        pupil: &crate::design::pupil::Pupil,
+        carriers: &[(f64, f64)],
+        b: &[f64],
+        maps: &[Array2<f64>],
+    ) -> Self {
+        let h = crate::design::hologram::interferogram(&pupil.grid, carriers, b, maps);
+        let phi = crate::design::hologram::binary_phase(
+            &h,
+            &pupil.aperture,
+            design.grating_amplitude_rad,
+        );
+        Self::new(&pupil.grid, &pupil.aperture, &phi)
+    }
+
+    /// The mean intensity at the copies of `carriers` (each `+` and its `-` twin).
+    fn mean_copy_peak(&self, carriers: &[(f64, f64)]) -> f64 {
+        carriers
+            .iter()
+            .flat_map(|&p| [p, (-p.0, -p.1)])
+            .map(|p| self.intensity(p))
+            .sum::<f64>()
+            / (2 * carriers.len()) as f64
     }
 
     /// `|E(u)|^2` in Strehl units (`E(0) = 1` for a flat phase).

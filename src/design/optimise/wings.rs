@@ -16,7 +16,7 @@
 //! point by point on rings about their centre and averaged over angle.
 
 use super::FarField;
-use crate::design::{hologram, ConfigError, Design};
+use crate::design::{ConfigError, Design};
 use ndarray::Array2;
 
 /// A halo's mean intensity at distance `d`: `level * (d / reference_lod)^-slope`, relative
@@ -113,16 +113,10 @@ impl Wings {
                 acc + m * amplitude_rad
             });
         // the zeroth order's peak over the copies' mean peak, on the unaberrated hologram
-        let h = hologram::interferogram(&pupil.grid, carriers, &design.biases_rad, maps);
-        let phi = hologram::binary_phase(&h, &pupil.aperture, design.grating_amplitude_rad);
-        let hologram_field = FarField::new(&pupil.grid, &pupil.aperture, &phi);
-        let copy_peak = carriers
-            .iter()
-            .flat_map(|&p| [p, (-p.0, -p.1)])
-            .map(|p| hologram_field.intensity(p))
-            .sum::<f64>()
-            / (2 * carriers.len()) as f64;
-        let zeroth_over_copy = hologram_field.intensity((0.0, 0.0)) / copy_peak;
+        let hologram_field =
+            FarField::of_hologram(design, &pupil, carriers, &design.biases_rad, maps);
+        let zeroth_over_copy =
+            hologram_field.intensity((0.0, 0.0)) / hologram_field.mean_copy_peak(carriers);
         let radii: Vec<f64> = (0..16)
             .map(|k| from_lod * (to_lod / from_lod).powf(k as f64 / 15.0))
             .collect();
